@@ -1,0 +1,170 @@
+"""States, measurements and commands exchanged between the layers.
+
+Frames: NED world frame (x north, y east, z down), SI units. Heading and
+course are radians clockwise from north. Use :mod:`flexfollow.geometry` for
+ENU conversions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from flexfollow import _checks
+
+if TYPE_CHECKING:
+    from flexfollow.guidance import Guidance
+
+FloatArray = _checks.FloatArray
+
+
+class FollowerStatus(StrEnum):
+    """What the stateful follower knows about its leader."""
+
+    TRACKING = "tracking"
+    """Fresh leader data (younger than ``stale_after``)."""
+    PREDICTING = "predicting"
+    """No fresh data, but younger than the timeout: the estimate is extrapolated."""
+    LOST = "lost"
+    """No data for longer than the timeout (or never): the failsafe applies."""
+
+
+class Failsafe(StrEnum):
+    """What a follower commands while its leader is lost."""
+
+    STOP = "stop"
+    """ν = 0."""
+    HOLD = "hold"
+    """Keep the follower's last commanded velocity."""
+    CONTINUE = "continue"
+    """Move at the leader's last estimated velocity (limited to u_max)."""
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """What a vehicle's navigation system reports about itself.
+
+    Attributes:
+        position: (3,) NED position [m].
+        velocity: (3,) NED velocity over ground [m/s].
+        heading: yaw ψ [rad], clockwise from north.
+        yaw_rate: r [rad/s].
+    """
+
+    position: FloatArray
+    velocity: FloatArray
+    heading: float = 0.0
+    yaw_rate: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position", _checks.vector("VehicleState.position", self.position))
+        object.__setattr__(self, "velocity", _checks.vector("VehicleState.velocity", self.velocity))
+        object.__setattr__(self, "heading", _checks.finite("VehicleState.heading", self.heading))
+        object.__setattr__(self, "yaw_rate", _checks.finite("VehicleState.yaw_rate", self.yaw_rate))
+
+
+@dataclass(frozen=True)
+class LeaderMeasurement:
+    """One report of the leader's state, as a link or a sensor delivers it.
+
+    Attributes:
+        stamp: time of validity [s], on the follower's clock (a shared GNSS
+            time base, as MAVLink and ROS stamps are).
+        position: (3,) NED position [m].
+        velocity: (3,) NED velocity [m/s], or None for position-only reports.
+        position_std: 1-σ position noise [m], or None for the estimator default.
+        velocity_std: 1-σ velocity noise [m/s], or None for the default.
+        heading: the leader's heading [rad], or None when not reported.
+
+    Unlike other constructors this one does *not* raise on non-finite
+    numbers: a robot must survive a corrupt packet, so the estimator rejects
+    such a measurement and counts it (see :class:`MeasurementVerdict`).
+    Shapes are still checked, because a wrong shape is a programming error.
+    """
+
+    stamp: float
+    position: FloatArray
+    velocity: FloatArray | None = None
+    position_std: float | None = None
+    velocity_std: float | None = None
+    heading: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "stamp", float(self.stamp))
+        pos = np.asarray(self.position, dtype=np.float64)
+        if pos.shape != (3,):
+            raise ValueError(f"LeaderMeasurement.position must have shape (3,), got {pos.shape}")
+        object.__setattr__(self, "position", pos)
+        if self.velocity is not None:
+            vel = np.asarray(self.velocity, dtype=np.float64)
+            if vel.shape != (3,):
+                raise ValueError(
+                    f"LeaderMeasurement.velocity must have shape (3,), got {vel.shape}"
+                )
+            object.__setattr__(self, "velocity", vel)
+
+    def is_finite(self) -> bool:
+        """True when every number present is finite (and stds are positive)."""
+        if not math.isfinite(self.stamp) or not np.all(np.isfinite(self.position)):
+            return False
+        if self.velocity is not None and not np.all(np.isfinite(self.velocity)):
+            return False
+        for std in (self.position_std, self.velocity_std):
+            if std is not None and not (math.isfinite(std) and std > 0.0):
+                return False
+        return self.heading is None or math.isfinite(self.heading)
+
+
+@dataclass(frozen=True)
+class Command:
+    """A velocity set-point for the vehicle's own autopilot.
+
+    The same demand is given two ways: the NED vector ν, and speed / course /
+    vertical rate, the form most marine autopilots take.
+
+    Attributes:
+        t: control time [s].
+        velocity: ν, (3,) NED [m/s].
+        speed: horizontal speed |ν_xy| [m/s].
+        course: course over ground [rad] in [0, 2π), clockwise from north
+            (the last meaningful course is repeated when ν_xy = 0).
+        vertical_rate: ν_z [m/s], NED: positive *down*.
+        status: what the follower knew about the leader.
+        guidance: the law's internals for this step (None while lost).
+    """
+
+    t: float
+    velocity: FloatArray
+    speed: float
+    course: float
+    vertical_rate: float
+    status: FollowerStatus = FollowerStatus.TRACKING
+    guidance: Guidance | None = field(default=None, compare=False, repr=False)
+
+    @classmethod
+    def from_velocity(
+        cls,
+        t: float,
+        velocity: FloatArray,
+        *,
+        status: FollowerStatus = FollowerStatus.TRACKING,
+        guidance: Guidance | None = None,
+        fallback_course: float = 0.0,
+    ) -> Command:
+        """Build a command from ν, deriving speed, course and vertical rate."""
+        vx, vy, vz = (float(c) for c in velocity)
+        speed = math.hypot(vx, vy)
+        course = math.atan2(vy, vx) % (2.0 * math.pi) if speed > 1e-9 else fallback_course
+        return cls(
+            t=float(t),
+            velocity=np.array([vx, vy, vz]),
+            speed=speed,
+            course=course,
+            vertical_rate=vz,
+            status=status,
+            guidance=guidance,
+        )

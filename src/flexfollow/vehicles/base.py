@@ -1,0 +1,129 @@
+"""The three layers of a simulated vehicle: model, actuators, autopilot.
+
+* **Model** — a pure function ``ẋ = f(t, x, u, env)``: no integration, no
+  hidden state, no randomness. Actuator dynamics (time constants, rate
+  limits) are states inside ``x``; saturation is applied to ``u`` inside f.
+  Each model module exposes its f as a module-level function taking a frozen
+  parameter dataclass, and a :class:`VehicleModel` object wrapping it.
+* **Autopilot** — turns a velocity set-point (:class:`~flexfollow.state.Command`)
+  into the model's actuator command vector ``u``. It is stateful (integrators,
+  reference models) and runs once per simulator step.
+* **Command delay** — a pure transport delay between autopilot and actuators,
+  applied by the simulator (a FIFO of ``u``), declared on :class:`Vehicle`.
+
+The simulator (``flexfollow.sim``) owns integration (RK4, zero-order hold on
+``u`` over a step) and is the only place time advances.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from flexfollow import _checks
+from flexfollow.state import Command, VehicleState
+
+FloatArray = _checks.FloatArray
+
+_ZERO3 = np.zeros(3)
+_ZERO3.setflags(write=False)
+
+
+@dataclass(frozen=True)
+class Environment:
+    """What the world imposes on a vehicle during one step (NED, SI).
+
+    Attributes:
+        current: (3,) water velocity [m/s] (marine models use relative velocity).
+        wind: (3,) air velocity [m/s] (multirotor drag).
+        force: (3,) external force [N] acting at the vehicle's tow point (a
+            sweep cable, for instance); zero when nothing is attached.
+    """
+
+    current: FloatArray = field(default_factory=lambda: _ZERO3)
+    wind: FloatArray = field(default_factory=lambda: _ZERO3)
+    force: FloatArray = field(default_factory=lambda: _ZERO3)
+
+
+CALM = Environment()
+"""No current, no wind, no external force."""
+
+
+class VehicleModel(Protocol):
+    """Pure dynamics of one vehicle type with one parameter set.
+
+    ``state_names`` / ``input_names`` label the entries of ``x`` and ``u``
+    (units in brackets, e.g. ``"u [m/s]"``) so results and logs are
+    self-describing.
+    """
+
+    name: str
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    tow_point: FloatArray
+    """(3,) body-frame point [m] where ``Environment.force`` acts."""
+
+    def derivative(self, t: float, x: FloatArray, u: FloatArray, env: Environment) -> FloatArray:
+        """ẋ = f(t, x, u, env). Must not mutate its arguments."""
+        ...
+
+    def observe(self, x: FloatArray, env: Environment) -> VehicleState:
+        """The true navigation state (NED position, velocity over ground, heading, yaw rate)."""
+        ...
+
+    def initial_state(
+        self, position: FloatArray, heading: float = 0.0, speed: float = 0.0
+    ) -> FloatArray:
+        """A state vector at ``position`` [m], ``heading`` [rad], forward ``speed`` [m/s]
+        through the water, actuators trimmed for that speed where the model allows."""
+        ...
+
+
+class Autopilot(Protocol):
+    """Turns a velocity set-point into actuator commands for one model."""
+
+    def command(self, t: float, dt: float, state: VehicleState, setpoint: Command) -> FloatArray:
+        """Actuator command ``u`` for the next step of length ``dt`` [s]."""
+        ...
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """A simulated vehicle: model + autopilot factory + command delay.
+
+    Attributes:
+        model: the pure dynamics.
+        make_autopilot: builds a fresh autopilot for a run (autopilots hold state).
+        command_delay: transport delay [s] from autopilot output to actuators.
+        planar: True for surface vehicles (guidance zeroes z).
+        max_speed: the fastest steady speed [m/s] the vehicle reaches; a
+            sensible ``Limits.u_max``.
+        min_speed: the slowest speed [m/s] it can hold (AUVs cannot hover).
+        source: where the parameter set comes from.
+    """
+
+    model: VehicleModel
+    make_autopilot: Callable[[], Autopilot]
+    command_delay: float = 0.0
+    planar: bool = True
+    max_speed: float = 1.0
+    min_speed: float = 0.0
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self,
+            "command_delay",
+            _checks.at_least("Vehicle.command_delay", self.command_delay, 0.0),
+        )
+        object.__setattr__(
+            self,
+            "max_speed",
+            _checks.at_least("Vehicle.max_speed", self.max_speed, 0.0, strict=True),
+        )
+        object.__setattr__(
+            self, "min_speed", _checks.at_least("Vehicle.min_speed", self.min_speed, 0.0)
+        )
