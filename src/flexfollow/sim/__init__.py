@@ -1,0 +1,1 @@
+"""Simulation: integration, world, leaders, disturbances and links."""

@@ -1,0 +1,129 @@
+"""Time integration: the only place in flexfollow where simulated time advances.
+
+The world steps every vehicle with classic fourth-order Runge-Kutta, holding
+the actuator command constant over the step (zero-order hold, as a digital
+autopilot does). RK4 is the integrator Fossen's PythonVehicleSimulator and
+most marine simulators use at 0.02-0.1 s steps: its local error O(h⁵) is far
+below the model uncertainty at these step sizes, and it needs no Jacobian.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexfollow import _checks
+from flexfollow.state import Command, VehicleState
+from flexfollow.vehicles.base import CALM, Autopilot, Environment, Vehicle, VehicleModel
+
+FloatArray = _checks.FloatArray
+
+
+def rk4_step(
+    model: VehicleModel, t: float, x: FloatArray, u: FloatArray, env: Environment, dt: float
+) -> FloatArray:
+    """One RK4 step of ẋ = f(t, x, u, env) with u and env held over [t, t + dt]."""
+    f = model.derivative
+    h2 = 0.5 * dt
+    k1 = f(t, x, u, env)
+    k2 = f(t + h2, x + h2 * k1, u, env)
+    k3 = f(t + h2, x + h2 * k2, u, env)
+    k4 = f(t + dt, x + dt * k3, u, env)
+    return x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+
+
+class CommandDelay:
+    """A pure transport delay of ``steps`` simulator steps on actuator commands.
+
+    The first ``steps`` outputs repeat the initial command (the actuators
+    hold their trim until the first command arrives).
+    """
+
+    def __init__(self, delay: float, dt: float, initial: FloatArray) -> None:
+        self.steps = round(_checks.at_least("command delay", delay, 0.0) / dt)
+        self._fifo: deque[FloatArray] = deque([initial.copy()] * self.steps)
+
+    def push(self, u: FloatArray) -> FloatArray:
+        """Insert this step's command and return the one to apply now."""
+        if self.steps == 0:
+            return u
+        self._fifo.append(u)
+        return self._fifo.popleft()
+
+
+@dataclass(frozen=True)
+class VehicleRun:
+    """Result of :func:`run_vehicle`: preallocated, labelled arrays.
+
+    Attributes:
+        time: (T,) [s].
+        state: (T, n) model states, columns named by ``state_names``.
+        position: (T, 3) NED [m]; velocity: (T, 3) NED over ground [m/s];
+        heading: (T,) [rad]; command: (T, m) actuator commands actually applied.
+    """
+
+    time: FloatArray
+    state: FloatArray
+    position: FloatArray
+    velocity: FloatArray
+    heading: FloatArray
+    command: FloatArray
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+
+
+def run_vehicle(
+    vehicle: Vehicle,
+    x0: FloatArray,
+    setpoint: Callable[[float, VehicleState], Command],
+    duration: float,
+    dt: float = 0.05,
+    env: Environment = CALM,
+    autopilot: Autopilot | None = None,
+) -> VehicleRun:
+    """Closed-loop run of one vehicle: set-point → autopilot → delay → model.
+
+    This is the single-vehicle core of the world loop, used to test models
+    and autopilots against their reference responses.
+    """
+    dt = _checks.at_least("dt", dt, 0.0, strict=True)
+    n_steps = round(_checks.at_least("duration", duration, 0.0) / dt)
+    model = vehicle.model
+    pilot = autopilot if autopilot is not None else vehicle.make_autopilot()
+    x = np.asarray(x0, dtype=np.float64).copy()
+    n_u = len(model.input_names)
+    time = np.arange(n_steps + 1, dtype=np.float64) * dt
+    states = np.empty((n_steps + 1, x.size))
+    pos = np.empty((n_steps + 1, 3))
+    vel = np.empty((n_steps + 1, 3))
+    head = np.empty(n_steps + 1)
+    cmds = np.full((n_steps + 1, n_u), np.nan)
+    delay: CommandDelay | None = None
+    for k in range(n_steps + 1):
+        t = float(time[k])
+        obs = model.observe(x, env)
+        states[k] = x
+        pos[k] = obs.position
+        vel[k] = obs.velocity
+        head[k] = obs.heading
+        if k == n_steps:
+            break
+        u = np.asarray(pilot.command(t, dt, obs, setpoint(t, obs)), dtype=np.float64)
+        if delay is None:
+            delay = CommandDelay(vehicle.command_delay, dt, u)
+        u_applied = delay.push(u)
+        cmds[k] = u_applied
+        x = rk4_step(model, t, x, u_applied, env, dt)
+    return VehicleRun(
+        time=time,
+        state=states,
+        position=pos,
+        velocity=vel,
+        heading=head,
+        command=cmds,
+        state_names=tuple(model.state_names),
+        input_names=tuple(model.input_names),
+    )
