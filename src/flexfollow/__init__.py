@@ -1,5 +1,21 @@
-"""flexfollow: leader-follower formation guidance for mobile robots."""
+"""flexfollow: leader-follower formation guidance for mobile robots.
 
+The core (this package's top level, :mod:`~flexfollow.geometry`,
+:mod:`~flexfollow.guidance`, :mod:`~flexfollow.estimation`,
+:mod:`~flexfollow.avoidance`, :mod:`~flexfollow.follower`) needs only numpy,
+so it runs on a robot's onboard computer; :mod:`flexfollow.sim` and
+:mod:`flexfollow.vehicles` are the simulator.
+"""
+
+from flexfollow.controller import Controller, LeaderInput
+from flexfollow.estimation import (
+    EstimatorConfig,
+    LeaderEstimate,
+    LeaderEstimator,
+    MeasurementVerdict,
+)
+from flexfollow.follower import Follower
+from flexfollow.guidance import DirectionSource, Guidance, Phase, guidance
 from flexfollow.parameters import (
     Feedforward,
     Formation,
@@ -15,16 +31,27 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Command",
+    "Controller",
+    "DirectionSource",
+    "EstimatorConfig",
     "Failsafe",
     "Feedforward",
+    "Follower",
     "FollowerStatus",
     "Formation",
     "FrameKind",
     "Gains",
+    "Guidance",
+    "LeaderEstimate",
+    "LeaderEstimator",
+    "LeaderInput",
     "LeaderMeasurement",
     "Limits",
+    "MeasurementVerdict",
+    "Phase",
     "Repulsion",
     "RepulsionKind",
     "VehicleState",
     "__version__",
+    "guidance",
 ]

@@ -1,0 +1,146 @@
+"""Frames and rotations: paper eq. 2, the leader frame, NED ↔ ENU.
+
+The library's world frame is NED (x north, y east, z down). ROS uses ENU
+(x east, y north, z up); the helpers below convert vectors and headings.
+Every function accepts a single (3,) vector or a stack (N, 3).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from flexfollow import _checks
+from flexfollow.parameters import FrameKind
+
+FloatArray = _checks.FloatArray
+
+EPS = 1e-9
+"""Norm below which a vector has no direction (docs/guidance-law.md, conventions)."""
+
+NORTH = np.array([1.0, 0.0, 0.0])
+DOWN = np.array([0.0, 0.0, 1.0])
+
+
+def skew(a: ArrayLike) -> FloatArray:
+    """The cross-product matrix [a]× with [a]× b = a × b."""
+    x, y, z = _checks.vector3("skew: a", a)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def rotation_matrix(axis: ArrayLike, angle: float) -> FloatArray:
+    """Angle-axis rotation, paper eq. 2 (Rodrigues' formula).
+
+    ``R(u, θ) = cos θ I + sin θ [u]× + (1 − cos θ) u ⊗ u`` for a unit axis u;
+    ``axis`` is normalised here and must not vanish. Positive θ turns
+    counter-clockwise about ``axis`` (right-hand rule): about NED down, that
+    is clockwise seen from above, so bearings rotate the way Ψ is measured.
+    """
+    ax = np.array(_checks.vector3("rotation_matrix: axis", axis))
+    norm = float(np.linalg.norm(ax))
+    if norm < EPS:
+        raise ValueError(f"rotation_matrix: axis must not vanish, got {ax.tolist()!r}")
+    u = ax / norm
+    theta = _checks.finite("rotation_matrix: angle", angle)
+    c, s = math.cos(theta), math.sin(theta)
+    return c * np.eye(3) + s * skew(u) + (1.0 - c) * np.outer(u, u)
+
+
+def unit(a: ArrayLike, fallback: ArrayLike) -> FloatArray:
+    """``a/|a|`` row-wise, with ``fallback`` (broadcast) where ``|a| < 1e-9``."""
+    arr = np.asarray(a, dtype=np.float64)
+    norm = np.linalg.norm(arr, axis=-1, keepdims=True)
+    ok = norm >= EPS
+    safe = np.where(ok, norm, 1.0)
+    return np.where(ok, arr / safe, np.asarray(fallback, dtype=np.float64))
+
+
+def leader_frame(
+    direction: ArrayLike,
+    kind: FrameKind | str = FrameKind.COURSE,
+    last_forward: ArrayLike | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The formation frame (x̂, ŷ, ẑ_f) from the leader direction t̂ (step 1).
+
+    ``course``: x̂ = horizontal projection of t̂, normalised (a climbing leader
+    does not tilt the formation); ``velocity``: x̂ = t̂. In both, ŷ = unit(ẑ × x̂)
+    (horizontal, starboard) and ẑ_f = x̂ × ŷ. Where t̂ is vertical, x̂ is
+    ``last_forward`` if given, else north.
+    """
+    k = _checks.choice("leader_frame: kind", kind, FrameKind)
+    t = np.asarray(direction, dtype=np.float64)
+    horiz = np.linalg.norm(t[..., :2], axis=-1, keepdims=True)
+    ok = horiz >= EPS
+    fallback = NORTH if last_forward is None else np.asarray(last_forward, dtype=np.float64)
+    if k is FrameKind.COURSE and last_forward is not None:
+        flat_fb = np.concatenate([fallback[..., :2], np.zeros_like(fallback[..., 2:])], axis=-1)
+        fallback = unit(flat_fb, NORTH)
+    if k is FrameKind.COURSE:
+        flat = np.concatenate([t[..., :2], np.zeros_like(t[..., 2:])], axis=-1)
+        x_hat = np.where(ok, flat / np.where(ok, horiz, 1.0), fallback)
+    else:
+        x_hat = np.where(ok, unit(t, NORTH), fallback)
+    y_raw = np.stack([-x_hat[..., 1], x_hat[..., 0], np.zeros_like(x_hat[..., 0])], axis=-1)
+    y_hat = unit(y_raw, np.array([0.0, 1.0, 0.0]))
+    z_hat = np.cross(x_hat, y_hat)
+    return x_hat, y_hat, z_hat
+
+
+def formation_vector(
+    distance: float,
+    bearing: float,
+    elevation: float,
+    x_hat: ArrayLike,
+    y_hat: ArrayLike,
+    z_hat: ArrayLike,
+) -> FloatArray:
+    """𝐃 = D (cosΦ cosΨ x̂ + cosΦ sinΨ ŷ − sinΦ ẑ_f), angles in radians (step 2).
+
+    This is eq. 1 read as spherical coordinates in the leader frame: equal to
+    ``D R(ẑ_f × b̂, Φ) R(ẑ_f, Ψ) x̂`` with b̂ = R(ẑ_f, Ψ) x̂ (tests check it).
+    """
+    cp = math.cos(elevation)
+    a = distance * cp * math.cos(bearing)
+    b = distance * cp * math.sin(bearing)
+    c = -distance * math.sin(elevation)
+    return (
+        a * np.asarray(x_hat, dtype=np.float64)
+        + b * np.asarray(y_hat, dtype=np.float64)
+        + c * np.asarray(z_hat, dtype=np.float64)
+    )
+
+
+def ned_to_enu(v: ArrayLike) -> FloatArray:
+    """(north, east, down) → (east, north, up), row-wise."""
+    a = np.asarray(v, dtype=np.float64)
+    if a.shape[-1:] != (3,):
+        raise ValueError(f"ned_to_enu: last axis must have length 3, got shape {a.shape}")
+    return np.stack([a[..., 1], a[..., 0], -a[..., 2]], axis=-1)
+
+
+def enu_to_ned(v: ArrayLike) -> FloatArray:
+    """(east, north, up) → (north, east, down), row-wise (the same swap)."""
+    a = np.asarray(v, dtype=np.float64)
+    if a.shape[-1:] != (3,):
+        raise ValueError(f"enu_to_ned: last axis must have length 3, got shape {a.shape}")
+    return np.stack([a[..., 1], a[..., 0], -a[..., 2]], axis=-1)
+
+
+def heading_to_enu_yaw(heading: float) -> float:
+    """NED heading (clockwise from north) → ENU yaw (counter-clockwise from east), in (−π, π]."""
+    return wrap_pi(math.pi / 2.0 - heading)
+
+
+def enu_yaw_to_heading(yaw: float) -> float:
+    """ENU yaw → NED heading in [0, 2π)."""
+    return (math.pi / 2.0 - yaw) % (2.0 * math.pi)
+
+
+def wrap_pi(angle: float) -> float:
+    """Wrap an angle to (−π, π]."""
+    a = math.fmod(angle + math.pi, 2.0 * math.pi)
+    if a <= 0.0:
+        a += 2.0 * math.pi
+    return a - math.pi
