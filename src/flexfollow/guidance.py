@@ -322,7 +322,11 @@ def _guidance_one(
 
     # Step 4: look-ahead distance.
     k0, kl = gains.k0, gains.kl
-    delta = k0 + kl * math.exp(-((l_norm / kl) ** 2)) if kl > 0.0 else k0
+    delta = k0
+    if kl > 0.0:
+        ratio = l_norm / kl  # inf for subnormal k_l, where the term is 0 anyway
+        if ratio < 40.0:  # exp(-1600) underflows to 0; skip the overflowing square
+            delta += kl * math.exp(-ratio * ratio)
     if speed_l < v_lo:
         delta *= speed_l / v_lo
 
@@ -476,7 +480,12 @@ def _guidance_batch(
 
     # Step 4.
     k0, kl = gains.k0, gains.kl
-    delta = k0 + kl * np.exp(-((l_norm / kl) ** 2)) if kl > 0.0 else np.full(n, k0)
+    if kl > 0.0:
+        with np.errstate(over="ignore"):  # subnormal k_l: the ratio is inf, the term 0
+            ratio = np.minimum(l_norm / kl, 40.0)
+        delta = k0 + kl * np.exp(-ratio * ratio)
+    else:
+        delta = np.full(n, k0)
     delta = np.where(speed_l >= v_lo, delta, delta * (speed_l / v_lo))
 
     # Step 5.
@@ -510,6 +519,8 @@ def _guidance_batch(
                 nb = np.broadcast_to(nb, (n, *nb.shape))
             if nb.ndim != 3 or nb.shape[0] != n or nb.shape[2] != 3:
                 raise ValueError(f"neighbours must have shape (M, 3) or (N, M, 3), got {nb.shape}")
+            if planar:
+                nb = nb * np.array([1.0, 1.0, 0.0])
             rel = nb - rf[:, None, :]
             avoid = avoid + repulsion_batch(rel.reshape(-1, 3), repulsion).reshape(rel.shape).sum(
                 axis=1
