@@ -66,6 +66,23 @@ class VehicleState:
         object.__setattr__(self, "heading", _checks.finite("VehicleState.heading", self.heading))
         object.__setattr__(self, "yaw_rate", _checks.finite("VehicleState.yaw_rate", self.yaw_rate))
 
+    @classmethod
+    def unchecked(
+        cls, position: FloatArray, velocity: FloatArray, heading: float = 0.0, yaw_rate: float = 0.0
+    ) -> VehicleState:
+        """Build without validation (≈ 1 µs instead of ≈ 9 µs).
+
+        For the simulator's per-step code, whose numbers are finite by
+        construction; the arrays are used as given (float64, shape (3,)).
+        Everything that comes from outside goes through the checked constructor.
+        """
+        obj = object.__new__(cls)
+        object.__setattr__(obj, "position", position)
+        object.__setattr__(obj, "velocity", velocity)
+        object.__setattr__(obj, "heading", heading)
+        object.__setattr__(obj, "yaw_rate", yaw_rate)
+        return obj
+
 
 @dataclass(frozen=True)
 class LeaderMeasurement:
