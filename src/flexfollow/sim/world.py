@@ -1,0 +1,402 @@
+"""The world: N vehicles, their controllers, links, disturbances and tows.
+
+One :class:`World` is one run. Each simulator step (fixed ``dt``, default
+0.05 s) at time t:
+
+1. every body's true state is observed (models: ``observe(x, env)``;
+   prescribed trajectories: ``state(t)``);
+2. each follower's link is offered its leader's true state;
+3. every controlled body measures itself (GNSS noise on position, if set),
+   receives what its link delivered by t, and its controller computes a
+   velocity set-point; the autopilot turns it into actuator commands, which
+   pass the vehicle's command delay;
+4. tow forces for the step are computed from the states at t;
+5. every model is advanced by one RK4 step (:func:`~flexfollow.sim.integrate.rk4_step`)
+   with its actuator command and environment held over the step.
+
+Results are preallocated arrays in a :class:`SimResult`. Every random
+process (links, GNSS noise, current, wind) carries its own explicit seed,
+so a world built from the same description gives bit-identical results.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flexfollow import _checks
+from flexfollow.controller import Controller
+from flexfollow.follower import Follower
+from flexfollow.sim.disturbances import GnssNoise, OceanCurrent, Wind
+from flexfollow.sim.integrate import CommandDelay, rk4_step
+from flexfollow.sim.leaders import Trajectory
+from flexfollow.sim.links import LeaderLink
+from flexfollow.state import Command, FollowerStatus, LeaderMeasurement, VehicleState
+from flexfollow.vehicles.base import CALM, Autopilot, Environment, Vehicle
+
+FloatArray = _checks.FloatArray
+
+_STATUS_CODE = {s: i for i, s in enumerate(FollowerStatus)}
+
+
+class SimulationError(RuntimeError):
+    """A run cannot go on (a state became non-finite, a name is unknown)."""
+
+
+@dataclass(frozen=True)
+class Body:
+    """One vehicle in the world.
+
+    Exactly one of ``vehicle`` (dynamics + autopilot, steered by
+    ``controller``) or ``trajectory`` (prescribed motion, no dynamics) is given.
+
+    Attributes:
+        name: unique name (used in results and logs).
+        vehicle: the simulated vehicle, or None for a prescribed trajectory.
+        controller: what steers the vehicle (a leader behaviour or a follower).
+        trajectory: prescribed motion, or None.
+        position: initial NED position [m] (vehicles only).
+        heading: initial heading [rad] (vehicles only).
+        speed: initial speed through the water [m/s] (vehicles only).
+        leader: name of the body this one follows, or None.
+        link: how leader reports reach this body; None = a perfect report
+            (true position and velocity) every step.
+        navigation_noise: GNSS error on this body's own measured position.
+        avoid: names of other bodies whose positions are passed to the
+            controller as repulsion neighbours (the leader is always repelled
+            when the follower has ``repulsion``).
+    """
+
+    name: str
+    vehicle: Vehicle | None = None
+    controller: Controller | None = None
+    trajectory: Trajectory | None = None
+    position: FloatArray = field(default_factory=lambda: np.zeros(3))
+    heading: float = 0.0
+    speed: float = 0.0
+    leader: str | None = None
+    link: LeaderLink | None = None
+    navigation_noise: GnssNoise | None = None
+    avoid: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        where = f"Body {self.name!r}"
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"Body.name must be a non-empty string, got {self.name!r}")
+        if (self.vehicle is None) == (self.trajectory is None):
+            raise ValueError(f"{where}: give exactly one of vehicle or trajectory")
+        if self.vehicle is not None and self.controller is None:
+            raise ValueError(f"{where}: a vehicle needs a controller")
+        if self.trajectory is not None and self.leader is not None:
+            raise ValueError(f"{where}: a prescribed trajectory cannot follow a leader")
+        object.__setattr__(self, "position", _checks.vector(f"{where}.position", self.position))
+        object.__setattr__(self, "heading", _checks.finite(f"{where}.heading", self.heading))
+        object.__setattr__(self, "speed", _checks.finite(f"{where}.speed", self.speed))
+        object.__setattr__(self, "avoid", tuple(self.avoid))
+
+
+@dataclass(frozen=True)
+class VehicleTrack:
+    """One body's time series, a view into :class:`SimResult` (NED, SI).
+
+    Attributes:
+        name: the body's name.
+        position, velocity: (T, 3) true NED position [m] / velocity over ground [m/s].
+        heading: (T,) [rad]; yaw_rate: (T,) [rad/s].
+        command: (T, 3) the controller's ν [m/s] (NaN for trajectories).
+        status: (T,) int8 index into :class:`~flexfollow.state.FollowerStatus`
+            order (tracking, predicting, lost); −1 where not a follower.
+        error: (T, 3) guidance error l [m]; lookahead: (T,) Δ [m];
+            equilibrium: (T, 3) E [m]; formation_vector: (T, 3) 𝐃 [m];
+            phase: (T,) int8 :class:`~flexfollow.guidance.Phase` (−1 when none).
+        state: (T, n) model states (columns ``state_names``), empty for trajectories.
+        actuator: (T, m) actuator commands applied (after the delay).
+    """
+
+    name: str
+    position: FloatArray
+    velocity: FloatArray
+    heading: FloatArray
+    yaw_rate: FloatArray
+    command: FloatArray
+    status: np.ndarray
+    error: FloatArray
+    lookahead: FloatArray
+    equilibrium: FloatArray
+    formation_vector: FloatArray
+    phase: np.ndarray
+    state: FloatArray
+    actuator: FloatArray
+    state_names: tuple[str, ...]
+    actuator_names: tuple[str, ...]
+    leader: str | None
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """All time series of one run.
+
+    Attributes:
+        time: (T,) [s].
+        dt: step [s].
+        names: body names, in order.
+        tracks: one :class:`VehicleTrack` per body.
+        link_counters: per follower name, (sent, dropped, delivered).
+    """
+
+    time: FloatArray
+    dt: float
+    names: tuple[str, ...]
+    tracks: tuple[VehicleTrack, ...]
+    link_counters: dict[str, tuple[int, int, int]]
+
+    def __getitem__(self, name: str) -> VehicleTrack:
+        try:
+            return self.tracks[self.names.index(name)]
+        except ValueError:
+            raise KeyError(f"no body named {name!r}; bodies: {', '.join(self.names)}") from None
+
+
+class _Runtime:
+    """Mutable per-body state of a run (the world's bookkeeping, not API)."""
+
+    def __init__(self, body: Body, dt: float) -> None:
+        self.body = body
+        self.autopilot: Autopilot | None = None
+        self.x: FloatArray = np.zeros(0)
+        self.delay: CommandDelay | None = None
+        self.u: FloatArray = np.zeros(0)
+        if body.vehicle is not None:
+            self.autopilot = body.vehicle.make_autopilot()
+            self.x = np.asarray(
+                body.vehicle.model.initial_state(body.position, body.heading, body.speed),
+                dtype=np.float64,
+            )
+        self.dt = dt
+
+
+class World:
+    """A run of several bodies: build it, call :meth:`run` once.
+
+    Args:
+        bodies: the vehicles and trajectories; names must be unique and every
+            ``leader`` / ``avoid`` name must exist.
+        dt: fixed step [s] (0.05 s default: 20 Hz, a typical guidance rate).
+        current: ocean current (marine models use it), or None for still water.
+        wind: wind (multirotors use it), or None.
+    """
+
+    def __init__(
+        self,
+        bodies: Sequence[Body],
+        *,
+        dt: float = 0.05,
+        current: OceanCurrent | None = None,
+        wind: Wind | None = None,
+    ) -> None:
+        self.dt = _checks.at_least("World.dt", dt, 0.0, strict=True)
+        self.bodies = tuple(bodies)
+        if not self.bodies:
+            raise ValueError("World.bodies must not be empty")
+        names = [b.name for b in self.bodies]
+        dupes = sorted({n for n in names if names.count(n) > 1})
+        if dupes:
+            raise ValueError(f"World.bodies: duplicate names {dupes}")
+        for b in self.bodies:
+            for ref in (b.leader, *b.avoid):
+                if ref is not None and ref not in names:
+                    raise ValueError(f"Body {b.name!r} refers to unknown body {ref!r}")
+            if b.leader == b.name:
+                raise ValueError(f"Body {b.name!r} cannot follow itself")
+        self.names = tuple(names)
+        self.current = current
+        self.wind = wind
+        self._ran = False
+
+    def _environment(self, t: float) -> Environment:
+        if self.current is None and self.wind is None:
+            return CALM
+        zero = CALM.current
+        return Environment(
+            current=zero if self.current is None else self.current.value(t),
+            wind=zero if self.wind is None else self.wind.value(t),
+        )
+
+    def run(self, duration: float) -> SimResult:
+        """Simulate ``duration`` [s] and return the time series."""
+        if self._ran:
+            raise SimulationError("a World runs once (controllers and links hold state)")
+        self._ran = True
+        dt = self.dt
+        n_steps = round(_checks.at_least("duration", duration, 0.0, strict=True) / dt)
+        n_t = n_steps + 1
+        rts = [_Runtime(b, dt) for b in self.bodies]
+        index = {n: i for i, n in enumerate(self.names)}
+        time = np.arange(n_t, dtype=np.float64) * dt
+        nv = len(rts)
+        pos = np.full((nv, n_t, 3), np.nan)
+        vel = np.full((nv, n_t, 3), np.nan)
+        head = np.full((nv, n_t), np.nan)
+        yaw_rate = np.full((nv, n_t), np.nan)
+        cmd = np.full((nv, n_t, 3), np.nan)
+        status = np.full((nv, n_t), -1, dtype=np.int8)
+        err = np.full((nv, n_t, 3), np.nan)
+        look = np.full((nv, n_t), np.nan)
+        equi = np.full((nv, n_t, 3), np.nan)
+        dvec = np.full((nv, n_t, 3), np.nan)
+        phase = np.full((nv, n_t), -1, dtype=np.int8)
+        states = [np.full((n_t, rt.x.size), np.nan) for rt in rts]
+        acts = [
+            np.full((n_t, len(rt.body.vehicle.model.input_names) if rt.body.vehicle else 0), np.nan)
+            for rt in rts
+        ]
+        leader_idx = [None if b.leader is None else index[b.leader] for b in self.bodies]
+        avoid_idx = [tuple(index[n] for n in b.avoid) for b in self.bodies]
+        true_states: list[VehicleState] = [VehicleState.unchecked(np.zeros(3), np.zeros(3))] * nv
+
+        for k in range(n_t):
+            t = float(time[k])
+            env = self._environment(t)
+            # 1. Observe.
+            for i, rt in enumerate(rts):
+                b = rt.body
+                if b.vehicle is not None:
+                    x = rt.x
+                    if not math.isfinite(float(x.sum())):
+                        raise SimulationError(
+                            f"body {b.name!r}: state became non-finite at t={t:.3f} s: "
+                            f"{x.tolist()!r}"
+                        )
+                    s = b.vehicle.model.observe(x, env)
+                    states[i][k] = x
+                else:
+                    assert b.trajectory is not None
+                    s = b.trajectory.state(t)
+                true_states[i] = s
+                pos[i, k] = s.position
+                vel[i, k] = s.velocity
+                head[i, k] = s.heading
+                yaw_rate[i, k] = s.yaw_rate
+            if k == n_steps:
+                break
+            # 2-3. Links, controllers, autopilots.
+            for i, rt in enumerate(rts):
+                b = rt.body
+                li = leader_idx[i]
+                if li is not None and b.link is not None:
+                    b.link.offer(t, true_states[li])
+                if b.vehicle is None:
+                    continue
+                assert b.controller is not None and rt.autopilot is not None
+                own = true_states[i]
+                if b.navigation_noise is not None:
+                    own = VehicleState.unchecked(
+                        b.navigation_noise.apply(t, own.position),
+                        own.velocity,
+                        own.heading,
+                        own.yaw_rate,
+                    )
+                msgs: list[LeaderMeasurement] | None = None
+                if li is not None:
+                    if b.link is not None:
+                        msgs = b.link.receive(t)
+                    else:
+                        ls = true_states[li]
+                        msgs = [LeaderMeasurement(t, ls.position, ls.velocity, heading=ls.heading)]
+                if avoid_idx[i] and isinstance(b.controller, Follower):
+                    nbs = np.array([true_states[j].position for j in avoid_idx[i]])
+                    c = b.controller.update(t, own, msgs, neighbours=nbs)
+                else:
+                    c = b.controller.update(t, own, msgs)
+                _record_command(c, i, k, cmd, status, err, look, equi, dvec, phase)
+                u = np.asarray(rt.autopilot.command(t, dt, own, c), dtype=np.float64)
+                if rt.delay is None:
+                    rt.delay = CommandDelay(b.vehicle.command_delay, dt, u)
+                rt.u = rt.delay.push(u)
+                acts[i][k] = rt.u
+            # 5. Integrate.
+            for rt in rts:
+                if rt.body.vehicle is not None:
+                    rt.x = rk4_step(rt.body.vehicle.model, t, rt.x, rt.u, env, dt)
+
+        tracks = []
+        for i, b in enumerate(self.bodies):
+            model = b.vehicle.model if b.vehicle is not None else None
+            tracks.append(
+                VehicleTrack(
+                    name=b.name,
+                    position=pos[i],
+                    velocity=vel[i],
+                    heading=head[i],
+                    yaw_rate=yaw_rate[i],
+                    command=cmd[i],
+                    status=status[i],
+                    error=err[i],
+                    lookahead=look[i],
+                    equilibrium=equi[i],
+                    formation_vector=dvec[i],
+                    phase=phase[i],
+                    state=states[i],
+                    actuator=acts[i],
+                    state_names=tuple(model.state_names) if model else (),
+                    actuator_names=tuple(model.input_names) if model else (),
+                    leader=b.leader,
+                )
+            )
+        counters = {
+            b.name: (b.link.sent, b.link.dropped, b.link.delivered)
+            for b in self.bodies
+            if b.link is not None
+        }
+        return SimResult(
+            time=time, dt=dt, names=self.names, tracks=tuple(tracks), link_counters=counters
+        )
+
+
+def _record_command(
+    c: Command,
+    i: int,
+    k: int,
+    cmd: FloatArray,
+    status: np.ndarray,
+    err: FloatArray,
+    look: FloatArray,
+    equi: FloatArray,
+    dvec: FloatArray,
+    phase: np.ndarray,
+) -> None:
+    cmd[i, k] = c.velocity
+    g = c.guidance
+    if g is None:
+        if c.status is FollowerStatus.LOST:
+            status[i, k] = _STATUS_CODE[c.status]
+        return
+    status[i, k] = _STATUS_CODE[c.status]
+    err[i, k] = g.error
+    look[i, k] = g.lookahead
+    equi[i, k] = g.equilibrium
+    dvec[i, k] = g.formation_vector
+    phase[i, k] = g.phase
+
+
+def relative_bearing(result: SimResult, follower: str, leader: str) -> FloatArray:
+    """Bearing Ψ [deg, 0-360) of ``follower`` seen from ``leader``, relative to
+    the leader's course over ground (the convention of :class:`~flexfollow.Formation`)."""
+    f, lead = result[follower], result[leader]
+    d = f.position - lead.position
+    course = np.arctan2(lead.velocity[:, 1], lead.velocity[:, 0])
+    absolute = np.arctan2(d[:, 1], d[:, 0])
+    out: FloatArray = np.degrees(np.mod(absolute - course, 2.0 * math.pi))
+    return out
+
+
+def distance(result: SimResult, a: str, b: str, *, horizontal: bool = False) -> FloatArray:
+    """Distance [m] between two bodies over time."""
+    d = result[a].position - result[b].position
+    if horizontal:
+        d = d[:, :2]
+    out: FloatArray = np.linalg.norm(d, axis=1)
+    return out
