@@ -51,10 +51,10 @@ def rotation_matrix(axis: ArrayLike, angle: float) -> FloatArray:
 def unit(a: ArrayLike, fallback: ArrayLike) -> FloatArray:
     """``a/|a|`` row-wise, with ``fallback`` (broadcast) where ``|a| < 1e-9``."""
     arr = np.asarray(a, dtype=np.float64)
-    norm = np.linalg.norm(arr, axis=-1, keepdims=True)
+    norm = np.sqrt(np.einsum("...i,...i->...", arr, arr))[..., None]
     ok = norm >= EPS
-    safe = np.where(ok, norm, 1.0)
-    return np.where(ok, arr / safe, np.asarray(fallback, dtype=np.float64))
+    out: FloatArray = np.where(ok, arr / np.where(ok, norm, 1.0), fallback)
+    return out
 
 
 def leader_frame(
@@ -67,24 +67,37 @@ def leader_frame(
     ``course``: x̂ = horizontal projection of t̂, normalised (a climbing leader
     does not tilt the formation); ``velocity``: x̂ = t̂. In both, ŷ = unit(ẑ × x̂)
     (horizontal, starboard) and ẑ_f = x̂ × ŷ. Where t̂ is vertical, x̂ is
-    ``last_forward`` if given, else north.
+    ``last_forward`` if given (its horizontal projection for ``course``),
+    else north. Works row-wise on (N, 3) stacks.
     """
     k = _checks.choice("leader_frame: kind", kind, FrameKind)
     t = np.asarray(direction, dtype=np.float64)
-    horiz = np.linalg.norm(t[..., :2], axis=-1, keepdims=True)
-    ok = horiz >= EPS
-    fallback = NORTH if last_forward is None else np.asarray(last_forward, dtype=np.float64)
-    if k is FrameKind.COURSE and last_forward is not None:
-        flat_fb = np.concatenate([fallback[..., :2], np.zeros_like(fallback[..., 2:])], axis=-1)
-        fallback = unit(flat_fb, NORTH)
-    if k is FrameKind.COURSE:
-        flat = np.concatenate([t[..., :2], np.zeros_like(t[..., 2:])], axis=-1)
-        x_hat = np.where(ok, flat / np.where(ok, horiz, 1.0), fallback)
+    if last_forward is None:
+        fallback = np.broadcast_to(NORTH, t.shape)
     else:
-        x_hat = np.where(ok, unit(t, NORTH), fallback)
-    y_raw = np.stack([-x_hat[..., 1], x_hat[..., 0], np.zeros_like(x_hat[..., 0])], axis=-1)
-    y_hat = unit(y_raw, np.array([0.0, 1.0, 0.0]))
-    z_hat = np.cross(x_hat, y_hat)
+        fallback = np.broadcast_to(np.asarray(last_forward, dtype=np.float64), t.shape)
+        if k is FrameKind.COURSE:
+            fallback = unit(fallback * np.array([1.0, 1.0, 0.0]), NORTH)
+        else:
+            fallback = unit(fallback, NORTH)
+    tx, ty, tz = t[..., 0], t[..., 1], t[..., 2]
+    horiz = np.hypot(tx, ty)
+    ok = horiz >= EPS
+    if k is FrameKind.COURSE:
+        h = np.where(ok, horiz, 1.0)
+        xx, xy, xz = tx / h, ty / h, np.zeros_like(tx)
+    else:
+        n = np.sqrt(tx * tx + ty * ty + tz * tz)
+        n = np.where(ok, n, 1.0)
+        xx, xy, xz = tx / n, ty / n, tz / n
+    xx = np.where(ok, xx, fallback[..., 0])
+    xy = np.where(ok, xy, fallback[..., 1])
+    xz = np.where(ok, xz, fallback[..., 2])
+    hy = np.hypot(xx, xy)  # > 0: x̂ is never vertical here
+    yx, yy = -xy / hy, xx / hy
+    x_hat = np.stack([xx, xy, xz], axis=-1)
+    y_hat = np.stack([yx, yy, np.zeros_like(yx)], axis=-1)
+    z_hat = np.stack([-xz * yy, xz * yx, xx * yy - xy * yx], axis=-1)
     return x_hat, y_hat, z_hat
 
 
