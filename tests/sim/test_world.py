@@ -1,0 +1,213 @@
+"""The world loop: reproducibility, closed loops for every vehicle type, failure modes."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from flexfollow import Follower, Formation, Gains, Limits
+from flexfollow.demo import build as build_demo
+from flexfollow.sim.disturbances import OceanCurrent
+from flexfollow.sim.leaders import ConstantVelocity, WaypointRoute
+from flexfollow.sim.links import LeaderLink
+from flexfollow.sim.world import Body, SimulationError, World, distance, relative_bearing
+from flexfollow.state import FollowerStatus, VehicleState
+from flexfollow.vehicles.auv import remus100
+from flexfollow.vehicles.base import Environment, Vehicle
+from flexfollow.vehicles.multirotor import multirotor
+from flexfollow.vehicles.simple_marine import simple_marine
+from flexfollow.vehicles.usv import cybership2, otter, telemetron
+
+LOST = list(FollowerStatus).index(FollowerStatus.LOST)
+
+
+def test_same_seed_is_bit_identical_and_another_seed_differs() -> None:
+    a = build_demo(seed=4).run(120.0)
+    b = build_demo(seed=4).run(120.0)
+    c = build_demo(seed=5).run(120.0)
+    for name in a.names:
+        np.testing.assert_array_equal(a[name].position, b[name].position)
+        np.testing.assert_array_equal(a[name].command, b[name].command)
+        np.testing.assert_array_equal(a[name].state, b[name].state)
+    assert not np.array_equal(a["follower"].position, c["follower"].position)
+
+
+def _straight_pair(
+    factory: Callable[..., Vehicle], speed: float, dist: float, gains: Gains, depth: float = 0.0
+) -> World:
+    leader_v, follower_v = factory(), factory(command_delay=0.3)
+    wps = np.array([[0.0, 0.0, depth], [100_000.0, 0.0, depth]])
+    route = WaypointRoute(wps if not leader_v.planar else wps[:, :2], speed, 20.0, 10.0)
+    limits = Limits(min(follower_v.max_speed, 2.0 * speed), follower_v.min_speed)
+    follower = Follower(Formation(dist, 135.0), gains, limits, planar=follower_v.planar)
+    start = np.array([-1.5 * dist, 0.8 * dist, depth])
+    return World(
+        [
+            Body("leader", leader_v, route, position=[0.0, 0.0, depth], speed=speed),
+            Body(
+                "follower",
+                follower_v,
+                follower,
+                position=start,
+                leader="leader",
+                link=LeaderLink(2.0, latency=0.1, seed=1),
+            ),
+        ]
+    )
+
+
+# Bounds: what "holds the formation on a straight leg" means for each size.
+# The CyberShip II model (yaw-unstable, 0.3 s delay) weaves ±1.5 m with
+# k0 = 4 m: it needs the longer look-ahead of C1's stability argument.
+PAIRS = [
+    pytest.param(otter, 1.5, 30.0, Gains.paper(), 0.0, 1.0, 500.0, id="otter"),
+    pytest.param(cybership2, 0.5, 4.0, Gains(8.0, 4.0, 1.0, 4.0), 0.0, 1.0, 300.0, id="cybership2"),
+    pytest.param(telemetron, 5.0, 60.0, Gains(80, 40, 1.0, 40), 0.0, 3.0, 400.0, id="telemetron"),
+    pytest.param(remus100, 1.5, 20.0, Gains(30, 15, 1.0, 15), 15.0, 1.0, 500.0, id="remus100"),
+    pytest.param(multirotor, 5.0, 20.0, Gains(20, 10, 1.0, 10), -30.0, 1.0, 150.0, id="multirotor"),
+    pytest.param(simple_marine, 2.0, 30.0, Gains.paper(), 0.0, 1.0, 400.0, id="simple_marine"),
+]
+
+
+@pytest.mark.parametrize(("factory", "speed", "dist", "gains", "depth", "bound", "duration"), PAIRS)
+def test_every_vehicle_type_takes_station_on_a_straight_leg(
+    factory: Callable[..., Vehicle],
+    speed: float,
+    dist: float,
+    gains: Gains,
+    depth: float,
+    bound: float,
+    duration: float,
+) -> None:
+    r = _straight_pair(factory, speed, dist, gains, depth).run(duration)
+    err = np.linalg.norm(r["follower"].error, axis=1)
+    final = err[-20:-1]
+    assert np.all(final < bound), f"final |l| {final.max():.2f} m ≥ {bound} m"
+    assert err[5] > 3.0 * bound  # it started well outside the bound: the test can fail
+    bearing = relative_bearing(r, "follower", "leader")[-2]
+    if factory().planar or abs(depth) > 0:
+        assert bearing == pytest.approx(135.0, abs=5.0)
+
+
+def test_follower_holds_station_in_a_cross_current() -> None:
+    current = OceanCurrent(np.array([0.0, 0.3, 0.0]), seed=2)  # 0.3 m/s across the track
+    route = WaypointRoute(np.array([[0.0, 0.0], [50_000.0, 0.0]]), 1.5, 25.0, 10.0)
+    follower = Follower(Formation(30.0, 270.0), Gains.paper(), Limits(3.0), planar=True)
+    world = World(
+        [
+            Body("leader", otter(), route, speed=1.5),
+            Body("follower", otter(0.5), follower, position=[-60.0, -60.0, 0.0], leader="leader"),
+        ],
+        current=current,
+    )
+    r = world.run(500.0)
+    d = distance(r, "follower", "leader")
+    assert abs(d[-2] - 30.0) < 1.0
+    # The hull crabs: heading differs from course over ground by the drift angle.
+    f = r["follower"]
+    course = np.arctan2(f.velocity[-2, 1], f.velocity[-2, 0])
+    assert abs(np.degrees(course - f.heading[-2])) > 3.0
+
+
+def test_lost_link_triggers_failsafe_and_the_follower_stops() -> None:
+    route = WaypointRoute(np.array([[0.0, 0.0], [5000.0, 0.0]]), 1.5, 25.0, 10.0)
+    follower = Follower(Formation(30.0, 270.0), Gains.paper(), Limits(3.0), planar=True)
+    dead = LeaderLink(2.0, loss=1.0, seed=0)
+    r = World(
+        [
+            Body("leader", otter(), route, speed=1.5),
+            Body(
+                "follower",
+                otter(),
+                follower,
+                position=[-50.0, 0, 0],
+                speed=1.5,
+                leader="leader",
+                link=dead,
+            ),
+        ]
+    ).run(120.0)
+    f = r["follower"]
+    assert np.all(f.status[:-1] == LOST)
+    np.testing.assert_array_equal(f.command[:-1], 0.0)
+    assert np.hypot(*f.velocity[-1, :2]) < 0.2  # coasted to (almost) a stop
+    assert r.link_counters["follower"][1] == r.link_counters["follower"][0]  # all dropped
+
+
+def test_multirotor_follows_a_prescribed_trajectory_in_3d() -> None:
+    leader = ConstantVelocity((0.0, 0.0, -20.0), (5.0, 0.0, -0.5))
+    follower = Follower(Formation(15.0, 90.0, 20.0), Gains(15.0, 10.0, 1.0, 10.0), Limits(10.0))
+    r = World(
+        [
+            Body("leader", trajectory=leader),
+            Body("uav", multirotor(0.1), follower, position=[-30.0, 20.0, -10.0], leader="leader"),
+        ]
+    ).run(90.0)
+    lead = r["leader"]
+    expected = lead.position[-2] + r["uav"].formation_vector[-2]
+    np.testing.assert_allclose(r["uav"].position[-2], expected, atol=1.0)
+    # Above the leader (elevation 20°): z more negative.
+    assert r["uav"].position[-2, 2] < lead.position[-2, 2] - 3.0
+
+
+class _Exploding:
+    """A model whose derivative is NaN: the world must stop with a clear error."""
+
+    name = "exploding"
+    state_names = ("x [m]",)
+    input_names = ("u [-]",)
+    tow_point = np.zeros(3)
+
+    def derivative(self, t: float, x: np.ndarray, u: np.ndarray, env: Environment) -> np.ndarray:
+        return np.array([np.nan])
+
+    def observe(self, x: np.ndarray, env: Environment) -> VehicleState:
+        return VehicleState.unchecked(np.array([x[0], 0.0, 0.0]), np.zeros(3))
+
+    def initial_state(self, position: np.ndarray, heading: float = 0.0, speed: float = 0.0):  # type: ignore[no-untyped-def]
+        return np.array([0.0])
+
+
+class _Pilot:
+    def command(self, t, dt, state, setpoint):  # type: ignore[no-untyped-def]
+        return np.zeros(1)
+
+
+def test_non_finite_state_stops_the_run_naming_body_and_time() -> None:
+    vehicle = Vehicle(model=_Exploding(), make_autopilot=_Pilot)
+    route = WaypointRoute(np.array([[0.0, 0.0], [10.0, 0.0]]), 1.0, 5.0, 1.0)
+    with pytest.raises(SimulationError, match=r"body 'boom': state became non-finite at t=0.050"):
+        World([Body("boom", vehicle, route)]).run(1.0)
+
+
+def test_world_description_errors_name_the_problem() -> None:
+    route = WaypointRoute(np.array([[0.0, 0.0], [10.0, 0.0]]), 1.0, 5.0, 1.0)
+    with pytest.raises(ValueError, match="duplicate names"):
+        World([Body("a", otter(), route), Body("a", otter(), route)])
+    with pytest.raises(ValueError, match="refers to unknown body 'ghost'"):
+        World([Body("a", otter(), route, leader="ghost")])
+    with pytest.raises(ValueError, match="give exactly one of vehicle or trajectory"):
+        Body("a")
+    with pytest.raises(ValueError, match="a vehicle needs a controller"):
+        Body("a", otter())
+    with pytest.raises(ValueError, match=r"Body 'a'.position must be finite"):
+        Body("a", otter(), route, position=[np.nan, 0.0, 0.0])
+    w = World([Body("a", otter(), route)])
+    r = w.run(1.0)
+    with pytest.raises(SimulationError, match="runs once"):
+        w.run(1.0)
+    with pytest.raises(KeyError, match="no body named 'b'; bodies: a"):
+        r["b"]
+
+
+def test_results_are_preallocated_and_labelled() -> None:
+    r = build_demo(seed=1).run(10.0)
+    n = len(r.time)
+    assert n == 201 and r.time[-1] == pytest.approx(10.0)
+    f = r["follower"]
+    assert f.position.shape == (n, 3) and f.state.shape[0] == n
+    assert f.state.shape[1] == len(f.state_names) and f.actuator.shape[1] == len(f.actuator_names)
+    assert f.leader == "leader"
+    assert r["leader"].status[0] == -1  # not a follower
