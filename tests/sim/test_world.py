@@ -88,7 +88,9 @@ def test_every_vehicle_type_takes_station_on_a_straight_leg(
     assert err[5] > 3.0 * bound  # it started well outside the bound: the test can fail
     bearing = relative_bearing(r, "follower", "leader")[-2]
     if factory().planar or abs(depth) > 0:
-        assert bearing == pytest.approx(135.0, abs=5.0)
+        # |l| < bound puts the follower within asin(bound / D) of the bearing.
+        tol = np.degrees(np.arcsin(min(1.0, bound / dist)))
+        assert bearing == pytest.approx(135.0, abs=tol)
 
 
 def test_follower_holds_station_in_a_cross_current() -> None:
