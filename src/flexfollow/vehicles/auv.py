@@ -186,8 +186,8 @@ REMUS100 = AUVParams()
 """REMUS-100-like parameter set (see the module docstring for sources)."""
 
 
-def auv_dynamics(
-    p: AUVParams, t: float, x: FloatArray, u: FloatArray, env: Environment
+def auv_derivative(
+    t: float, x: FloatArray, u: FloatArray, env: Environment, p: AUVParams
 ) -> FloatArray:
     """ẋ = f(t, x, u, env) of the reduced AUV model (see the module docstring).
 
@@ -263,7 +263,7 @@ class AUVModel:
         self.tow_point: FloatArray = params.tow_point
 
     def derivative(self, t: float, x: FloatArray, u: FloatArray, env: Environment) -> FloatArray:
-        return auv_dynamics(self.params, t, x, u, env)
+        return auv_derivative(t, x, u, env, self.params)
 
     def observe(self, x: FloatArray, env: Environment) -> VehicleState:
         n, e, d, psi, th, us, r, *_ = x.tolist()

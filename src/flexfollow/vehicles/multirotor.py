@@ -168,8 +168,8 @@ IRIS = MultirotorParams()
 """3DR Iris quadrotor (PX4 SITL mass, PX4 default limits)."""
 
 
-def multirotor_dynamics(
-    p: MultirotorParams, t: float, x: FloatArray, u: FloatArray, env: Environment
+def multirotor_derivative(
+    t: float, x: FloatArray, u: FloatArray, env: Environment, p: MultirotorParams
 ) -> FloatArray:
     """ẋ = f(t, x, u, env) of the point-mass multirotor (see the module docstring).
 
@@ -250,7 +250,7 @@ class MultirotorModel:
         self.tow_point: FloatArray = params.tow_point
 
     def derivative(self, t: float, x: FloatArray, u: FloatArray, env: Environment) -> FloatArray:
-        return multirotor_dynamics(self.params, t, x, u, env)
+        return multirotor_derivative(t, x, u, env, self.params)
 
     def observe(self, x: FloatArray, env: Environment) -> VehicleState:
         v = x.tolist()

@@ -117,8 +117,8 @@ USIM_MARINE = SimpleMarineParams()
 """uSimMarine defaults (5 m/s at full thrust)."""
 
 
-def simple_marine_dynamics(
-    p: SimpleMarineParams, t: float, x: FloatArray, u: FloatArray, env: Environment
+def simple_marine_derivative(
+    t: float, x: FloatArray, u: FloatArray, env: Environment, p: SimpleMarineParams
 ) -> FloatArray:
     """ẋ = f(t, x, u, env) of the uSimMarine-like vehicle.
 
@@ -184,7 +184,7 @@ class SimpleMarineModel:
         self.tow_point: FloatArray = params.tow_point
 
     def derivative(self, t: float, x: FloatArray, u: FloatArray, env: Environment) -> FloatArray:
-        return simple_marine_dynamics(self.params, t, x, u, env)
+        return simple_marine_derivative(t, x, u, env, self.params)
 
     def observe(self, x: FloatArray, env: Environment) -> VehicleState:
         n, e, psi, us, th, rd = x.tolist()
