@@ -7,8 +7,9 @@ neighbour (for the leader, ``d = r_l − r_f``, paper eq. 3):
 * ``paper``   (eq. 14): ``ν_oa = −(C/|d|²) d̂``, optionally cut off beyond R;
 * ``bounded`` (**[beyond]** the paper): ``ν_oa = −C (1/|d|² − 1/R²) d̂`` for
   |d| < R, zero beyond, so the push vanishes continuously at R and leaves no
-  standing offset in a formation wider than R. It is Khatib's (1986) FIRAS
-  field shape applied to velocity instead of force.
+  standing offset in a formation wider than R. Like Khatib's (1986) FIRAS
+  field it has a finite reach R and vanishes at it; unlike FIRAS
+  (η(1/ρ − 1/ρ₀)/ρ²) it keeps the paper's 1/d² fall-off inside R.
 
 The minus sign makes ν_oa point from the neighbour to the follower (a
 classic bug flips it; tests/test_avoidance.py checks the direction).
