@@ -213,3 +213,39 @@ def test_results_are_preallocated_and_labelled() -> None:
     assert f.state.shape[1] == len(f.state_names) and f.actuator.shape[1] == len(f.actuator_names)
     assert f.leader == "leader"
     assert r["leader"].status[0] == -1  # not a follower
+
+
+def test_towing_pair_reports_tension_and_holds_formation() -> None:
+    from flexfollow.sim.tow import SweepCable
+    from flexfollow.sim.world import Tow
+
+    def pair(tows: list[Tow]) -> World:
+        route = WaypointRoute(np.array([[0.0, 0.0], [3000.0, 0.0]]), 1.0, 25.0, 10.0)
+        f = Follower(Formation(20.0, 270.0), Gains.paper(), Limits(3.0), planar=True)
+        return World(
+            [
+                Body("leader", otter(), route, speed=1.0),
+                Body("follower", otter(0.5), f, position=[0.0, -20.0, 0.0], speed=1.0,
+                     leader="leader"),
+            ],
+            tows=tows,
+        )  # fmt: skip
+
+    cable = SweepCable.otter_sweep()
+    towed = pair([Tow("leader", "follower", cable, bight=np.array([-1.0, 0.0, 0.0]))]).run(200.0)
+    free = pair([]).run(200.0)
+    tow = towed.tows[0]
+    late = slice(len(towed.time) // 2, None)
+    assert np.all(np.isfinite(tow.tension_a)) and np.all(tow.tension_a >= 0.0)
+    # Towing a 30 m line at 1 m/s loads it (tens of newtons) and stretches it a little.
+    assert 10.0 < np.median(tow.tension_a[late]) < 200.0
+    assert 0.0 < np.median(tow.stretch[late]) < 0.05 * cable.length
+    assert tow.chord[late].max() < cable.length
+    # The formation still holds near 20 m, and the drag costs the leader speed or thrust.
+    d = distance(towed, "follower", "leader")[late]
+    assert np.all(np.abs(d - 20.0) < 1.0)
+    thrust = np.nanmean(np.abs(towed["leader"].actuator[late]))
+    assert thrust > np.nanmean(np.abs(free["leader"].actuator[late]))
+    with pytest.raises(ValueError, match="Tow refers to unknown body 'x'"):
+        World([Body("a", otter(), WaypointRoute(np.array([[0, 0], [1, 0]]), 1, 1, 1))],
+              tows=[Tow("a", "x", cable)])  # fmt: skip

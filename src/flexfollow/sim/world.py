@@ -10,9 +10,12 @@ One :class:`World` is one run. Each simulator step (fixed ``dt``, default
    receives what its link delivered by t, and its controller computes a
    velocity set-point; the autopilot turns it into actuator commands, which
    pass the vehicle's command delay;
-4. tow forces for the step are computed from the states at t;
+4. tow forces for the step are computed from the states at t (each sweep
+   cable's lumped-mass line is then advanced over the step with its ends
+   moving at their velocity at t: :func:`~flexfollow.sim.tow.cable_rk4_step`);
 5. every model is advanced by one RK4 step (:func:`~flexfollow.sim.integrate.rk4_step`)
-   with its actuator command and environment held over the step.
+   with its actuator command and environment (current, wind, tow force)
+   held over the step.
 
 Results are preallocated arrays in a :class:`SimResult`. Every random
 process (links, GNSS noise, current, wind) carries its own explicit seed,
@@ -34,8 +37,15 @@ from flexfollow.sim.disturbances import GnssNoise, OceanCurrent, Wind
 from flexfollow.sim.integrate import CommandDelay, rk4_step
 from flexfollow.sim.leaders import Trajectory
 from flexfollow.sim.links import LeaderLink
+from flexfollow.sim.tow import (
+    SweepCable,
+    cable_forces,
+    cable_rk4_step,
+    initial_nodes,
+    tow_point_motion,
+)
 from flexfollow.state import Command, FollowerStatus, LeaderMeasurement, VehicleState
-from flexfollow.vehicles.base import CALM, Autopilot, Environment, Vehicle
+from flexfollow.vehicles.base import CALM, Autopilot, Environment, Vehicle, VehicleModel
 
 FloatArray = _checks.FloatArray
 
@@ -99,6 +109,45 @@ class Body:
 
 
 @dataclass(frozen=True)
+class Tow:
+    """A sweep cable joining the tow points of two vehicles.
+
+    Attributes:
+        a, b: names of the two bodies (vehicles, not trajectories).
+        cable: the line (:class:`~flexfollow.sim.tow.SweepCable`).
+        bight: (3,) NED direction the slack line is laid out towards at the
+            start (e.g. astern of the pair), or None for a straight line.
+    """
+
+    a: str
+    b: str
+    cable: SweepCable
+    bight: FloatArray | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.cable, SweepCable):
+            raise TypeError(f"Tow {self.a!r}-{self.b!r}: cable must be a SweepCable")
+        if self.a == self.b:
+            raise ValueError(f"Tow joins {self.a!r} to itself")
+        if self.bight is not None:
+            object.__setattr__(self, "bight", _checks.vector("Tow.bight", self.bight))
+
+
+@dataclass(frozen=True)
+class TowTrack:
+    """One tow's time series (T,) each: tensions [N] at each end and the
+    largest segment tension, total stretch [m] and chord [m]."""
+
+    a: str
+    b: str
+    tension_a: FloatArray
+    tension_b: FloatArray
+    tension_max: FloatArray
+    stretch: FloatArray
+    chord: FloatArray
+
+
+@dataclass(frozen=True)
 class VehicleTrack:
     """One body's time series, a view into :class:`SimResult` (NED, SI).
 
@@ -145,6 +194,7 @@ class SimResult:
         names: body names, in order.
         tracks: one :class:`VehicleTrack` per body.
         link_counters: per follower name, (sent, dropped, delivered).
+        tows: one :class:`TowTrack` per tow.
     """
 
     time: FloatArray
@@ -152,6 +202,7 @@ class SimResult:
     names: tuple[str, ...]
     tracks: tuple[VehicleTrack, ...]
     link_counters: dict[str, tuple[int, int, int]]
+    tows: tuple[TowTrack, ...] = ()
 
     def __getitem__(self, name: str) -> VehicleTrack:
         try:
@@ -187,6 +238,7 @@ class World:
         dt: fixed step [s] (0.05 s default: 20 Hz, a typical guidance rate).
         current: ocean current (marine models use it), or None for still water.
         wind: wind (multirotors use it), or None.
+        tows: sweep cables joining pairs of vehicles.
     """
 
     def __init__(
@@ -196,6 +248,7 @@ class World:
         dt: float = 0.05,
         current: OceanCurrent | None = None,
         wind: Wind | None = None,
+        tows: Sequence[Tow] = (),
     ) -> None:
         self.dt = _checks.at_least("World.dt", dt, 0.0, strict=True)
         self.bodies = tuple(bodies)
@@ -212,6 +265,14 @@ class World:
             if b.leader == b.name:
                 raise ValueError(f"Body {b.name!r} cannot follow itself")
         self.names = tuple(names)
+        self.tows = tuple(tows)
+        by_name = {b.name: b for b in self.bodies}
+        for tow in self.tows:
+            for end in (tow.a, tow.b):
+                if end not in by_name:
+                    raise ValueError(f"Tow refers to unknown body {end!r}")
+                if by_name[end].vehicle is None:
+                    raise ValueError(f"Tow end {end!r} must be a vehicle, not a trajectory")
         self.current = current
         self.wind = wind
         self._ran = False
@@ -256,6 +317,11 @@ class World:
         leader_idx = [None if b.leader is None else index[b.leader] for b in self.bodies]
         avoid_idx = [tuple(index[n] for n in b.avoid) for b in self.bodies]
         true_states: list[VehicleState] = [VehicleState.unchecked(np.zeros(3), np.zeros(3))] * nv
+        n_tow = len(self.tows)
+        tow_idx = [(index[tw.a], index[tw.b]) for tw in self.tows]
+        tow_series = np.full((n_tow, 5, n_t), np.nan)
+        nodes: list[FloatArray | None] = [None] * n_tow
+        forces = np.zeros((nv, 3))
 
         for k in range(n_t):
             t = float(time[k])
@@ -280,6 +346,41 @@ class World:
                 vel[i, k] = s.velocity
                 head[i, k] = s.heading
                 yaw_rate[i, k] = s.yaw_rate
+            # 4. Tow forces from the states at t (recorded at every sample).
+            if n_tow:
+                forces[:] = 0.0
+                current = env.current
+                for j, (tw, (ia, ib)) in enumerate(zip(self.tows, tow_idx, strict=True)):
+                    ends = [
+                        tow_point_motion(
+                            true_states[m].position,
+                            true_states[m].velocity,
+                            true_states[m].heading,
+                            true_states[m].yaw_rate,
+                            _model_of(rts[m]).tow_point,
+                        )
+                        for m in (ia, ib)
+                    ]
+                    if nodes[j] is None:
+                        mean_v = 0.5 * (ends[0].velocity + ends[1].velocity)
+                        nodes[j] = initial_nodes(
+                            ends[0].position, ends[1].position, tw.cable,
+                            bight=tw.bight, velocity=mean_v,
+                        )  # fmt: skip
+                    xn = nodes[j]
+                    assert xn is not None
+                    if not math.isfinite(float(xn.sum())):
+                        raise SimulationError(
+                            f"tow {tw.a!r}-{tw.b!r}: cable state became non-finite at t={t:.3f} s"
+                        )
+                    cf = cable_forces(xn, ends[0], ends[1], current, tw.cable)
+                    forces[ia] += cf.force_a
+                    forces[ib] += cf.force_b
+                    tow_series[j, :, k] = (
+                        cf.tension_a, cf.tension_b, cf.tension_max, cf.stretch, cf.chord
+                    )  # fmt: skip
+                    if k < n_steps:
+                        nodes[j] = cable_rk4_step(t, xn, ends[0], ends[1], current, tw.cable, dt)
             if k == n_steps:
                 break
             # 2-3. Links, controllers, autopilots.
@@ -318,9 +419,14 @@ class World:
                 rt.u = rt.delay.push(u)
                 acts[i][k] = rt.u
             # 5. Integrate.
-            for rt in rts:
+            for i, rt in enumerate(rts):
                 if rt.body.vehicle is not None:
-                    rt.x = rk4_step(rt.body.vehicle.model, t, rt.x, rt.u, env, dt)
+                    env_i = env
+                    if n_tow:
+                        env_i = Environment(
+                            current=env.current, wind=env.wind, force=forces[i].copy()
+                        )
+                    rt.x = rk4_step(rt.body.vehicle.model, t, rt.x, rt.u, env_i, dt)
 
         tracks = []
         for i, b in enumerate(self.bodies):
@@ -351,9 +457,23 @@ class World:
             for b in self.bodies
             if b.link is not None
         }
-        return SimResult(
-            time=time, dt=dt, names=self.names, tracks=tuple(tracks), link_counters=counters
+        tow_tracks = tuple(
+            TowTrack(tw.a, tw.b, *(tow_series[j, c] for c in range(5)))
+            for j, tw in enumerate(self.tows)
         )
+        return SimResult(
+            time=time,
+            dt=dt,
+            names=self.names,
+            tracks=tuple(tracks),
+            link_counters=counters,
+            tows=tow_tracks,
+        )
+
+
+def _model_of(rt: _Runtime) -> VehicleModel:
+    assert rt.body.vehicle is not None
+    return rt.body.vehicle.model
 
 
 def _record_command(
