@@ -249,3 +249,35 @@ def test_towing_pair_reports_tension_and_holds_formation() -> None:
     with pytest.raises(ValueError, match="Tow refers to unknown body 'x'"):
         World([Body("a", otter(), WaypointRoute(np.array([[0, 0], [1, 0]]), 1, 1, 1))],
               tows=[Tow("a", "x", cable)])  # fmt: skip
+
+
+def test_formation_schedule_by_time_and_by_leader_leg() -> None:
+    from flexfollow.sim.world import FormationChange
+
+    route = WaypointRoute(np.array([[0.0, 0.0], [400.0, 0.0], [400.0, 4000.0]]), 1.5, 25.0, 15.0)
+    follower = Follower(Formation(30.0, 270.0), Gains.paper(), Limits(3.0), planar=True)
+    schedule = (
+        FormationChange(Formation(50.0, 270.0), time=100.0),
+        FormationChange(Formation(50.0, 180.0), leader_leg=1),
+    )
+    r = World(
+        [
+            Body("leader", otter(), route, speed=1.5),
+            Body(
+                "follower",
+                otter(0.5),
+                follower,
+                position=[-40.0, -30.0, 0.0],
+                leader="leader",
+                schedule=schedule,
+            ),
+        ]
+    ).run(600.0)
+    ref = r["follower"].reference
+    t = r.time
+    assert np.all(ref[t < 99.9, 0] == 30.0) and np.all(ref[(t > 100.0) & (t < 200.0), 0] == 50.0)
+    switch = t[np.argmax(ref[:-1, 1] == 180.0)]
+    assert 400.0 / 1.5 - 40.0 < switch < 400.0 / 1.5 + 20.0  # when the leader turned onto leg 1
+    assert distance(r, "follower", "leader")[-2] == pytest.approx(50.0, abs=1.5)
+    with pytest.raises(ValueError, match="exactly one of time or leader_leg"):
+        FormationChange(Formation(1.0, 0.0))

@@ -33,6 +33,7 @@ import numpy as np
 from flexfollow import _checks
 from flexfollow.controller import Controller
 from flexfollow.follower import Follower
+from flexfollow.parameters import Formation
 from flexfollow.sim.disturbances import GnssNoise, OceanCurrent, Wind
 from flexfollow.sim.integrate import CommandDelay, rk4_step
 from flexfollow.sim.leaders import Trajectory
@@ -57,6 +58,38 @@ class SimulationError(RuntimeError):
 
 
 @dataclass(frozen=True)
+class FormationChange:
+    """A change of a follower's formation reference during a run.
+
+    Exactly one trigger: ``time`` [s] (applied at the first step with t ≥ time)
+    or ``leader_leg`` (applied when the leader's route — a controller with an
+    ``active_leg`` such as :class:`~flexfollow.sim.leaders.WaypointRoute` —
+    reaches that 0-based leg).
+    """
+
+    formation: Formation
+    time: float | None = None
+    leader_leg: int | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.formation, Formation):
+            raise TypeError(
+                f"FormationChange.formation must be a Formation, got {self.formation!r}"
+            )
+        if (self.time is None) == (self.leader_leg is None):
+            raise ValueError("FormationChange needs exactly one of time or leader_leg")
+        if self.time is not None:
+            object.__setattr__(self, "time", _checks.finite("FormationChange.time", self.time))
+        if self.leader_leg is not None:
+            leg = _checks.at_least("FormationChange.leader_leg", self.leader_leg, 0.0)
+            if leg != int(leg):
+                raise ValueError(
+                    f"FormationChange.leader_leg must be a whole number, got {self.leader_leg!r}"
+                )
+            object.__setattr__(self, "leader_leg", int(leg))
+
+
+@dataclass(frozen=True)
 class Body:
     """One vehicle in the world.
 
@@ -78,6 +111,8 @@ class Body:
         avoid: names of other bodies whose positions are passed to the
             controller as repulsion neighbours (the leader is always repelled
             when the follower has ``repulsion``).
+        schedule: formation reference changes (the controller must have
+            ``set_formation``), applied in order.
     """
 
     name: str
@@ -91,6 +126,7 @@ class Body:
     link: LeaderLink | None = None
     navigation_noise: GnssNoise | None = None
     avoid: tuple[str, ...] = ()
+    schedule: tuple[FormationChange, ...] = ()
 
     def __post_init__(self) -> None:
         where = f"Body {self.name!r}"
@@ -106,6 +142,11 @@ class Body:
         object.__setattr__(self, "heading", _checks.finite(f"{where}.heading", self.heading))
         object.__setattr__(self, "speed", _checks.finite(f"{where}.speed", self.speed))
         object.__setattr__(self, "avoid", tuple(self.avoid))
+        object.__setattr__(self, "schedule", tuple(self.schedule))
+        if self.schedule and not hasattr(self.controller, "set_formation"):
+            raise ValueError(f"{where}: a schedule needs a controller with set_formation")
+        if any(c.leader_leg is not None for c in self.schedule) and self.leader is None:
+            raise ValueError(f"{where}: a leader_leg schedule needs a leader")
 
 
 @dataclass(frozen=True)
@@ -161,6 +202,8 @@ class VehicleTrack:
         error: (T, 3) guidance error l [m]; lookahead: (T,) Δ [m];
             equilibrium: (T, 3) E [m]; formation_vector: (T, 3) 𝐃 [m];
             phase: (T,) int8 :class:`~flexfollow.guidance.Phase` (−1 when none).
+        reference: (T, 3) the controller's formation reference (D [m], Ψ [deg],
+            Φ [deg]) at each step; NaN where the controller has none.
         state: (T, n) model states (columns ``state_names``), empty for trajectories.
         actuator: (T, m) actuator commands applied (after the delay).
     """
@@ -177,6 +220,7 @@ class VehicleTrack:
     equilibrium: FloatArray
     formation_vector: FloatArray
     phase: np.ndarray
+    reference: FloatArray
     state: FloatArray
     actuator: FloatArray
     state_names: tuple[str, ...]
@@ -309,6 +353,8 @@ class World:
         equi = np.full((nv, n_t, 3), np.nan)
         dvec = np.full((nv, n_t, 3), np.nan)
         phase = np.full((nv, n_t), -1, dtype=np.int8)
+        ref = np.full((nv, n_t, 3), np.nan)
+        pending = [list(b.schedule) for b in self.bodies]
         states = [np.full((n_t, rt.x.size), np.nan) for rt in rts]
         acts = [
             np.full((n_t, len(rt.body.vehicle.model.input_names) if rt.body.vehicle else 0), np.nan)
@@ -392,6 +438,13 @@ class World:
                 if b.vehicle is None:
                     continue
                 assert b.controller is not None and rt.autopilot is not None
+                if pending[i]:
+                    _apply_schedule(
+                        pending[i], t, b.controller, rts[li] if li is not None else None
+                    )
+                formation = getattr(b.controller, "formation", None)
+                if isinstance(formation, Formation):
+                    ref[i, k] = (formation.distance, formation.bearing_deg, formation.elevation_deg)
                 own = true_states[i]
                 if b.navigation_noise is not None:
                     own = VehicleState.unchecked(
@@ -445,6 +498,7 @@ class World:
                     equilibrium=equi[i],
                     formation_vector=dvec[i],
                     phase=phase[i],
+                    reference=ref[i],
                     state=states[i],
                     actuator=acts[i],
                     state_names=tuple(model.state_names) if model else (),
@@ -469,6 +523,23 @@ class World:
             link_counters=counters,
             tows=tow_tracks,
         )
+
+
+def _apply_schedule(
+    pending: list[FormationChange], t: float, controller: Controller, leader: _Runtime | None
+) -> None:
+    """Apply every due change at the head of ``pending`` (in order)."""
+    while pending:
+        change = pending[0]
+        if change.time is not None:
+            due = t >= change.time - 1e-9
+        else:
+            leg = getattr(leader.body.controller, "active_leg", None) if leader else None
+            due = leg is not None and leg >= change.leader_leg
+        if not due:
+            return
+        controller.set_formation(change.formation)  # type: ignore[attr-defined]
+        pending.pop(0)
 
 
 def _model_of(rt: _Runtime) -> VehicleModel:
