@@ -25,7 +25,7 @@ so a world built from the same description gives bit-identical results.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -204,6 +204,7 @@ class VehicleTrack:
             phase: (T,) int8 :class:`~flexfollow.guidance.Phase` (−1 when none).
         reference: (T, 3) the controller's formation reference (D [m], Ψ [deg],
             Φ [deg]) at each step; NaN where the controller has none.
+        leg: (T,) int16 active leg of a route-following controller (−1 where none).
         state: (T, n) model states (columns ``state_names``), empty for trajectories.
         actuator: (T, m) actuator commands applied (after the delay).
     """
@@ -221,6 +222,7 @@ class VehicleTrack:
     formation_vector: FloatArray
     phase: np.ndarray
     reference: FloatArray
+    leg: np.ndarray
     state: FloatArray
     actuator: FloatArray
     state_names: tuple[str, ...]
@@ -330,8 +332,12 @@ class World:
             wind=zero if self.wind is None else self.wind.value(t),
         )
 
-    def run(self, duration: float) -> SimResult:
-        """Simulate ``duration`` [s] and return the time series."""
+    def run(self, duration: float, *, progress: Callable[[float], None] | None = None) -> SimResult:
+        """Simulate ``duration`` [s] and return the time series.
+
+        ``progress``, if given, is called with the fraction done (0-1) about
+        every 1 % of the run (for progress bars).
+        """
         if self._ran:
             raise SimulationError("a World runs once (controllers and links hold state)")
         self._ran = True
@@ -354,6 +360,7 @@ class World:
         dvec = np.full((nv, n_t, 3), np.nan)
         phase = np.full((nv, n_t), -1, dtype=np.int8)
         ref = np.full((nv, n_t, 3), np.nan)
+        legs = np.full((nv, n_t), -1, dtype=np.int16)
         pending = [list(b.schedule) for b in self.bodies]
         states = [np.full((n_t, rt.x.size), np.nan) for rt in rts]
         acts = [
@@ -369,8 +376,11 @@ class World:
         nodes: list[FloatArray | None] = [None] * n_tow
         forces = np.zeros((nv, 3))
 
+        report_every = max(1, n_t // 100)
         for k in range(n_t):
             t = float(time[k])
+            if progress is not None and k % report_every == 0:
+                progress(k / n_steps)
             env = self._environment(t)
             # 1. Observe.
             for i, rt in enumerate(rts):
@@ -442,6 +452,9 @@ class World:
                     _apply_schedule(
                         pending[i], t, b.controller, rts[li] if li is not None else None
                     )
+                leg = getattr(b.controller, "active_leg", None)
+                if isinstance(leg, int):
+                    legs[i, k] = leg
                 formation = getattr(b.controller, "formation", None)
                 if isinstance(formation, Formation):
                     ref[i, k] = (formation.distance, formation.bearing_deg, formation.elevation_deg)
@@ -499,6 +512,7 @@ class World:
                     formation_vector=dvec[i],
                     phase=phase[i],
                     reference=ref[i],
+                    leg=legs[i],
                     state=states[i],
                     actuator=acts[i],
                     state_names=tuple(model.state_names) if model else (),
@@ -511,6 +525,8 @@ class World:
             for b in self.bodies
             if b.link is not None
         }
+        if progress is not None:
+            progress(1.0)
         tow_tracks = tuple(
             TowTrack(tw.a, tw.b, *(tow_series[j, c] for c in range(5)))
             for j, tw in enumerate(self.tows)
