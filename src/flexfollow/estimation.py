@@ -63,7 +63,8 @@ class MeasurementVerdict(StrEnum):
     DUPLICATE = "duplicate"
     """Ignored: same stamp as the newest accepted report."""
     NON_FINITE = "non_finite"
-    """Refused: NaN or infinite number, or a non-positive standard deviation."""
+    """Refused: NaN or infinite number, a non-positive standard deviation, or
+    numbers so large that the filter's arithmetic would overflow."""
 
 
 @dataclass(frozen=True)
@@ -183,7 +184,7 @@ class LeaderEstimator:
         return verdict
 
     def _add(self, m: LeaderMeasurement) -> MeasurementVerdict:
-        if not m.is_finite():
+        if not m.is_finite() or not _variances_usable(m):
             return MeasurementVerdict.NON_FINITE
         cfg = self.config
         if self._stamp is None or m.stamp - self._stamp > cfg.restart_gap:
@@ -201,7 +202,7 @@ class LeaderEstimator:
         yp = [mp[i] - p[i] for i in range(3)]
         s_pp = ppp + rp
         bound = cfg.gate_sigma * math.sqrt(s_pp) + 0.5 * cfg.max_acceleration * tau * tau
-        outlier = math.sqrt(yp[0] ** 2 + yp[1] ** 2 + yp[2] ** 2) > bound
+        outlier = math.hypot(*yp) > bound  # hypot: no OverflowError for huge jumps
         yv: list[float] | None = None
         rv = 0.0
         if m.velocity is not None:
@@ -210,33 +211,38 @@ class LeaderEstimator:
             mv = m.velocity.tolist()
             yv = [mv[i] - v[i] for i in range(3)]
             bound_v = cfg.gate_sigma * math.sqrt(pvv + rv) + cfg.max_acceleration * tau
-            outlier = outlier or math.sqrt(yv[0] ** 2 + yv[1] ** 2 + yv[2] ** 2) > bound_v
+            outlier = outlier or math.hypot(*yv) > bound_v
         if outlier:
             self._rejections += 1
-            if self._rejections >= cfg.max_rejections:
+            if self._rejections > cfg.max_rejections:  # max_rejections rejected, then restart
                 self._start(m)
                 return MeasurementVerdict.RESET
             return MeasurementVerdict.OUTLIER
-        self._rejections = 0
         if yv is None:
             # H = [1, 0]: K = [P_pp, P_pv] / S.
             kp, kv = ppp / s_pp, ppv / s_pp
-            self._p = [p[i] + kp * yp[i] for i in range(3)]
-            self._v = [v[i] + kv * yp[i] for i in range(3)]
-            self._P = ((1.0 - kp) * ppp, (1.0 - kp) * ppv, pvv - kv * ppv)
+            new_p = [p[i] + kp * yp[i] for i in range(3)]
+            new_v = [v[i] + kv * yp[i] for i in range(3)]
+            new_P = _psd(((1.0 - kp) * ppp, (1.0 - kp) * ppv, pvv - kv * ppv))
         else:
             # H = I: K = P S⁻¹ with S = P + diag(r_p, r_v); P⁺ = P − K P.
             a, b, d = ppp + rp, ppv, pvv + rv
             det = a * d - b * b
+            if not det > 0.0:  # S numerically singular: σ far below the filter's own spread
+                return MeasurementVerdict.NON_FINITE
             ia, ib, id_ = d / det, -b / det, a / det
             k11, k12 = ppp * ia + ppv * ib, ppp * ib + ppv * id_
             k21, k22 = ppv * ia + pvv * ib, ppv * ib + pvv * id_
-            self._p = [p[i] + k11 * yp[i] + k12 * yv[i] for i in range(3)]
-            self._v = [v[i] + k21 * yp[i] + k22 * yv[i] for i in range(3)]
+            new_p = [p[i] + k11 * yp[i] + k12 * yv[i] for i in range(3)]
+            new_v = [v[i] + k21 * yp[i] + k22 * yv[i] for i in range(3)]
             n_pp = ppp - (k11 * ppp + k12 * ppv)
             n_pv = ppv - (k11 * ppv + k12 * pvv)
             n_vv = pvv - (k21 * ppv + k22 * pvv)
-            self._P = (n_pp, n_pv, n_vv)
+            new_P = _psd((n_pp, n_pv, n_vv))
+        if not all(math.isfinite(x) for x in (*new_p, *new_v, *new_P)):
+            return MeasurementVerdict.NON_FINITE  # overflow: keep the last good state
+        self._rejections = 0
+        self._p, self._v, self._P = new_p, new_v, new_P
         self._stamp = m.stamp
         if m.heading is not None:
             self._heading = m.heading
@@ -262,10 +268,11 @@ class LeaderEstimator:
         q = self.config.process_noise
         ppp, ppv, pvv = self._P
         p = [self._p[i] + tau * self._v[i] for i in range(3)]
-        n_pp = ppp + 2.0 * tau * ppv + tau * tau * pvv + q * tau**3 / 3.0
+        # τ·τ·τ, not τ**3: a huge τ overflows to inf instead of raising OverflowError.
+        n_pp = ppp + 2.0 * tau * ppv + tau * tau * pvv + q * tau * tau * tau / 3.0
         n_pv = ppv + tau * pvv + q * tau * tau / 2.0
         n_vv = pvv + q * tau
-        return p, list(self._v), (n_pp, n_pv, n_vv)
+        return p, list(self._v), _psd((n_pp, n_pv, n_vv))
 
     def predict(self, t: float) -> LeaderEstimate | None:
         """The estimate extrapolated to time ``t`` (latency compensation).
@@ -291,3 +298,23 @@ class LeaderEstimator:
             velocity_std=math.sqrt(pvv),
             heading=self._heading,
         )
+
+
+def _variances_usable(m: LeaderMeasurement) -> bool:
+    """The report's σ² are normal numbers (a σ of 1e-200 or 1e200 would break the filter)."""
+    for std in (m.position_std, m.velocity_std):
+        if std is not None and not 0.0 < std * std < math.inf:
+            return False
+    return True
+
+
+def _psd(cov: tuple[float, float, float]) -> tuple[float, float, float]:
+    """(P_pp, P_pv, P_vv) made positive semi-definite again.
+
+    ``P − K P`` loses PSD to rounding when a report is far more accurate than
+    the estimate (σ_v = 1e-8 gave P_vv = −1e-16 and a math domain error in
+    :meth:`LeaderEstimator.predict`).
+    """
+    pp, pv, vv = max(cov[0], 0.0), cov[1], max(cov[2], 0.0)
+    lim = math.sqrt(pp * vv)
+    return pp, min(max(pv, -lim), lim), vv

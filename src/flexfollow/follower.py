@@ -157,6 +157,15 @@ class Follower:
             self.estimator.add(m)
 
         est = self.estimator.predict(t)
+        if est is not None and (
+            est.age < -self.timeout
+            or not (np.all(np.isfinite(est.position)) and np.all(np.isfinite(est.velocity)))
+        ):
+            # A report stamped further ahead of our clock than the timeout is corrupt:
+            # it would make every genuine report "out of order" until the clock caught up.
+            # An estimate that overflowed is no estimate either. Forget it: lost.
+            self.estimator.reset()
+            est = None
         if est is None or est.age > self.timeout:
             self._prev_d = None
             return self._emit(t, self._failsafe_velocity(), FollowerStatus.LOST, None)
@@ -219,7 +228,7 @@ class Follower:
         if not np.all(np.isfinite(nu)):  # cannot happen for finite inputs; never pass it on
             self.non_finite_commands += 1
             nu = np.zeros(3)
-        norm = math.sqrt(float(nu @ nu))
+        norm = math.hypot(*nu.tolist())  # not sqrt(ν·ν): no overflow for a huge ν
         if norm > self.limits.u_max:
             nu = nu * (self.limits.u_max / norm)
         cmd = Command.from_velocity(

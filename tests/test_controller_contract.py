@@ -1,0 +1,245 @@
+"""The contract every controller must pass (flexfollow.controller.Controller).
+
+To add a controller, add one ``pytest.param(factory, limit, id=...)`` line to
+``CONTROLLERS``: ``factory`` builds a fresh controller, ``limit`` reads the
+speed limit [m/s] the controller declares (never a number copied by hand).
+
+The contract: it is a ``Controller``; a call with no leader data returns a
+command; over a seeded random run every command is finite, its horizontal
+speed and |ν| never exceed the limit, and its ``t`` is the call's ``t``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+
+from flexfollow import (
+    Command,
+    Follower,
+    Formation,
+    Gains,
+    LeaderMeasurement,
+    Limits,
+    Repulsion,
+    VehicleState,
+)
+from flexfollow.controller import Controller
+from flexfollow.sim.leaders import Lawnmower, Scripted, ScriptEntry, WaypointRoute
+
+Factory = Callable[[], Any]
+Limit = Callable[[Any], float]
+
+
+def U_MAX(c: Any) -> float:
+    """Follower: ``limits.u_max``."""
+    return float(c.limits.u_max)
+
+
+def MAX_SPEED(c: Any) -> float:
+    """Leader behaviours: ``max_speed``, "the largest speed this behaviour ever commands"."""
+    return float(c.max_speed)
+
+
+class NuExceedsLimit(AssertionError):
+    """|ν| above the controller's declared limit."""
+
+
+_G = Gains(k0=5.0, kl=10.0, kp=0.5, ks=20.0)
+
+CONTROLLERS = [
+    pytest.param(lambda: Follower(Formation(20.0, 180.0), _G, Limits(4.0)), U_MAX, id="follower"),
+    pytest.param(
+        lambda: Follower(
+            Formation(30.0, 270.0),
+            Gains.paper(),
+            Limits(3.0, 0.5),
+            planar=True,
+            feedforward="equilibrium",
+            failsafe="continue",
+        ),
+        U_MAX,
+        id="follower-planar-equilibrium-continue",
+    ),
+    pytest.param(
+        lambda: Follower(
+            Formation(15.0, 45.0, 30.0),
+            _G,
+            Limits(6.0),
+            frame="velocity",
+            failsafe="hold",
+            repulsion=Repulsion(200.0),
+            timeout=1.0,
+            stale_after=0.2,
+        ),
+        U_MAX,
+        id="follower-velocity-frame-hold-repulsion",
+    ),
+    pytest.param(
+        lambda: Follower(
+            Formation(10.0, 135.0),
+            Gains(0.0, 0.0, 1.0, 5.0),
+            Limits(1.5),
+            repulsion=Repulsion(50.0, "bounded", 25.0),
+        ),
+        U_MAX,
+        id="follower-pure-pursuit-bounded-repulsion",
+    ),
+    pytest.param(
+        lambda: WaypointRoute(
+            [[0.0, 0.0], [200.0, 0.0], [200.0, 150.0], [0.0, 150.0]],
+            [2.0, 3.5, 1.0, 2.5],
+            lookahead=15.0,
+            acceptance_radius=8.0,
+            loop=True,
+        ),
+        MAX_SPEED,
+        id="waypoint-route-loop",
+    ),
+    pytest.param(
+        lambda: WaypointRoute([[0.0, 0.0], [60.0, 40.0]], 1.5, 10.0, 5.0),
+        MAX_SPEED,
+        id="waypoint-route-finishes",
+    ),
+    pytest.param(
+        lambda: WaypointRoute(
+            [[0.0, 0.0, 0.0], [150.0, 0.0, 20.0], [150.0, 150.0, 5.0]], 2.0, 12.0, 6.0
+        ),
+        MAX_SPEED,
+        id="waypoint-route-3d",
+    ),
+    pytest.param(
+        lambda: Lawnmower(
+            [0.0, 0.0],
+            30.0,
+            120.0,
+            25.0,
+            3,
+            2.0,
+            lookahead=10.0,
+            acceptance_radius=5.0,
+            transfer_speed=1.0,
+        ),
+        MAX_SPEED,
+        id="lawnmower",
+    ),
+    pytest.param(
+        lambda: Lawnmower(
+            [0.0, 0.0, 8.0], 0.0, 100.0, 20.0, 2, 1.8, lookahead=10.0, acceptance_radius=5.0
+        ),
+        MAX_SPEED,
+        id="lawnmower-3d",
+    ),
+    pytest.param(
+        lambda: Scripted(
+            [
+                ScriptEntry(2.0, 0.0, 1.0),
+                ScriptEntry(20.0, 90.0, 2.5),
+                ScriptEntry(40.0, 200.0, 0.0),
+            ]
+        ),
+        MAX_SPEED,
+        id="scripted",
+    ),
+    pytest.param(
+        lambda: Scripted([ScriptEntry(0.0, 45.0, 1.5, depth=12.0), ScriptEntry(30.0, 0.0, 1.0)]),
+        MAX_SPEED,
+        id="scripted-depth",
+    ),
+]
+
+
+def _random_run(controller: Any, seed: int, steps: int = 400) -> list[tuple[float, Command]]:
+    """Drive ``controller`` with a seeded mix of sensible and hostile inputs.
+
+    The own vehicle follows the commands (explicit Euler) with random kicks
+    and occasional teleports; leader reports come from a leader weaving at
+    5-6 m/s, and are sometimes missing, late, duplicated, NaN or 500 m off.
+    """
+    rng = np.random.default_rng(seed)
+    t = float(rng.uniform(-10.0, 10.0))
+    p = rng.uniform(-50.0, 50.0, 3)
+    v = np.zeros(3)
+    sent: list[LeaderMeasurement] = []
+    out = []
+    for k in range(steps):
+        dt = float(rng.choice([0.0, 0.05, 0.1, 0.1, 0.1, 0.5, 2.0]))
+        t += dt
+        # 5-6 m/s: faster than most u_max below, so saturation and clipping are exercised
+        leader_p = np.array([5.0 * t, 30.0 * math.sin(0.1 * t), -5.0 + 0.1 * t])
+        leader_v = np.array([5.0, 3.0 * math.cos(0.1 * t), 0.1])
+        roll = rng.random()
+        leader: LeaderMeasurement | list[LeaderMeasurement] | None
+        if roll < 0.2:
+            leader = None
+        elif roll < 0.3 and sent:
+            leader = [sent[-1], sent[int(rng.integers(len(sent)))]]  # duplicate, old
+        elif roll < 0.35:
+            leader = LeaderMeasurement(t, [math.nan, 0.0, 0.0])
+        elif roll < 0.4:
+            leader = LeaderMeasurement(t, leader_p + np.array([500.0, 0.0, 0.0]))
+        else:
+            stamp = t - float(rng.uniform(0.0, 0.8))  # late
+            vel = leader_v + rng.normal(0.0, 0.1, 3) if rng.random() < 0.5 else None
+            m = LeaderMeasurement(stamp, leader_p + rng.normal(0.0, 1.0, 3), vel)
+            sent.append(m)
+            leader = m
+        if k % 97 == 96:
+            p = rng.uniform(-1e4, 1e4, 3)  # teleport: a GNSS re-fix, a reset
+        own = VehicleState(p.copy(), v.copy(), float(rng.uniform(0.0, 2.0 * math.pi)))
+        cmd = controller.update(t, own, leader)
+        out.append((t, cmd))
+        v = cmd.velocity + rng.normal(0.0, 0.2, 3)
+        p = p + max(dt, 0.1) * v
+    return out
+
+
+@pytest.mark.parametrize(("factory", "limit"), CONTROLLERS)
+def test_is_a_controller(factory: Factory, limit: Limit) -> None:
+    controller = factory()
+    assert isinstance(controller, Controller)
+    assert limit(controller) > 0.0
+
+
+@pytest.mark.parametrize(("factory", "limit"), CONTROLLERS)
+def test_returns_a_command_without_leader_data(factory: Factory, limit: Limit) -> None:
+    controller = factory()
+    own = VehicleState([3.0, -4.0, 1.0], [0.5, 0.0, 0.0])
+    for t in (0.0, 0.1, 5.0):
+        cmd = controller.update(t, own, None)
+        assert isinstance(cmd, Command)
+        assert cmd.t == t
+        assert np.all(np.isfinite(cmd.velocity))
+        assert cmd.speed <= limit(controller) * (1.0 + 1e-12)
+    controller.update(5.1, own, [])  # an empty batch is "no data" too
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize(("factory", "limit"), CONTROLLERS)
+def test_commands_are_finite_limited_and_stamped(factory: Factory, limit: Limit, seed: int) -> None:
+    controller = factory()
+    u = limit(controller)
+    tol = u * (1.0 + 1e-12)
+    excess = []
+    moving = 0
+    for t, cmd in _random_run(controller, seed):
+        assert isinstance(cmd, Command)
+        assert cmd.t == t
+        assert np.all(np.isfinite(cmd.velocity)), cmd
+        for value in (cmd.speed, cmd.course, cmd.vertical_rate):
+            assert math.isfinite(value), cmd
+        assert 0.0 <= cmd.course < 2.0 * math.pi
+        assert cmd.speed == pytest.approx(math.hypot(cmd.velocity[0], cmd.velocity[1]), abs=1e-12)
+        assert cmd.vertical_rate == cmd.velocity[2]
+        assert cmd.speed <= tol, (t, cmd)  # horizontal speed
+        nu = math.hypot(*cmd.velocity)
+        if nu > tol:
+            excess.append((t, nu))
+        moving += cmd.speed > 0.1 * u
+    assert moving > 40  # the run exercised the controller, not just its idle branch
+    if excess:
+        raise NuExceedsLimit(f"|ν| > {u} m/s in {len(excess)} commands, worst {max(excess)}")
