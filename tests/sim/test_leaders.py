@@ -289,7 +289,8 @@ def test_scripted_orders_change_at_their_times() -> None:
     ]:
         cmd = script.update(t, own, None)
         assert cmd.course == pytest.approx(math.radians(course))
-        assert cmd.speed == pytest.approx(speed)
+        # The ordered speed is |ν|: a depth change takes its share from the horizontal.
+        assert math.hypot(cmd.speed, cmd.vertical_rate) == pytest.approx(speed)
     # Depth: limited rate far away, proportional close by, target kept when None.
     assert script.update(6.0, own, None).vertical_rate == pytest.approx(0.25)
     near = _state(np.array([0.0, 0.0, 9.5]), np.zeros(3))

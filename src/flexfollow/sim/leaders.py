@@ -62,6 +62,14 @@ def _vehicle_state(
     return VehicleState.unchecked(np.array(position), np.array(velocity), heading, yaw_rate)
 
 
+def _horizontal_share(speed: float, vz: float) -> float:
+    """Horizontal speed left when a vertical rate vz is taken out of ``speed``
+    (|ν| stays at the ordered speed, as a vehicle at constant speed through
+    the water climbs or dives)."""
+    rest = speed * speed - vz * vz
+    return math.sqrt(rest) if rest > 0.0 else 0.0
+
+
 def _clamp(value: float, limit: float) -> float:
     return limit if value > limit else -limit if value < -limit else value
 
@@ -233,8 +241,10 @@ class WaypointRoute:
 
     @property
     def max_speed(self) -> float:
-        """The largest speed [m/s] this behaviour ever commands."""
-        return max(leg.speed for leg in self._legs)
+        """The largest |ν| [m/s] this behaviour ever commands (a climb or dive
+        takes its vertical rate out of the leg speed)."""
+        top = max(leg.speed for leg in self._legs)
+        return max(top, self.max_vertical_rate) if self._has_z else top
 
     def reset(self) -> None:
         """Restart on leg 0."""
@@ -287,6 +297,7 @@ class WaypointRoute:
                 self.vertical_gain * (z_d - z) + feedforward,
                 self.max_vertical_rate,
             )
+            u = _horizontal_share(u, vz)
         return Command.from_velocity(
             t,
             np.array((u * math.cos(chi), u * math.sin(chi), vz)),
@@ -460,8 +471,11 @@ class Scripted:
 
     @property
     def max_speed(self) -> float:
-        """The largest speed [m/s] this behaviour ever commands."""
-        return max(self._speed)
+        """The largest |ν| [m/s] this behaviour ever commands (a depth change
+        takes its vertical rate out of the ordered speed)."""
+        top = max(self._speed)
+        has_depth = any(d is not None for d in self._depth)
+        return max(top, self.max_vertical_rate) if has_depth else top
 
     def entry_at(self, t: float) -> ScriptEntry | None:
         """The entry in force at ``t`` (None before the first)."""
@@ -477,6 +491,7 @@ class Scripted:
         vz = 0.0
         if depth is not None:
             vz = _clamp(self.depth_gain * (depth - float(own.position[2])), self.max_vertical_rate)
+            u = _horizontal_share(u, vz)
         return Command.from_velocity(
             t, np.array((u * math.cos(chi), u * math.sin(chi), vz)), fallback_course=chi
         )
