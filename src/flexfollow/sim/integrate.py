@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Generic, TypeVar
 
 import numpy as np
 
@@ -20,6 +21,7 @@ from flexfollow.state import Command, VehicleState
 from flexfollow.vehicles.base import CALM, Autopilot, Environment, Vehicle, VehicleModel
 
 FloatArray = _checks.FloatArray
+T = TypeVar("T")
 
 
 def rk4_step(
@@ -35,22 +37,22 @@ def rk4_step(
     return x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
 
-class CommandDelay:
-    """A pure transport delay of ``steps`` simulator steps on actuator commands.
+class CommandDelay(Generic[T]):
+    """A pure transport delay of ``steps`` simulator steps (set-points or actuator commands).
 
-    The first ``steps`` outputs repeat the initial command (the actuators
-    hold their trim until the first command arrives).
+    The first ``steps`` outputs repeat the initial item (what the receiver
+    holds until the first command arrives).
     """
 
-    def __init__(self, delay: float, dt: float, initial: FloatArray) -> None:
+    def __init__(self, delay: float, dt: float, initial: T) -> None:
         self.steps = round(_checks.at_least("command delay", delay, 0.0) / dt)
-        self._fifo: deque[FloatArray] = deque([initial.copy()] * self.steps)
+        self._fifo: deque[T] = deque([initial] * self.steps)
 
-    def push(self, u: FloatArray) -> FloatArray:
-        """Insert this step's command and return the one to apply now."""
+    def push(self, item: T) -> T:
+        """Insert this step's item and return the one to apply now."""
         if self.steps == 0:
-            return u
-        self._fifo.append(u)
+            return item
+        self._fifo.append(item)
         return self._fifo.popleft()
 
 
@@ -84,7 +86,7 @@ def run_vehicle(
     env: Environment = CALM,
     autopilot: Autopilot | None = None,
 ) -> VehicleRun:
-    """Closed-loop run of one vehicle: set-point → autopilot → delay → model.
+    """Closed-loop run of one vehicle: set-point → delay → autopilot → delay → model.
 
     This is the single-vehicle core of the world loop, used to test models
     and autopilots against their reference responses.
@@ -101,7 +103,8 @@ def run_vehicle(
     vel = np.empty((n_steps + 1, 3))
     head = np.empty(n_steps + 1)
     cmds = np.full((n_steps + 1, n_u), np.nan)
-    delay: CommandDelay | None = None
+    sp_delay: CommandDelay[Command] | None = None
+    act_delay: CommandDelay[FloatArray] | None = None
     for k in range(n_steps + 1):
         t = float(time[k])
         obs = model.observe(x, env)
@@ -111,10 +114,13 @@ def run_vehicle(
         head[k] = obs.heading
         if k == n_steps:
             break
-        u = np.asarray(pilot.command(t, dt, obs, setpoint(t, obs)), dtype=np.float64)
-        if delay is None:
-            delay = CommandDelay(vehicle.command_delay, dt, u)
-        u_applied = delay.push(u)
+        sp = setpoint(t, obs)
+        if sp_delay is None:
+            sp_delay = CommandDelay(vehicle.command_delay, dt, sp)
+        u = np.asarray(pilot.command(t, dt, obs, sp_delay.push(sp)), dtype=np.float64)
+        if act_delay is None:
+            act_delay = CommandDelay(vehicle.actuator_delay, dt, u)
+        u_applied = act_delay.push(u)
         cmds[k] = u_applied
         x = rk4_step(model, t, x, u_applied, env, dt)
     return VehicleRun(

@@ -8,8 +8,8 @@ One :class:`World` is one run. Each simulator step (fixed ``dt``, default
 2. each follower's link is offered its leader's true state;
 3. every controlled body measures itself (GNSS noise on position, if set),
    receives what its link delivered by t, and its controller computes a
-   velocity set-point; the autopilot turns it into actuator commands, which
-   pass the vehicle's command delay;
+   velocity set-point, which reaches the autopilot after the vehicle's
+   command delay; the autopilot's actuator commands pass the actuator delay;
 4. tow forces for the step are computed from the states at t (each sweep
    cable's lumped-mass line is then advanced over the step with its ends
    moving at their velocity at t: :func:`~flexfollow.sim.tow.cable_rk4_step`);
@@ -264,7 +264,8 @@ class _Runtime:
         self.body = body
         self.autopilot: Autopilot | None = None
         self.x: FloatArray = np.zeros(0)
-        self.delay: CommandDelay | None = None
+        self.sp_delay: CommandDelay[Command] | None = None
+        self.act_delay: CommandDelay[FloatArray] | None = None
         self.u: FloatArray = np.zeros(0)
         if body.vehicle is not None:
             self.autopilot = body.vehicle.make_autopilot()
@@ -479,10 +480,14 @@ class World:
                 else:
                     c = b.controller.update(t, own, msgs)
                 _record_command(c, i, k, cmd, status, err, look, equi, dvec, phase)
-                u = np.asarray(rt.autopilot.command(t, dt, own, c), dtype=np.float64)
-                if rt.delay is None:
-                    rt.delay = CommandDelay(b.vehicle.command_delay, dt, u)
-                rt.u = rt.delay.push(u)
+                if rt.sp_delay is None:
+                    rt.sp_delay = CommandDelay(b.vehicle.command_delay, dt, c)
+                u = np.asarray(
+                    rt.autopilot.command(t, dt, own, rt.sp_delay.push(c)), dtype=np.float64
+                )
+                if rt.act_delay is None:
+                    rt.act_delay = CommandDelay(b.vehicle.actuator_delay, dt, u)
+                rt.u = rt.act_delay.push(u)
                 acts[i][k] = rt.u
             # 5. Integrate.
             for i, rt in enumerate(rts):

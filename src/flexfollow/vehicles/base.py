@@ -8,8 +8,11 @@
 * **Autopilot** — turns a velocity set-point (:class:`~flexfollow.state.Command`)
   into the model's actuator command vector ``u``. It is stateful (integrators,
   reference models) and runs once per simulator step.
-* **Command delay** — a pure transport delay between autopilot and actuators,
-  applied by the simulator (a FIFO of ``u``), declared on :class:`Vehicle`.
+* **Delays** — pure transport delays applied by the simulator and declared
+  on :class:`Vehicle`: ``command_delay`` on the velocity set-point between the
+  guidance law and the autopilot (radio link, middleware, the autopilot's
+  input handling: the paper's "time delay between controller output and
+  response"), and ``actuator_delay`` between autopilot and actuators.
 
 The simulator (``flexfollow.sim``) owns integration (RK4, zero-order hold on
 ``u`` over a step) and is the only place time advances.
@@ -97,7 +100,10 @@ class Vehicle:
     Attributes:
         model: the pure dynamics.
         make_autopilot: builds a fresh autopilot for a run (autopilots hold state).
-        command_delay: transport delay [s] from autopilot output to actuators.
+        command_delay: transport delay [s] of the velocity set-point from the
+            controller to the autopilot.
+        actuator_delay: transport delay [s] from the autopilot's output to
+            the actuators (small on real hardware; default 0).
         planar: True for surface vehicles (guidance zeroes z).
         max_speed: the fastest steady speed [m/s] the vehicle reaches; a
             sensible ``Limits.u_max``.
@@ -108,6 +114,7 @@ class Vehicle:
     model: VehicleModel
     make_autopilot: Callable[[], Autopilot]
     command_delay: float = 0.0
+    actuator_delay: float = 0.0
     planar: bool = True
     max_speed: float = 1.0
     min_speed: float = 0.0
