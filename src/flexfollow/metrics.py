@@ -1,0 +1,942 @@
+"""Formation-quality metrics over a simulation result (docs/metrics.md).
+
+Every public function takes a :class:`~flexfollow.sim.world.SimResult` and a
+follower's name and states its formula in its docstring; the docstrings are
+the specification and ``docs/metrics.md`` collects them with equations.
+Units are SI throughout, except angles, which are in degrees like
+:class:`~flexfollow.Formation`.
+
+Conventions shared by every metric:
+
+* **Samples without a value are skipped.** The last sample of a run has no
+  command and no guidance output (NaN); neither has a step where the
+  follower had no leader report. Such samples never count, in either
+  direction, towards any statistic.
+* **Reference in force.** ``VehicleTrack.reference`` holds (D, Ψ, Φ) for each
+  step the controller ran; the value in force at a sample is the last one
+  recorded at or before it (so the final sample keeps the last reference).
+* **Selection.** Statistics take ``window=(t0, t1)`` (inclusive, seconds) and
+  ``phase`` (a :class:`~flexfollow.guidance.Phase`, or None for every phase);
+  a sample counts when it satisfies both.
+* **Missing results are None**, never NaN: a statistic over no samples, an
+  assembly that never happens, a bound the follower cannot reach.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import Enum, StrEnum
+from itertools import combinations, pairwise
+from typing import Any
+
+import numpy as np
+
+from flexfollow import _checks
+from flexfollow.guidance import Phase
+from flexfollow.sim.world import SimResult, VehicleTrack, relative_bearing
+
+__all__ = [
+    "DEFAULT_BAND_FRACTION",
+    "DEFAULT_BEARING_BAND",
+    "DEFAULT_COURSE_SPEED",
+    "DEFAULT_DISTANCE_BAND",
+    "ClosestApproach",
+    "ControlEffort",
+    "FollowerMetrics",
+    "Quantity",
+    "ReferenceChange",
+    "Separation",
+    "SpeedSteadiness",
+    "Stats",
+    "Window",
+    "assembly_time",
+    "bearing_error",
+    "bearing_error_series",
+    "closest_approach",
+    "control_effort",
+    "course_alignment",
+    "course_difference_series",
+    "distance_error",
+    "distance_error_series",
+    "error_norm",
+    "formation_error",
+    "ground_speed",
+    "intercept_time",
+    "physical_bound",
+    "reference_changes",
+    "reference_in_force",
+    "separation",
+    "speed_steadiness",
+    "summarize",
+    "tolerance_series",
+    "wrap_deg",
+]
+
+FloatArray = _checks.FloatArray
+Window = tuple[float, float]
+"""A closed time interval (t0, t1) [s], t0 ≤ t1."""
+
+DEFAULT_BAND_FRACTION = 0.05
+"""Settling band as a fraction of the reference step (5 %)."""
+DEFAULT_DISTANCE_BAND = 1.0
+"""Smallest settling band for a distance step [m]."""
+DEFAULT_BEARING_BAND = 2.0
+"""Smallest settling band for a bearing step [deg]."""
+DEFAULT_COURSE_SPEED = 0.1
+"""Speed over ground [m/s] below which a course is undefined (course alignment)."""
+
+_SIG_DIGITS = 6
+
+
+class Quantity(StrEnum):
+    """Which formation reference a :class:`ReferenceChange` concerns."""
+
+    DISTANCE = "distance"
+    """D [m], measured as the follower-leader distance."""
+    BEARING = "bearing"
+    """Ψ [deg], measured as the follower's bearing from the leader's course."""
+
+
+# --------------------------------------------------------------------------- results
+
+
+def _jsonable(value: Any) -> Any:
+    """JSON-safe form: None for missing or non-finite, floats to 6 significant digits."""
+    if value is None or isinstance(value, bool | str):
+        return value
+    if isinstance(value, Enum):
+        return value.value if isinstance(value, StrEnum) else value.name.lower()
+    if isinstance(value, int | np.integer):
+        return int(value)
+    if isinstance(value, float | np.floating):
+        x = float(value)
+        return float(f"{x:.{_SIG_DIGITS}g}") if math.isfinite(x) else None
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, tuple | list):
+        return [_jsonable(v) for v in value]
+    raise TypeError(f"cannot serialise {type(value).__name__}")
+
+
+class _ToDict:
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-safe dict: None for missing values, floats to 6 significant digits."""
+        out: dict[str, Any] = _jsonable(self)
+        return out
+
+
+@dataclass(frozen=True)
+class Stats(_ToDict):
+    """Statistics of one scalar series over the selected samples.
+
+    Attributes:
+        rms: √(mean x²), or None without samples.
+        max_abs: max |x|, or None.
+        mean: mean x (signed: a standing bias shows here), or None.
+        samples: how many samples counted.
+    """
+
+    rms: float | None
+    max_abs: float | None
+    mean: float | None
+    samples: int
+
+
+@dataclass(frozen=True)
+class SpeedSteadiness(_ToDict):
+    """Follower speed over ground over the selected samples.
+
+    Attributes:
+        mean: mean speed [m/s], or None.
+        std: population standard deviation of the speed [m/s], or None.
+        max_rate: max |Δs/Δt| over consecutive selected samples [m/s²], or None.
+        samples: how many samples counted.
+    """
+
+    mean: float | None
+    std: float | None
+    max_rate: float | None
+    samples: int
+
+
+@dataclass(frozen=True)
+class ControlEffort(_ToDict):
+    """What the controller asked for.
+
+    Attributes:
+        mean_acceleration: mean |Δν/Δt| over consecutive commands [m/s²], or None.
+        mean_speed: mean |ν| [m/s], or None.
+        samples: how many commands counted.
+    """
+
+    mean_acceleration: float | None
+    mean_speed: float | None
+    samples: int
+
+
+@dataclass(frozen=True)
+class ClosestApproach(_ToDict):
+    """The smallest distance between two bodies.
+
+    Attributes:
+        distance: the minimum distance [m].
+        time: when it happened [s].
+        a, b: the two bodies' names.
+    """
+
+    distance: float
+    time: float
+    a: str
+    b: str
+
+
+@dataclass(frozen=True)
+class Separation(_ToDict):
+    """Closest approach between any two bodies of a run, in 3-D and horizontally."""
+
+    closest: ClosestApproach
+    horizontal: ClosestApproach
+
+
+@dataclass(frozen=True)
+class ReferenceChange(_ToDict):
+    """The response to one change of D or Ψ (see :func:`reference_changes`).
+
+    Attributes:
+        quantity: :class:`Quantity` that changed.
+        time: the first sample with the new reference [s].
+        end: the last sample before the next change, or of the run [s].
+        before, after: the old and new reference (m or deg; for a horizontal
+            distance, D cos Φ).
+        step: after − before (bearing: wrapped to [−180, 180)).
+        band: the settling band (m or deg).
+        overshoot: largest excursion beyond ``after`` in the step's direction,
+            as % of |step|; 0 if none.
+        crossings: how many times the quantity passed from one side of the band
+            to the other (1: a single overshoot; more: oscillation).
+        settling_time: time from ``time`` until the quantity stays within the
+            band up to ``end`` [s], or None if it did not settle.
+        settled: whether it settled before ``end``.
+    """
+
+    quantity: Quantity
+    time: float
+    end: float
+    before: float
+    after: float
+    step: float
+    band: float
+    overshoot: float
+    crossings: int
+    settling_time: float | None
+    settled: bool
+
+
+@dataclass(frozen=True)
+class FollowerMetrics(_ToDict):
+    """Everything :func:`summarize` measures for one follower.
+
+    Statistics marked "in formation" count samples with ``phase == FORMATION``.
+
+    Attributes:
+        follower, leader: names.
+        duration: t_end − t_0 [s].
+        tolerance: ε_f [m] if given, None for the default max(1 m, 0.05 D).
+        assembly_time: initial :func:`assembly_time` (before the first
+            reference change) [s], or None.
+        formation_fraction: share of samples with a guidance output that were
+            in formation.
+        formation_error: |l| in formation [m].
+        distance_error: distance error in formation [m].
+        bearing_error: bearing error in formation [deg].
+        course_alignment: follower minus leader course in formation [deg].
+        speed: follower speed in formation.
+        effort: control effort over the run.
+        leader_distance: closest approach to the leader.
+        reference_changes: one entry per D or Ψ change.
+        u_max: the follower's speed limit [m/s] if given.
+        physical_bound: :func:`physical_bound` [s], or None.
+        assembly_ratio: assembly_time / physical_bound, or None.
+    """
+
+    follower: str
+    leader: str
+    duration: float
+    tolerance: float | None
+    assembly_time: float | None
+    formation_fraction: float | None
+    formation_error: Stats
+    distance_error: Stats
+    bearing_error: Stats
+    course_alignment: Stats
+    speed: SpeedSteadiness
+    effort: ControlEffort
+    leader_distance: ClosestApproach
+    reference_changes: tuple[ReferenceChange, ...]
+    u_max: float | None
+    physical_bound: float | None
+    assembly_ratio: float | None
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def wrap_deg(angle: Any) -> Any:
+    """Wrap degrees to [−180, 180): ``((a + 180) mod 360) − 180`` (scalar or array)."""
+    return np.mod(np.asarray(angle, dtype=np.float64) + 180.0, 360.0) - 180.0
+
+
+def _leader_name(result: SimResult, follower: str, leader: str | None) -> str:
+    if leader is not None:
+        result[leader]  # KeyError naming the bodies if unknown
+        return leader
+    name = result[follower].leader
+    if name is None:
+        raise ValueError(f"body {follower!r} has no leader; pass leader=")
+    return name
+
+
+def _window(window: Window | None) -> Window | None:
+    if window is None:
+        return None
+    try:
+        t0, t1 = window
+    except (TypeError, ValueError):
+        raise ValueError(f"window must be (t0, t1), got {window!r}") from None
+    t0 = _checks.finite("window t0", t0)
+    t1 = _checks.finite("window t1", t1)
+    if t1 < t0:
+        raise ValueError(f"window must have t0 ≤ t1, got {window!r}")
+    return t0, t1
+
+
+def _phase(phase: Phase | None) -> Phase | None:
+    if phase is not None and not isinstance(phase, Phase):
+        raise TypeError(f"phase must be a Phase or None, got {phase!r}")
+    return phase
+
+
+def _selection(
+    result: SimResult, track: VehicleTrack, window: Window | None, phase: Phase | None
+) -> np.ndarray:
+    """Boolean mask of samples inside ``window`` and (if given) in ``phase``."""
+    t = result.time
+    mask = np.ones(t.shape, dtype=bool)
+    w = _window(window)
+    if w is not None:
+        slack = 1e-9 * max(1.0, abs(w[0]), abs(w[1]))
+        mask &= (t >= w[0] - slack) & (t <= w[1] + slack)
+    p = _phase(phase)
+    if p is not None:
+        mask &= track.phase == int(p)
+    return mask
+
+
+def _stats(values: FloatArray, mask: np.ndarray) -> Stats:
+    v = values[mask & np.isfinite(values)]
+    if v.size == 0:
+        return Stats(None, None, None, 0)
+    return Stats(
+        rms=float(np.sqrt(np.mean(v * v))),
+        max_abs=float(np.max(np.abs(v))),
+        mean=float(np.mean(v)),
+        samples=int(v.size),
+    )
+
+
+def reference_in_force(result: SimResult, follower: str) -> FloatArray:
+    """(T, 3) reference (D [m], Ψ [deg], Φ [deg]) in force at each sample.
+
+    The last recorded ``reference`` row at or before each sample (forward
+    fill); NaN before the first recorded one.
+    """
+    ref = result[follower].reference
+    n = ref.shape[0]
+    ok = np.all(np.isfinite(ref), axis=1)
+    last = np.maximum.accumulate(np.where(ok, np.arange(n), -1))
+    out: FloatArray = np.where((last >= 0)[:, None], ref[np.maximum(last, 0)], np.nan)
+    return out
+
+
+def _interpolate_exit(t0: float, t1: float, m0: float, m1: float) -> float:
+    """Time where a margin going from m0 > 0 to m1 ≤ 0 crosses 0 (linear)."""
+    return t0 + (t1 - t0) * m0 / (m0 - m1)
+
+
+# --------------------------------------------------------------------------- series
+
+
+def error_norm(result: SimResult, follower: str) -> FloatArray:
+    """|l| [m]: the norm of the guidance error l = E − r_f at each sample (NaN where none)."""
+    out: FloatArray = np.linalg.norm(result[follower].error, axis=1)
+    return out
+
+
+def tolerance_series(result: SimResult, follower: str, eps: float | None = None) -> FloatArray:
+    """ε_f [m] at each sample: ``eps`` if given, else max(1 m, 0.05 D) with D in force.
+
+    Samples before any reference get the 1 m floor.
+    """
+    n = result.time.shape[0]
+    if eps is not None:
+        return np.full(n, _checks.at_least("eps", eps, 0.0))
+    d = reference_in_force(result, follower)[:, 0]
+    out: FloatArray = np.fmax(1.0, 0.05 * d)
+    return out
+
+
+def distance_error_series(
+    result: SimResult, follower: str, *, leader: str | None = None, horizontal: bool = False
+) -> FloatArray:
+    """Distance error [m]: e_D = |r_f − r_l| − D.
+
+    With ``horizontal``, both sides are horizontal: e_D = |r_f − r_l|_xy − D cos Φ
+    (for a surface follower or a planar check of a 3-D formation). NaN before
+    the first reference.
+    """
+    lead = _leader_name(result, follower, leader)
+    d = result[follower].position - result[lead].position
+    ref = reference_in_force(result, follower)
+    target = ref[:, 0]
+    if horizontal:
+        d = d[:, :2]
+        target = target * np.cos(np.radians(ref[:, 2]))
+    out: FloatArray = np.linalg.norm(d, axis=1) - target
+    return out
+
+
+def bearing_error_series(
+    result: SimResult, follower: str, *, leader: str | None = None
+) -> FloatArray:
+    """Bearing error [deg]: e_Ψ = wrap(ψ − Ψ) ∈ [−180, 180).
+
+    ψ is :func:`~flexfollow.sim.world.relative_bearing`: the follower's
+    horizontal bearing from the leader, clockwise from the leader's course over
+    ground (that course is north for a leader at exactly zero speed).
+    """
+    lead = _leader_name(result, follower, leader)
+    psi = relative_bearing(result, follower, lead)
+    out: FloatArray = wrap_deg(psi - reference_in_force(result, follower)[:, 1])
+    return out
+
+
+def course_difference_series(
+    result: SimResult,
+    follower: str,
+    *,
+    leader: str | None = None,
+    min_speed: float = DEFAULT_COURSE_SPEED,
+) -> FloatArray:
+    """Course difference [deg]: wrap(χ_f − χ_l), χ = atan2(v_E, v_N) the course over ground.
+
+    NaN where either horizontal speed is below ``min_speed`` [m/s] (course undefined).
+    """
+    lead = _leader_name(result, follower, leader)
+    v_lo = _checks.at_least("min_speed", min_speed, 0.0)
+    vf, vl = result[follower].velocity, result[lead].velocity
+    chi_f = np.degrees(np.arctan2(vf[:, 1], vf[:, 0]))
+    chi_l = np.degrees(np.arctan2(vl[:, 1], vl[:, 0]))
+    slow = (np.hypot(vf[:, 0], vf[:, 1]) < v_lo) | (np.hypot(vl[:, 0], vl[:, 1]) < v_lo)
+    out: FloatArray = np.where(slow, np.nan, wrap_deg(chi_f - chi_l))
+    return out
+
+
+def ground_speed(result: SimResult, name: str, *, horizontal: bool = False) -> FloatArray:
+    """Speed over ground [m/s]: |v| (``horizontal``: |v_xy|)."""
+    v = result[name].velocity
+    out: FloatArray = np.linalg.norm(v[:, :2] if horizontal else v, axis=1)
+    return out
+
+
+# --------------------------------------------------------------------------- metrics
+
+
+def assembly_time(
+    result: SimResult, follower: str, *, eps: float | None = None, window: Window | None = None
+) -> float | None:
+    """Time [s] after which |l| ≤ ε_f holds for the rest of the run (or window).
+
+    With m_k = |l_k| − ε_f(t_k) over the samples that have an error (within
+    ``window`` if given), and j the last sample with m_j > 0:
+
+    T_a = t_j + (t_{j+1} − t_j) · m_j / (m_j − m_{j+1}) − t_start
+
+    (the zero crossing of m, interpolated linearly between samples), where
+    t_start is the window's start (the run's first sample without a window).
+    0 if no sample is outside; None if the last sample is outside, or there is
+    no sample. ε_f defaults to max(1 m, 0.05 D) with D in force at each sample
+    (:func:`~flexfollow.guidance.formation_tolerance`).
+    """
+    t = result.time
+    err = error_norm(result, follower)
+    tol = tolerance_series(result, follower, eps)
+    mask = _selection(result, result[follower], window, None) & np.isfinite(err)
+    idx = np.flatnonzero(mask & np.isfinite(tol))
+    if idx.size == 0:
+        return None
+    w = _window(window)
+    start = float(t[0]) if w is None else w[0]
+    margin = err[idx] - tol[idx]
+    outside = np.flatnonzero(margin > 0.0)
+    if outside.size == 0:
+        return 0.0
+    j = int(outside[-1])
+    if j == idx.size - 1:
+        return None
+    tc = _interpolate_exit(
+        float(t[idx[j]]), float(t[idx[j + 1]]), float(margin[j]), float(margin[j + 1])
+    )
+    return max(0.0, tc - start)
+
+
+def formation_error(
+    result: SimResult,
+    follower: str,
+    *,
+    window: Window | None = None,
+    phase: Phase | None = Phase.FORMATION,
+) -> Stats:
+    """Statistics of |l| [m] over samples in ``window`` and ``phase`` (default: in formation).
+
+    RMS = √(Σ|l_k|²/N), max = max |l_k|, mean = Σ|l_k|/N over the N selected samples.
+    """
+    return _stats(error_norm(result, follower), _selection(result, result[follower], window, phase))
+
+
+def distance_error(
+    result: SimResult,
+    follower: str,
+    *,
+    leader: str | None = None,
+    horizontal: bool = False,
+    window: Window | None = None,
+    phase: Phase | None = None,
+) -> Stats:
+    """Statistics of e_D = |r_f − r_l| − D [m] (:func:`distance_error_series`).
+
+    RMS = √(Σe²/N), max = max |e|, mean = Σe/N over the selected samples
+    (default: every sample with a reference).
+    """
+    e = distance_error_series(result, follower, leader=leader, horizontal=horizontal)
+    return _stats(e, _selection(result, result[follower], window, phase))
+
+
+def bearing_error(
+    result: SimResult,
+    follower: str,
+    *,
+    leader: str | None = None,
+    window: Window | None = None,
+    phase: Phase | None = None,
+) -> Stats:
+    """Statistics of e_Ψ = wrap(ψ − Ψ) [deg] (:func:`bearing_error_series`).
+
+    RMS = √(Σe²/N), max = max |e|, mean = Σe/N over the selected samples.
+    """
+    e = bearing_error_series(result, follower, leader=leader)
+    return _stats(e, _selection(result, result[follower], window, phase))
+
+
+def course_alignment(
+    result: SimResult,
+    follower: str,
+    *,
+    leader: str | None = None,
+    window: Window | None = None,
+    phase: Phase | None = Phase.FORMATION,
+    min_speed: float = DEFAULT_COURSE_SPEED,
+) -> Stats:
+    """Statistics of Δχ = wrap(χ_f − χ_l) [deg] (default: in formation).
+
+    χ = atan2(v_E, v_N) is the course over ground; samples where either body
+    moves slower than ``min_speed`` are skipped (:func:`course_difference_series`).
+    """
+    e = course_difference_series(result, follower, leader=leader, min_speed=min_speed)
+    return _stats(e, _selection(result, result[follower], window, phase))
+
+
+def speed_steadiness(
+    result: SimResult,
+    follower: str,
+    *,
+    window: Window | None = None,
+    phase: Phase | None = Phase.FORMATION,
+    horizontal: bool = False,
+) -> SpeedSteadiness:
+    """Steadiness of the follower's speed over ground s = |v| (default: in formation).
+
+    mean = Σs_k/N, std = √(Σ(s_k − mean)²/N) over the selected samples, and
+    max_rate = max |s_{k+1} − s_k| / (t_{k+1} − t_k) over pairs of consecutive
+    samples that are both selected [m/s²].
+    """
+    s = ground_speed(result, follower, horizontal=horizontal)
+    mask = _selection(result, result[follower], window, phase) & np.isfinite(s)
+    v = s[mask]
+    if v.size == 0:
+        return SpeedSteadiness(None, None, None, 0)
+    pair = mask[:-1] & mask[1:]
+    rates = np.abs(np.diff(s))[pair] / np.diff(result.time)[pair]
+    return SpeedSteadiness(
+        mean=float(np.mean(v)),
+        std=float(np.std(v)),
+        max_rate=float(np.max(rates)) if rates.size else None,
+        samples=int(v.size),
+    )
+
+
+def control_effort(
+    result: SimResult,
+    follower: str,
+    *,
+    window: Window | None = None,
+    phase: Phase | None = None,
+) -> ControlEffort:
+    """Effort in the commanded velocity ν (default: over the whole run).
+
+    mean_acceleration = mean |ν_{k+1} − ν_k| / (t_{k+1} − t_k) over pairs of
+    consecutive selected samples that both have a command [m/s²];
+    mean_speed = mean |ν_k| over the selected samples with a command [m/s].
+    """
+    nu = result[follower].command
+    mask = _selection(result, result[follower], window, phase) & np.all(np.isfinite(nu), axis=1)
+    if not mask.any():
+        return ControlEffort(None, None, 0)
+    pair = mask[:-1] & mask[1:]
+    acc = np.linalg.norm(np.diff(nu, axis=0), axis=1)[pair] / np.diff(result.time)[pair]
+    return ControlEffort(
+        mean_acceleration=float(np.mean(acc)) if acc.size else None,
+        mean_speed=float(np.mean(np.linalg.norm(nu[mask], axis=1))),
+        samples=int(mask.sum()),
+    )
+
+
+def _closest(time: FloatArray, rel: FloatArray) -> tuple[float, float] | None:
+    """Minimum of |rel(t)| with rel linear between samples: (distance, time)."""
+    d = np.linalg.norm(rel, axis=1)
+    finite = np.isfinite(d)
+    if not finite.any():
+        return None
+    k = int(np.argmin(np.where(finite, d, np.inf)))
+    best = (float(d[k]), float(time[k]))
+    for i in (k - 1, k):
+        if i < 0 or i + 1 >= d.size or not (finite[i] and finite[i + 1]):
+            continue
+        p, q = rel[i], rel[i + 1] - rel[i]
+        qq = float(q @ q)
+        if qq == 0.0:
+            continue
+        s = min(1.0, max(0.0, -float(p @ q) / qq))
+        dist = float(np.linalg.norm(p + s * q))
+        if dist < best[0]:
+            best = (dist, float(time[i] + s * (time[i + 1] - time[i])))
+    return best
+
+
+def closest_approach(
+    result: SimResult,
+    a: str,
+    b: str,
+    *,
+    horizontal: bool = False,
+    window: Window | None = None,
+) -> ClosestApproach:
+    """Minimum distance between bodies ``a`` and ``b`` and when it happened.
+
+    d_min = min_t |r_a(t) − r_b(t)| (``horizontal``: of the xy part), with the
+    relative position taken as linear between samples: around the sample
+    minimum k the exact minimum over [t_{k−1}, t_{k+1}] is
+    |p + s* q|, p = r_i, q = r_{i+1} − r_i, s* = clip(−p·q/|q|², 0, 1).
+    Exact for bodies in straight-line motion. ``window`` restricts the search
+    to its samples.
+    """
+    rel = result[a].position - result[b].position
+    if horizontal:
+        rel = rel[:, :2]
+    if window is not None:
+        rel = np.where(_selection(result, result[a], window, None)[:, None], rel, np.nan)
+    found = _closest(result.time, rel)
+    if found is None:
+        raise ValueError(f"bodies {a!r} and {b!r} have no finite positions in the window")
+    return ClosestApproach(found[0], found[1], a, b)
+
+
+def separation(
+    result: SimResult, *, names: Sequence[str] | None = None, window: Window | None = None
+) -> Separation:
+    """Closest approach over every pair of bodies (all of them, or ``names``).
+
+    min over pairs (i, j), i < j, of :func:`closest_approach`, in 3-D and
+    horizontally (each with its own time and pair), within ``window`` if given.
+    """
+    chosen = tuple(result.names if names is None else names)
+    for n in chosen:
+        result[n]  # KeyError naming the bodies if unknown
+    if len(set(chosen)) < 2:
+        raise ValueError(f"separation needs at least two bodies, got {list(chosen)!r}")
+    pairs = list(combinations(dict.fromkeys(chosen), 2))
+    full = min(
+        (closest_approach(result, a, b, window=window) for a, b in pairs),
+        key=lambda c: c.distance,
+    )
+    flat = min(
+        (closest_approach(result, a, b, horizontal=True, window=window) for a, b in pairs),
+        key=lambda c: c.distance,
+    )
+    return Separation(full, flat)
+
+
+def intercept_time(offset: Any, velocity: Any, speed: float) -> float | None:
+    """Smallest t ≥ 0 with |p + v t| = u t: reach a point moving at v, from offset p, at speed u.
+
+    Squaring gives (|v|² − u²) t² + 2 (p·v) t + |p|² = 0. 0 if p = 0; for
+    u = |v| the linear root −|p|²/(2 p·v) when p·v < 0; otherwise the smallest
+    non-negative real root, or None (u ≤ |v| and the point is not coming
+    towards the start fast enough).
+    """
+    p = np.asarray(offset, dtype=np.float64)
+    v = np.asarray(velocity, dtype=np.float64)
+    if p.shape != v.shape or p.ndim != 1 or not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
+        raise ValueError(f"offset and velocity must be finite vectors of one shape: {p}, {v}")
+    u = _checks.at_least("speed", speed, 0.0, strict=True)
+    c = float(p @ p)
+    if c == 0.0:
+        return 0.0
+    a = float(v @ v) - u * u
+    b = 2.0 * float(p @ v)
+    if abs(a) <= 1e-12 * max(1.0, u * u):
+        return -c / b if b < 0.0 else None
+    disc = b * b - 4.0 * a * c
+    if disc < 0.0:
+        return None
+    q = -0.5 * (b + math.copysign(math.sqrt(disc), b))
+    roots = [r for r in (q / a, c / q if q != 0.0 else math.inf) if math.isfinite(r) and r >= 0.0]
+    return min(roots) if roots else None
+
+
+def physical_bound(
+    result: SimResult,
+    follower: str,
+    u_max: float,
+    *,
+    leader: str | None = None,
+    horizontal: bool = False,
+) -> float | None:
+    """Shortest time [s] for the follower to reach E in a straight line at u_max.
+
+    E(t) = E_0 + v_E t with v_E the leader's velocity at t_0 and E_0 the first
+    recorded equilibrium E(t_k) moved back to t_0 (E_0 = E(t_k) − v_E (t_k − t_0));
+    p = E_0 − r_f(t_0). Returns :func:`intercept_time` (p, v_E, u_max): the
+    smallest t with |p + v_E t| = u_max t, or None if the follower cannot
+    catch up. ``horizontal`` drops z first (surface followers of a diving leader).
+    """
+    u = _checks.at_least("u_max", u_max, 0.0, strict=True)
+    lead = _leader_name(result, follower, leader)
+    f = result[follower]
+    eq = f.equilibrium
+    have = np.flatnonzero(np.all(np.isfinite(eq), axis=1))
+    if have.size == 0:
+        return None
+    k = int(have[0])
+    t = result.time
+    v_e = result[lead].velocity[0]
+    p = eq[k] - v_e * (t[k] - t[0]) - f.position[0]
+    if horizontal:
+        p, v_e = p[:2], v_e[:2]
+    return intercept_time(p, v_e, u)
+
+
+def _measured(
+    result: SimResult, follower: str, leader: str, quantity: Quantity, horizontal: bool
+) -> FloatArray:
+    if quantity is Quantity.BEARING:
+        return relative_bearing(result, follower, leader)
+    d = result[follower].position - result[leader].position
+    out: FloatArray = np.linalg.norm(d[:, :2] if horizontal else d, axis=1)
+    return out
+
+
+def _step_response(
+    time: FloatArray,
+    values: FloatArray,
+    quantity: Quantity,
+    before: float,
+    after: float,
+    band: float,
+) -> tuple[float, int, float | None]:
+    """(overshoot %, crossings, settling time from time[0]) of one segment."""
+    if quantity is Quantity.BEARING:
+        step = float(wrap_deg(after - before))
+        err = wrap_deg(values - after)
+    else:
+        step = after - before
+        err = values - after
+    ok = np.isfinite(err)
+    t, e = time[ok], err[ok]
+    if e.size == 0:
+        return 0.0, 0, None
+    beyond = max(0.0, float(np.max(math.copysign(1.0, step) * e)))
+    overshoot = 100.0 * beyond / abs(step)
+    side = np.where(e > band, 1, np.where(e < -band, -1, 0))
+    side = side[side != 0]
+    crossings = int(np.count_nonzero(side[1:] != side[:-1]))
+    margin = np.abs(e) - band
+    out = np.flatnonzero(margin > 0.0)
+    if out.size == 0:
+        settle: float | None = 0.0
+    elif out[-1] == e.size - 1:
+        settle = None
+    else:
+        j = int(out[-1])
+        tc = _interpolate_exit(float(t[j]), float(t[j + 1]), float(margin[j]), float(margin[j + 1]))
+        settle = tc - float(time[0])
+    return overshoot, crossings, settle
+
+
+def reference_changes(
+    result: SimResult,
+    follower: str,
+    *,
+    leader: str | None = None,
+    horizontal: bool = False,
+    band_fraction: float = DEFAULT_BAND_FRACTION,
+    distance_band: float = DEFAULT_DISTANCE_BAND,
+    bearing_band: float = DEFAULT_BEARING_BAND,
+) -> tuple[ReferenceChange, ...]:
+    """The response to each change of the D or Ψ reference.
+
+    A change happens at sample k where the recorded reference differs from the
+    previous recorded one (Ψ compared modulo 360°); its segment runs to the
+    sample before the next change of any of D, Ψ, Φ, or to the run's end. For
+    each of D and Ψ that changed, with x the measured quantity (distance
+    |r_f − r_l| — horizontal against D cos Φ with ``horizontal`` — or bearing ψ
+    of :func:`~flexfollow.sim.world.relative_bearing`), x⁺ the new reference,
+    Δ = x⁺ − x⁻ the step (bearing wrapped to [−180, 180)) and e = x − x⁺
+    (bearing wrapped):
+
+    * band b = max(band_fraction·|Δ|, distance_band or bearing_band);
+    * overshoot = 100 · max(0, max_k sgn(Δ)·e_k) / |Δ| [%];
+    * crossings: the number of sign changes in the sequence of sides
+      (+1 for e > b, −1 for e < −b; samples inside the band dropped);
+    * settling time: with j the last sample with |e_j| > b, the interpolated
+      time where |e| − b crosses 0 between j and j+1, minus the change time;
+      0 if |e| ≤ b throughout; None (not settled) if the segment ends outside.
+    """
+    lead = _leader_name(result, follower, leader)
+    frac = _checks.at_least("band_fraction", band_fraction, 0.0)
+    bands = {
+        Quantity.DISTANCE: _checks.at_least("distance_band", distance_band, 0.0),
+        Quantity.BEARING: _checks.at_least("bearing_band", bearing_band, 0.0),
+    }
+    ref = result[follower].reference
+    t = result.time
+    rows = np.flatnonzero(np.all(np.isfinite(ref), axis=1)).tolist()
+    starts: list[tuple[int, int]] = []  # (sample of the change, row before it)
+    for i0, i1 in pairwise(rows):
+        dd = abs(ref[i1, 0] - ref[i0, 0])
+        dpsi = abs(float(wrap_deg(ref[i1, 1] - ref[i0, 1])))
+        dphi = abs(ref[i1, 2] - ref[i0, 2])
+        if max(dd, dpsi, dphi) > 1e-9:
+            starts.append((int(i1), int(i0)))
+    out: list[ReferenceChange] = []
+    series = {q: _measured(result, follower, lead, q, horizontal) for q in Quantity}
+    for n, (k, prev) in enumerate(starts):
+        end = starts[n + 1][0] - 1 if n + 1 < len(starts) else t.size - 1
+        seg = slice(k, end + 1)
+        old, new = ref[prev], ref[k]
+        for q in Quantity:
+            if q is Quantity.DISTANCE:
+                before, after = float(old[0]), float(new[0])
+                if horizontal:
+                    before *= math.cos(math.radians(old[2]))
+                    after *= math.cos(math.radians(new[2]))
+                step = after - before
+            else:
+                before, after = float(old[1]), float(new[1])
+                step = float(wrap_deg(after - before))
+            if abs(step) <= 1e-9:
+                continue
+            band = max(frac * abs(step), bands[q])
+            over, crossings, settle = _step_response(t[seg], series[q][seg], q, before, after, band)
+            out.append(
+                ReferenceChange(
+                    quantity=q,
+                    time=float(t[k]),
+                    end=float(t[end]),
+                    before=before,
+                    after=after,
+                    step=step,
+                    band=band,
+                    overshoot=over,
+                    crossings=crossings,
+                    settling_time=settle,
+                    settled=settle is not None,
+                )
+            )
+    return tuple(out)
+
+
+def summarize(
+    result: SimResult,
+    follower: str,
+    *,
+    leader: str | None = None,
+    u_max: float | None = None,
+    eps: float | None = None,
+    horizontal: bool = False,
+) -> FollowerMetrics:
+    """Every per-follower metric of this module (see :class:`FollowerMetrics`).
+
+    ``u_max`` [m/s] is the follower's speed limit (``Limits.u_max``); without
+    it the physical bound and the assembly ratio are None. ``eps`` overrides
+    ε_f; ``horizontal`` measures distances (and the bound) in the xy plane.
+
+    The assembly time is the *initial* assembly: :func:`assembly_time` over
+    the samples before the first reference change (the whole run without
+    one), so that it compares with the physical bound from t_0. Ratio =
+    assembly_time / physical_bound (None if either is None or the bound is 0).
+    """
+    lead = _leader_name(result, follower, leader)
+    track = result[follower]
+    tol = None if eps is None else _checks.at_least("eps", eps, 0.0)
+    changes = reference_changes(result, follower, leader=lead, horizontal=horizontal)
+    t = result.time
+    initial: Window | None = None
+    if changes:
+        k = int(np.searchsorted(t, changes[0].time))
+        initial = (float(t[0]), float(t[max(k - 1, 0)]))
+    t_asm = assembly_time(result, follower, eps=tol, window=initial)
+    has_phase = track.phase >= 0
+    fraction = (
+        float(np.mean(track.phase[has_phase] == int(Phase.FORMATION))) if has_phase.any() else None
+    )
+    bound = None
+    if u_max is not None:
+        bound = physical_bound(result, follower, u_max, leader=lead, horizontal=horizontal)
+    ratio = None
+    if t_asm is not None and bound is not None and bound > 0.0:
+        ratio = t_asm / bound
+    formation = Phase.FORMATION
+    return FollowerMetrics(
+        follower=follower,
+        leader=lead,
+        duration=float(t[-1] - t[0]),
+        tolerance=tol,
+        assembly_time=t_asm,
+        formation_fraction=fraction,
+        formation_error=formation_error(result, follower, phase=formation),
+        distance_error=distance_error(
+            result, follower, leader=lead, horizontal=horizontal, phase=formation
+        ),
+        bearing_error=bearing_error(result, follower, leader=lead, phase=formation),
+        course_alignment=course_alignment(result, follower, leader=lead, phase=formation),
+        speed=speed_steadiness(result, follower, phase=formation, horizontal=horizontal),
+        effort=control_effort(result, follower),
+        leader_distance=closest_approach(result, follower, lead, horizontal=horizontal),
+        reference_changes=changes,
+        u_max=None if u_max is None else float(u_max),
+        physical_bound=bound,
+        assembly_ratio=ratio,
+    )
