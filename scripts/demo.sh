@@ -7,4 +7,4 @@ if [ ! -x .venv/bin/python ]; then
     "$PY" -m venv .venv
 fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -c constraints.txt -e .
-.venv/bin/flexfollow-demo "$@"
+.venv/bin/flexfollow demo "$@"

@@ -1,4 +1,8 @@
-"""``flexfollow-demo``: an Otter USV takes station 30 m to port of another.
+"""An Otter USV takes station 30 m to port of another, built in code.
+
+``python -m flexfollow.demo`` runs it. (``flexfollow demo``, the command
+line's demo, runs the paper's Fig. 5 scenario file instead; this module
+shows the same kind of world assembled by hand, without a scenario file.)
 
 The leader (an Otter on a LOS waypoint route at 1.5 m/s) knows nothing of
 the follower. The follower (an Otter with a 0.5 s command delay) runs the
@@ -57,7 +61,9 @@ def build(seed: int) -> World:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="flexfollow-demo", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m flexfollow.demo", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--seed", type=int, default=1, help="seed of every random process")
     parser.add_argument("--duration", type=float, default=900.0, help="simulated time [s]")
     args = parser.parse_args(argv)

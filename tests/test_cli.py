@@ -1,0 +1,84 @@
+"""The command line: run, validate, list, demo outputs and errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from flexfollow.cli import app, shipped_scenarios
+
+runner = CliRunner()
+
+
+def test_every_shipped_scenario_validates() -> None:
+    shipped = shipped_scenarios()
+    assert len(shipped) >= 8
+    for name in shipped:
+        res = runner.invoke(app, ["validate", name])
+        assert res.exit_code == 0, res.output
+        assert "ok" in res.output
+
+
+def test_run_writes_every_output(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    res = runner.invoke(
+        app,
+        ["run", "fig6_side_by_side", "--out", str(out), "--set", "scenario.duration_s=60",
+         "--seed", "3"],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    for name in ("timeseries.csv", "metrics.json", "run.mcap", "summary_follower.png"):
+        assert (out / name).stat().st_size > 0, name
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["seed"] == 3
+    follower = doc["variants"]["base"]["follower"]
+    assert follower["duration"] == 60.0
+    assert "follower" in res.output  # the metrics table
+
+
+def test_variants_get_their_own_folders_and_an_overlay(tmp_path: Path) -> None:
+    res = runner.invoke(
+        app,
+        ["run", "fig7_uav_avoidance", "--out", str(tmp_path), "--set", "scenario.duration_s=20",
+         "--no-mcap"],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    for v in ("no-avoidance", "paper-repulsion", "bounded-repulsion"):
+        assert (tmp_path / v / "timeseries.csv").exists()
+        assert not (tmp_path / v / "run.mcap").exists()
+    assert (tmp_path / "variants_follower.png").exists()
+    doc = json.loads((tmp_path / "metrics.json").read_text())
+    assert set(doc["variants"]) == {"no avoidance", "paper repulsion", "bounded repulsion"}
+
+
+def test_tow_scenario_writes_tow_outputs(tmp_path: Path) -> None:
+    res = runner.invoke(
+        app, ["run", "towing_pair", "--out", str(tmp_path), "--set", "scenario.duration_s=30"]
+    )
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "tow.csv").exists() and (tmp_path / "tow.png").exists()
+
+
+def test_bad_file_exits_2_naming_the_key(tmp_path: Path) -> None:
+    text = (shipped_scenarios()["fig6_side_by_side.toml"]).read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("kp = 1.0", "kp = 1.5"))
+    res = runner.invoke(app, ["validate", str(bad)])
+    assert res.exit_code == 2
+    assert "gains.kp" in res.output and "1.5" in res.output
+
+
+def test_bad_override_and_unknown_scenario_exit_2() -> None:
+    res = runner.invoke(app, ["validate", "fig6_side_by_side", "--set", "scenario.durashun_s=5"])
+    assert res.exit_code == 2 and "durashun_s" in res.output
+    res = runner.invoke(app, ["run", "no_such_scenario"])
+    assert res.exit_code == 2 and "shipped ones" in res.output
+
+
+def test_list_and_version() -> None:
+    res = runner.invoke(app, ["list"])
+    assert res.exit_code == 0 and "fig5_reference_changes.toml" in res.output
+    res = runner.invoke(app, ["--version"])
+    assert res.exit_code == 0 and "flexfollow" in res.output
