@@ -804,12 +804,16 @@ def reference_changes(
     band_fraction: float = DEFAULT_BAND_FRACTION,
     distance_band: float = DEFAULT_DISTANCE_BAND,
     bearing_band: float = DEFAULT_BEARING_BAND,
+    boundaries: Sequence[float] = (),
 ) -> tuple[ReferenceChange, ...]:
     """The response to each change of the D or Ψ reference.
 
     A change happens at sample k where the recorded reference differs from the
     previous recorded one (Ψ compared modulo 360°); its segment runs to the
-    sample before the next change of any of D, Ψ, Φ, or to the run's end. For
+    sample before the next change of any of D, Ψ, Φ, or to the run's end, or
+    to the sample before the first of ``boundaries`` [s] after the change
+    (e.g. the leader's turns, so a turn's transient is not taken for the
+    response to the change). For
     each of D and Ψ that changed, with x the measured quantity (distance
     |r_f − r_l| — horizontal against D cos Φ with ``horizontal`` — or bearing ψ
     of :func:`~flexfollow.sim.world.relative_bearing`), x⁺ the new reference,
@@ -844,6 +848,9 @@ def reference_changes(
     series = {q: _measured(result, follower, lead, q, horizontal) for q in Quantity}
     for n, (k, prev) in enumerate(starts):
         end = starts[n + 1][0] - 1 if n + 1 < len(starts) else t.size - 1
+        later = [b for b in boundaries if b > t[k]]
+        if later:
+            end = min(end, max(k, int(np.searchsorted(t, min(later))) - 1))
         seg = slice(k, end + 1)
         old, new = ref[prev], ref[k]
         for q in Quantity:

@@ -47,6 +47,7 @@ import numpy as np
 from pydantic import BaseModel, ValidationError
 
 from flexfollow.controller import Controller
+from flexfollow.estimation import EstimatorConfig
 from flexfollow.follower import Follower
 from flexfollow.parameters import Formation, Gains, Limits, Repulsion, RepulsionKind
 from flexfollow.scenario.schema import (
@@ -128,6 +129,7 @@ def build_flexfollow(
     del seed
     rep = follow.repulsion
     g = follow.gains
+    est = follow.estimator
     return Follower(
         Formation(follow.distance_m, follow.bearing_deg, follow.elevation_deg),
         Gains(k0=g.k0_m, kl=g.kl_m, kp=g.kp, ks=g.ks_m),
@@ -146,6 +148,14 @@ def build_flexfollow(
         stale_after=follow.stale_after_s,
         failsafe=follow.failsafe,
         tolerance=follow.tolerance_m,
+        estimator=EstimatorConfig(
+            process_noise=est.process_noise_m2ps3,
+            position_std=est.position_std_m,
+            velocity_std=est.velocity_std_mps,
+            gate_sigma=est.gate_sigma,
+            max_acceleration=est.max_acceleration_mps2,
+            restart_gap=follow.timeout_s,
+        ),
     )
 
 

@@ -336,6 +336,17 @@ class GainsConfig(_Table):
     ks_m: Positive = 20.0
 
 
+class EstimatorTable(_Table):
+    """``[vehicles.follow.estimator]``: the leader filter's tuning
+    (:class:`flexfollow.estimation.EstimatorConfig`); defaults as there."""
+
+    process_noise_m2ps3: NonNegative = 0.5
+    position_std_m: Positive = 1.5
+    velocity_std_mps: Positive = 0.3
+    gate_sigma: Positive = 5.0
+    max_acceleration_mps2: NonNegative = 5.0
+
+
 class RepulsionConfig(_Table):
     """Collision-avoidance field (paper eq. 14); ``strength`` is C [m³/s]."""
 
@@ -411,6 +422,7 @@ class FollowConfig(_Table):
     repulsion: RepulsionConfig | None = None
     avoid: tuple[Name, ...] = ()
     link: LinkConfig | None = None
+    estimator: EstimatorTable = Field(default_factory=EstimatorTable)
     schedule: tuple[ScheduleEntry, ...] = ()
 
     @field_validator("controller")
