@@ -253,6 +253,38 @@ def demo(
     console.print(f"\nFigures: [bold]{out}/summary_follower.png[/] and the other PNGs in {out}/")
 
 
+@app.command()
+def bench(
+    quick: Annotated[bool, typer.Option("--quick", help="The CI subset (< 2 min).")] = False,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", "-o", help="Folder (default: docs/, or out/bench-quick with --quick)."
+        ),
+    ] = None,
+    budget: Annotated[int | None, typer.Option(help="Tuning runs per controller.")] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the suite and the tuning.")] = 0,
+    processes: Annotated[
+        int | None, typer.Option(help="Worker processes (default: cores).")
+    ] = None,
+) -> None:
+    """Run the formation benchmark: every controller, tuned the same way, on every situation."""
+    from flexfollow.bench import suite
+
+    folder = out if out is not None else Path("out/bench-quick" if quick else "docs")
+    start = time.perf_counter()
+    result = suite.run_suite(quick=quick, budget=budget, seed=seed, processes=processes)
+    written = suite.write(result, folder)
+    failed = [o for o in result["outcomes"] if o["error"] is not None]
+    console.print(
+        f"{result['runs']} simulations in {time.perf_counter() - start:.0f} s; wrote "
+        + ", ".join(str(p) for p in written)
+    )
+    if failed:
+        err_console.print(f"[bold red]{len(failed)} runs failed[/]: " + failed[0]["error"])
+        raise typer.Exit(code=1)
+
+
 @app.command("list")
 def list_scenarios() -> None:
     """List the scenario files shipped with flexfollow."""
