@@ -54,11 +54,34 @@ def main() -> None:
     print(f"10-min Otter leader + follower, dt 0.05 s: {wall:.2f} s wall, "
           f"{600.0 / wall:.0f}x real time (target ≥ 200x)")  # fmt: skip
     print(f"{'N vehicles':>10} {'µs per vehicle-step':>20}")
-    for n in (2, 10, 100):
-        duration = 60.0
+    for n in (2, 10, 100, 1000):
+        duration = 60.0 if n <= 100 else 10.0
         steps = round(duration / 0.05)
         wall_n = statistics.median(timed(n, duration) for _ in range(args.repeat))
         print(f"{n:10d} {wall_n / (steps * n) * 1e6:20.1f}")
+    parallel_speedup(args.repeat)
+
+
+def parallel_speedup(repeat: int) -> None:
+    """Independent runs of a sweep on 1 worker vs all cores (the tuning's case)."""
+    from flexfollow.bench.runner import Spec, run_many, workers
+    from flexfollow.bench.situations import Situation, VehicleKind
+
+    specs = [
+        Spec("flexfollow", (("k0", 10.0 + 5.0 * i),), Situation.STRAIGHT, VehicleKind.OTTER)
+        for i in range(8)
+    ]
+    n = workers()
+    serial = statistics.median(_wall(lambda: run_many(specs, 1)) for _ in range(repeat))
+    par = statistics.median(_wall(lambda: run_many(specs, n)) for _ in range(repeat))
+    print(f"sweep of {len(specs)} runs: {serial:.1f} s on 1 worker, {par:.1f} s on {n}: "
+          f"speed-up {serial / par:.2f}x")  # fmt: skip
+
+
+def _wall(fn: object) -> float:
+    start = time.perf_counter()
+    fn()  # type: ignore[operator]
+    return time.perf_counter() - start
 
 
 if __name__ == "__main__":
