@@ -587,3 +587,10 @@ def test_every_command_is_finite_and_within_u_max_whatever_it_is_fed(
         if planar:
             assert cmd.vertical_rate == 0.0
     assert follower.non_finite_commands >= 0
+
+
+def test_command_course_is_in_zero_two_pi_for_tiny_negative_east() -> None:
+    from flexfollow.state import Command
+
+    c = Command.from_velocity(0.0, np.array([4.0, -1e-17, 0.0]))
+    assert 0.0 <= c.course < 2.0 * math.pi

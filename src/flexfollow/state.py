@@ -175,7 +175,11 @@ class Command:
         """Build a command from ν, deriving speed, course and vertical rate."""
         vx, vy, vz = (float(c) for c in velocity)
         speed = math.hypot(vx, vy)
-        course = math.atan2(vy, vx) % (2.0 * math.pi) if speed > 1e-9 else fallback_course
+        course = fallback_course
+        if speed > 1e-9:
+            course = math.atan2(vy, vx) % (2.0 * math.pi)
+            if course >= 2.0 * math.pi:  # -1e-17 % 2π rounds to 2π itself
+                course = 0.0
         return cls(
             t=float(t),
             velocity=np.array([vx, vy, vz]),
