@@ -28,6 +28,18 @@ from flexfollow import (
     Repulsion,
     VehicleState,
 )
+from flexfollow.baselines import (
+    ArduPilotFollow,
+    ArduPilotParams,
+    ConstantBearing,
+    ConstantBearingParams,
+    MoosTrail,
+    MoosTrailParams,
+    PurePursuit,
+    PurePursuitParams,
+    PX4FollowTarget,
+    PX4FollowTargetParams,
+)
 from flexfollow.controller import Controller
 from flexfollow.sim.leaders import Lawnmower, Scripted, ScriptEntry, WaypointRoute
 
@@ -52,6 +64,85 @@ class NuExceedsLimit(AssertionError):
 _G = Gains(k0=5.0, kl=10.0, kp=0.5, ks=20.0)
 
 CONTROLLERS = [
+    pytest.param(
+        lambda: PurePursuit(Formation(20.0, 180.0), Limits(4.0)), U_MAX, id="pure-pursuit"
+    ),
+    pytest.param(
+        lambda: PurePursuit(
+            Formation(30.0, 270.0), Limits(3.0, 0.5), PurePursuitParams(0.8, 0.0), planar=True
+        ),
+        U_MAX,
+        id="pure-pursuit-planar-raw",
+    ),
+    pytest.param(
+        lambda: ConstantBearing(Formation(15.0, 45.0, 30.0), Limits(6.0)),
+        U_MAX,
+        id="constant-bearing",
+    ),
+    pytest.param(
+        lambda: ConstantBearing(
+            Formation(20.0, 90.0),
+            Limits(4.0),
+            ConstantBearingParams(delta_m=5.0, u_a_max=2.0, rotation_feedforward=True),
+            planar=True,
+        ),
+        U_MAX,
+        id="constant-bearing-planar-rotation",
+    ),
+    pytest.param(
+        lambda: ArduPilotFollow(Formation(20.0, 180.0), Limits(4.0)), U_MAX, id="ardupilot-classic"
+    ),
+    pytest.param(
+        lambda: ArduPilotFollow(
+            Formation(10.0, 135.0),
+            Limits(1.5),
+            ArduPilotParams(turn_radius=3.0, dist_max=0.0),
+            planar=True,
+        ),
+        U_MAX,
+        id="ardupilot-classic-rover",
+    ),
+    pytest.param(
+        lambda: ArduPilotFollow(
+            Formation(15.0, 45.0, 30.0), Limits(6.0), ArduPilotParams(mode="shaped", dist_max=0.0)
+        ),
+        U_MAX,
+        id="ardupilot-shaped",
+    ),
+    pytest.param(
+        lambda: ArduPilotFollow(
+            Formation(30.0, 270.0),
+            Limits(3.0),
+            ArduPilotParams(mode="shaped", jitter_correction=False, dist_max=0.0),
+            planar=True,
+        ),
+        U_MAX,
+        id="ardupilot-shaped-planar-no-jitter",
+    ),
+    pytest.param(
+        lambda: PX4FollowTarget(Formation(20.0, 180.0, 20.0), Limits(4.0)), U_MAX, id="px4"
+    ),
+    pytest.param(
+        lambda: PX4FollowTarget(
+            Formation(12.0, 270.0),
+            Limits(2.5),
+            PX4FollowTargetParams(responsiveness=0.0, max_velocity=3.0),
+            planar=True,
+        ),
+        U_MAX,
+        id="px4-planar-deadbeat",
+    ),
+    pytest.param(lambda: MoosTrail(Formation(30.0, 180.0), Limits(3.0)), U_MAX, id="moos"),
+    pytest.param(
+        lambda: MoosTrail(
+            Formation(15.0, 135.0, -20.0),
+            Limits(2.0),
+            MoosTrailParams(radius=3.0, nm_radius=10.0, timeout=40.0),
+            planar=True,
+        ),
+        U_MAX,
+        id="moos-planar-long-timeout",
+    ),
     pytest.param(lambda: Follower(Formation(20.0, 180.0), _G, Limits(4.0)), U_MAX, id="follower"),
     pytest.param(
         lambda: Follower(
