@@ -8,8 +8,20 @@ every controller the same way (same budget, same objective).
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
+from flexfollow.baselines import (
+    ArduPilotFollow,
+    ArduPilotParams,
+    ConstantBearing,
+    ConstantBearingParams,
+    MoosTrail,
+    MoosTrailParams,
+    PurePursuit,
+    PurePursuitParams,
+    PX4FollowTarget,
+    PX4FollowTargetParams,
+)
 from flexfollow.bench.situations import ControllerFactory, VehicleKind
 from flexfollow.controller import Controller
 from flexfollow.follower import Follower
@@ -46,12 +58,86 @@ def _flexfollow(f: Formation, lim: Limits, planar: bool, p: Mapping[str, float])
     return Follower(f, Gains(p["k0"], p["kl"], p["kp"], p["ks"]), lim, planar=planar)
 
 
+def _pure_pursuit(f: Formation, lim: Limits, planar: bool, p: Mapping[str, float]) -> Controller:
+    params = PurePursuitParams(speed_fraction=p["speed_fraction"], approach_time=p["approach_time"])
+    return PurePursuit(f, lim, params, planar=planar)
+
+
+def _constant_bearing(
+    f: Formation, lim: Limits, planar: bool, p: Mapping[str, float]
+) -> Controller:
+    params = ConstantBearingParams(delta_m=p["delta_m"], u_a_max=p["u_a_fraction"] * lim.u_max)
+    return ConstantBearing(f, lim, params, planar=planar)
+
+
+def _ardupilot(mode: str) -> Builder:
+    def build(f: Formation, lim: Limits, planar: bool, p: Mapping[str, float]) -> Controller:
+        params = ArduPilotParams(mode=mode, pos_p=p["pos_p"])
+        if mode == "shaped":
+            params = replace(params, accel_ne=p["accel_ne"], jerk_ne=p["jerk_ne"])
+        return ArduPilotFollow(f, lim, params, planar=planar)
+
+    return build
+
+
+def _px4(f: Formation, lim: Limits, planar: bool, p: Mapping[str, float]) -> Controller:
+    params = PX4FollowTargetParams(
+        responsiveness=p["responsiveness"], position_gain=p["position_gain"]
+    )
+    return PX4FollowTarget(f, lim, params, planar=planar)
+
+
+def _moos(f: Formation, lim: Limits, planar: bool, p: Mapping[str, float]) -> Controller:
+    params = MoosTrailParams(radius=p["radius"], nm_radius=p["nm_radius"])
+    return MoosTrail(f, lim, params, planar=planar)
+
+
+MARINE = frozenset({VehicleKind.OTTER, VehicleKind.AUV, VehicleKind.SIMPLE_MARINE})
+
 REGISTRY: dict[str, Entry] = {
     "flexfollow": Entry(
         _flexfollow,
         {"k0": 50.0, "kl": 20.0, "kp": 1.0, "ks": 20.0},
         {"k0": (1.0, 100.0), "kl": (0.0, 100.0), "kp": (0.2, 1.0), "ks": (2.0, 60.0)},
         describes="the paper's law (docs/guidance-law.md), project defaults = the paper's gains",
+    ),
+    "pure_pursuit": Entry(
+        _pure_pursuit,
+        {"speed_fraction": 1.0, "approach_time": 2.0},
+        {"speed_fraction": (0.3, 1.0), "approach_time": (0.5, 20.0)},
+        describes="pure pursuit of the formation slot, slowing within u·T of it",
+    ),
+    "constant_bearing": Entry(
+        _constant_bearing,
+        {"delta_m": 10.0, "u_a_fraction": 1.0},
+        {"delta_m": (1.0, 60.0), "u_a_fraction": (0.2, 1.0)},
+        describes="constant-bearing guidance (Breivik & Fossen 2008), U_a,max = u_a_fraction·u_max",
+    ),
+    "ardupilot_classic": Entry(
+        _ardupilot("classic"),
+        {"pos_p": 0.1},
+        {"pos_p": (0.02, 1.0)},
+        describes="ArduPilot AP_Follow classic (Copter/Rover 4.5): v_lead + FOLL_POS_P·error",
+    ),
+    "ardupilot_shaped": Entry(
+        _ardupilot("shaped"),
+        {"pos_p": 0.1, "accel_ne": 2.5, "jerk_ne": 5.0},
+        {"pos_p": (0.02, 1.0), "accel_ne": (0.5, 5.0), "jerk_ne": (1.0, 20.0)},
+        describes="ArduPilot AP_Follow 4.6+: accel/jerk-shaped target, offset feed-forward",
+    ),
+    "px4": Entry(
+        _px4,
+        {"responsiveness": 0.1, "position_gain": 0.95},
+        {"responsiveness": (0.05, 0.95), "position_gain": (0.2, 2.0)},
+        vehicles=frozenset({VehicleKind.MULTIROTOR}),
+        describes="PX4 Follow-Target (v1.14): α-β-γ filter, jerk-limited orbit angle (multirotors)",
+    ),
+    "moos_trail": Entry(
+        _moos,
+        {"radius": 5.0, "nm_radius": 20.0},
+        {"radius": (1.0, 20.0), "nm_radius": (5.0, 60.0)},
+        vehicles=MARINE,
+        describes="MOOS-IvP BHV_Trail (release 24.8): closing / proportional / shadow (marine)",
     ),
 }
 
