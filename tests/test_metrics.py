@@ -218,20 +218,22 @@ def test_constant_offsets_give_their_rms_and_windows_select() -> None:
     assert s.rms == pytest.approx(2.0) and s.mean == pytest.approx(0.0, abs=0.01)
 
 
-def test_formation_error_counts_only_formation_samples() -> None:
+def test_formation_error_is_measured_from_the_true_leader() -> None:
     t = _times(20.0, 0.1)
     in_f = t >= 10.0
-    err = np.zeros((t.size, 3))
-    err[:, 1] = np.where(in_f, 0.5, 10.0)
-    err[-1] = np.nan
+    offset = np.where(in_f, 0.5, 10.0)  # radially outside the slot at 30 m, Ψ = 90°
+    # The controller's own l says 0 everywhere: a metric must not believe it.
+    own = np.zeros((t.size, 3))
     phase = np.where(in_f, Phase.FORMATION, Phase.ASSEMBLY)
-    r = _pair(t, 30.0, 90.0, _reference(t, 30.0, 90.0), error=err, phase=phase)
-    s = formation_error(r, "follower")
+    r = _pair(t, 30.0 + offset, 90.0, _reference(t, 30.0, 90.0), error=own, phase=phase)
+    s = formation_error(r, "follower", window=(10.0, 20.0))
     assert s.rms == pytest.approx(0.5) and s.max_abs == pytest.approx(0.5)
     assert s.samples == int(in_f.sum()) - 1  # the NaN last sample does not count
-    assert formation_error(r, "follower", phase=None).max_abs == pytest.approx(10.0)
-    assert formation_error(r, "follower", window=(0.0, 5.0)).samples == 0
-    assert formation_error(r, "follower", window=(0.0, 5.0)).rms is None
+    assert formation_error(r, "follower").max_abs == pytest.approx(10.0)
+    assert formation_error(r, "follower", phase=Phase.FORMATION).max_abs == pytest.approx(0.5)
+    assert formation_error(r, "follower", window=(0.0, 5.0)).rms == pytest.approx(10.0)
+    empty = _pair(t, 30.0, 90.0, np.full((t.size, 3), np.nan))
+    assert formation_error(empty, "follower").rms is None
 
 
 def test_horizontal_distance_uses_d_cos_phi() -> None:
@@ -384,13 +386,12 @@ def test_physical_bound_from_a_result_moves_e_back_to_the_start() -> None:
 
 
 def _decay(l0: float, tau: float, d_ref: float, spike_at: float | None = None) -> SimResult:
+    """The follower sits radially outside its slot by l0·e^(−t/τ): true error = that."""
     t = _times(60.0, 0.05)
-    err = np.zeros((t.size, 3))
-    err[:, 0] = l0 * np.exp(-t / tau)
+    offset = l0 * np.exp(-t / tau)
     if spike_at is not None:
-        err[np.abs(t - spike_at) < 0.01, 0] = 5.0
-    err[-1] = np.nan
-    return _pair(t, d_ref, 90.0, _reference(t, d_ref, 90.0), error=err)
+        offset[np.abs(t - spike_at) < 0.01] = 5.0
+    return _pair(t, d_ref + offset, 90.0, _reference(t, d_ref, 90.0))
 
 
 def test_assembly_time_of_an_exponential_decay() -> None:
@@ -423,7 +424,8 @@ def test_summary_is_json_safe_with_none_for_missing() -> None:
     text = json.dumps(d, allow_nan=False)
     assert json.loads(text)["physical_bound"] is None
     assert d["assembly_time"] == pytest.approx(10.0 * math.log(20.0), abs=1e-3)
-    assert d["formation_error"]["rms"] is None  # no phase recorded
+    # In formation = after the assembly time: the decay's tail, all below ε_f = 1 m.
+    assert d["formation_error"]["max_abs"] is not None and d["formation_error"]["max_abs"] <= 1.0
     assert isinstance(d["reference_changes"], list)
     with pytest.raises(ValueError, match="no leader"):
         summarize(r, "leader")
@@ -448,8 +450,11 @@ def test_real_otter_pair_gives_plausible_metrics() -> None:
     assert m.physical_bound is not None and m.physical_bound > 0.0
     assert m.assembly_ratio is not None and m.assembly_ratio >= 1.0
     assert m.formation_fraction is not None and m.formation_fraction > 0.5
-    assert m.formation_error.max_abs is not None and m.formation_error.max_abs <= 2.25
-    assert m.distance_error.rms is not None and m.distance_error.rms < 2.25
+    # After the assembly, the D step (30 → 45 m) is part of the window: its
+    # 15 m transient bounds the max; the RMS stays small.
+    assert m.formation_error.max_abs is not None and m.formation_error.max_abs <= 15.5
+    assert m.formation_error.rms is not None and m.formation_error.rms < 5.0
+    assert m.distance_error.rms is not None and m.distance_error.rms < 5.0  # the step included
     assert m.speed.mean == pytest.approx(speed, abs=0.1)
     (step,) = m.reference_changes
     assert step.quantity is Quantity.DISTANCE and step.step == 15.0

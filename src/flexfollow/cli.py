@@ -27,7 +27,7 @@ from rich.table import Table
 
 from flexfollow import __version__, logs, metrics, plots
 from flexfollow.scenario import Scenario, ScenarioError, build_world, load
-from flexfollow.sim.world import SimResult
+from flexfollow.sim.world import SimResult, SimulationError
 
 app = typer.Typer(
     name="flexfollow",
@@ -221,7 +221,11 @@ def run(
     """Run a scenario: time series, metrics, figures and an MCAP log into OUT."""
     path = _resolve(scenario)
     sc = _load_or_exit(path, set_ or [], seed)
-    run_scenario(sc, out, mcap=not no_mcap)
+    try:
+        run_scenario(sc, out, mcap=not no_mcap)
+    except (ScenarioError, SimulationError) as exc:
+        err_console.print(f"[bold red]error:[/] {exc}")
+        raise typer.Exit(code=2) from None
 
 
 @app.command()

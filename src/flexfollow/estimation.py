@@ -260,7 +260,8 @@ class LeaderEstimator:
             self._v = [0.0, 0.0, 0.0]
         self._P = (sp * sp, 0.0, sv * sv)
         self._stamp = m.stamp
-        self._heading = m.heading
+        if m.heading is not None:  # a report without heading keeps the known one
+            self._heading = m.heading
         self._rejections = 0
 
     def _predicted(self, tau: float) -> tuple[list[float], list[float], tuple[float, float, float]]:

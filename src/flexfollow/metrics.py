@@ -369,9 +369,39 @@ def _interpolate_exit(t0: float, t1: float, m0: float, m1: float) -> float:
 # --------------------------------------------------------------------------- series
 
 
-def error_norm(result: SimResult, follower: str) -> FloatArray:
-    """|l| [m]: the norm of the guidance error l = E − r_f at each sample (NaN where none)."""
-    out: FloatArray = np.linalg.norm(result[follower].error, axis=1)
+def error_norm(
+    result: SimResult, follower: str, *, leader: str | None = None, horizontal: bool | None = None
+) -> FloatArray:
+    """|E_true − r_f| [m]: the formation error measured from the *true* leader state.
+
+    E_true = r_l + 𝐃(D, Ψ, Φ) with the reference in force at each sample and
+    the formation frame of the true leader's course over ground (course
+    frame, docs/guidance-law.md step 2; the last course is held while the
+    leader is slower than 0.3 m/s). Horizontal for planar followers (the
+    track's ``planar``) unless ``horizontal`` says otherwise. NaN where no
+    reference is recorded. This never uses the controller's own estimate
+    (its ``error`` l is a diagnostic), so a controller cannot look good by
+    mis-estimating its leader.
+    """
+    lead_name = _leader_name(result, follower, leader)
+    lead, fol = result[lead_name], result[follower]
+    flat = fol.planar if horizontal is None else horizontal
+    ref = fol.reference
+    v = lead.velocity
+    speed = np.hypot(v[:, 0], v[:, 1])
+    course = np.arctan2(v[:, 1], v[:, 0])
+    idx = np.where(speed >= 0.3, np.arange(course.size), 0)
+    np.maximum.accumulate(idx, out=idx)
+    course = course[idx]
+    psi, phi, d = np.radians(ref[:, 1]), np.radians(ref[:, 2]), ref[:, 0]
+    c, s = np.cos(course), np.sin(course)
+    a = d * np.cos(phi) * np.cos(psi)  # along x̂ = (c, s, 0)
+    b = d * np.cos(phi) * np.sin(psi)  # along ŷ = (−s, c, 0)
+    eq = lead.position + np.stack([a * c - b * s, a * s + b * c, -d * np.sin(phi)], axis=1)
+    err = eq - fol.position
+    if flat:
+        err = err[:, :2]
+    out: FloatArray = np.linalg.norm(err, axis=1)
     return out
 
 
@@ -497,11 +527,13 @@ def formation_error(
     follower: str,
     *,
     window: Window | None = None,
-    phase: Phase | None = Phase.FORMATION,
+    phase: Phase | None = None,
 ) -> Stats:
-    """Statistics of |l| [m] over samples in ``window`` and ``phase`` (default: in formation).
+    """Statistics of the true formation error e = |E_true − r_f| [m]
+    (:func:`error_norm`) over samples in ``window`` (and ``phase``, the
+    controller's own phase, if given).
 
-    RMS = √(Σ|l_k|²/N), max = max |l_k|, mean = Σ|l_k|/N over the N selected samples.
+    RMS = √(Σe_k²/N), max = max e_k, mean = Σe_k/N over the N selected samples.
     """
     return _stats(error_norm(result, follower), _selection(result, result[follower], window, phase))
 
@@ -906,7 +938,6 @@ def summarize(
     assembly_time / physical_bound (None if either is None or the bound is 0).
     """
     lead = _leader_name(result, follower, leader)
-    track = result[follower]
     tol = None if eps is None else _checks.at_least("eps", eps, 0.0)
     changes = reference_changes(result, follower, leader=lead, horizontal=horizontal)
     t = result.time
@@ -915,17 +946,22 @@ def summarize(
         k = int(np.searchsorted(t, changes[0].time))
         initial = (float(t[0]), float(t[max(k - 1, 0)]))
     t_asm = assembly_time(result, follower, eps=tol, window=initial)
-    has_phase = track.phase >= 0
-    fraction = (
-        float(np.mean(track.phase[has_phase] == int(Phase.FORMATION))) if has_phase.any() else None
-    )
+    err = error_norm(result, follower, leader=lead)
+    tol_series = tolerance_series(result, follower, tol)
+    known = np.isfinite(err) & np.isfinite(tol_series)
+    fraction = float(np.mean(err[known] <= tol_series[known])) if known.any() else None
     bound = None
     if u_max is not None:
         bound = physical_bound(result, follower, u_max, leader=lead, horizontal=horizontal)
     ratio = None
     if t_asm is not None and bound is not None and bound > 0.0:
         ratio = t_asm / bound
-    formation = Phase.FORMATION
+    # "In formation": from the end of the initial assembly to the end of the
+    # run, judged by the true error (not the controller's own phase).
+    formed: Window | None = None
+    if t_asm is not None and t[0] + t_asm < t[-1]:
+        formed = (float(t[0] + t_asm), float(t[-1]))
+    win = formed if formed is not None else (float(t[-1]), float(t[-1]))
     return FollowerMetrics(
         follower=follower,
         leader=lead,
@@ -933,13 +969,13 @@ def summarize(
         tolerance=tol,
         assembly_time=t_asm,
         formation_fraction=fraction,
-        formation_error=formation_error(result, follower, phase=formation),
+        formation_error=formation_error(result, follower, window=win),
         distance_error=distance_error(
-            result, follower, leader=lead, horizontal=horizontal, phase=formation
+            result, follower, leader=lead, horizontal=horizontal, window=win, phase=None
         ),
-        bearing_error=bearing_error(result, follower, leader=lead, phase=formation),
-        course_alignment=course_alignment(result, follower, leader=lead, phase=formation),
-        speed=speed_steadiness(result, follower, phase=formation, horizontal=horizontal),
+        bearing_error=bearing_error(result, follower, leader=lead, window=win, phase=None),
+        course_alignment=course_alignment(result, follower, leader=lead, window=win, phase=None),
+        speed=speed_steadiness(result, follower, window=win, phase=None, horizontal=horizontal),
         effort=control_effort(result, follower),
         leader_distance=closest_approach(result, follower, lead, horizontal=horizontal),
         reference_changes=changes,

@@ -27,6 +27,7 @@ import numpy as np
 
 from flexfollow.bench.controllers import REGISTRY, make_factory
 from flexfollow.bench.situations import Situation, VehicleKind, build_case
+from flexfollow.metrics import error_norm
 from flexfollow.sim.world import SimResult
 
 FloatArray = np.ndarray
@@ -69,31 +70,8 @@ class Outcome:
 
 
 def true_formation_error(result: SimResult, planar: bool) -> FloatArray:
-    """e(t) = |E_true − r_f| (module docstring); NaN where no reference is recorded."""
-    lead, fol = result["leader"], result["follower"]
-    ref = fol.reference
-    v = lead.velocity
-    speed = np.hypot(v[:, 0], v[:, 1])
-    course = np.arctan2(v[:, 1], v[:, 0])
-    # Hold the last course while the leader is (nearly) stopped.
-    valid = speed >= 0.3
-    idx = np.where(valid, np.arange(len(course)), 0)
-    np.maximum.accumulate(idx, out=idx)
-    course = course[idx]
-    psi = np.radians(ref[:, 1])
-    phi = np.radians(ref[:, 2])
-    d = ref[:, 0]
-    c, s = np.cos(course), np.sin(course)
-    # x̂ = (c, s, 0), ŷ = (−s, c, 0), ẑ_f = (0, 0, 1) in the course frame.
-    a = d * np.cos(phi) * np.cos(psi)
-    b = d * np.cos(phi) * np.sin(psi)
-    dz = -d * np.sin(phi)
-    eq = lead.position + np.stack([a * c - b * s, a * s + b * c, dz], axis=1)
-    err = eq - fol.position
-    if planar:
-        err = err[:, :2]
-    out: FloatArray = np.linalg.norm(err, axis=1)
-    return out
+    """e(t) = |E_true − r_f| (:func:`flexfollow.metrics.error_norm`)."""
+    return error_norm(result, "follower", leader="leader", horizontal=planar)
 
 
 def first_event(spec: Spec) -> float | None:

@@ -122,15 +122,23 @@ TUNING_SITUATIONS = (Situation.STRAIGHT, Situation.SHARP_TURN)
 """Where gains are tuned; every other situation is then held out."""
 
 
-def _start(p: Profile, f: Formation, heading: float) -> np.ndarray:
-    """Follower start: 2·D behind its equilibrium at t = 0 (leader at the origin)."""
+def _start(
+    p: Profile, f: Formation, heading: float, origin: np.ndarray | None = None
+) -> np.ndarray:
+    """Follower start: 2·D behind its equilibrium at t = 0 (leader at ``origin``)."""
     t_hat = np.array([math.cos(heading), math.sin(heading), 0.0])
     x, y, z = leader_frame(t_hat, "course")
     d = formation_vector(f.distance, f.bearing, f.elevation, x, y, z)
-    e = np.array([0.0, 0.0, p.depth]) + d
+    e = (np.array([0.0, 0.0, p.depth]) if origin is None else origin) + d
     start = e - 2.0 * f.distance * t_hat
     start[2] = p.depth
     return start
+
+
+def _leader_start(body: Body, p: Profile) -> np.ndarray:
+    if body.trajectory is not None:
+        return np.asarray(body.trajectory.state(0.0).position, dtype=np.float64)
+    return np.array([0.0, 0.0, p.depth])
 
 
 def build_case(
@@ -231,12 +239,16 @@ def build_case(
     else:  # pragma: no cover - every member is handled above
         raise ValueError(f"unknown situation {situation!r}")
 
+    start_course = 0.0
+    if leader_body.trajectory is not None:
+        v0 = leader_body.trajectory.state(0.0).velocity
+        start_course = math.atan2(float(v0[1]), float(v0[0]))
     ctrl = controller(formation, limits, planar)
     follower = Body(
         "follower",
         follower_vehicle,
         ctrl,
-        position=_start(p, formation, 0.0),
+        position=_start(p, formation, start_course, _leader_start(leader_body, p)),
         speed=u,
         leader="leader",
         link=link,

@@ -2,13 +2,13 @@
 
 Procedure (the same for every controller, so none gets more care):
 
-1. **Tuning** on the tuning subset (:data:`~flexfollow.bench.situations.TUNING_SITUATIONS`
-   on every vehicle the controller suits): the controller's defaults plus
-   ``budget − 1`` candidates drawn from its parameter ranges by a seeded
-   random search (log-uniform for ranges spanning a decade or more). The
-   objective is the mean over those runs of RMS formation error / D, plus 5
-   per collision and 10 per failed or unscored run. The best candidate is
-   the controller's *tuned* configuration.
+1. **Tuning**, per controller *and vehicle type*, on the tuning subset
+   (:data:`~flexfollow.bench.situations.TUNING_SITUATIONS`): the controller's
+   defaults plus ``budget − 1`` candidates drawn from its parameter ranges by
+   a seeded random search (log-uniform for ranges spanning a decade or more).
+   The objective is the mean over those runs of RMS formation error / D, plus
+   5 per collision and 10 per failed or unscored run. The best candidate is
+   the controller's *tuned* configuration for that vehicle.
 2. **Evaluation**: defaults and tuned configurations on every situation and
    vehicle; the tuning situations are reported too but marked, and the
    held-out ones carry the comparison.
@@ -72,6 +72,7 @@ def candidates(name: str, budget: int, seed: int) -> list[dict[str, float]]:
 @dataclass(frozen=True)
 class Tuned:
     controller: str
+    vehicle: VehicleKind
     params: dict[str, float]
     score: float
     default_score: float
@@ -86,27 +87,31 @@ def tune_all(
     quick: bool = False,
     vehicles: Sequence[VehicleKind] = tuple(VehicleKind),
     processes: int | None = None,
-) -> dict[str, Tuned]:
-    """Tune every controller in one parallel batch (same budget each)."""
+) -> dict[tuple[str, VehicleKind], Tuned]:
+    """Tune every (controller, vehicle) pair in one parallel batch, same budget each."""
     specs: list[Spec] = []
-    index: list[tuple[str, int]] = []
+    index: list[tuple[str, VehicleKind, int]] = []
     cands = {n: candidates(n, budget, seed) for n in names}
     for n in names:
-        for ci, c in enumerate(cands[n]):
-            for sit in TUNING_SITUATIONS:
-                for kind in vehicles:
-                    if kind in REGISTRY[n].vehicles:
-                        specs.append(Spec(n, tuple(sorted(c.items())), sit, kind, seed, quick, n))
-                        index.append((n, ci))
+        for kind in vehicles:
+            if kind not in REGISTRY[n].vehicles:
+                continue
+            for ci, c in enumerate(cands[n]):
+                for sit in TUNING_SITUATIONS:
+                    specs.append(Spec(n, tuple(sorted(c.items())), sit, kind, seed, quick, n))
+                    index.append((n, kind, ci))
     outcomes = run_many(specs, processes)
-    out: dict[str, Tuned] = {}
+    grouped: dict[tuple[str, VehicleKind, int], list[Outcome]] = {}
+    for o, key in zip(outcomes, index, strict=True):
+        grouped.setdefault(key, []).append(o)
+    out: dict[tuple[str, VehicleKind], Tuned] = {}
     for n in names:
-        scored = []
-        for ci, c in enumerate(cands[n]):
-            mine = [o for o, (nn, cc) in zip(outcomes, index, strict=True) if nn == n and cc == ci]
-            scored.append((c, objective(mine)))
-        best = min(scored, key=lambda cs: cs[1])
-        out[n] = Tuned(n, best[0], best[1], scored[0][1], scored)
+        for kind in vehicles:
+            if kind not in REGISTRY[n].vehicles:
+                continue
+            scored = [(c, objective(grouped[(n, kind, ci)])) for ci, c in enumerate(cands[n])]
+            best = min(scored, key=lambda cs: cs[1])
+            out[(n, kind)] = Tuned(n, kind, best[0], best[1], scored[0][1], scored)
     return out
 
 
@@ -129,12 +134,16 @@ def run_suite(
     tune_wall = time.perf_counter() - start
     specs = []
     for n in names:
-        for label, params in ((f"{n}", REGISTRY[n].defaults), (f"{n}@tuned", tuned[n].params)):
-            for sit in situations:
-                for kind in vehicles:
-                    if kind in REGISTRY[n].vehicles:
-                        specs.append(Spec(n, tuple(sorted(params.items())), sit, kind, seed,
-                                          quick, label))  # fmt: skip
+        for sit in situations:
+            for kind in vehicles:
+                if kind not in REGISTRY[n].vehicles:
+                    continue
+                for label, params in (
+                    (n, REGISTRY[n].defaults),
+                    (f"{n}@tuned", tuned[(n, kind)].params),
+                ):
+                    specs.append(Spec(n, tuple(sorted(params.items())), sit, kind, seed, quick,
+                                      label))  # fmt: skip
     outcomes = run_many(specs, processes)
     return {
         "suite_version": SUITE_VERSION,
@@ -148,9 +157,15 @@ def run_suite(
             n: {
                 "describes": REGISTRY[n].describes,
                 "defaults": REGISTRY[n].defaults,
-                "tuned": tuned[n].params,
-                "tuning_score_default": tuned[n].default_score,
-                "tuning_score_tuned": tuned[n].score,
+                "tuned": {
+                    str(k): {
+                        "params": t.params,
+                        "objective_default": t.default_score,
+                        "objective_tuned": t.score,
+                    }
+                    for (nn, k), t in tuned.items()
+                    if nn == n
+                },
             }
             for n in names
         },
@@ -159,7 +174,7 @@ def run_suite(
             "tuning": round(tune_wall, 1),
             "evaluation": round(time.perf_counter() - start - tune_wall, 1),
         },
-        "runs": len(specs) + sum(len(t.trials) for t in tuned.values()),
+        "runs": len(specs) + sum(len(t.trials) * len(TUNING_SITUATIONS) for t in tuned.values()),
     }
 
 
@@ -189,9 +204,11 @@ def markdown(bench: dict[str, Any]) -> str:
         "Cells: RMS formation error [m] over the evaluation window, measured from",
         "the *true* leader state (`flexfollow.bench.runner`); ✗ = came closer to the",
         "leader than the collision radius; **bold** = best in the column (a collision",
-        "never wins). `name@tuned` = after the common tuning procedure "
-        f"({bench['budget_per_controller']} runs per controller and vehicle-situation on "
-        f"{', '.join(bench['tuning_situations'])}; those columns are marked †).",
+        "never wins). `name@tuned` = after the common tuning procedure: for each "
+        f"controller and vehicle, {bench['budget_per_controller']} candidate parameter sets "
+        "(the defaults and seeded random draws from the ranges below), each run on "
+        f"{', '.join(bench['tuning_situations'])} (columns marked †, so read the others "
+        "for held-out performance).",
         "",
         "![Held-out summary](benchmark.png)",
         "",
@@ -233,12 +250,33 @@ def markdown(bench: dict[str, Any]) -> str:
                 )
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
         lines.append("")
-    lines += ["## Controllers", ""]
+    lines += [
+        "## Reading the tables",
+        "",
+        "- The slot asked for is relative to the leader's *course over ground* (the",
+        "  design convention of `Formation`). ArduPilot rotates its offset by the lead's",
+        "  *heading* (FOLL_OFS_TYPE 1) and MOOS Trail by the contact heading. Where the",
+        "  leader crabs (`cross_current`: about 17° for the marine leaders), their own",
+        "  slot lies D·2·sin(β/2) ≈ 0.3·D from the one asked for: that column measures",
+        "  this design choice as much as tracking, and it is what a user of those modes",
+        "  gets in a cross current.",
+        "- The AUV cannot hover: in `stop_restart` its leader slows to the minimum",
+        "  speed (0.5 m/s) instead of stopping.",
+        "- MOOS Trail stops correcting inside its `radius` (shadow region): by design it",
+        "  holds the slot only to within that radius.",
+        "- PX4 Follow-Target runs on the multirotor only, MOOS Trail on the marine",
+        "  vehicles only; the others run everywhere.",
+        "",
+        "## Controllers",
+        "",
+    ]
     for n, c in bench["controllers"].items():
-        tuned = ", ".join(f"{k} = {v:.3g}" for k, v in c["tuned"].items())
-        lines.append(f"- **{n}**: {c['describes']}. Tuned: {tuned} "
-                     f"(tuning objective {c['tuning_score_default']:.3f} → "
-                     f"{c['tuning_score_tuned']:.3f}).")  # fmt: skip
+        defaults = ", ".join(f"{k} = {v:.3g}" for k, v in c["defaults"].items())
+        lines.append(f"- **{n}**: {c['describes']}. Defaults: {defaults}.")
+        for vehicle, t in c["tuned"].items():
+            tuned = ", ".join(f"{k} = {v:.3g}" for k, v in t["params"].items())
+            lines.append(f"  - {vehicle}: {tuned} (objective {t['objective_default']:.3f} → "
+                         f"{t['objective_tuned']:.3f})")  # fmt: skip
     lines.append("")
     return "\n".join(lines)
 

@@ -45,7 +45,13 @@ class CommandDelay(Generic[T]):
     """
 
     def __init__(self, delay: float, dt: float, initial: T) -> None:
-        self.steps = round(_checks.at_least("command delay", delay, 0.0) / dt)
+        value = _checks.at_least("command delay", delay, 0.0)
+        steps = value / dt
+        if abs(steps - round(steps)) > 1e-6:
+            raise ValueError(
+                f"command delay must be a whole number of steps of {dt:g} s, got {delay!r} s"
+            )
+        self.steps = round(steps)
         self._fifo: deque[T] = deque([initial] * self.steps)
 
     def push(self, item: T) -> T:

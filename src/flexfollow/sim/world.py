@@ -205,6 +205,8 @@ class VehicleTrack:
         reference: (T, 3) the controller's formation reference (D [m], Ψ [deg],
             Φ [deg]) at each step; NaN where the controller has none.
         leg: (T,) int16 active leg of a route-following controller (−1 where none).
+        planar: whether the body moves in the horizontal plane (its controller's
+            ``planar``, else its vehicle's).
         state: (T, n) model states (columns ``state_names``), empty for trajectories.
         actuator: (T, m) actuator commands applied (after the delay).
     """
@@ -228,6 +230,7 @@ class VehicleTrack:
     state_names: tuple[str, ...]
     actuator_names: tuple[str, ...]
     leader: str | None
+    planar: bool = False
 
 
 @dataclass(frozen=True)
@@ -523,6 +526,9 @@ class World:
                     state_names=tuple(model.state_names) if model else (),
                     actuator_names=tuple(model.input_names) if model else (),
                     leader=b.leader,
+                    planar=bool(
+                        getattr(b.controller, "planar", b.vehicle.planar if b.vehicle else False)
+                    ),
                 )
             )
         counters = {

@@ -134,3 +134,13 @@ class Vehicle:
         object.__setattr__(
             self, "min_speed", _checks.at_least("Vehicle.min_speed", self.min_speed, 0.0)
         )
+        object.__setattr__(
+            self,
+            "actuator_delay",
+            _checks.at_least("Vehicle.actuator_delay", self.actuator_delay, 0.0),
+        )
+        if self.min_speed > self.max_speed:
+            raise ValueError(
+                f"Vehicle.min_speed must be ≤ max_speed, got min_speed={self.min_speed!r} "
+                f"> max_speed={self.max_speed!r}"
+            )
