@@ -98,3 +98,21 @@ def test_markdown_marks_the_best_per_column_and_never_a_collision() -> None:
     }  # fmt: skip
     md = suite.markdown(bench)
     assert "| a | 0.50 ✗ |" in md and "| b | **1.00** |" in md and "| c | 2.00 |" in md
+
+
+def test_verdict_counts_wins_ties_and_losses() -> None:
+    def o(label: str, controller: str, sit: str, rms: float, collided: bool = False) -> dict:
+        return Outcome(controller=controller, label=label, situation=sit, vehicle="otter",
+                       seed=0, rms_error=rms, collided=collided).to_dict()  # fmt: skip
+
+    outcomes = [
+        o("flexfollow", "flexfollow", "a", 1.0), o("pp", "pp", "a", 2.0),  # win
+        o("flexfollow", "flexfollow", "b", 1.05), o("pp", "pp", "b", 1.0),  # tie (±10 %)
+        o("flexfollow", "flexfollow", "c", 3.0), o("pp", "pp", "c", 1.0),  # lose
+        o("flexfollow", "flexfollow", "d", 0.5, True), o("pp", "pp", "d", 9.0),  # collision: lose
+        o("flexfollow", "flexfollow", "e", 0.03), o("pp", "pp", "e", 0.001),  # < 0.1 m: tie
+    ]  # fmt: skip
+    bench = {"vehicles": ["otter"], "situations": list("abcde"), "tuning_situations": [],
+             "outcomes": outcomes}  # fmt: skip
+    lines = suite.verdict(bench)
+    assert "**flexfollow**: 1 wins, 2 ties, 2 losses." in lines

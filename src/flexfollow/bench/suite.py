@@ -178,6 +178,93 @@ def run_suite(
     }
 
 
+def summary(bench: dict[str, Any]) -> list[str]:
+    """How often each controller is best in a column, and flexfollow's tally."""
+    wins: dict[str, int] = {}
+    columns = 0
+    for vehicle in bench["vehicles"]:
+        for sit in bench["situations"]:
+            here = [
+                o for o in bench["outcomes"] if o["vehicle"] == vehicle and o["situation"] == sit
+            ]
+            if not here:
+                continue
+            columns += 1
+            best = min(here, key=lambda o: _cell(o)[0])
+            wins[best["controller"]] = wins.get(best["controller"], 0) + 1
+    ranked = ", ".join(f"{n} {k}" for n, k in sorted(wins.items(), key=lambda kv: -kv[1]))
+    lines = [f"**Summary.** Best RMS error per column (vehicle × situation, {columns} columns, "
+             f"any configuration): {ranked}."]  # fmt: skip
+    for label, line in _tallies(bench).items():
+        lines.append(f"{label} against the best baseline there: {line}.")
+    return [" ".join(lines), ""]
+
+
+def _tallies(bench: dict[str, Any]) -> dict[str, str]:
+    out = {}
+    for line in verdict(bench):
+        if line.startswith("**flexfollow"):
+            label, rest = line.split("**: ", 1)
+            out[label.strip("*")] = rest.rstrip(".")
+    return out
+
+
+TIE_BAND = 0.10
+"""Within ±10 % of the best baseline's RMS error counts as a tie ..."""
+TIE_FLOOR = 0.1
+"""... or within 0.1 m of it (sub-decimetre differences are noise, not skill)."""
+
+
+def verdict(bench: dict[str, Any]) -> list[str]:
+    """Win / tie / lose of flexfollow (defaults, and tuned) against the best baseline
+    per vehicle and situation: a collision loses; otherwise within ±10 % of the
+    best baseline's RMS error is a tie."""
+    outcomes = bench["outcomes"]
+    lines = [
+        "## Where flexfollow wins, ties and loses",
+        "",
+        "Per vehicle and situation, flexfollow's RMS error against the best of all",
+        "baseline configurations (defaults and tuned) there; a collision loses, within",
+        f"±{TIE_BAND:.0%} (or {TIE_FLOOR:g} m) of the best baseline is a tie; a baseline",
+        "that collided does not count as best. † = a tuning situation.",
+        "",
+    ]
+    for label in ("flexfollow", "flexfollow@tuned"):
+        tally = {"win": 0, "tie": 0, "lose": 0}
+        rows = []
+        for vehicle in bench["vehicles"]:
+            for sit in bench["situations"]:
+                here = [o for o in outcomes if o["vehicle"] == vehicle and o["situation"] == sit]
+                mine = next((o for o in here if o["label"] == label), None)
+                others = [o for o in here if o["controller"] != "flexfollow"]
+                if mine is None or not others:
+                    continue
+                best = min(others, key=lambda o: _cell(o)[0])
+                v_mine, t_mine = _cell(mine)
+                v_best, t_best = _cell(best)
+                if mine["collided"] or not math.isfinite(v_mine):
+                    result = "lose"
+                elif abs(v_mine - v_best) <= max(TIE_BAND * v_best, TIE_FLOOR):
+                    result = "tie"
+                elif v_mine < v_best:
+                    result = "win"
+                else:
+                    result = "lose"
+                tally[result] += 1
+                mark = " †" if sit in bench["tuning_situations"] else ""
+                rows.append(f"| {vehicle} | {sit}{mark} | {t_mine} | {best['label']}: {t_best} "
+                            f"| {result} |")  # fmt: skip
+        lines += [
+            f"**{label}**: {tally['win']} wins, {tally['tie']} ties, {tally['lose']} losses.",
+            "",
+            "| vehicle | situation | flexfollow [m] | best baseline [m] | verdict |",
+            "|---|---|---|---|---|",
+            *rows,
+            "",
+        ]
+    return lines
+
+
 def _cell(o: dict[str, Any]) -> tuple[float, str]:
     if o["error"] is not None or o["rms_error"] is None:
         return math.inf, "failed"
@@ -212,6 +299,7 @@ def markdown(bench: dict[str, Any]) -> str:
         "",
         "![Held-out summary](benchmark.png)",
         "",
+        *summary(bench),
     ]
     outcomes = bench["outcomes"]
     for vehicle in bench["vehicles"]:
@@ -250,6 +338,7 @@ def markdown(bench: dict[str, Any]) -> str:
                 )
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
         lines.append("")
+    lines += verdict(bench)
     lines += [
         "## Reading the tables",
         "",
