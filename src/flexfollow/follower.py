@@ -159,7 +159,7 @@ class Follower:
         est = self.estimator.predict(t)
         if est is not None and (
             est.age < -self.timeout
-            or not (np.all(np.isfinite(est.position)) and np.all(np.isfinite(est.velocity)))
+            or not (_finite3(est.position) and _finite3(est.velocity))
         ):
             # A report stamped further ahead of our clock than the timeout is corrupt:
             # it would make every genuine report "out of order" until the clock caught up.
@@ -225,7 +225,7 @@ class Follower:
     def _emit(
         self, t: float, nu: FloatArray, status: FollowerStatus, g: Guidance | None
     ) -> Command:
-        if not np.all(np.isfinite(nu)):  # cannot happen for finite inputs; never pass it on
+        if not _finite3(nu):  # cannot happen for finite inputs; never pass it on
             self.non_finite_commands += 1
             nu = np.zeros(3)
         norm = math.hypot(*nu.tolist())  # not sqrt(ν·ν): no overflow for a huge ν
@@ -237,6 +237,12 @@ class Follower:
         self._last_nu = cmd.velocity
         self._last_course = cmd.course
         return cmd
+
+
+def _finite3(v: FloatArray) -> bool:
+    """All three entries finite (a few µs cheaper than np.all(np.isfinite(v)))."""
+    x, y, z = v.tolist()
+    return math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
 
 
 def _as_list(leader: LeaderInput) -> Sequence[LeaderMeasurement]:
