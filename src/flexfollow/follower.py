@@ -158,8 +158,7 @@ class Follower:
 
         est = self.estimator.predict(t)
         if est is not None and (
-            est.age < -self.timeout
-            or not (_finite3(est.position) and _finite3(est.velocity))
+            est.age < -self.timeout or not (_finite3(est.position) and _finite3(est.velocity))
         ):
             # A report stamped further ahead of our clock than the timeout is corrupt:
             # it would make every genuine report "out of order" until the clock caught up.

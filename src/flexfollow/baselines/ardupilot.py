@@ -74,6 +74,7 @@ from flexfollow.baselines.common import (
     TimeCorrection,
     Vec3,
     all_finite,
+    checked_params,
 )
 from flexfollow.geometry import wrap_pi
 from flexfollow.parameters import Formation, Limits
@@ -279,9 +280,7 @@ class ArduPilotFollow(BaselineController):
         *,
         planar: bool = False,
     ) -> None:
-        params = ArduPilotParams() if params is None else params
-        if not isinstance(params, ArduPilotParams):
-            raise TypeError(f"ArduPilotFollow: params must be ArduPilotParams, got {params!r}")
+        params = checked_params("ArduPilotFollow", params, ArduPilotParams)
         self.params = params
         self.mode = ArduPilotMode(params.mode)
         self.out_of_range = False

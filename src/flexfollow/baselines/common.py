@@ -24,7 +24,7 @@ import dataclasses
 import math
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
-from typing import NamedTuple
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 
@@ -454,3 +454,14 @@ def unit_or_zero(x: float, y: float, z: float) -> tuple[Vec3, float]:
     if n < EPS:
         return ZERO, n
     return (x / n, y / n, z / n), n
+
+
+P = TypeVar("P")
+
+
+def checked_params(where: str, params: P | None, kind: type[P]) -> P:
+    """``params``, or the defaults of ``kind`` when None; anything else is refused."""
+    value = kind() if params is None else params
+    if not isinstance(value, kind):
+        raise TypeError(f"{where}: params must be {kind.__name__}, got {params!r}")
+    return value

@@ -75,6 +75,7 @@ from flexfollow.baselines.common import (
     Projected,
     TimeCorrection,
     Vec3,
+    checked_params,
 )
 from flexfollow.estimation import MeasurementVerdict
 from flexfollow.parameters import Formation, Limits
@@ -308,9 +309,7 @@ class MoosTrail(BaselineController):
         *,
         planar: bool = False,
     ) -> None:
-        params = MoosTrailParams() if params is None else params
-        if not isinstance(params, MoosTrailParams):
-            raise TypeError(f"MoosTrail: params must be MoosTrailParams, got {params!r}")
+        params = checked_params("MoosTrail", params, MoosTrailParams)
         self.params = params
         self._depth_offset = 0.0
         self.region: TrailRegion | None = None

@@ -29,6 +29,7 @@ from flexfollow.baselines.common import (
     BaselineController,
     Projected,
     Vec3,
+    checked_params,
     unit_or_zero,
 )
 from flexfollow.parameters import Formation, Limits
@@ -103,9 +104,7 @@ class PurePursuit(BaselineController):
         *,
         planar: bool = False,
     ) -> None:
-        params = PurePursuitParams() if params is None else params
-        if not isinstance(params, PurePursuitParams):
-            raise TypeError(f"PurePursuit: params must be PurePursuitParams, got {params!r}")
+        params = checked_params("PurePursuit", params, PurePursuitParams)
         self.params = params
         super().__init__(
             formation,
@@ -192,11 +191,7 @@ class ConstantBearing(BaselineController):
         *,
         planar: bool = False,
     ) -> None:
-        params = ConstantBearingParams() if params is None else params
-        if not isinstance(params, ConstantBearingParams):
-            raise TypeError(
-                f"ConstantBearing: params must be ConstantBearingParams, got {params!r}"
-            )
+        params = checked_params("ConstantBearing", params, ConstantBearingParams)
         self.params = params
         super().__init__(
             formation,

@@ -75,6 +75,7 @@ from flexfollow.baselines.common import (
     Projected,
     TimeCorrection,
     Vec3,
+    checked_params,
 )
 from flexfollow.estimation import MeasurementVerdict
 from flexfollow.geometry import wrap_pi
@@ -480,11 +481,7 @@ class PX4FollowTarget(BaselineController):
         *,
         planar: bool = False,
     ) -> None:
-        params = PX4FollowTargetParams() if params is None else params
-        if not isinstance(params, PX4FollowTargetParams):
-            raise TypeError(
-                f"PX4FollowTarget: params must be PX4FollowTargetParams, got {params!r}"
-            )
+        params = checked_params("PX4FollowTarget", params, PX4FollowTargetParams)
         self.params = params
         self.estimator = AlphaBetaGammaEstimator(params.responsiveness)
         self.orbit = OrbitAngleProfile()

@@ -15,7 +15,6 @@ controller's own estimate, so a controller cannot look good by mis-estimating:
 
 from __future__ import annotations
 
-import math
 import multiprocessing
 import os
 import time
@@ -183,7 +182,3 @@ def grid(
                     continue
                 out.append(Spec(name, tuple(sorted(params.items())), sit, kind, seed, quick, label))
     return out
-
-
-def _finite(x: float | None) -> float:
-    return math.inf if x is None or not math.isfinite(x) else x

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from enum import StrEnum
 
 import numpy as np
@@ -265,8 +265,3 @@ def build_case(
         collision_radius=p.collision_radius,
         distance=dist,
     )
-
-
-def with_profile(kind: VehicleKind, **changes: object) -> Profile:
-    """A copy of a vehicle profile with fields changed (for experiments)."""
-    return replace(PROFILES[kind], **changes)  # type: ignore[arg-type]
