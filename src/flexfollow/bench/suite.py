@@ -127,7 +127,7 @@ def run_suite(
     names = list(controllers) if controllers else list(REGISTRY)
     vehicles = (VehicleKind.OTTER, VehicleKind.MULTIROTOR) if quick else tuple(VehicleKind)
     situations = SITUATIONS_QUICK if quick else tuple(Situation)
-    budget = (4 if quick else 16) if budget is None else budget
+    budget = (4 if quick else 12) if budget is None else budget
     start = time.perf_counter()
     tuned = tune_all(names, budget=budget, seed=seed, quick=quick, vehicles=vehicles,
                      processes=processes)  # fmt: skip
