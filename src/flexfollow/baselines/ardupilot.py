@@ -280,7 +280,7 @@ class ArduPilotFollow(BaselineController):
         *,
         planar: bool = False,
     ) -> None:
-        params = checked_params("ArduPilotFollow", params, ArduPilotParams)
+        params = checked_params(self.where, params, ArduPilotParams)
         self.params = params
         self.mode = ArduPilotMode(params.mode)
         self.out_of_range = False

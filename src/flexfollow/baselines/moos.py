@@ -309,7 +309,7 @@ class MoosTrail(BaselineController):
         *,
         planar: bool = False,
     ) -> None:
-        params = checked_params("MoosTrail", params, MoosTrailParams)
+        params = checked_params(self.where, params, MoosTrailParams)
         self.params = params
         self._depth_offset = 0.0
         self.region: TrailRegion | None = None

@@ -104,7 +104,7 @@ class PurePursuit(BaselineController):
         *,
         planar: bool = False,
     ) -> None:
-        params = checked_params("PurePursuit", params, PurePursuitParams)
+        params = checked_params(self.where, params, PurePursuitParams)
         self.params = params
         super().__init__(
             formation,
@@ -191,7 +191,7 @@ class ConstantBearing(BaselineController):
         *,
         planar: bool = False,
     ) -> None:
-        params = checked_params("ConstantBearing", params, ConstantBearingParams)
+        params = checked_params(self.where, params, ConstantBearingParams)
         self.params = params
         super().__init__(
             formation,

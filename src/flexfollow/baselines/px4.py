@@ -481,7 +481,7 @@ class PX4FollowTarget(BaselineController):
         *,
         planar: bool = False,
     ) -> None:
-        params = checked_params("PX4FollowTarget", params, PX4FollowTargetParams)
+        params = checked_params(self.where, params, PX4FollowTargetParams)
         self.params = params
         self.estimator = AlphaBetaGammaEstimator(params.responsiveness)
         self.orbit = OrbitAngleProfile()

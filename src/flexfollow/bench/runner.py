@@ -73,18 +73,6 @@ def true_formation_error(result: SimResult, planar: bool) -> FloatArray:
     return error_norm(result, "follower", leader="leader", horizontal=planar)
 
 
-def first_event(spec: Spec) -> float | None:
-    """Time of the situation's disturbance (the end of the first assembly)."""
-    return {
-        Situation.STEPS: 200.0,
-        Situation.SHARP_TURN: 220.0,
-        Situation.RECKLESS_BEARING: 220.0,
-        Situation.STOP_RESTART: 200.0,
-        Situation.DEGRADED_LINK: 250.0,
-        Situation.GNSS_NOISE: 250.0,
-    }.get(spec.situation)
-
-
 def run_spec(spec: Spec) -> Outcome:
     """Build the case, run it, score it. Exceptions become an ``error`` outcome."""
     start = time.perf_counter()
@@ -115,7 +103,7 @@ def run_spec(spec: Spec) -> Outcome:
         rel = rel[:, :2]
     sep = float(np.min(np.linalg.norm(rel, axis=1)))
     eps = max(1.0, 0.05 * case.distance)
-    end = first_event(spec)
+    end = case.event
     upto = (t <= (end if end is not None else t[-1])) & np.isfinite(err)
     outside = np.flatnonzero(upto & (err > eps))
     assembly: float | None

@@ -106,6 +106,8 @@ class Case:
         window: (t0, t1) evaluation window [s].
         collision_radius: [m].
         distance: D asked for at the start [m].
+        event: time [s] of the situation's disturbance (a reference change, a
+            turn, the stop), which ends the first assembly; None for none.
     """
 
     world: World
@@ -113,6 +115,7 @@ class Case:
     window: tuple[float, float]
     collision_radius: float
     distance: float
+    event: float | None = None
 
 
 SITUATIONS_QUICK = (Situation.STRAIGHT, Situation.SHARP_TURN, Situation.RECKLESS_BEARING)
@@ -184,12 +187,14 @@ def build_case(
         return Body("leader", leader_vehicle, ctrl, position=np.array([0.0, 0.0, z]), speed=u)
 
     leader_body = leader(route([(0.0, 0.0), (length, 0.0)]))
+    event: float | None = None
     if situation is Situation.STRAIGHT:
         duration = 400.0
     elif situation is Situation.STEPS:
         duration = 600.0
+        event = 200.0
         schedule = (
-            FormationChange(Formation(1.5 * dist, p.bearing), time=200.0),
+            FormationChange(Formation(1.5 * dist, p.bearing), time=event),
             FormationChange(Formation(1.5 * dist, p.bearing + 60.0), time=320.0),
             FormationChange(Formation(dist, p.bearing), time=440.0),
         )
@@ -199,7 +204,8 @@ def build_case(
         leader_body = Body("leader", trajectory=circle)
         duration = 500.0
     elif situation is Situation.SHARP_TURN:
-        turn_at = u * 220.0
+        event = 220.0
+        turn_at = u * event
         leader_body = leader(
             route([(0.0, 0.0), (turn_at, 0.0), (turn_at, length)], lookahead=0.5 * p.lookahead)
         )
@@ -207,19 +213,22 @@ def build_case(
     elif situation is Situation.RECKLESS_BEARING:
         duration = 400.0
         formation = Formation(dist, 90.0)  # starboard, then across the leader to port
-        schedule = (FormationChange(Formation(dist, 300.0), time=220.0),)
+        event = 220.0
+        schedule = (FormationChange(Formation(dist, 300.0), time=event),)
     elif situation is Situation.STOP_RESTART:
         course = 0.0
+        event = 200.0
         script = Scripted([
             ScriptEntry(0.0, course, u, depth=z if not leader_vehicle.planar else None),
-            ScriptEntry(200.0, course, 0.0),
+            ScriptEntry(event, course, 0.0),
             ScriptEntry(320.0, course, u),
         ])  # fmt: skip
         leader_body = leader(script)
         duration = 500.0
     elif situation is Situation.DEGRADED_LINK:
         link = LeaderLink(1.0, latency=0.5, loss=0.2, seed=seed + 11)
-        turn_at = u * 250.0
+        event = 250.0
+        turn_at = u * event
         leader_body = leader(route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)]))
         duration = 500.0
     elif situation is Situation.CROSS_CURRENT:
@@ -233,7 +242,8 @@ def build_case(
         link = LeaderLink(5.0, latency=0.1, position_noise=GnssNoise(1.5, 3.0, seed=seed + 17,
                           time_constant=20.0), seed=seed + 19)  # fmt: skip
         nav_noise = GnssNoise(1.5, 3.0, seed=seed + 23, time_constant=20.0)
-        turn_at = u * 250.0
+        event = 250.0
+        turn_at = u * event
         leader_body = leader(route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)]))
         duration = 450.0
     else:  # pragma: no cover - every member is handled above
@@ -264,4 +274,5 @@ def build_case(
         window=(assemble, duration),
         collision_radius=p.collision_radius,
         distance=dist,
+        event=event,
     )
