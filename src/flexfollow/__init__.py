@@ -22,10 +22,19 @@ from flexfollow.parameters import (
     FrameKind,
     Gains,
     Limits,
+    Profile,
     Repulsion,
     RepulsionKind,
+    VehicleResponse,
 )
-from flexfollow.state import Command, Failsafe, FollowerStatus, LeaderMeasurement, VehicleState
+from flexfollow.state import (
+    Command,
+    Failsafe,
+    FollowerStatus,
+    LeaderMeasurement,
+    SafetyAction,
+    VehicleState,
+)
 
 __version__ = "0.1.0"
 
@@ -49,8 +58,11 @@ __all__ = [
     "Limits",
     "MeasurementVerdict",
     "Phase",
+    "Profile",
     "Repulsion",
     "RepulsionKind",
+    "SafetyAction",
+    "VehicleResponse",
     "VehicleState",
     "__version__",
     "guidance",

@@ -27,7 +27,15 @@ from flexfollow import _checks
 from flexfollow.controller import LeaderInput
 from flexfollow.estimation import EstimatorConfig, LeaderEstimator
 from flexfollow.guidance import DEFAULT_STOPPED_SPEED, DirectionSource, Guidance, guidance
-from flexfollow.parameters import Feedforward, Formation, FrameKind, Gains, Limits, Repulsion
+from flexfollow.parameters import (
+    Feedforward,
+    Formation,
+    FrameKind,
+    Gains,
+    Limits,
+    Profile,
+    Repulsion,
+)
 from flexfollow.state import Command, Failsafe, FollowerStatus, LeaderMeasurement, VehicleState
 
 FloatArray = _checks.FloatArray
@@ -52,6 +60,8 @@ class Follower:
             ``timeout``).
         stopped_speed: v_lo [m/s].
         tolerance: ε_f [m] of the formation phase.
+        profile: ``"paper"`` (the paper's law, bit for bit) or ``"slot"``
+            (the default profile, docs/guidance-law.md).
     """
 
     def __init__(
@@ -71,7 +81,9 @@ class Follower:
         estimator: EstimatorConfig | None = None,
         stopped_speed: float = DEFAULT_STOPPED_SPEED,
         tolerance: float | None = None,
+        profile: Profile | str = Profile.PAPER,
     ) -> None:
+        self.profile = _checks.choice("Follower.profile", profile, Profile)
         self.set_formation(formation)
         self.set_gains(gains)
         if not isinstance(limits, Limits):

@@ -32,6 +32,17 @@ class RepulsionKind(StrEnum):
     """ν_oa = −C (1/|d|² − 1/R²) d̂ inside radius R, zero beyond."""
 
 
+class Profile(StrEnum):
+    """Which version of the law a :class:`~flexfollow.Follower` runs."""
+
+    PAPER = "paper"
+    """The paper's law exactly (shared design page steps 1-9), with ``Gains.paper()``."""
+    SLOT = "slot"
+    """The default: the paper's law plus slot-velocity feed-forward, look-ahead
+    along the slot's path, gains from the vehicle, acceleration feed-forward,
+    cross-track integral action and the safety layer (docs/guidance-law.md)."""
+
+
 class Feedforward(StrEnum):
     """Which velocity the speed law feeds forward as v_E (step 6)."""
 
@@ -107,6 +118,53 @@ class Gains:
     def paper(cls) -> Gains:
         """k_0 = 50 m, k_l = 20 m, k_p = 1, k_s = 20 m: the paper's Fig. 5 and Fig. 6 gains."""
         return cls(k0=50.0, kl=20.0, kp=1.0, ks=20.0)
+
+    @classmethod
+    def for_vehicle(cls, response: VehicleResponse, cruise_speed: float | None = None) -> Gains:
+        """Gains scaled to the vehicle's response (docs/guidance-law.md, gains from the vehicle).
+
+        With the closed-loop time scale T = 4·(τ + τ_d) (τ the velocity loop's time
+        constant, τ_d the set-point delay), cruise speed U and top speed u_max:
+        k_0 = k_l = U·T/2, k_p = 1, k_s = u_max·T.
+        """
+        u = response.max_speed / 2.0 if cruise_speed is None else float(cruise_speed)
+        u = _checks.at_least("cruise_speed", u, 0.0, strict=True)
+        t_scale = 4.0 * (response.time_constant + response.command_delay)
+        half = 0.5 * u * t_scale
+        return cls(k0=half, kl=half, kp=1.0, ks=response.max_speed * t_scale)
+
+
+@dataclass(frozen=True)
+class VehicleResponse:
+    """How a vehicle answers a velocity set-point, from which gains are derived.
+
+    Attributes:
+        time_constant: τ [s], > 0: dominant time constant of the velocity loop
+            (first-order fit of the response to a speed or course step).
+        command_delay: τ_d [s], ≥ 0: transport delay of the set-point.
+        max_speed: u_max [m/s], > 0: the fastest steady speed.
+    """
+
+    time_constant: float
+    command_delay: float
+    max_speed: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self,
+            "time_constant",
+            _checks.at_least("VehicleResponse.time_constant", self.time_constant, 0.0, strict=True),
+        )
+        object.__setattr__(
+            self,
+            "command_delay",
+            _checks.at_least("VehicleResponse.command_delay", self.command_delay, 0.0),
+        )
+        object.__setattr__(
+            self,
+            "max_speed",
+            _checks.at_least("VehicleResponse.max_speed", self.max_speed, 0.0, strict=True),
+        )
 
 
 @dataclass(frozen=True)

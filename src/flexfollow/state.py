@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from enum import StrEnum
+from enum import IntEnum, StrEnum
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -42,6 +42,17 @@ class Failsafe(StrEnum):
     """Keep the follower's last commanded velocity."""
     CONTINUE = "continue"
     """Move at the leader's last estimated velocity (limited to u_max)."""
+
+
+class SafetyAction(IntEnum):
+    """What the safety layer did to a command (docs/guidance-law.md, safety layer)."""
+
+    NONE = 0
+    """The command left the controller unchanged (no safety layer, or nothing to do)."""
+    FILTERED = 1
+    """The velocity safety filter changed ν to keep the keep-out radius."""
+    GO_AROUND = 2
+    """The reference travels around the leader on an arc instead of cutting through."""
 
 
 @dataclass(frozen=True)
@@ -152,6 +163,10 @@ class Command:
         vertical_rate: ν_z [m/s], NED: positive *down*.
         status: what the follower knew about the leader.
         guidance: the law's internals for this step (None while lost).
+        acceleration: (3,) NED acceleration feed-forward [m/s²] to send with
+            ν to autopilots that accept one (PX4 OFFBOARD, ArduPilot GUIDED),
+            or None when the controller gives none.
+        safety: what the safety layer did to this command.
     """
 
     t: float
@@ -161,6 +176,8 @@ class Command:
     vertical_rate: float
     status: FollowerStatus = FollowerStatus.TRACKING
     guidance: Guidance | None = field(default=None, compare=False, repr=False)
+    acceleration: FloatArray | None = field(default=None, compare=False)
+    safety: SafetyAction = SafetyAction.NONE
 
     @classmethod
     def from_velocity(
@@ -171,6 +188,8 @@ class Command:
         status: FollowerStatus = FollowerStatus.TRACKING,
         guidance: Guidance | None = None,
         fallback_course: float = 0.0,
+        acceleration: FloatArray | None = None,
+        safety: SafetyAction = SafetyAction.NONE,
     ) -> Command:
         """Build a command from ν, deriving speed, course and vertical rate."""
         vx, vy, vz = (float(c) for c in velocity)
@@ -188,4 +207,6 @@ class Command:
             vertical_rate=vz,
             status=status,
             guidance=guidance,
+            acceleration=acceleration,
+            safety=safety,
         )

@@ -1,7 +1,7 @@
 """The controllers the benchmark compares, with their defaults and tuning ranges.
 
-Each entry builds a controller from the formation, limits and planarity the
-situation asks for plus a flat dict of parameters, so the tuner can search
+Each entry builds a controller from the formation and limits the situation
+asks for, the follower's vehicle, plus a flat dict of parameters, so the tuner can search
 every controller the same way (same budget, same objective).
 """
 
@@ -26,8 +26,9 @@ from flexfollow.bench.situations import ControllerFactory, VehicleKind
 from flexfollow.controller import Controller
 from flexfollow.follower import Follower
 from flexfollow.parameters import Formation, Gains, Limits
+from flexfollow.vehicles.base import Vehicle
 
-Builder = Callable[[Formation, Limits, bool, Mapping[str, float]], Controller]
+Builder = Callable[[Formation, Limits, Vehicle, Mapping[str, float]], Controller]
 
 ALL_VEHICLES = frozenset(VehicleKind)
 
@@ -54,42 +55,44 @@ class Entry:
     integer: frozenset[str] = field(default_factory=frozenset)
 
 
-def _flexfollow(f: Formation, lim: Limits, planar: bool, p: Mapping[str, float]) -> Controller:
-    return Follower(f, Gains(p["k0"], p["kl"], p["kp"], p["ks"]), lim, planar=planar)
+def _flexfollow(f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, float]) -> Controller:
+    return Follower(f, Gains(p["k0"], p["kl"], p["kp"], p["ks"]), lim, planar=vehicle.planar)
 
 
-def _pure_pursuit(f: Formation, lim: Limits, planar: bool, p: Mapping[str, float]) -> Controller:
+def _pure_pursuit(
+    f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, float]
+) -> Controller:
     params = PurePursuitParams(speed_fraction=p["speed_fraction"], approach_time=p["approach_time"])
-    return PurePursuit(f, lim, params, planar=planar)
+    return PurePursuit(f, lim, params, planar=vehicle.planar)
 
 
 def _constant_bearing(
-    f: Formation, lim: Limits, planar: bool, p: Mapping[str, float]
+    f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, float]
 ) -> Controller:
     params = ConstantBearingParams(delta_m=p["delta_m"], u_a_max=p["u_a_fraction"] * lim.u_max)
-    return ConstantBearing(f, lim, params, planar=planar)
+    return ConstantBearing(f, lim, params, planar=vehicle.planar)
 
 
 def _ardupilot(mode: str) -> Builder:
-    def build(f: Formation, lim: Limits, planar: bool, p: Mapping[str, float]) -> Controller:
+    def build(f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, float]) -> Controller:
         params = ArduPilotParams(mode=mode, pos_p=p["pos_p"])
         if mode == "shaped":
             params = replace(params, accel_ne=p["accel_ne"], jerk_ne=p["jerk_ne"])
-        return ArduPilotFollow(f, lim, params, planar=planar)
+        return ArduPilotFollow(f, lim, params, planar=vehicle.planar)
 
     return build
 
 
-def _px4(f: Formation, lim: Limits, planar: bool, p: Mapping[str, float]) -> Controller:
+def _px4(f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, float]) -> Controller:
     params = PX4FollowTargetParams(
         responsiveness=p["responsiveness"], position_gain=p["position_gain"]
     )
-    return PX4FollowTarget(f, lim, params, planar=planar)
+    return PX4FollowTarget(f, lim, params, planar=vehicle.planar)
 
 
-def _moos(f: Formation, lim: Limits, planar: bool, p: Mapping[str, float]) -> Controller:
+def _moos(f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, float]) -> Controller:
     params = MoosTrailParams(radius=p["radius"], nm_radius=p["nm_radius"])
-    return MoosTrail(f, lim, params, planar=planar)
+    return MoosTrail(f, lim, params, planar=vehicle.planar)
 
 
 MARINE = frozenset({VehicleKind.OTTER, VehicleKind.AUV, VehicleKind.SIMPLE_MARINE})
@@ -156,7 +159,7 @@ def make_factory(name: str, params: Mapping[str, float]) -> ControllerFactory:
         raise ValueError(f"controller {name!r} has no parameters {sorted(unknown)}")
     merged = {**entry.defaults, **params}
 
-    def factory(f: Formation, lim: Limits, planar: bool) -> Controller:
-        return entry.build(f, lim, planar, merged)
+    def factory(f: Formation, lim: Limits, vehicle: Vehicle) -> Controller:
+        return entry.build(f, lim, vehicle, merged)
 
     return factory

@@ -91,9 +91,10 @@ PROFILES: dict[VehicleKind, Profile] = {
 }
 
 
-ControllerFactory = Callable[[Formation, Limits, bool], Controller]
+ControllerFactory = Callable[[Formation, Limits, Vehicle], Controller]
 """Builds the controller under test from the formation asked for, the limits
-and whether the vehicle is planar."""
+and the follower's vehicle (its planarity and its response, from which
+controllers may derive their gains)."""
 
 
 @dataclass(frozen=True)
@@ -159,7 +160,6 @@ def build_case(
     limits = Limits(p.u_max, p.u_min)
     leader_vehicle = p.factory()
     follower_vehicle = p.factory(command_delay=p.delay)
-    planar = follower_vehicle.planar
     z = p.depth
     scale = 0.5 if quick else 1.0
     assemble = 150.0  # s: the evaluation starts after this
@@ -253,7 +253,7 @@ def build_case(
     if leader_body.trajectory is not None:
         v0 = leader_body.trajectory.state(0.0).velocity
         start_course = math.atan2(float(v0[1]), float(v0[0]))
-    ctrl = controller(formation, limits, planar)
+    ctrl = controller(formation, limits, follower_vehicle)
     follower = Body(
         "follower",
         follower_vehicle,

@@ -27,6 +27,7 @@ from typing import Protocol
 import numpy as np
 
 from flexfollow import _checks
+from flexfollow.parameters import VehicleResponse
 from flexfollow.state import Command, VehicleState
 
 FloatArray = _checks.FloatArray
@@ -109,6 +110,8 @@ class Vehicle:
             sensible ``Limits.u_max``.
         min_speed: the slowest speed [m/s] it can hold (AUVs cannot hover).
         source: where the parameter set comes from.
+        time_constant: τ [s], dominant time constant of the velocity response
+            behind its autopilot (see :attr:`response`).
     """
 
     model: VehicleModel
@@ -119,6 +122,7 @@ class Vehicle:
     max_speed: float = 1.0
     min_speed: float = 0.0
     source: str = ""
+    time_constant: float = 1.0
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -139,8 +143,18 @@ class Vehicle:
             "actuator_delay",
             _checks.at_least("Vehicle.actuator_delay", self.actuator_delay, 0.0),
         )
+        object.__setattr__(
+            self,
+            "time_constant",
+            _checks.at_least("Vehicle.time_constant", self.time_constant, 0.0, strict=True),
+        )
         if self.min_speed > self.max_speed:
             raise ValueError(
                 f"Vehicle.min_speed must be ≤ max_speed, got min_speed={self.min_speed!r} "
                 f"> max_speed={self.max_speed!r}"
             )
+
+    @property
+    def response(self) -> VehicleResponse:
+        """The vehicle's response, for :meth:`flexfollow.Gains.for_vehicle`."""
+        return VehicleResponse(self.time_constant, self.command_delay, self.max_speed)
