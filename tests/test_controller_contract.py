@@ -1,7 +1,10 @@
 """The contract every controller must pass (flexfollow.controller.Controller).
 
-To add a controller, add one ``pytest.param(factory, limit, id=...)`` line to
-``CONTROLLERS``: ``factory`` builds a fresh controller, ``limit`` reads the
+Every controller registered in :data:`flexfollow.registry.CONTROLLERS` is
+picked up by itself (:func:`_registered`): with its defaults, and with every
+categorical option (feed-forwards, frames, flags) switched away from its
+default, on a vehicle it suits. ``CONTROLLERS`` below adds hand-written
+configurations: ``factory`` builds a fresh controller, ``limit`` reads the
 speed limit [m/s] the controller declares (never a number copied by hand).
 
 The contract: it is a ``Controller``; a call with no leader data returns a
@@ -41,6 +44,8 @@ from flexfollow.baselines import (
     PX4FollowTargetParams,
 )
 from flexfollow.controller import Controller
+from flexfollow.registry import CONTROLLERS as REGISTERED
+from flexfollow.registry import VEHICLES
 from flexfollow.sim.leaders import Lawnmower, Scripted, ScriptEntry, WaypointRoute
 
 Factory = Callable[[], Any]
@@ -242,6 +247,38 @@ CONTROLLERS = [
         id="scripted-depth",
     ),
 ]
+
+
+_EXERCISE = {"dist_max": 0.0}
+"""Range cut-offs switched off in the registered cases: ArduPilot stops beyond
+FOLL_DIST_MAX by design, and the random run teleports 10 km away."""
+
+
+def _registered() -> list[Any]:
+    """One case per registered controller with its defaults, one with every
+    categorical option away from its default."""
+    out = []
+    for name, entry in REGISTERED.items():
+        vehicle = VEHICLES[sorted(entry.vehicles)[0]].factory(0.3)
+        base = {k: v for k, v in _EXERCISE.items() if k in entry.params}
+        other = {k: next(c for c in v if c != entry.defaults[k]) for k, v in entry.choices.items()}
+        for label, params in (("defaults", base), ("options", {**base, **other})):
+            if label == "options" and not other:
+                continue
+
+            def factory(e: Any = entry, v: Any = vehicle, p: Any = params) -> Any:
+                return e.make(Formation(20.0, 135.0, 10.0), Limits(4.0), v, p)
+
+            out.append(pytest.param(factory, U_MAX, id=f"registry-{name}-{label}"))
+    return out
+
+
+CONTROLLERS += _registered()
+
+
+def test_every_registered_controller_is_exercised() -> None:
+    ids = {p.id for p in CONTROLLERS}
+    assert {f"registry-{name}-defaults" for name in REGISTERED} <= ids
 
 
 def _random_run(controller: Any, seed: int, steps: int = 400) -> list[tuple[float, Command]]:

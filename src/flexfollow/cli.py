@@ -15,7 +15,11 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
+import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any
@@ -59,11 +63,37 @@ def _slug(name: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-") or "run"
 
 
+def _error(exc: Exception) -> None:
+    """Print an error to stderr as written: no markup, no wrapping inside a key path."""
+    err_console.print("[bold red]error:[/]", end=" ")
+    err_console.print(str(exc), markup=False, highlight=False, soft_wrap=True)
+
+
+@contextmanager
+def _atomic_folder(out: Path) -> Iterator[Path]:
+    """A temporary folder next to ``out`` that becomes ``out`` only when the
+    block succeeds: a failed run leaves no half-written output."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if out.exists():
+        old = tmp.with_suffix(".old")
+        out.rename(old)
+        tmp.rename(out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        tmp.rename(out)
+
+
 def _load_or_exit(path: Path, overrides: list[str], seed: int | None) -> Scenario:
     try:
         return load(path, overrides, seed=seed)
     except ScenarioError as exc:
-        err_console.print(f"[bold red]error:[/] {exc}")
+        _error(exc)
         raise typer.Exit(code=2) from None
 
 
@@ -222,9 +252,10 @@ def run(
     path = _resolve(scenario)
     sc = _load_or_exit(path, set_ or [], seed)
     try:
-        run_scenario(sc, out, mcap=not no_mcap)
+        with _atomic_folder(out) as folder:
+            run_scenario(sc, folder, mcap=not no_mcap)
     except (ScenarioError, SimulationError) as exc:
-        err_console.print(f"[bold red]error:[/] {exc}")
+        _error(exc)
         raise typer.Exit(code=2) from None
 
 
@@ -240,7 +271,7 @@ def validate(
         for variant in sc.variant_names():
             build_world(sc.variant(variant))
     except ScenarioError as exc:
-        err_console.print(f"[bold red]error:[/] {exc}")
+        _error(exc)
         raise typer.Exit(code=2) from None
     n = len(sc.variant_names())
     console.print(f"[green]ok[/] {path}: {sc.scenario.name}, {n} run{'s' if n > 1 else ''}")

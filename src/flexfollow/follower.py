@@ -23,7 +23,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from flexfollow import _checks
+from flexfollow import _checks, defaults
 from flexfollow.controller import LeaderInput
 from flexfollow.estimation import EstimatorConfig, LeaderEstimator
 from flexfollow.guidance import DEFAULT_STOPPED_SPEED, DirectionSource, Guidance, guidance
@@ -75,8 +75,8 @@ class Follower:
         repulsion: Repulsion | None = None,
         feedforward: Feedforward | str = Feedforward.LEADER,
         feedforward_time_constant: float = 1.0,
-        timeout: float = 3.0,
-        stale_after: float = 1.0,
+        timeout: float = defaults.TIMEOUT,
+        stale_after: float = defaults.STALE_AFTER,
         failsafe: Failsafe | str = Failsafe.STOP,
         estimator: EstimatorConfig | None = None,
         stopped_speed: float = DEFAULT_STOPPED_SPEED,

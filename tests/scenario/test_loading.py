@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import re
 import textwrap
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -13,9 +13,9 @@ import pytest
 
 from flexfollow import Follower
 from flexfollow.controller import LeaderInput
+from flexfollow.parameters import Formation, Gains, Limits, Profile
+from flexfollow.registry import CONTROLLERS, Entry, ParamValue
 from flexfollow.scenario import (
-    CONTROLLERS,
-    FollowConfig,
     ScenarioError,
     build_world,
     load,
@@ -25,6 +25,7 @@ from flexfollow.scenario import (
 from flexfollow.sim.world import SimulationError
 from flexfollow.state import Command, VehicleState
 from flexfollow.vehicles.base import Vehicle
+from flexfollow.vehicles.usv import otter
 
 Write = Callable[..., Path]
 
@@ -145,7 +146,10 @@ def test_the_follower_gets_the_file_s_parameters(write: Write) -> None:
     assert isinstance(follower, Follower)
     assert (follower.formation.distance, follower.formation.bearing_deg) == (30.0, 270.0)
     assert follower.formation.elevation_deg == 10.0
-    assert (follower.gains.k0, follower.gains.kl, follower.gains.kp) == (5.0, 20.0, 0.5)
+    # the gains it names; the rest from the vehicle (the slot profile's default)
+    rest = Gains.for_vehicle(otter().response)
+    assert (follower.gains.k0, follower.gains.kl, follower.gains.kp) == (5.0, rest.kl, 0.5)
+    assert follower.gains.ks == rest.ks and follower.profile is Profile.SLOT
     assert follower.limits.u_max == 2.0
     assert follower.limits.u_min == 0.0
     assert follower.planar  # the Otter's default
@@ -321,7 +325,7 @@ def test_overrides_change_the_addressed_values(write: Write) -> None:
     )
     f = sc.vehicle("follower")
     assert f.follow is not None
-    assert (f.follow.gains.k0_m, f.follow.gains.kl_m, f.follow.gains.kp) == (1.0, 0.0, 1.0)
+    assert (f.follow.gains.k0_m, f.follow.gains.kl_m, f.follow.gains.kp) == (1.0, 0.0, None)
     assert f.heading_deg == 45.0
     assert f.position_ned_m == (-50.0, 0.0, 0.0)
     assert f.follow.link is not None and f.follow.link.rate_hz == 4.0
@@ -424,9 +428,9 @@ def test_variants_apply_their_set_to_the_base(write: Write) -> None:
     short = sc.variant("short")
     assert short.scenario.duration_s == 2.0
     assert short.vehicle("follower").follow.distance_m == 10.0  # type: ignore[union-attr]
-    assert short.vehicle("follower").follow.gains.k0_m == 50.0  # type: ignore[union-attr]
+    assert short.vehicle("follower").follow.gains.k0_m is None  # type: ignore[union-attr]
     base_g = sc.vehicle("follower").follow.gains  # type: ignore[union-attr]
-    assert (base_g.k0_m, base_g.kl_m) == (50.0, 20.0)  # the base is untouched
+    assert (base_g.k0_m, base_g.kl_m) == (None, None)  # the base is untouched
     result = run(short)
     assert result.time[-1] == 2.0
     assert sc.variant("short").variant("pure pursuit").scenario.duration_s == 10.0
@@ -581,27 +585,28 @@ class _Straight:
 
 
 def test_controllers_can_be_registered(write: Write, monkeypatch: pytest.MonkeyPatch) -> None:
-    seen: list[tuple[FollowConfig, Vehicle]] = []
+    seen: list[tuple[Formation, Limits, Vehicle, dict[str, ParamValue]]] = []
 
-    def build(follow: FollowConfig, vehicle: Vehicle, seed: np.random.SeedSequence) -> _Straight:
-        seen.append((follow, vehicle))
+    def build(f: Formation, lim: Limits, v: Vehicle, p: Mapping[str, ParamValue]) -> _Straight:
+        seen.append((f, lim, v, dict(p)))
         return _Straight()
 
     text = MINIMAL.replace("bearing_deg = 270.0", 'bearing_deg = 270.0\n  controller = "straight"')
     with pytest.raises(ScenarioError, match="unknown controller 'straight'"):
         load(write(text))
-    monkeypatch.setitem(CONTROLLERS, "straight", build)
+    monkeypatch.setitem(CONTROLLERS, "straight", Entry(build, {}, {}))
     sc = load(write(text))
     world = build_world(sc)
     assert isinstance(world.bodies[1].controller, _Straight)
-    assert seen[-1][0].distance_m == 30.0 and seen[-1][1].max_speed == 3.0
+    formation, limits, vehicle, _ = seen[-1]
+    assert formation.distance == 30.0 and limits.u_max == 3.0 and vehicle.max_speed == 3.0
     world.run(1.0)
 
 
 def test_a_schedule_with_a_controller_that_cannot_change_formation(
     write: Write, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setitem(CONTROLLERS, "straight", lambda f, v, s: _Straight())
+    monkeypatch.setitem(CONTROLLERS, "straight", Entry(lambda f, lim, v, p: _Straight(), {}, {}))
     text = MINIMAL.replace("bearing_deg = 270.0", 'bearing_deg = 270.0\n  controller = "straight"')
     text += "    [[vehicles.follow.schedule]]\n    time_s = 4.0\n    distance_m = 50.0\n"
     with pytest.raises(ScenarioError) as info:

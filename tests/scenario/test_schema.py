@@ -10,6 +10,7 @@ from pathlib import Path
 import pydantic
 import pytest
 
+from flexfollow.registry import CONTROLLERS
 from flexfollow.scenario import ScenarioError, load
 
 Write = Callable[..., Path]
@@ -71,8 +72,8 @@ def test_minimal_file_gets_the_documented_defaults(write: Write) -> None:
     assert sc.variant_names() == ["base"]
     f = sc.vehicle("follower").follow
     assert f is not None
-    assert (f.gains.k0_m, f.gains.kl_m, f.gains.kp, f.gains.ks_m) == (50.0, 20.0, 1.0, 20.0)
-    assert f.controller == "flexfollow"
+    assert (f.gains.k0_m, f.gains.kl_m, f.gains.kp, f.gains.ks_m) == (None, None, None, None)
+    assert f.controller == "flexfollow" and f.profile is None and f.entry_name == "flexfollow"
     assert (f.u_max_mps, f.u_min_mps, f.planar) == (None, None, None)
     assert (f.frame, f.feedforward, f.failsafe, f.timeout_s) == ("course", "leader", "stop", 3.0)
     assert f.link is None and f.repulsion is None and f.schedule == ()
@@ -99,7 +100,10 @@ def test_integers_are_accepted_where_floats_are_expected(write: Write) -> None:
 def test_a_bad_value_names_the_file_and_the_key_path(write: Write) -> None:
     path = write(_replace("bearing_deg = 270.0", "bearing_deg = 270.0\n  gains = { kp = 1.5 }"))
     err = _errors(path)
-    assert str(err) == f"{path}: vehicles[follower].follow.gains.kp: must be ≤ 1, got 1.5"
+    assert str(err) == (
+        f"{path}: vehicles[follower].follow.gains.kp (line 23, column 13): must be ≤ 1, got 1.5"
+    )
+    assert err.position("vehicles[follower].follow.gains.kp") == (23, 13)
     assert err.problems == (("vehicles[follower].follow.gains.kp", "must be ≤ 1, got 1.5"),)
     assert err.source == str(path)
     assert isinstance(err, ValueError)
@@ -123,8 +127,10 @@ def test_every_error_is_listed_not_just_the_first(write: Write) -> None:
         "vehicles[follower].follow.distance_m",
     ]
     assert "4 errors" in str(err)
-    assert 'vehicles[follower].heading_deg: must be a number, got "north"' in str(err)
-    assert "vehicles[leader].behaviour.loop: must be true or false" in str(err)
+    assert 'vehicles[follower].heading_deg (line 19, column 1): must be a number, got "north"' in (
+        str(err)
+    )
+    assert "vehicles[leader].behaviour.loop (line 12, column 3): must be true or false" in str(err)
 
 
 @pytest.mark.parametrize(
@@ -300,8 +306,9 @@ def test_unknown_model_and_controller(write: Write) -> None:
     problems = dict(err.problems)
     assert "unknown model 'oter'" in problems["vehicles[leader].model"]
     assert "'otter'" in problems["vehicles[leader].model"]
+    known = ", ".join(repr(k) for k in sorted(CONTROLLERS))
     assert problems["vehicles[follower].follow.controller"] == (
-        "unknown controller 'pid'; known: 'flexfollow'"
+        f"unknown controller 'pid'; known: {known}"
     )
 
 

@@ -68,6 +68,7 @@ from enum import StrEnum
 from flexfollow import _checks
 from flexfollow.baselines.common import (
     DEFAULT_STALE_AFTER,
+    DEFAULT_TIMEOUT,
     ZERO,
     BaselineController,
     Projected,
@@ -108,6 +109,9 @@ class ArduPilotParams:
         turn_radius: [m], ≥ 0: Rover's stop-rule radius (the vehicle's turn
             radius, a vehicle property rather than a FOLL_ parameter; 1 m
             here; 0 disables the rule, as on Copter). Classic mode.
+        offset_feedforward: feed the offset point's rotation forward,
+            ``v_ofs = v̂ + ω × r`` (True, as upstream 4.6+); False feeds the
+            shaped lead velocity v̂ alone. Shaped mode.
         jitter_correction: map stamps through the jitter correction (True).
         jitter_max_lag: [s], ≥ 0: its lag cap (0.5 s upstream).
         jitter_window: its window [samples], ≥ 1 (100 upstream).
@@ -118,12 +122,13 @@ class ArduPilotParams:
     mode: ArduPilotMode | str = ArduPilotMode.CLASSIC
     pos_p: float = 0.1
     dist_max: float = 100.0
-    timeout: float = 3.0
+    timeout: float = DEFAULT_TIMEOUT
     accel_ne: float = 2.5
     jerk_ne: float = 5.0
     accel_h_deg: float = 90.0
     jerk_h_deg: float = 360.0
     turn_radius: float = 1.0
+    offset_feedforward: bool = True
     jitter_correction: bool = True
     jitter_max_lag: float = 0.5
     jitter_window: int = 100
@@ -138,8 +143,9 @@ class ArduPilotParams:
         for name in ("timeout", "accel_ne", "jerk_ne", "accel_h_deg", "jerk_h_deg"):
             value = c.at_least(f"{w}.{name}", getattr(self, name), 0.0, strict=True)
             object.__setattr__(self, name, value)
-        if not isinstance(self.jitter_correction, bool):
-            raise TypeError(f"{w}.jitter_correction must be a bool, got {self.jitter_correction!r}")
+        for flag in ("jitter_correction", "offset_feedforward"):
+            if not isinstance(getattr(self, flag), bool):
+                raise TypeError(f"{w}.{flag} must be a bool, got {getattr(self, flag)!r}")
         win = c.at_least(f"{w}.jitter_window", self.jitter_window, 1.0)
         if win != int(win):
             raise ValueError(
@@ -351,6 +357,8 @@ class ArduPilotFollow(BaselineController):
             dx, dy, dz = self.offset(psi)
             (ex, ey), (evx, evy) = self._ne.p, self._ne.v
             tx, ty, tz = ex + dx, ey + dy, lz + dz
+            if not p.offset_feedforward:
+                omega = 0.0
             ox, oy, oz = evx - omega * dy, evy + omega * dx, vz  # v̂ + ω × r, ω about NED down
             errx, erry, errz = tx - own[0], ty - own[1], tz - own[2]
             dist = math.hypot(errx, erry, errz)

@@ -28,7 +28,7 @@ from typing import NamedTuple, TypeVar
 
 import numpy as np
 
-from flexfollow import _checks
+from flexfollow import _checks, defaults
 from flexfollow.controller import LeaderInput
 from flexfollow.estimation import MeasurementVerdict
 from flexfollow.geometry import EPS, wrap_pi
@@ -40,11 +40,11 @@ Vec3 = tuple[float, float, float]
 ZERO: Vec3 = (0.0, 0.0, 0.0)
 TWO_PI = 2.0 * math.pi
 
-DEFAULT_TIMEOUT = 3.0
+DEFAULT_TIMEOUT = defaults.TIMEOUT
 """[s] without leader data after which a baseline calls the leader lost
-(ArduPilot FOLL_TIMEOUT and PX4 Follow-Target both use 3 s)."""
-DEFAULT_STALE_AFTER = 1.0
-"""[s] after which the status reads ``predicting`` (status only, as in Follower)."""
+(:data:`flexfollow.defaults.TIMEOUT`)."""
+DEFAULT_STALE_AFTER = defaults.STALE_AFTER
+"""[s] after which the status reads ``predicting`` (:data:`flexfollow.defaults.STALE_AFTER`)."""
 
 TimeCorrection = Callable[[float, float], float]
 """``(stamp, receipt_time) -> time of validity`` used for projection (jitter correction)."""

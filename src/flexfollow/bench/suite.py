@@ -24,7 +24,7 @@ import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -56,9 +56,10 @@ def candidates(name: str, budget: int, seed: int) -> list[dict[str, float]]:
     """The defaults, then ``budget − 1`` seeded random draws from the ranges."""
     entry = REGISTRY[name]
     rng = np.random.default_rng(np.random.SeedSequence([seed, *map(ord, name)]))
-    out = [dict(entry.defaults)]
+    defaults = cast(dict[str, float], entry.defaults)  # categorical values are not tuned here
+    out = [dict(defaults)]
     for _ in range(max(0, budget - 1)):
-        c = dict(entry.defaults)
+        c = dict(defaults)
         for key, (lo, hi) in entry.space.items():
             if lo > 0.0 and hi / lo >= 10.0:
                 v = float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
@@ -139,7 +140,7 @@ def run_suite(
                 if kind not in REGISTRY[n].vehicles:
                     continue
                 for label, params in (
-                    (n, REGISTRY[n].defaults),
+                    (n, cast(dict[str, float], REGISTRY[n].defaults)),
                     (f"{n}@tuned", tuned[(n, kind)].params),
                 ):
                     specs.append(Spec(n, tuple(sorted(params.items())), sit, kind, seed, quick,

@@ -2,109 +2,91 @@
 
 A scenario file is TOML (docs/scenarios.md is the reference). Units are in
 the key names (``_m``, ``_s``, ``_mps``, ``_hz``), angles are degrees, the
-world frame is NED. Every number is strict: ``1`` is accepted where a float
-is expected, but ``"1"`` and ``true`` are not, and NaN / infinity are refused.
+world frame is NED. Every number is strict and has a physical range
+(:mod:`flexfollow.scenario.fields`), with the reason in its error.
 
-Validation happens in three layers, all reported together by
-:mod:`flexfollow.scenario.loading`:
+Validation happens in four layers, all reported together by
+:func:`flexfollow.scenario.load`:
 
-1. the field types and bounds below (pydantic);
+1. the field types and bounds (pydantic);
 2. per-table rules (a model validator per table: exactly one trigger per
-   schedule entry, speeds per leg, what a prescribed trajectory may set);
+   schedule entry, speeds per leg, what a prescribed trajectory may set,
+   a controller's parameters against :data:`flexfollow.registry.CONTROLLERS`);
 3. cross-references across the file (:meth:`Scenario._cross_check`: unique
    names, known ``leader`` / ``avoid`` / tow ends, follow cycles, leg
-   numbers within the leader's route).
+   numbers within the leader's route);
+4. a dry build of the world (:mod:`flexfollow.scenario.building`), which
+   also checks integration stability and the memory a run needs.
 
-Errors of layers 2 and 3 are raised as one pydantic error of type
-``flexfollow_problems`` whose context carries ``problems``: a tuple of
-(location relative to the table, message), so the loader can name each key.
+The names a file may use come from :mod:`flexfollow.registry` (``model``,
+``follow.controller``, ``behaviour.kind``).
 """
 
 from __future__ import annotations
 
-import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, Literal, Self
 
-from pydantic import (
-    AfterValidator,
-    BaseModel,
-    BeforeValidator,
-    ConfigDict,
-    Field,
-    PrivateAttr,
-    ValidationInfo,
-    field_validator,
-    model_validator,
-)
-from pydantic_core import PydanticCustomError
+from pydantic import Field, PrivateAttr, ValidationInfo, field_validator, model_validator
 
+from flexfollow import defaults
+from flexfollow.registry import CONTROLLERS, LEADERS, VEHICLES, ParamValue
+from flexfollow.scenario.behaviours import (
+    Behaviour,
+    LawnmowerBehaviour,
+    RouteBehaviour,
+    leader_events,
+)
+from flexfollow.scenario.fields import (
+    PROBLEMS_ERROR,
+    RESERVED_VARIANT,
+    Angle,
+    Bool,
+    Duration,
+    Elevation,
+    Fraction,
+    Length,
+    Loc,
+    Name,
+    NonNegative,
+    Positive,
+    PositiveDuration,
+    PositiveSpeed,
+    Problem,
+    Rate,
+    Speed,
+    Std,
+    Table,
+    Text,
+    Vec3,
+    Velocity3,
+    limit,
+    raise_problems,
+    resolve_path,
+)
 from flexfollow.sim.tow import SweepCable
 
-Loc = tuple[str | int, ...]
-Problem = tuple[Loc, str]
+__all__ = [
+    "PROBLEMS_ERROR",
+    "RESERVED_VARIANT",
+    "FollowConfig",
+    "Scenario",
+    "ScenarioSection",
+    "VehicleConfig",
+]
 
-PROBLEMS_ERROR = "flexfollow_problems"
-"""Pydantic error type that carries several located problems in its context."""
+STEP_MIN_S = 1.0e-4
+"""The smallest ``step_s`` [s]: 0.1 ms, far below any vehicle's time scale."""
+STEP_MAX_S = 10.0
+"""The largest ``step_s`` [s]: coarser than any autopilot runs."""
 
-RESERVED_VARIANT = "base"
-"""The name of the scenario without any variant applied."""
-
-
-def raise_problems(problems: list[Problem]) -> None:
-    """Raise the located problems as one pydantic error (no-op when empty)."""
-    if not problems:
-        return
-    summary = "; ".join(
-        f"{'.'.join(str(p) for p in loc) or '(top level)'}: {msg}" for loc, msg in problems
-    )
-    raise PydanticCustomError(
-        PROBLEMS_ERROR, "{summary}", {"summary": summary, "problems": tuple(problems)}
-    )
-
-
-# --------------------------------------------------------------------------
-# Field types
-# --------------------------------------------------------------------------
-
-Float = Annotated[float, Field(strict=True, allow_inf_nan=False)]
-NonNegative = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0.0)]
-Positive = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0)]
-Fraction = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0.0, le=1.0)]
-Elevation = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-90.0, le=90.0)]
-Bool = Annotated[bool, Field(strict=True)]
-Text = Annotated[str, Field(strict=True)]
-Vec3 = Annotated[tuple[Float, ...], Field(min_length=3, max_length=3)]
-Vec2or3 = Annotated[tuple[Float, ...], Field(min_length=2, max_length=3)]
-
-
-def _check_name(value: str) -> str:
-    if "." in value or "=" in value:
-        raise ValueError(f"a name must not contain '.' or '=' (key paths use them), got {value!r}")
-    if value.strip() != value or not value:
-        raise ValueError(f"a name must be non-empty without leading/trailing spaces, got {value!r}")
-    if value.isdigit():
-        raise ValueError(
-            f"a name must not be all digits (key paths read those as indices), got {value!r}"
-        )
-    return value
-
-
-Name = Annotated[str, Field(strict=True, min_length=1), AfterValidator(_check_name)]
-"""A vehicle or variant name: addressable in key paths (no '.', no '=', not all digits)."""
-
-
-def _one_or_many(value: Any) -> Any:
-    """A single speed for every leg is written as a number; store it as a 1-tuple."""
-    if isinstance(value, (list, tuple)):
-        return value
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return (value,)
-    raise ValueError(f"must be a number or an array of numbers (one per leg), got {value!r}")
-
-
-class _Table(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+_STEP = limit(
+    STEP_MAX_S,
+    "coarser than any autopilot's loop",
+    low=STEP_MIN_S,
+    low_reason="0.1 ms, far finer than any vehicle model needs",
+)
 
 
 # --------------------------------------------------------------------------
@@ -112,247 +94,91 @@ class _Table(BaseModel):
 # --------------------------------------------------------------------------
 
 
-class ScenarioSection(_Table):
+class ScenarioSection(Table):
     """``[scenario]``: what the run is and how long it lasts."""
 
     name: Annotated[str, Field(strict=True, min_length=1)]
     description: Text = ""
-    duration_s: Positive
-    step_s: Positive = 0.05
-    seed: Annotated[int, Field(strict=True, ge=0)] = 0
+    duration_s: PositiveDuration
+    step_s: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0), _STEP] = 0.05
+    seed: Annotated[int, Field(strict=True, ge=0, le=2**63 - 1)] = 0
+
+    @model_validator(mode="after")
+    def _check(self) -> Self:
+        if self.step_s > self.duration_s:
+            raise_problems(
+                [
+                    (
+                        ("step_s",),
+                        f"must be ≤ duration_s = {self.duration_s:g} (a run needs at least "
+                        f"one step), got {self.step_s:g}",
+                    )
+                ]
+            )
+        return self
 
 
-class EnvironmentConfig(_Table):
+class EnvironmentConfig(Table):
     """``[environment]``: mean current and wind plus first-order Gauss-Markov parts."""
 
-    current_ned_mps: Vec3 = (0.0, 0.0, 0.0)
-    current_walk_std_mps: NonNegative = 0.0
-    current_time_constant_s: Positive = 600.0
-    wind_ned_mps: Vec3 = (0.0, 0.0, 0.0)
-    wind_gust_std_mps: NonNegative = 0.0
-    wind_time_constant_s: Positive = 5.0
+    current_ned_mps: Velocity3 = (0.0, 0.0, 0.0)
+    current_walk_std_mps: Std = 0.0
+    current_time_constant_s: PositiveDuration = 600.0
+    wind_ned_mps: Velocity3 = (0.0, 0.0, 0.0)
+    wind_gust_std_mps: Std = 0.0
+    wind_time_constant_s: PositiveDuration = 5.0
 
 
-class NavigationNoiseConfig(_Table):
+class NavigationNoiseConfig(Table):
     """GNSS error on a vehicle's own measured position (``GnssNoise``)."""
 
-    sigma_horizontal_m: NonNegative = 0.0
-    sigma_vertical_m: NonNegative = 0.0
-    time_constant_s: NonNegative = 0.0
-
-
-# --------------------------------------------------------------------------
-# Leader behaviours
-# --------------------------------------------------------------------------
-
-
-class RouteBehaviour(_Table):
-    """``kind = "route"``: LOS guidance along straight legs (``WaypointRoute``)."""
-
-    kind: Literal["route"]
-    waypoints_ned_m: Annotated[tuple[Vec2or3, ...], Field(min_length=2)]
-    speed_mps: Annotated[tuple[Positive, ...], BeforeValidator(_one_or_many), Field(min_length=1)]
-    lookahead_m: Positive = 20.0
-    acceptance_radius_m: Positive = 10.0
-    loop: Bool = False
-    vertical_gain_per_s: Positive = 0.2
-    max_vertical_rate_mps: Positive = 0.5
-
-    @property
-    def n_legs(self) -> int:
-        n = len(self.waypoints_ned_m)
-        return n if self.loop else n - 1
-
-    @model_validator(mode="after")
-    def _check(self) -> Self:
-        problems: list[Problem] = []
-        widths = {len(w) for w in self.waypoints_ned_m}
-        if len(widths) > 1:
-            problems.append(
-                (
-                    ("waypoints_ned_m",),
-                    "every waypoint must have the same length: all [n, e] or all [n, e, d]",
-                )
-            )
-        n_speeds = len(self.speed_mps)
-        if n_speeds not in (1, self.n_legs):
-            problems.append(
-                (
-                    ("speed_mps",),
-                    f"must be one number or one per leg ({self.n_legs} legs"
-                    f"{', the closing leg of the loop included' if self.loop else ''}), "
-                    f"got {n_speeds} values",
-                )
-            )
-        wps = self.waypoints_ned_m
-        for i in range(self.n_legs):
-            a, b = wps[i], wps[(i + 1) % len(wps)]
-            if math.hypot(b[0] - a[0], b[1] - a[1]) < 1e-6:
-                problems.append(
-                    (
-                        ("waypoints_ned_m", (i + 1) % len(wps)),
-                        f"must differ horizontally from waypoint {i}",
-                    )
-                )
-        raise_problems(problems)
-        return self
-
-
-class LawnmowerBehaviour(_Table):
-    """``kind = "lawnmower"``: a boustrophedon survey (``Lawnmower``)."""
-
-    kind: Literal["lawnmower"]
-    origin_ned_m: Vec2or3
-    heading_deg: Float = 0.0
-    leg_length_m: Positive
-    spacing_m: Positive
-    legs: Annotated[int, Field(strict=True, ge=1)]
-    speed_mps: Positive
-    transfer_speed_mps: Positive | None = None
-    lookahead_m: Positive = 20.0
-    acceptance_radius_m: Positive = 10.0
-    side: Literal["starboard", "port"] = "starboard"
-    vertical_gain_per_s: Positive = 0.2
-    max_vertical_rate_mps: Positive = 0.5
-
-    @property
-    def n_legs(self) -> int:
-        """Route legs: the survey legs and the transfers between them."""
-        return 2 * self.legs - 1
-
-
-class ScriptOrder(_Table):
-    """One entry of a scripted leader: from ``t_s`` on, hold this course and speed."""
-
-    t_s: Float
-    course_deg: Float
-    speed_mps: NonNegative
-    depth_m: Float | None = None
-
-
-class ScriptedBehaviour(_Table):
-    """``kind = "scripted"``: course / speed / depth orders at given times (``Scripted``)."""
-
-    kind: Literal["scripted"]
-    orders: Annotated[tuple[ScriptOrder, ...], Field(min_length=1)]
-    depth_gain_per_s: Positive = 0.1
-    max_vertical_rate_mps: Positive = 0.3
-
-    @model_validator(mode="after")
-    def _check(self) -> Self:
-        problems: list[Problem] = []
-        for i in range(1, len(self.orders)):
-            if self.orders[i].t_s <= self.orders[i - 1].t_s:
-                problems.append(
-                    (
-                        ("orders", i, "t_s"),
-                        f"must be after the previous order's t_s = {self.orders[i - 1].t_s:g}, "
-                        f"got {self.orders[i].t_s:g}",
-                    )
-                )
-        raise_problems(problems)
-        return self
-
-
-class ConstantVelocityBehaviour(_Table):
-    """``kind = "constant_velocity"``: prescribed straight line from ``position_ned_m``."""
-
-    kind: Literal["constant_velocity"]
-    velocity_ned_mps: Vec3
-
-
-class CircleBehaviour(_Table):
-    """``kind = "circle"``: prescribed uniform motion on a horizontal circle."""
-
-    kind: Literal["circle"]
-    centre_ned_m: Vec3
-    radius_m: Positive
-    speed_mps: NonNegative
-    clockwise: Bool = True
-    start_angle_deg: Float = 0.0
-
-
-class TrackBehaviour(_Table):
-    """``kind = "track"``: replay a CSV track (``RecordedTrack.from_csv``)."""
-
-    kind: Literal["track"]
-    csv: Annotated[str, Field(strict=True, min_length=1)]
-    reference_lat_lon_alt: Vec2or3 | None = None
-
-    @field_validator("csv")
-    @classmethod
-    def _exists(cls, value: str, info: ValidationInfo) -> str:
-        path = resolve_path(value, info.context)
-        if not path.is_file():
-            raise ValueError(f"no such file: {path}")
-        return value
-
-    @field_validator("reference_lat_lon_alt")
-    @classmethod
-    def _latitude(cls, value: tuple[float, ...] | None) -> tuple[float, ...] | None:
-        if value is not None and abs(value[0]) > 90.0:
-            raise ValueError(f"latitude must be in [-90, 90], got {value[0]:g}")
-        return value
-
-
-def resolve_path(value: str, context: Any) -> Path:
-    """``value`` relative to the scenario file's directory (``context["base_dir"]``)."""
-    path = Path(value).expanduser()
-    if path.is_absolute():
-        return path
-    base = context.get("base_dir") if isinstance(context, dict) else None
-    return (Path(base) if base is not None else Path.cwd()) / path
-
-
-Behaviour = Annotated[
-    RouteBehaviour
-    | LawnmowerBehaviour
-    | ScriptedBehaviour
-    | ConstantVelocityBehaviour
-    | CircleBehaviour
-    | TrackBehaviour,
-    Field(discriminator="kind"),
-]
-
-STEERED_KINDS = frozenset({"route", "lawnmower", "scripted"})
-"""Behaviours that steer a vehicle model through its autopilot."""
-PRESCRIBED_KINDS = frozenset({"constant_velocity", "circle", "track"})
-"""Prescribed trajectories: exact kinematics, no vehicle model."""
-ROUTE_KINDS = frozenset({"route", "lawnmower"})
-"""Behaviours with legs (``active_leg``), which ``leader_leg`` schedules need."""
+    sigma_horizontal_m: Std = 0.0
+    sigma_vertical_m: Std = 0.0
+    time_constant_s: Duration = 0.0
 
 
 # --------------------------------------------------------------------------
 # Followers
 # --------------------------------------------------------------------------
 
-
-class GainsConfig(_Table):
-    """The law's gains; each defaults to the paper's Fig. 5 / Fig. 6 value."""
-
-    k0_m: NonNegative = 50.0
-    kl_m: NonNegative = 20.0
-    kp: Fraction = 1.0
-    ks_m: Positive = 20.0
+_TINY = limit(
+    1.0e5, "100 km: beyond any formation", low=1.0e-3, low_reason="below 1 mm it divides by ~0"
+)
 
 
-class EstimatorTable(_Table):
+class GainsConfig(Table):
+    """The law's gains; a key left out comes from the profile: the paper's
+    gains (``profile = "paper"``) or the vehicle's (``Gains.for_vehicle``)."""
+
+    k0_m: Length | None = None
+    kl_m: Length | None = None
+    kp: Fraction | None = None
+    ks_m: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0), _TINY] | None = None
+
+
+class EstimatorTable(Table):
     """``[vehicles.follow.estimator]``: the leader filter's tuning
     (:class:`flexfollow.estimation.EstimatorConfig`); defaults as there."""
 
     process_noise_m2ps3: NonNegative = 0.5
-    position_std_m: Positive = 1.5
-    velocity_std_mps: Positive = 0.3
-    gate_sigma: Positive = 5.0
-    max_acceleration_mps2: NonNegative = 5.0
+    position_std_m: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0), _TINY] = 1.5
+    velocity_std_mps: Annotated[
+        float, Field(strict=True, allow_inf_nan=False, gt=0.0), limit(1.0e3, "faster than any")
+    ] = 0.3
+    gate_sigma: Annotated[
+        float, Field(strict=True, allow_inf_nan=False, gt=0.0), limit(1.0e3, "wider than any gate")
+    ] = 5.0
+    max_acceleration_mps2: Annotated[
+        float, Field(strict=True, allow_inf_nan=False, ge=0.0), limit(1.0e3, "about 100 g")
+    ] = 5.0
 
 
-class RepulsionConfig(_Table):
+class RepulsionConfig(Table):
     """Collision-avoidance field (paper eq. 14); ``strength`` is C [m³/s]."""
 
     strength: NonNegative
     kind: Literal["paper", "bounded"] = "paper"
-    radius_m: Positive | None = None
+    radius_m: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0), _TINY] | None = None
 
     @model_validator(mode="after")
     def _check(self) -> Self:
@@ -361,30 +187,30 @@ class RepulsionConfig(_Table):
         return self
 
 
-class LinkConfig(_Table):
+class LinkConfig(Table):
     """The leader-state link (``LeaderLink``); absent = a perfect report every step."""
 
-    rate_hz: Positive
-    latency_s: NonNegative = 0.0
-    jitter_s: NonNegative = 0.0
+    rate_hz: Rate
+    latency_s: Duration = 0.0
+    jitter_s: Duration = 0.0
     jitter_kind: Literal["uniform", "half-normal"] = "uniform"
     loss: Fraction = 0.0
     duplicate: Fraction = 0.0
     include_velocity: Bool = True
     include_heading: Bool = True
-    velocity_noise_std_mps: NonNegative = 0.0
-    gnss_sigma_horizontal_m: NonNegative = 0.0
-    gnss_sigma_vertical_m: NonNegative = 0.0
-    gnss_time_constant_s: NonNegative = 0.0
+    velocity_noise_std_mps: Std = 0.0
+    gnss_sigma_horizontal_m: Std = 0.0
+    gnss_sigma_vertical_m: Std = 0.0
+    gnss_time_constant_s: Duration = 0.0
 
 
-class ScheduleEntry(_Table):
+class ScheduleEntry(Table):
     """A formation reference change: one trigger, at least one new value."""
 
-    time_s: NonNegative | None = None
-    leader_leg: Annotated[int, Field(strict=True, ge=0)] | None = None
-    distance_m: NonNegative | None = None
-    bearing_deg: Float | None = None
+    time_s: Duration | None = None
+    leader_leg: Annotated[int, Field(strict=True, ge=0, le=2 * 10_000)] | None = None
+    distance_m: Length | None = None
+    bearing_deg: Angle | None = None
     elevation_deg: Elevation | None = None
 
     @model_validator(mode="after")
@@ -400,25 +226,65 @@ class ScheduleEntry(_Table):
         return self
 
 
-class FollowConfig(_Table):
-    """``[vehicles.follow]``: the vehicle follows ``leader`` with ``controller``."""
+FLEXFOLLOW_ONLY = (
+    "profile",
+    "gains",
+    "frame",
+    "feedforward",
+    "feedforward_time_constant_s",
+    "failsafe",
+    "tolerance_m",
+    "repulsion",
+    "avoid",
+    "estimator",
+)
+"""Keys of the follow table that only the project's law reads."""
+
+_AS_PARAMS = {
+    "frame": "frame",
+    "feedforward": "feedforward",
+    "feedforward_time_constant_s": "feedforward_time_constant",
+    "failsafe": "failsafe",
+    "timeout_s": "timeout",
+    "stale_after_s": "stale_after",
+}
+"""Follow-table keys that are flat controller parameters (key → parameter)."""
+_GAIN_PARAMS = {"k0_m": "k0", "kl_m": "kl", "kp": "kp", "ks_m": "ks"}
+
+PROFILE_ENTRIES = {"paper": "flexfollow_paper", "slot": "flexfollow"}
+"""``profile`` of a flexfollow follower → its :data:`~flexfollow.registry.CONTROLLERS` entry."""
+
+
+class FollowConfig(Table):
+    """``[vehicles.follow]``: the vehicle follows ``leader`` with ``controller``.
+
+    ``controller`` names an entry of :data:`flexfollow.registry.CONTROLLERS`;
+    its parameters go in ``params`` (validated against the entry, every
+    error naming the parameter). The keys of :data:`FLEXFOLLOW_ONLY` belong
+    to the project's law; ``timeout_s`` and ``stale_after_s`` apply to every
+    controller.
+    """
 
     leader: Name
     controller: Annotated[str, Field(strict=True, min_length=1)] = "flexfollow"
-    distance_m: NonNegative
-    bearing_deg: Float
+    profile: Literal["paper", "slot"] | None = None
+    params: dict[Annotated[str, Field(strict=True, min_length=1)], Any] = Field(
+        default_factory=dict
+    )
+    distance_m: Length
+    bearing_deg: Angle
     elevation_deg: Elevation = 0.0
     gains: GainsConfig = Field(default_factory=GainsConfig)
-    u_max_mps: Positive | None = None
-    u_min_mps: NonNegative | None = None
+    u_max_mps: PositiveSpeed | None = None
+    u_min_mps: Speed | None = None
     planar: Bool | None = None
     frame: Literal["course", "velocity"] = "course"
     feedforward: Literal["leader", "equilibrium"] = "leader"
-    feedforward_time_constant_s: NonNegative = 1.0
+    feedforward_time_constant_s: Duration = 1.0
     failsafe: Literal["stop", "hold", "continue"] = "stop"
-    timeout_s: Positive = 3.0
-    stale_after_s: NonNegative = 1.0
-    tolerance_m: NonNegative | None = None
+    timeout_s: PositiveDuration = defaults.TIMEOUT
+    stale_after_s: Duration = defaults.STALE_AFTER
+    tolerance_m: Length | None = None
     repulsion: RepulsionConfig | None = None
     avoid: tuple[Name, ...] = ()
     link: LinkConfig | None = None
@@ -428,15 +294,76 @@ class FollowConfig(_Table):
     @field_validator("controller")
     @classmethod
     def _known_controller(cls, value: str) -> str:
-        from flexfollow.scenario.loading import CONTROLLERS
-
         if value not in CONTROLLERS:
             raise ValueError(f"unknown controller {value!r}; known: {_choices(CONTROLLERS)}")
         return value
 
+    @property
+    def is_flexfollow(self) -> bool:
+        """The project's law (either profile)."""
+        return self.controller in PROFILE_ENTRIES.values()
+
+    @property
+    def entry_name(self) -> str:
+        """The :data:`~flexfollow.registry.CONTROLLERS` entry this table runs
+        (``flexfollow`` with ``profile = "paper"`` is ``flexfollow_paper``)."""
+        if self.controller == "flexfollow" and self.profile is not None:
+            return PROFILE_ENTRIES[self.profile]
+        return self.controller
+
+    def flat_params(self) -> dict[str, ParamValue]:
+        """The controller's parameters: ``params`` plus the follow-table keys
+        that are parameters (``timeout_s`` → ``timeout``, the gains, …), as set."""
+        given = self.model_fields_set
+        out: dict[str, ParamValue] = {}
+        for key, name in _AS_PARAMS.items():
+            if key in given:
+                out[name] = getattr(self, key)
+        for key, name in _GAIN_PARAMS.items():
+            value = getattr(self.gains, key)
+            if value is not None:
+                out[name] = value
+        out.update(self.params)
+        return out
+
     @model_validator(mode="after")
     def _check(self) -> Self:
         problems: list[Problem] = []
+        given = self.model_fields_set
+        if self.controller not in CONTROLLERS:
+            raise_problems(problems)  # reported by the field validator already
+            return self
+        if not self.is_flexfollow:
+            for key in FLEXFOLLOW_ONLY:
+                if key in given:
+                    problems.append(
+                        (
+                            (key,),
+                            f"only the flexfollow controllers read it, not {self.controller!r}; "
+                            "give this controller's parameters in params "
+                            f"({', '.join(CONTROLLERS[self.controller].params)})",
+                        )
+                    )
+        elif self.controller == "flexfollow_paper" and self.profile == "slot":
+            problems.append(
+                (
+                    ("profile",),
+                    'flexfollow_paper is the paper profile; use controller = "flexfollow"',
+                )
+            )
+        spec = CONTROLLERS[self.entry_name]
+        for name, why in spec.problems(self.params):
+            problems.append((("params", name), why))
+        doubled = {**_AS_PARAMS, **{f"gains.{k}": v for k, v in _GAIN_PARAMS.items()}}
+        for key, name in doubled.items():
+            table, _, leaf = key.rpartition(".")
+            set_here = (
+                getattr(self.gains, leaf) is not None if table else key in given
+            ) and name in spec.params
+            if set_here and name in self.params:
+                problems.append(
+                    (("params", name), f"given twice: also as {key}; keep one of the two")
+                )
         if self.stale_after_s > self.timeout_s:
             problems.append(
                 (
@@ -495,25 +422,23 @@ class FollowConfig(_Table):
         return self
 
 
-# --------------------------------------------------------------------------
-# [[vehicles]], [[tows]], [[variants]]
-# --------------------------------------------------------------------------
-
 NO_MODEL = "none"
 """``model`` of a prescribed trajectory (the default when ``model`` is left out)."""
 
 _PRESCRIBED_FORBIDDEN = ("command_delay_s", "heading_deg", "speed_mps", "navigation_noise")
 
 
-class VehicleConfig(_Table):
+class VehicleConfig(Table):
     """``[[vehicles]]``: one body, a leader (``behaviour``) or a follower (``follow``)."""
 
     name: Name
     model: Annotated[str, Field(strict=True, min_length=1)] | None = None
-    command_delay_s: NonNegative = 0.0
+    command_delay_s: Annotated[
+        float, Field(strict=True, allow_inf_nan=False, ge=0.0), limit(60.0, "a minute")
+    ] = 0.0
     position_ned_m: Vec3 = (0.0, 0.0, 0.0)
-    heading_deg: Float = 0.0
-    speed_mps: NonNegative = 0.0
+    heading_deg: Angle = 0.0
+    speed_mps: Speed = 0.0
     navigation_noise: NavigationNoiseConfig | None = None
     behaviour: Behaviour | None = None
     follow: FollowConfig | None = None
@@ -521,11 +446,9 @@ class VehicleConfig(_Table):
     @field_validator("model")
     @classmethod
     def _known_model(cls, value: str | None) -> str | None:
-        from flexfollow.scenario.loading import MODELS
-
-        if value is not None and value != NO_MODEL and value not in MODELS:
+        if value is not None and value != NO_MODEL and value not in VEHICLES:
             raise ValueError(
-                f"unknown model {value!r}; known: {_choices(MODELS)} "
+                f"unknown model {value!r}; known: {_choices(VEHICLES)} "
                 f'(or "{NO_MODEL}" for a prescribed trajectory)'
             )
         return value
@@ -533,7 +456,7 @@ class VehicleConfig(_Table):
     @property
     def prescribed(self) -> bool:
         """True for a prescribed trajectory (no model, no controller)."""
-        return self.behaviour is not None and self.behaviour.kind in PRESCRIBED_KINDS
+        return self.behaviour is not None and LEADERS[self.behaviour.kind].prescribed
 
     @model_validator(mode="after")
     def _check(self) -> Self:
@@ -569,30 +492,52 @@ class VehicleConfig(_Table):
         elif self.model in (None, NO_MODEL):
             what = "follower" if self.follow is not None else f"{self.behaviour.kind} leader"  # type: ignore[union-attr]
             problems.append(
-                (("model",), f"a {what} needs a vehicle model; one of {_known_models()}")
+                (("model",), f"a {what} needs a vehicle model; one of {_choices(VEHICLES)}")
             )
         raise_problems(problems)
         return self
 
 
 _SWEEP = SweepCable.otter_sweep()
+_PF = Field(strict=True, allow_inf_nan=False, gt=0.0)
+_Cable = Annotated[
+    float,
+    _PF,
+    limit(1.0e4, "10 km of cable", low=0.1, low_reason="shorter than 10 cm is not a tow"),
+]
+_Diameter = Annotated[
+    float, _PF, limit(10.0, "a 10 m cable", low=1.0e-4, low_reason="thinner than 0.1 mm")
+]
+_MassPerLength = Annotated[
+    float,
+    _PF,
+    limit(1.0e4, "10 t per metre", low=1.0e-6, low_reason="below 1 mg/m it has no mass"),
+]
+_Coefficient = Annotated[
+    float,
+    Field(strict=True, allow_inf_nan=False, ge=0.0),
+    limit(100.0, "beyond any drag or added-mass coefficient"),
+]
+_Density = Annotated[
+    float, _PF, limit(1.0e5, "denser than any fluid", low=1.0, low_reason="lighter than air")
+]
 
 
-class TowConfig(_Table):
+class TowConfig(Table):
     """``[[tows]]``: a sweep cable between two vehicles; defaults = ``otter_sweep()``."""
 
     a: Name
     b: Name
-    length_m: Positive = _SWEEP.length
+    length_m: _Cable = _SWEEP.length
     stiffness_n: Positive = _SWEEP.stiffness
     damping_n_s: NonNegative = _SWEEP.damping
-    diameter_m: Positive = _SWEEP.diameter
-    mass_per_length_kg_per_m: Positive = _SWEEP.mass_per_length
-    nodes: Annotated[int, Field(strict=True, ge=1)] = _SWEEP.nodes
-    drag_coefficient: NonNegative = _SWEEP.drag_coefficient
-    tangential_drag_coefficient: NonNegative = _SWEEP.tangential_drag_coefficient
-    added_mass_coefficient: NonNegative = _SWEEP.added_mass_coefficient
-    water_density_kg_per_m3: Positive = _SWEEP.water_density
+    diameter_m: _Diameter = _SWEEP.diameter
+    mass_per_length_kg_per_m: _MassPerLength = _SWEEP.mass_per_length
+    nodes: Annotated[int, Field(strict=True, ge=1, le=1000)] = _SWEEP.nodes
+    drag_coefficient: _Coefficient = _SWEEP.drag_coefficient
+    tangential_drag_coefficient: _Coefficient = _SWEEP.tangential_drag_coefficient
+    added_mass_coefficient: _Coefficient = _SWEEP.added_mass_coefficient
+    water_density_kg_per_m3: _Density = _SWEEP.water_density
     bight_ned: Vec3 | None = None
 
     def cable(self) -> SweepCable:
@@ -613,7 +558,7 @@ class TowConfig(_Table):
         )
 
 
-class VariantConfig(_Table):
+class VariantConfig(Table):
     """``[[variants]]``: a named set of key-path assignments applied to the base."""
 
     name: Name
@@ -630,7 +575,7 @@ class VariantConfig(_Table):
         return value
 
 
-class Scenario(_Table):
+class Scenario(Table):
     """A validated scenario file, with the directory its relative paths start from.
 
     Build runs with :func:`flexfollow.scenario.build_world`; obtain one with
@@ -649,6 +594,8 @@ class Scenario(_Table):
     _variant: str = PrivateAttr(default=RESERVED_VARIANT)
     _raw: dict[str, Any] | None = PrivateAttr(default=None)
     _overrides: tuple[Any, ...] = PrivateAttr(default=())
+    _variant_maker: Callable[[Scenario, str], Scenario] | None = PrivateAttr(default=None)
+    _positions: dict[Any, tuple[int, int]] = PrivateAttr(default_factory=dict)
 
     @model_validator(mode="after")
     def _attach(self, info: ValidationInfo) -> Self:
@@ -696,23 +643,39 @@ class Scenario(_Table):
     def variant(self, name: str) -> Scenario:
         """The base with variant ``name``'s ``set`` applied (then the load's
         overrides again, so the command line wins), revalidated."""
-        from flexfollow.scenario.loading import make_variant
-
-        return make_variant(self, name)
+        if self._variant_maker is None:
+            raise RuntimeError("variants need a scenario read by flexfollow.scenario.load/loads")
+        return self._variant_maker(self, name)
 
     def followers(self) -> list[tuple[str, str, float]]:
-        """(follower, leader, u_max [m/s]) per follower
-        (:func:`~flexfollow.scenario.loading.followers`)."""
-        from flexfollow.scenario.loading import followers
+        """(follower, its leader, its u_max [m/s]) for every follower, in file order.
 
-        return followers(self)
+        ``u_max`` is ``follow.u_max_mps`` or, when left out, the model's ``max_speed``.
+        """
+        out = []
+        for v in self.vehicles:
+            f = v.follow
+            if f is None:
+                continue
+            if f.u_max_mps is not None:
+                u_max = f.u_max_mps
+            else:
+                assert v.model is not None
+                u_max = VEHICLES[v.model].factory(v.command_delay_s).max_speed
+            out.append((v.name, f.leader, u_max))
+        return out
 
     def leader_events(self, result: Any) -> dict[str, tuple[float, ...]]:
-        """Leg switches / order times per leader in ``result``
-        (:func:`~flexfollow.scenario.loading.leader_events`)."""
-        from flexfollow.scenario.loading import leader_events
-
-        return leader_events(self, result)
+        """Times [s] of each behaviour leader's events in a run ``result``
+        (:func:`flexfollow.scenario.behaviours.leader_events`): leg switches of
+        a route or lawnmower, order times of a scripted leader."""
+        out: dict[str, tuple[float, ...]] = {}
+        for v in self.vehicles:
+            beh = v.behaviour
+            if beh is None or v.name not in result.names or LEADERS[beh.kind].prescribed:
+                continue
+            out[v.name] = leader_events(beh, result.time, result[v.name].position)
+        return out
 
     # -- cross-references ---------------------------------------------------------
 
@@ -753,7 +716,7 @@ class Scenario(_Table):
             if legs and f.leader in by_name:
                 lead = self.vehicles[by_name[f.leader]]
                 beh = lead.behaviour
-                if beh is None or not isinstance(beh, (RouteBehaviour, LawnmowerBehaviour)):
+                if beh is None or not LEADERS[beh.kind].legs:
                     what = "a follower" if beh is None else f"a {beh.kind} leader"
                     for k, _ in legs:
                         problems.append(
@@ -763,6 +726,7 @@ class Scenario(_Table):
                             )
                         )
                 else:
+                    assert isinstance(beh, (RouteBehaviour, LawnmowerBehaviour))
                     for k, leg in legs:
                         assert leg is not None
                         if leg >= beh.n_legs:
@@ -825,9 +789,3 @@ class Scenario(_Table):
 
 def _choices(registry: dict[str, Any]) -> str:
     return ", ".join(repr(k) for k in sorted(registry))
-
-
-def _known_models() -> str:
-    from flexfollow.scenario.loading import MODELS
-
-    return _choices(MODELS)
