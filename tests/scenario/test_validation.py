@@ -1,0 +1,223 @@
+"""`validate` means `run` will not crash: ranges, stability, memory, positions, encodings."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from flexfollow import cli
+from flexfollow.registry import VEHICLES
+from flexfollow.scenario import ScenarioError, load, loads
+from flexfollow.scenario.errors import toml_positions
+from flexfollow.scenario.stability import (
+    MEMORY_LIMIT_BYTES,
+    STEP_MARGIN,
+    jacobian_eigenvalues,
+    max_stable_step,
+    rk4_limit,
+    run_bytes,
+)
+from flexfollow.sim.world import SimulationError
+
+FIG5 = cli.shipped_scenarios()["fig5_reference_changes.toml"]
+TOWING = cli.shipped_scenarios()["towing_pair.toml"]
+
+SURVEY = """
+[scenario]
+name = "survey"
+duration_s = 20.0
+
+[[vehicles]]
+name = "auv"
+model = "remus100"
+speed_mps = 1.5
+  [vehicles.behaviour]
+  kind = "lawnmower"
+  origin_ned_m = [0.0, 0.0, 5.0]
+  leg_length_m = 100.0
+  spacing_m = 20.0
+  legs = 2
+  speed_mps = 1.5
+
+[[vehicles]]
+name = "usv"
+model = "otter"
+position_ned_m = [-20.0, 0.0, 0.0]
+  [vehicles.follow]
+  leader = "auv"
+  distance_m = 20.0
+  bearing_deg = 180.0
+"""
+
+
+def _problems(path: Path | None, overrides: list[str], text: str = "") -> dict[str, str]:
+    with pytest.raises(ScenarioError) as info:
+        if path is None:
+            loads(text, overrides=overrides)
+        else:
+            load(path, overrides)
+    return dict(info.value.problems)
+
+
+# -- physical ranges -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("override", "path", "reason"),
+    [
+        ("vehicles.auv.behaviour.legs=99999999999999999999", "behaviour.legs", "≤ 10000"),
+        ("vehicles.auv.behaviour.acceptance_radius_m=1e308", "acceptance_radius_m", "100 km"),
+        ("vehicles.usv.follow.distance_m=1e308", "follow.distance_m", "100 km"),
+        ("vehicles.usv.speed_mps=1e5", "speed_mps", "faster than any vehicle"),
+        ("vehicles.usv.heading_deg=1e20", "heading_deg", "one turn"),
+        ("vehicles.usv.position_ned_m=[1e300, 0.0, 0.0]", "position_ned_m[0]", "flat local frame"),
+        ("scenario.step_s=5e-324", "scenario.step_s", "0.1 ms"),
+        ("scenario.duration_s=1e300", "scenario.duration_s", "116 days"),
+    ],
+)
+def test_out_of_range_numbers_are_refused_with_the_reason(
+    override: str, path: str, reason: str
+) -> None:
+    problems = _problems(None, [override], SURVEY)
+    (key,) = [k for k in problems if k.endswith(path)]
+    assert reason in problems[key]
+
+
+@pytest.mark.parametrize(
+    ("override", "reason"),
+    [
+        ("tows.0.length_m=1e300", "10 km of cable"),
+        ("tows.0.length_m=5e-324", "shorter than 10 cm"),
+        ("tows.0.diameter_m=1e-300", "thinner than 0.1 mm"),
+    ],
+)
+def test_tow_extremes_are_refused(override: str, reason: str) -> None:
+    problems = _problems(TOWING, [override])
+    assert reason in next(m for k, m in problems.items() if k.startswith("tows[0]"))
+
+
+def test_a_step_longer_than_the_run_is_refused() -> None:
+    problems = _problems(None, ["scenario.duration_s=0.01", "scenario.step_s=0.05"], SURVEY)
+    assert "≤ duration_s = 0.01" in problems["scenario.step_s"]
+
+
+# -- integration stability and memory ------------------------------------------------------------
+
+
+def test_rk4_limit_matches_the_real_axis_boundary() -> None:
+    # RK4's stability interval on the negative real axis ends at z ≈ −2.7853
+    assert rk4_limit(np.array([-10.0 + 0j])) == pytest.approx(0.27853, abs=1e-4)
+    assert rk4_limit(np.array([-1.0 + 0j, -10.0 + 0j])) == pytest.approx(0.27853, abs=1e-4)
+    # a pure oscillation ẋ = ±iω x: the boundary on the imaginary axis, 2√2
+    assert rk4_limit(np.array([2j, -2j, -1e-12 + 2j])) == pytest.approx(math.sqrt(2.0), rel=1e-3)
+    assert rk4_limit(np.array([0j, 1.0 + 0j])) == math.inf  # nothing that decays
+
+
+@pytest.mark.parametrize("name", sorted(VEHICLES))
+def test_every_vehicle_has_a_finite_step_limit_above_the_default(name: str) -> None:
+    limit = max_stable_step(name, 0.0, 1.0)
+    assert 0.05 < limit < math.inf
+    eig = jacobian_eigenvalues(VEHICLES[name].factory(0.0), 1.0)
+    fastest = max(abs(e) for e in eig if e.real < 0.0)
+    # the limit at 1 m/s bounds the one over every speed checked; RK4's is < 2.83/|λ|
+    assert limit <= STEP_MARGIN * rk4_limit(eig) * (1.0 + 1e-9)
+    assert limit < STEP_MARGIN * 2.83 / fastest
+
+
+def test_an_unstable_step_is_refused_naming_the_vehicle() -> None:
+    problems = _problems(FIG5, ["scenario.step_s=5.0"])
+    message = problems["scenario.step_s"]
+    assert "too coarse for 'leader' (otter)" in message or "'follower' (otter)" in message
+    assert "stable RK4 step" in message
+
+
+def test_a_run_that_would_not_fit_in_memory_is_refused_with_the_figure() -> None:
+    problems = _problems(FIG5, ["scenario.duration_s=1e6", "scenario.step_s=0.01"])
+    message = problems["scenario.duration_s"]
+    assert "100,000,000 steps × 2 vehicles" in message and "GiB" in message
+    assert run_bytes(100_000_000, [None, None], 0) > MEMORY_LIMIT_BYTES
+
+
+# -- positions and encodings -----------------------------------------------------------------------
+
+
+def test_value_errors_carry_the_line_and_column(tmp_path: Path) -> None:
+    text = SURVEY.replace("distance_m = 20.0", "distance_m = -2.0")
+    path = tmp_path / "survey.toml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(ScenarioError) as info:
+        load(path)
+    line = text.splitlines().index("  distance_m = -2.0") + 1
+    assert info.value.position("vehicles[usv].follow.distance_m") == (line, 3)
+    assert f"vehicles[usv].follow.distance_m (line {line}, column 3): must be ≥ 0" in str(
+        info.value
+    )
+
+
+def test_positions_of_tables_arrays_and_inline_keys() -> None:
+    text = '[a]\nx = 1\n[[v]]\nname = "p"\n[[v]]\nname = "q"\n  [v.f]\n  g = { k = 1, m = 2 }\n'
+    pos = toml_positions(text)
+    assert pos[("a", "x")] == (2, 1)
+    assert pos[("v", 1, "name")] == (6, 1)
+    assert pos[("v", 1, "f")] == (7, 3)
+    assert pos[("v", 1, "f", "g", "m")] == (8, 16)
+
+
+def test_a_value_given_by_set_has_no_file_position() -> None:
+    with pytest.raises(ScenarioError) as info:
+        load(FIG5, ["vehicles.follower.follow.distance_m=-1"])
+    assert info.value.positions == {}
+    assert str(info.value).endswith("vehicles[follower].follow.distance_m: must be ≥ 0, got -1")
+
+
+def test_non_utf8_toml_gives_the_line(tmp_path: Path) -> None:
+    path = tmp_path / "latin1.toml"
+    path.write_bytes(b'[scenario]\nname = "caf\xe9"\n')
+    with pytest.raises(ScenarioError, match="line 2, column 12"):
+        load(path)
+
+
+# -- the command line ----------------------------------------------------------------
+
+
+def test_a_failed_run_leaves_no_output_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def failing(scenario: object, out: Path, *, mcap: bool = True) -> None:
+        (out / "timeseries.csv").write_text("half")
+        raise SimulationError("a state became non-finite")
+
+    monkeypatch.setattr(cli, "run_scenario", failing)
+    out = tmp_path / "out"
+    result = CliRunner().invoke(cli.app, ["run", str(FIG5), "--out", str(out)])
+    assert result.exit_code == 2
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_run_replaces_the_output_folder_whole(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def writing(scenario: object, out: Path, *, mcap: bool = True) -> None:
+        (out / "metrics.json").write_text("{}")
+
+    monkeypatch.setattr(cli, "run_scenario", writing)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "stale.csv").write_text("old")
+    result = CliRunner().invoke(cli.app, ["run", str(FIG5), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json"]
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
+
+
+def test_error_messages_are_not_wrapped_inside_a_path() -> None:
+    result = CliRunner().invoke(
+        cli.app, ["validate", str(FIG5), "--set", "vehicles.follower.follow.distance_m=-1"]
+    )
+    assert result.exit_code == 2
+    assert "vehicles[follower].follow.distance_m: must be ≥ 0, got -1" in result.output
