@@ -72,6 +72,7 @@ __all__ = [
     "ParamValue",
     "VehicleEntry",
     "controller_table",
+    "entry",
     "follower",
     "make_factory",
 ]
@@ -827,3 +828,22 @@ def controller_table() -> str:
                 f"| `{name}` | `{pname}` | {default} | {valid} | {tuned} | {p.unit} | {p.doc} |"
             )
     return "\n".join(lines) + "\n"
+
+
+TABLE_BEGIN = "<!-- controller-table: begin -->\n"
+TABLE_END = "<!-- controller-table: end -->"
+
+
+def update_docs(text: str) -> str:
+    """``text`` (docs/scenarios.md) with the block between the markers regenerated."""
+    head, rest = text.split(TABLE_BEGIN, 1)
+    _, tail = rest.split(TABLE_END, 1)
+    return head + TABLE_BEGIN + controller_table() + TABLE_END + tail
+
+
+if __name__ == "__main__":  # python -m flexfollow.registry docs/scenarios.md
+    import sys
+    from pathlib import Path
+
+    doc = Path(sys.argv[1])
+    doc.write_text(update_docs(doc.read_text(encoding="utf-8")), encoding="utf-8")
