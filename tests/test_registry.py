@@ -119,9 +119,10 @@ def test_flexfollow_keys_are_refused_for_a_baseline() -> None:
     text = _scenario("moos_trail", "otter", extra="  gains = { k0_m = 5.0 }")
     with pytest.raises(ScenarioError) as info:
         loads(text)
-    assert "only the flexfollow controllers read it" in dict(info.value.problems)[
-        "vehicles[follower].follow.gains"
-    ]
+    assert (
+        "only the flexfollow controllers read it"
+        in dict(info.value.problems)["vehicles[follower].follow.gains"]
+    )
 
 
 def test_set_reaches_a_baseline_s_parameters() -> None:

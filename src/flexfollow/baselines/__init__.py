@@ -1,7 +1,7 @@
 """Baseline controllers: the follow modes people use today, behind the Controller interface.
 
-Each re-implements, in this project's own code, a behaviour described in the
-design notes (peers.md), configured from the same
+Each re-implements, in this project's own code, a behaviour described in
+docs/baselines.md, configured from the same
 :class:`~flexfollow.Formation` and :class:`~flexfollow.Limits` as the paper's
 :class:`~flexfollow.Follower`, so a benchmark can run them side by side:
 

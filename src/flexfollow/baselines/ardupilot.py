@@ -1,8 +1,8 @@
 """ArduPilot Follow mode as a baseline: the classic law and the newer shaped estimator.
 
 Describes ArduPilot AP_Follow (libraries/AP_Follow, Copter / Rover
-mode_follow) as the design notes (peers.md) summarise it: the classic law
-(peers.md: "≤ 4.6, still Rover's"; here as of Copter 4.5 / Rover 4.5) and
+mode_follow) as docs/baselines.md summarises it: the classic law
+(Copter up to 4.5, still Rover's in 4.6; here as of Copter 4.5 / Rover 4.5) and
 the newer 4.6+ estimator that shapes the target under accel / jerk limits
 and feeds the offset point's motion forward. Re-implemented from that
 description, in this project's own code; no upstream code is used.
@@ -17,8 +17,8 @@ Common to both modes (:class:`ArduPilotFollow`):
 * Lead state: the newest report, projected ``p* = p_m + v_m τ``. The
   ``+ ½ a_m τ²`` term is omitted: LeaderMeasurement carries no
   acceleration (nor does MAVLink GLOBAL_POSITION_INT). Out-of-order,
-  duplicate and NaN reports are ignored and counted (peers.md does not say
-  what upstream does with an older packet; ignoring it is the kind reading).
+  duplicate and NaN reports are ignored and counted (docs/baselines.md does
+  not say what upstream does with an older packet; ignoring it is the kind reading).
 * Jitter correction (simple version, on by default): the stamp is mapped to
   ``stamp + offset``, offset = the smallest (receipt time − stamp) seen,
   re-taken at the end of every window of 100 reports (so it can also grow),
@@ -29,8 +29,8 @@ Common to both modes (:class:`ArduPilotFollow`):
   late. ``jitter_correction=False`` projects from the stamps themselves.
 * Invalid after FOLL_TIMEOUT (3 s) without data: status ``lost``, ν = 0.
   Lead farther than FOLL_DIST_MAX (100 m; 0 disables) from the follower:
-  ν = 0 (upstream does not follow a lead that far; peers.md names only the
-  parameter, the stop is our reading); the status still says what is known.
+  ν = 0 (upstream does not follow a lead that far; docs/baselines.md names
+  only the parameter, the stop is our reading); the status still says what is known.
   A lead faster than the follower is therefore dropped for good once 100 m
   ahead.
 * Output: one velocity set-point, |ν| capped at ``Limits.u_max`` (a
@@ -45,11 +45,11 @@ lead slower than 0.03 m/s and target within ``turn_radius`` (horizontal) →
 Shaped (``mode="shaped"``): a kinematic estimate (p̂, v̂, â) of the lead is
 advanced every update and steered towards the projection (p*, v_m) by a
 square-root controller under |â| ≤ FOLL_ACCEL_NE and |dâ/dt| ≤ FOLL_JERK_NE
-(horizontal; the vertical axis is not shaped: peers.md gives no vertical
-limits). Gains: k_v = JERK/ACCEL for velocity, k_p = k_v/4 for position
-(critically damped; the upstream gain choice is not in peers.md). The
+(horizontal; the vertical axis is not shaped: docs/baselines.md gives no
+vertical limits). Gains: k_v = JERK/ACCEL for velocity, k_p = k_v/4 for position
+(critically damped; the upstream gain choice is not in docs/baselines.md). The
 estimate is reset to the projection when they differ by more than
-ACCEL·(T/2)², T = FOLL_TIMEOUT (our reading of peers.md's A(T/2)²). The
+ACCEL·(T/2)², T = FOLL_TIMEOUT (our reading of docs/baselines.md's A(T/2)²). The
 heading is shaped the same way towards ψ* = ψ_m + r_m τ under FOLL_ACCEL_H /
 FOLL_JERK_H, r_m the heading rate from the last two reports (LeaderMeasurement
 carries no yaw rate). Offset point: r = R(ψ̂) ofs, ω = dψ̂/dt,
@@ -66,6 +66,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 from flexfollow import _checks
+from flexfollow.angles import wrap_pi
 from flexfollow.baselines.common import (
     DEFAULT_STALE_AFTER,
     DEFAULT_TIMEOUT,
@@ -77,7 +78,6 @@ from flexfollow.baselines.common import (
     all_finite,
     checked_params,
 )
-from flexfollow.geometry import wrap_pi
 from flexfollow.parameters import Formation, Limits
 
 ROVER_STOP_SPEED = 0.03
@@ -95,7 +95,7 @@ class ArduPilotMode(StrEnum):
 
 @dataclass(frozen=True)
 class ArduPilotParams:
-    """AP_Follow's parameters (defaults: the upstream defaults in peers.md).
+    """AP_Follow's parameters (defaults: the upstream defaults, docs/baselines.md).
 
     Attributes:
         mode: ``"classic"`` or ``"shaped"``.
@@ -262,7 +262,7 @@ class _Shaper:
 
 class ArduPilotFollow(BaselineController):
     """ArduPilot Follow mode (AP_Follow as of Copter 4.5 / Rover 4.5 for ``classic``,
-    and the Copter 4.6+ estimator for ``shaped``), as peers.md describes them.
+    and the Copter 4.6+ estimator for ``shaped``), as docs/baselines.md describes them.
 
     See the module documentation for both laws and every simplification.
 

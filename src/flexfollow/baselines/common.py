@@ -29,9 +29,10 @@ from typing import NamedTuple, TypeVar
 import numpy as np
 
 from flexfollow import _checks, defaults
+from flexfollow.angles import wrap_pi
 from flexfollow.controller import LeaderInput
 from flexfollow.estimation import MeasurementVerdict
-from flexfollow.geometry import EPS, wrap_pi
+from flexfollow.geometry import EPS
 from flexfollow.guidance import DEFAULT_STOPPED_SPEED
 from flexfollow.parameters import Formation, Limits
 from flexfollow.state import Command, FollowerStatus, LeaderMeasurement, VehicleState

@@ -2,7 +2,7 @@
 
 Describes the trail behaviour of **MOOS-IvP release 24.8**
 (``ivp/src/lib_behaviors-marine/BHV_Trail.cpp``), re-implemented from the
-project's design notes on peer follow modes (no upstream code). Compass
+description in docs/baselines.md (no upstream code). Compass
 angles there (clockwise from north, x east, y north) are NED headings
 here (x north, y east). One :meth:`MoosTrail.update` call
 

@@ -1,7 +1,7 @@
 """Two textbook guidance laws aimed at the formation slot: pure pursuit and constant bearing.
 
-Both are described in the design notes (docs: peers.md, "Constant-bearing
-guidance (Breivik & Fossen 2008)"): with p̃ = follower − slot,
+Both are described in docs/baselines.md ("Constant-bearing guidance and
+pure pursuit", after Breivik & Fossen 2008): with p̃ = follower − slot,
 
 * constant bearing: ``v_d = v_t − U_a,max · p̃ / √(p̃ᵀp̃ + Δ²)``;
 * pure pursuit: the same without the target-velocity term,
@@ -83,8 +83,8 @@ class PurePursuitParams:
 class PurePursuit(BaselineController):
     """Pure pursuit of the formation slot: ``ν = min(κ, |p̃|/T) · unit(E − p_f)``.
 
-    The law as the design notes state it (peers.md: constant bearing without
-    the target-velocity term), plus the slow-down near the slot
+    The law as docs/baselines.md states it (constant bearing without the
+    target-velocity term), plus the slow-down near the slot
     (:class:`PurePursuitParams`). The leader's velocity enters only through
     the slot's projection and its course, never as feed-forward.
 
@@ -168,7 +168,7 @@ class ConstantBearingParams:
 class ConstantBearing(BaselineController):
     """Constant-bearing guidance to the slot: ``ν = v_t − U_a,max p̃ / √(p̃ᵀp̃ + Δ²)``.
 
-    Breivik & Fossen (2008) as the design notes (peers.md) state it, with
+    Breivik & Fossen (2008) as docs/baselines.md states it, with
     p̃ = p_f − E, E the formation slot, v_t the leader's velocity (optionally
     plus ω × 𝐃, see :class:`ConstantBearingParams`). Far from the slot the
     follower closes at U_a,max relative to it along the line of sight; near

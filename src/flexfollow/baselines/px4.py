@@ -2,8 +2,8 @@
 
 Describes PX4's follow-target flight task as of **PX4 v1.14**
 (``flight_mode_manager/tasks/AutoFollowTarget`` and its target estimator),
-re-implemented from the project's design notes on peer follow modes (no
-upstream code). One :meth:`PX4FollowTarget.update` call
+re-implemented from the description in docs/baselines.md (no upstream
+code). One :meth:`PX4FollowTarget.update` call
 
 1. takes the reports that arrived (:class:`~flexfollow.baselines.common.LeaderTrack`
    rules: NaN, out-of-order, duplicate and far-future reports are ignored and
@@ -66,6 +66,7 @@ import math
 from dataclasses import dataclass, replace
 
 from flexfollow import _checks
+from flexfollow.angles import wrap_deg, wrap_pi
 from flexfollow.baselines.common import (
     DEFAULT_STALE_AFTER,
     DEFAULT_TIMEOUT,
@@ -78,7 +79,6 @@ from flexfollow.baselines.common import (
     checked_params,
 )
 from flexfollow.estimation import MeasurementVerdict
-from flexfollow.geometry import wrap_pi
 from flexfollow.parameters import Formation, Limits
 from flexfollow.state import LeaderMeasurement
 
@@ -208,7 +208,7 @@ class PX4FollowTargetParams:
         if not isinstance(formation, Formation):
             raise TypeError(f"formation must be a Formation, got {type(formation).__name__}")
         phi = formation.elevation
-        fa = 180.0 - (180.0 - formation.bearing_deg) % 360.0
+        fa = float(wrap_deg(formation.bearing_deg))
         return replace(
             self,
             distance=formation.distance * math.cos(phi),
