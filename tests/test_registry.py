@@ -97,7 +97,7 @@ def test_parameters_are_validated_by_name() -> None:
     assert e.problems({"radius": -1.0, "nm_radius": "far", "foo": 1.0}) == [
         ("radius", "must be ≥ 0, got -1"),
         ("nm_radius", 'must be a number, got "far"'),
-        ("foo", "unknown parameter; this controller has: " + ", ".join(e.params)),
+        ("foo", "is not a parameter of this controller (it has: " + ", ".join(e.params) + ")"),
     ]
     with pytest.raises(ValueError, match="controller 'flexfollow': parameter 'feedforward'"):
         make_factory("flexfollow", {"feedforward": "sideways"})

@@ -22,9 +22,11 @@ module plus one :class:`VehicleEntry`.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from enum import Enum
 from typing import Any, TypeAlias
 
 from flexfollow import defaults as _defaults
@@ -258,7 +260,7 @@ class Entry:
             spec = self.params.get(name)
             if spec is None:
                 known = ", ".join(self.params) or "none"
-                out.append((name, f"unknown parameter; this controller has: {known}"))
+                out.append((name, f"is not a parameter of this controller (it has: {known})"))
                 continue
             why = spec.problem(value)
             if why is not None:
@@ -339,7 +341,9 @@ def follower(
     """
     base = profile_gains(profile, vehicle)
     g = {k: float(params.get(k, getattr(base, k))) for k in _GAINS}
-    timeout = float(params.get("timeout", _defaults.TIMEOUT))
+    # every other flat parameter is a Follower keyword of the same name
+    options: dict[str, Any] = {k: v for k, v in params.items() if k not in _GAINS}
+    timeout = float(options.get("timeout", _follower_default("timeout")))
     if estimator is None:
         estimator = EstimatorConfig(restart_gap=timeout)
     return Follower(
@@ -347,17 +351,23 @@ def follower(
         Gains(**g),
         limits,
         planar=vehicle.planar if planar is None else planar,
-        frame=str(params.get("frame", FrameKind.COURSE)),
         repulsion=repulsion,
-        feedforward=str(params.get("feedforward", Feedforward.LEADER)),
-        feedforward_time_constant=float(params.get("feedforward_time_constant", 1.0)),
-        timeout=timeout,
-        stale_after=float(params.get("stale_after", _defaults.STALE_AFTER)),
-        failsafe=str(params.get("failsafe", Failsafe.STOP)),
         tolerance=tolerance,
         estimator=estimator,
         profile=profile,
+        **options,
     )
+
+
+def _follower_default(name: str) -> Any:
+    """The default of :class:`~flexfollow.Follower`'s keyword ``name`` (written once, there)."""
+    default = inspect.signature(Follower).parameters[name].default
+    return default.value if isinstance(default, Enum) else default
+
+
+def _option(name: str, **kw: Any) -> Param:
+    """A flexfollow parameter: a :class:`~flexfollow.Follower` keyword, its default from there."""
+    return Param(_follower_default(name), **kw)
 
 
 def _flexfollow_params() -> dict[str, Param]:
@@ -368,28 +378,34 @@ def _flexfollow_params() -> dict[str, Param]:
         "ks": Param(
             None, (2.0, 60.0), low=1.0e-3, high=1.0e5, unit="m", doc="closing-speed saturation"
         ),
-        "feedforward": Param(
-            Feedforward.LEADER.value,
+        "feedforward": _option(
+            "feedforward",
             choices=tuple(f.value for f in Feedforward),
             doc="v_E: the leader's velocity or the slot's (equilibrium)",
         ),
-        "feedforward_time_constant": Param(
-            1.0, (0.2, 5.0), low=0.0, high=1.0e3, unit="s", doc="filter of d𝐃/dt (equilibrium)"
+        "feedforward_time_constant": _option(
+            "feedforward_time_constant",
+            tune=(0.2, 5.0),
+            low=0.0,
+            high=1.0e3,
+            unit="s",
+            doc="filter of d𝐃/dt (equilibrium)",
         ),
-        "frame": Param(
-            FrameKind.COURSE.value,
+        "frame": _option(
+            "frame",
             choices=tuple(f.value for f in FrameKind),
             doc="leader frame from its course or its velocity",
         ),
-        "failsafe": Param(
-            Failsafe.STOP.value,
+        "failsafe": _option(
+            "failsafe",
             choices=tuple(f.value for f in Failsafe),
             tuned=False,
             doc="what to do when the leader is lost",
         ),
-        "timeout": _TIMEOUT,
-        "stale_after": _STALE,
+        "timeout": _option("timeout", **_spec(_TIMEOUT)),
+        "stale_after": _option("stale_after", **_spec(_STALE)),
     }
+    # A new option of the law is one line above, named as its Follower keyword.
 
 
 def _flexfollow_build(profile: Profile) -> Builder:
@@ -746,7 +762,11 @@ def make_factory(
         e = CONTROLLERS[name]
     except KeyError:
         raise ValueError(f"unknown controller {name!r}; known: {', '.join(CONTROLLERS)}") from None
-    merged = e.checked(params, name)
+    given = {  # the tuner draws whole numbers as floats
+        k: int(v) if k in e.integer and isinstance(v, float) and v.is_integer() else v
+        for k, v in params.items()
+    }
+    merged = e.checked(given, name)
 
     def factory(f: Formation, lim: Limits, vehicle: Vehicle) -> Controller:
         return e.build(f, lim, vehicle, merged)
