@@ -12,10 +12,12 @@ from flexfollow.parameters import Formation, Gains, Limits, Profile
 from flexfollow.registry import (
     CONTROLLERS,
     LEADERS,
+    TABLES,
     VEHICLES,
     Entry,
     controller_table,
     make_factory,
+    marker,
 )
 from flexfollow.scenario import ScenarioError, build_world, loads
 from flexfollow.scenario.behaviours import Behaviour
@@ -170,10 +172,19 @@ def test_leaders_cover_the_behaviour_tables() -> None:
         assert e.table.model_fields["kind"].annotation.__args__ == (kind,)
 
 
-def test_the_docs_table_is_the_registry_s() -> None:
+@pytest.mark.parametrize("name", sorted(TABLES))
+def test_the_docs_tables_are_the_registry_s(name: str) -> None:
     text = DOCS.read_text(encoding="utf-8")
-    begin, end = "<!-- controller-table: begin -->\n", "<!-- controller-table: end -->"
+    begin, end = marker(name)
     assert begin in text and end in text
     table = text.split(begin, 1)[1].split(end, 1)[0]
     regenerate = "python -m flexfollow.registry docs/scenarios.md"
-    assert table == controller_table(), regenerate
+    assert table == TABLES[name](), regenerate
+    assert table.count("\n|") >= 3
+
+
+def test_the_controller_table_lists_every_parameter() -> None:
+    table = controller_table()
+    for name, e in CONTROLLERS.items():
+        for p in e.params:
+            assert f"| `{name}` | `{p}` |" in table

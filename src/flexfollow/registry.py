@@ -54,6 +54,7 @@ from flexfollow.parameters import (
     Profile,
     Repulsion,
 )
+from flexfollow.scenario import behaviours
 from flexfollow.state import Failsafe
 from flexfollow.vehicles.auv import remus100
 from flexfollow.vehicles.base import Vehicle
@@ -76,7 +77,10 @@ __all__ = [
     "controller_table",
     "entry",
     "follower",
+    "leader_table",
     "make_factory",
+    "update_docs",
+    "vehicle_table",
 ]
 
 ParamValue: TypeAlias = float | int | str | bool
@@ -799,8 +803,7 @@ class LeaderEntry:
 
 
 def _leaders() -> dict[str, LeaderEntry]:
-    from flexfollow.scenario import behaviours as b
-
+    b = behaviours
     return {
         "route": LeaderEntry(b.RouteBehaviour, False, True, "LOS guidance along straight legs"),
         "lawnmower": LeaderEntry(b.LawnmowerBehaviour, False, True, "a boustrophedon survey"),
@@ -850,15 +853,53 @@ def controller_table() -> str:
     return "\n".join(lines) + "\n"
 
 
-TABLE_BEGIN = "<!-- controller-table: begin -->\n"
-TABLE_END = "<!-- controller-table: end -->"
+def vehicle_table() -> str:
+    """The Markdown table of the vehicle models (docs/scenarios.md)."""
+    lines = [
+        "| `model` | vehicle | max / min speed [m/s] | τ [s] | planar |",
+        "|---|---|---|---|---|",
+    ]
+    for name, v in VEHICLES.items():
+        veh = v.factory(0.0)
+        lines.append(
+            f"| `{name}` | {v.describes} | {veh.max_speed:g} / {veh.min_speed:g} | "
+            f"{veh.time_constant:g} | {'yes' if veh.planar else 'no'} |"
+        )
+    lines.append("| `none` | a prescribed trajectory (no dynamics) | — | — | — |")
+    return "\n".join(lines) + "\n"
+
+
+def leader_table() -> str:
+    """The Markdown table of the leader behaviours (docs/scenarios.md)."""
+    lines = ["| `kind` | what | dynamics | legs |", "|---|---|---|---|"]
+    for kind, e in LEADERS.items():
+        dyn = "prescribed (no model)" if e.prescribed else "steers the model"
+        lines.append(f"| `{kind}` | {e.describes} | {dyn} | {'yes' if e.legs else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
+TABLES: dict[str, Callable[[], str]] = {
+    "controllers": controller_table,
+    "vehicles": vehicle_table,
+    "leaders": leader_table,
+}
+"""The generated blocks of docs/scenarios.md, between ``<!-- registry:NAME -->``
+and ``<!-- registry:end -->``."""
+
+
+def marker(name: str) -> tuple[str, str]:
+    """The begin and end markers of the generated block ``name``."""
+    return f"<!-- registry:{name} -->\n", f"<!-- registry:{name} end -->"
 
 
 def update_docs(text: str) -> str:
-    """``text`` (docs/scenarios.md) with the block between the markers regenerated."""
-    head, rest = text.split(TABLE_BEGIN, 1)
-    _, tail = rest.split(TABLE_END, 1)
-    return head + TABLE_BEGIN + controller_table() + TABLE_END + tail
+    """``text`` (docs/scenarios.md) with every generated block regenerated."""
+    for name, make in TABLES.items():
+        begin, end = marker(name)
+        head, rest = text.split(begin, 1)
+        _, tail = rest.split(end, 1)
+        text = head + begin + make() + end + tail
+    return text
 
 
 if __name__ == "__main__":  # python -m flexfollow.registry docs/scenarios.md

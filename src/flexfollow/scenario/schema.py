@@ -65,7 +65,11 @@ from flexfollow.scenario.fields import (
     raise_problems,
     resolve_path,
 )
+from flexfollow.scenario.fields import Float as Float
 from flexfollow.sim.tow import SweepCable
+
+_Table = Table
+"""The base of every table (kept under its old name for tables added here)."""
 
 __all__ = [
     "PROBLEMS_ERROR",

@@ -28,6 +28,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from flexfollow.registry import VEHICLES
 from flexfollow.state import Command
 from flexfollow.vehicles.base import CALM, Vehicle
 
@@ -98,8 +99,6 @@ def jacobian_eigenvalues(vehicle: Vehicle, speed: float, heading: float = 0.0) -
 
 @lru_cache(maxsize=64)
 def _limit(model_name: str, command_delay: float, speed: float) -> float:
-    from flexfollow.registry import VEHICLES
-
     vehicle = VEHICLES[model_name].factory(command_delay)
     speeds = {round(speed, 9), round(vehicle.max_speed, 9), 0.0}
     return min(rk4_limit(jacobian_eigenvalues(vehicle, s)) for s in sorted(speeds))
