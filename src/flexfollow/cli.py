@@ -14,6 +14,7 @@ variant when the file has several):
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import tempfile
@@ -75,6 +76,9 @@ def _atomic_folder(out: Path) -> Iterator[Path]:
     block succeeds: a failed run leaves no half-written output."""
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    tmp.chmod(0o777 & ~umask)  # as mkdir would make it, not mkdtemp's 0700
     try:
         yield tmp
     except BaseException:
