@@ -188,3 +188,32 @@ def test_the_controller_table_lists_every_parameter() -> None:
     for name, e in CONTROLLERS.items():
         for p in e.params:
             assert f"| `{name}` | `{p}` |" in table
+
+
+def test_set_switches_a_shipped_file_to_a_baseline() -> None:
+    from flexfollow.baselines import MoosTrail
+    from flexfollow.cli import shipped_scenarios
+
+    path = shipped_scenarios()["fig5_reference_changes.toml"]
+    text = path.read_text(encoding="utf-8")
+    switch = ['vehicles.follower.follow.controller="moos_trail"', "scenario.duration_s=3.0"]
+    sc = loads(text, overrides=switch)  # the file's gains and profile give way
+    world = build_world(sc)
+    assert isinstance(world.bodies[1].controller, MoosTrail)
+    world.run(3.0)
+    # written in the file itself, a law-only key for a baseline is an error
+    edited = text.replace('profile = "paper"', 'controller = "moos_trail"\n  profile = "paper"')
+    with pytest.raises(ScenarioError, match="only the flexfollow controllers read it"):
+        loads(edited)
+
+
+def test_a_variant_can_compare_controllers() -> None:
+    text = _scenario("flexfollow", "otter", extra="  gains = { k0_m = 7.0 }")
+    text += (
+        '\n[[variants]]\nname = "px"\n'
+        'set = { "vehicles.follower.follow.controller" = "pure_pursuit" }\n'
+    )
+    sc = loads(text)
+    assert isinstance(build_world(sc).bodies[1].controller, Follower)
+    other = build_world(sc.variant("px")).bodies[1].controller
+    assert type(other).__name__ == "PurePursuit"

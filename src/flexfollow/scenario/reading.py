@@ -32,7 +32,7 @@ from flexfollow.scenario.errors import (
 )
 from flexfollow.scenario.fields import RESERVED_VARIANT
 from flexfollow.scenario.overrides import Override, apply, parse_override
-from flexfollow.scenario.schema import Scenario
+from flexfollow.scenario.schema import FLEXFOLLOW_ONLY, PROFILE_ENTRIES, Scenario
 from flexfollow.scenario.typetree import did_you_mean
 
 __all__ = ["load", "loads", "make_variant"]
@@ -178,6 +178,7 @@ def _make(
         apply(data, Scenario, ov, problems)
     if problems:
         raise ScenarioError(source_name, problems, context=context)
+    _drop_law_keys(data, raw, overrides)
     try:
         sc = Scenario.model_validate(data, context={"base_dir": base_dir})
     except ValidationError as exc:
@@ -262,6 +263,34 @@ def loc_of_path(path: str, raw: Any) -> Loc | None:
         loc.append(index)
         node = node[index]
     return tuple(loc) or None
+
+
+def _drop_law_keys(data: Any, raw: Any, overrides: Sequence[Override]) -> None:
+    """An override that switches a follower to a baseline (``--set
+    vehicles.f.follow.controller=moos_trail``, or a variant's ``set``) wins
+    over the file: the file's keys that only the project's law reads are
+    dropped for that run. Written in the file itself, they are errors."""
+    for ov in overrides:
+        loc = override_loc(ov.path, raw)
+        if (
+            loc is None
+            or loc[-2:] != ("follow", "controller")
+            or ov.value in PROFILE_ENTRIES.values()
+        ):
+            continue
+        follow: Any = data
+        for key in loc[:-1]:
+            follow = follow[key] if isinstance(follow, (dict, list)) else None
+        if not isinstance(follow, dict):
+            continue
+        for key in FLEXFOLLOW_ONLY:
+            here = (*loc[:-1], key)
+            set_too = any(
+                (c := override_loc(o.path, raw)) is not None and c[: len(here)] == here
+                for o in overrides
+            )
+            if key in follow and not set_too:
+                del follow[key]
 
 
 def override_loc(path: str, raw: Any) -> Loc | None:
