@@ -279,8 +279,13 @@ def _drop_law_keys(data: Any, raw: Any, overrides: Sequence[Override]) -> None:
         ):
             continue
         follow: Any = data
-        for key in loc[:-1]:
-            follow = follow[key] if isinstance(follow, (dict, list)) else None
+        for step in loc[:-1]:
+            if isinstance(follow, dict):
+                follow = follow.get(step)
+            elif isinstance(follow, list) and isinstance(step, int):
+                follow = follow[step]
+            else:
+                follow = None
         if not isinstance(follow, dict):
             continue
         for key in FLEXFOLLOW_ONLY:
