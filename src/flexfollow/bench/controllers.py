@@ -28,7 +28,8 @@ from flexfollow.follower import Follower
 from flexfollow.parameters import Formation, Gains, Limits
 from flexfollow.vehicles.base import Vehicle
 
-Builder = Callable[[Formation, Limits, Vehicle, Mapping[str, float]], Controller]
+Value = float | int | str | bool
+Builder = Callable[[Formation, Limits, Vehicle, Mapping[str, Value]], Controller]
 
 ALL_VEHICLES = frozenset(VehicleKind)
 
@@ -45,53 +46,64 @@ class Entry:
             log-uniformly when low > 0 and high/low ≥ 10, else uniformly.
         vehicles: the vehicle types it suits.
         describes: the upstream behaviour and version it re-implements.
+        integer: the parameters of ``space`` that take whole numbers.
+        choices: the options of each categorical parameter (its default is
+            in ``defaults``); tuned like ``space``.
     """
 
     build: Builder
-    defaults: dict[str, float]
+    defaults: dict[str, Value]
     space: dict[str, tuple[float, float]]
     vehicles: frozenset[VehicleKind] = ALL_VEHICLES
     describes: str = ""
     integer: frozenset[str] = field(default_factory=frozenset)
+    choices: dict[str, tuple[Value, ...]] = field(default_factory=dict)
 
 
-def _flexfollow(f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, float]) -> Controller:
-    return Follower(f, Gains(p["k0"], p["kl"], p["kp"], p["ks"]), lim, planar=vehicle.planar)
+def _flexfollow(f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, Value]) -> Controller:
+    gains = Gains(float(p["k0"]), float(p["kl"]), float(p["kp"]), float(p["ks"]))
+    return Follower(f, gains, lim, planar=vehicle.planar, feedforward=str(p["feedforward"]))
 
 
 def _pure_pursuit(
-    f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, float]
+    f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, Value]
 ) -> Controller:
-    params = PurePursuitParams(speed_fraction=p["speed_fraction"], approach_time=p["approach_time"])
+    params = PurePursuitParams(
+        speed_fraction=float(p["speed_fraction"]), approach_time=float(p["approach_time"])
+    )
     return PurePursuit(f, lim, params, planar=vehicle.planar)
 
 
 def _constant_bearing(
-    f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, float]
+    f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, Value]
 ) -> Controller:
-    params = ConstantBearingParams(delta_m=p["delta_m"], u_a_max=p["u_a_fraction"] * lim.u_max)
+    params = ConstantBearingParams(
+        delta_m=float(p["delta_m"]),
+        u_a_max=float(p["u_a_fraction"]) * lim.u_max,
+        rotation_feedforward=bool(p["rotation_feedforward"]),
+    )
     return ConstantBearing(f, lim, params, planar=vehicle.planar)
 
 
 def _ardupilot(mode: str) -> Builder:
-    def build(f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, float]) -> Controller:
-        params = ArduPilotParams(mode=mode, pos_p=p["pos_p"])
+    def build(f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, Value]) -> Controller:
+        params = ArduPilotParams(mode=mode, pos_p=float(p["pos_p"]))
         if mode == "shaped":
-            params = replace(params, accel_ne=p["accel_ne"], jerk_ne=p["jerk_ne"])
+            params = replace(params, accel_ne=float(p["accel_ne"]), jerk_ne=float(p["jerk_ne"]))
         return ArduPilotFollow(f, lim, params, planar=vehicle.planar)
 
     return build
 
 
-def _px4(f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, float]) -> Controller:
+def _px4(f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, Value]) -> Controller:
     params = PX4FollowTargetParams(
-        responsiveness=p["responsiveness"], position_gain=p["position_gain"]
+        responsiveness=float(p["responsiveness"]), position_gain=float(p["position_gain"])
     )
     return PX4FollowTarget(f, lim, params, planar=vehicle.planar)
 
 
-def _moos(f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, float]) -> Controller:
-    params = MoosTrailParams(radius=p["radius"], nm_radius=p["nm_radius"])
+def _moos(f: Formation, lim: Limits, vehicle: Vehicle, p: Mapping[str, Value]) -> Controller:
+    params = MoosTrailParams(radius=float(p["radius"]), nm_radius=float(p["nm_radius"]))
     return MoosTrail(f, lim, params, planar=vehicle.planar)
 
 
@@ -100,9 +112,10 @@ MARINE = frozenset({VehicleKind.OTTER, VehicleKind.AUV, VehicleKind.SIMPLE_MARIN
 REGISTRY: dict[str, Entry] = {
     "flexfollow": Entry(
         _flexfollow,
-        {"k0": 50.0, "kl": 20.0, "kp": 1.0, "ks": 20.0},
+        {"k0": 50.0, "kl": 20.0, "kp": 1.0, "ks": 20.0, "feedforward": "leader"},
         {"k0": (1.0, 100.0), "kl": (0.0, 100.0), "kp": (0.2, 1.0), "ks": (2.0, 60.0)},
         describes="the paper's law (docs/guidance-law.md), project defaults = the paper's gains",
+        choices={"feedforward": ("leader", "equilibrium")},
     ),
     "pure_pursuit": Entry(
         _pure_pursuit,
@@ -112,9 +125,10 @@ REGISTRY: dict[str, Entry] = {
     ),
     "constant_bearing": Entry(
         _constant_bearing,
-        {"delta_m": 10.0, "u_a_fraction": 1.0},
+        {"delta_m": 10.0, "u_a_fraction": 1.0, "rotation_feedforward": False},
         {"delta_m": (1.0, 60.0), "u_a_fraction": (0.2, 1.0)},
         describes="constant-bearing guidance (Breivik & Fossen 2008), U_a,max = u_a_fraction·u_max",
+        choices={"rotation_feedforward": (False, True)},
     ),
     "ardupilot_classic": Entry(
         _ardupilot("classic"),
@@ -145,7 +159,7 @@ REGISTRY: dict[str, Entry] = {
 }
 
 
-def make_factory(name: str, params: Mapping[str, float]) -> ControllerFactory:
+def make_factory(name: str, params: Mapping[str, Value]) -> ControllerFactory:
     """A factory for the situation builder: the registry entry with ``params``
     over its defaults."""
     try:

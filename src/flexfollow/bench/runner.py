@@ -5,12 +5,17 @@ controller's own estimate, so a controller cannot look good by mis-estimating:
 
 * formation error e(t) = |E_true(t) − r_f(t)| with E_true = r_l + 𝐃(D, Ψ, Φ, course
   of the true leader velocity) (docs/guidance-law.md step 2, course frame;
-  horizontal for surface vehicles), RMS and max over the evaluation window;
+  horizontal for surface vehicles): RMS, 95th percentile and max over the
+  evaluation window;
 * minimum separation to the leader over the whole run, and a collision when
   it falls below the profile's radius;
 * assembly time: first time after which e ≤ max(1 m, 0.05 D) holds until
-  the first event of the situation (or the end);
-* control effort: mean |dν/dt| of the commanded velocity [m/s²].
+  the first event of the situation (or the end); None when it never does;
+* control effort: mean |Δν|/Δt of the commanded velocity over the window
+  [m/s²] (how hard the set-point is pushed around).
+
+Runs go to a persistent pool of worker processes (:class:`Workers`), in
+chunks, with a progress callback after every chunk.
 """
 
 from __future__ import annotations
@@ -18,8 +23,9 @@ from __future__ import annotations
 import multiprocessing
 import os
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
+from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -30,6 +36,17 @@ from flexfollow.metrics import error_norm
 from flexfollow.sim.world import SimResult
 
 FloatArray = np.ndarray
+Value = float | int | str | bool
+
+Wrapper = Callable[..., Any]
+"""``wrap(controller, formation, limits, vehicle) -> Controller``: a layer
+put around a built controller (e.g. a safety filter); see :data:`WRAPPERS`."""
+
+WRAPPERS: dict[str, Wrapper] = {}
+"""Controller wrappers by suffix: a spec with ``wrapper="safe"`` runs
+``WRAPPERS["safe"](controller, formation, limits, vehicle)`` and its rows are
+labelled ``<name>+safe``. Empty until a wrapper is registered; the suite
+adds one row per baseline and wrapper (:data:`flexfollow.bench.suite.WRAPPED`)."""
 
 
 @dataclass(frozen=True)
@@ -37,12 +54,18 @@ class Spec:
     """One run to do: picklable, so it can go to a worker process."""
 
     controller: str
-    params: tuple[tuple[str, float], ...]
+    params: tuple[tuple[str, Value], ...]
     situation: Situation
     vehicle: VehicleKind
     seed: int = 0
     quick: bool = False
     label: str = ""
+    wrapper: str = ""
+
+    def key(self) -> tuple[Any, ...]:
+        """What determines the run's result (everything but the label)."""
+        return (self.controller, self.params, self.situation, self.vehicle, self.seed,
+                self.quick, self.wrapper)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -54,8 +77,10 @@ class Outcome:
     situation: str
     vehicle: str
     seed: int
-    params: dict[str, float] = field(default_factory=dict)
+    params: dict[str, Value] = field(default_factory=dict)
+    wrapper: str = ""
     rms_error: float | None = None
+    p95_error: float | None = None
     max_error: float | None = None
     assembly_time: float | None = None
     min_separation: float | None = None
@@ -63,9 +88,14 @@ class Outcome:
     effort: float | None = None
     error: str | None = None
     wall_time: float = 0.0
+    cpu_time: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+METRICS = ("rms_error", "p95_error", "assembly_time", "min_separation", "effort")
+"""The numeric scores of an :class:`Outcome`, in report order (plus ``collided``)."""
 
 
 def true_formation_error(result: SimResult, planar: bool) -> FloatArray:
@@ -73,9 +103,26 @@ def true_formation_error(result: SimResult, planar: bool) -> FloatArray:
     return error_norm(result, "follower", leader="leader", horizontal=planar)
 
 
+def _factory(spec: Spec) -> Any:
+    factory = make_factory(spec.controller, dict(spec.params))
+    if not spec.wrapper:
+        return factory
+    try:
+        wrap = WRAPPERS[spec.wrapper]
+    except KeyError:
+        raise ValueError(
+            f"unknown wrapper {spec.wrapper!r}; known: {', '.join(WRAPPERS) or 'none'}"
+        ) from None
+
+    def wrapped(f: Any, lim: Any, vehicle: Any) -> Any:
+        return wrap(factory(f, lim, vehicle), f, lim, vehicle)
+
+    return wrapped
+
+
 def run_spec(spec: Spec) -> Outcome:
     """Build the case, run it, score it. Exceptions become an ``error`` outcome."""
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     base = Outcome(
         controller=spec.controller,
         label=spec.label or spec.controller,
@@ -83,28 +130,44 @@ def run_spec(spec: Spec) -> Outcome:
         vehicle=str(spec.vehicle),
         seed=spec.seed,
         params=dict(spec.params),
+        wrapper=spec.wrapper,
     )
     try:
-        factory = make_factory(spec.controller, dict(spec.params))
-        case = build_case(spec.situation, spec.vehicle, factory, spec.seed, quick=spec.quick)
+        case = build_case(spec.situation, spec.vehicle, _factory(spec), spec.seed, quick=spec.quick)
         planar = case.world.bodies[1].vehicle.planar if case.world.bodies[1].vehicle else True
         result = case.world.run(case.duration)
     except Exception as exc:  # a controller that crashes still gets a row
-        wall = time.perf_counter() - start
-        return replace(base, error=f"{type(exc).__name__}: {exc}", wall_time=wall)
+        return replace(base, error=f"{type(exc).__name__}: {exc}",
+                       wall_time=time.perf_counter() - start,
+                       cpu_time=time.process_time() - cpu)  # fmt: skip
+    scores = score(result, planar, case.window, case.distance, case.event)
+    return replace(
+        base,
+        **scores,
+        collided=scores["min_separation"] < case.collision_radius,
+        wall_time=time.perf_counter() - start,
+        cpu_time=time.process_time() - cpu,
+    )
+
+
+def score(
+    result: SimResult,
+    planar: bool,
+    window: tuple[float, float],
+    distance: float,
+    event: float | None,
+) -> dict[str, Any]:
+    """The scores of one run (module docstring); ``min_separation`` is always a number."""
     t = result.time
     err = true_formation_error(result, planar)
-    w = (t >= case.window[0]) & (t <= case.window[1]) & np.isfinite(err)
-    rms = float(np.sqrt(np.mean(err[w] ** 2))) if w.any() else None
-    mx = float(np.max(err[w])) if w.any() else None
+    w = (t >= window[0]) & (t <= window[1]) & np.isfinite(err)
     lead, fol = result["leader"], result["follower"]
     rel = fol.position - lead.position
     if planar:
         rel = rel[:, :2]
     sep = float(np.min(np.linalg.norm(rel, axis=1)))
-    eps = max(1.0, 0.05 * case.distance)
-    end = case.event
-    upto = (t <= (end if end is not None else t[-1])) & np.isfinite(err)
+    eps = max(1.0, 0.05 * distance)
+    upto = (t <= (event if event is not None else t[-1])) & np.isfinite(err)
     outside = np.flatnonzero(upto & (err > eps))
     assembly: float | None
     if outside.size == 0:
@@ -113,19 +176,16 @@ def run_spec(spec: Spec) -> Outcome:
         assembly = float(t[outside[-1] + 1])
     else:
         assembly = None
-    cmd = fol.command[:-1]
-    dnu = np.linalg.norm(np.diff(cmd, axis=0), axis=1) / result.dt
-    effort = float(np.nanmean(dnu)) if np.isfinite(dnu).any() else None
-    return replace(
-        base,
-        rms_error=rms,
-        max_error=mx,
-        assembly_time=assembly,
-        min_separation=sep,
-        collided=sep < case.collision_radius,
-        effort=effort,
-        wall_time=time.perf_counter() - start,
-    )
+    dnu = np.linalg.norm(np.diff(fol.command, axis=0), axis=1) / result.dt
+    dw = w[:-1] & np.isfinite(dnu)
+    return {
+        "rms_error": float(np.sqrt(np.mean(err[w] ** 2))) if w.any() else None,
+        "p95_error": float(np.percentile(err[w], 95.0)) if w.any() else None,
+        "max_error": float(np.max(err[w])) if w.any() else None,
+        "assembly_time": assembly,
+        "min_separation": sep,
+        "effort": float(np.mean(dnu[dw])) if dw.any() else None,
+    }
 
 
 def workers() -> int:
@@ -136,37 +196,104 @@ def workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def run_many(specs: Sequence[Spec], processes: int | None = None) -> list[Outcome]:
+Progress = Callable[[int, int], None]
+"""``progress(done, total)``: called as runs complete."""
+
+
+class Workers:
+    """A persistent pool of worker processes for many batches of runs.
+
+    Use as a context manager; ``processes=1`` runs in this process. Each
+    worker keeps its own cache of leader tracks
+    (:func:`~flexfollow.bench.situations.leader_track`) across batches, which
+    is why the pool persists.
+    """
+
+    def __init__(self, processes: int | None = None) -> None:
+        self.processes = workers() if processes is None else max(1, processes)
+        self._pool: Any = None
+
+    def __enter__(self) -> Workers:
+        if self.processes > 1:
+            ctx = multiprocessing.get_context("fork" if hasattr(os, "fork") else "spawn")
+            self._pool = ctx.Pool(self.processes)
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if self._pool is not None:
+            self._pool.terminate() if exc_type is not None else self._pool.close()
+            self._pool.join()
+            self._pool = None
+
+    def map(self, specs: Sequence[Spec], progress: Progress | None = None) -> list[Outcome]:
+        """Run ``specs`` and return their outcomes in order (identical specs run once)."""
+        unique: dict[tuple[Any, ...], Spec] = {}
+        for s in specs:
+            unique.setdefault(s.key(), s)
+        todo = list(unique.values())
+        total = len(todo)
+        done: dict[tuple[Any, ...], Outcome] = {}
+        if self._pool is None or total <= 1:
+            for i, s in enumerate(todo):
+                done[s.key()] = run_spec(s)
+                if progress is not None:
+                    progress(i + 1, total)
+        else:
+            chunk = max(1, min(8, total // (4 * self.processes)))
+            for i, o in enumerate(self._pool.imap(run_spec, todo, chunksize=chunk)):
+                done[todo[i].key()] = o
+                if progress is not None:
+                    progress(i + 1, total)
+        return [replace(done[s.key()], label=s.label or s.controller) for s in specs]
+
+
+def run_many(
+    specs: Sequence[Spec], processes: int | None = None, progress: Progress | None = None
+) -> list[Outcome]:
     """Run ``specs`` on ``processes`` worker processes (1: in this process), in order."""
-    n = workers() if processes is None else max(1, processes)
-    if n == 1 or len(specs) <= 1:
-        return [run_spec(s) for s in specs]
-    ctx = multiprocessing.get_context("fork" if hasattr(os, "fork") else "spawn")
-    with ctx.Pool(n) as pool:
-        return pool.map(run_spec, specs, chunksize=1)
+    with Workers(processes if len(specs) > 1 else 1) as pool:
+        return pool.map(specs, progress)
 
 
 def grid(
-    controllers: Mapping[str, Mapping[str, float]],
+    controllers: Mapping[str, Mapping[str, Value]],
     situations: Iterable[Situation],
     vehicles: Iterable[VehicleKind],
     *,
-    seed: int = 0,
+    seeds: Iterable[int] = (0,),
     quick: bool = False,
 ) -> list[Spec]:
-    """Every (controller label, situation, vehicle) the controller suits.
+    """Every (controller label, situation, vehicle, seed) the controller suits.
 
-    ``controllers`` maps a label to its parameters; the label's controller
-    name is the part before any ``@`` (``"flexfollow@tuned"``).
+    ``controllers`` maps a label to its parameters. A label is
+    ``name[+wrapper][@config]`` (``"flexfollow@tuned"``, ``"px4+safe@tuned"``):
+    the controller's registry name, then an optional wrapper from
+    :data:`WRAPPERS`, then an optional configuration tag.
     """
     out = []
     vehicles = tuple(vehicles)
+    situations = tuple(situations)
+    seeds = tuple(seeds)
     for label, params in controllers.items():
-        name = label.split("@", 1)[0]
+        name, wrapper = parse_label(label)
         entry = REGISTRY[name]
         for sit in situations:
             for kind in vehicles:
                 if kind not in entry.vehicles:
                     continue
-                out.append(Spec(name, tuple(sorted(params.items())), sit, kind, seed, quick, label))
+                for seed in seeds:
+                    out.append(Spec(name, tuple(sorted(params.items())), sit, kind, seed, quick,
+                                    label, wrapper))  # fmt: skip
     return out
+
+
+def parse_label(label: str) -> tuple[str, str]:
+    """(registry name, wrapper) of a row label ``name[+wrapper][@config]``."""
+    head = label.split("@", 1)[0]
+    name, _, wrapper = head.partition("+")
+    return name, wrapper

@@ -1,4 +1,4 @@
-"""The formation benchmark's situations (version 1): fixed, seeded, versioned.
+"""The formation benchmark's situations (version 2): fixed, seeded, versioned.
 
 A situation is a function of the vehicle type, the controller under test and
 a seed that returns a :class:`Case`: a ready world plus the evaluation window.
@@ -9,31 +9,56 @@ new ``SUITE_VERSION``.
 Per vehicle type (:data:`PROFILES`) the situations scale with the cruise speed
 U and the formation distance D; the follower starts 2·D behind its
 equilibrium and the evaluation window opens after the first assembly.
+
+**What a seed changes** (version 2; docs/benchmark.md, "Seeds"): every
+situation is random in three independent ways, each drawn from its own
+stream ``SeedSequence([seed, purpose])``:
+
+* *start*: the follower starts within 0.2·D of its nominal start, heading
+  within ±20° of north;
+* *link*: where the situation has no link of its own, the leader's reports
+  arrive over :data:`NOMINAL_LINK` (10 Hz, 0.1 s latency, 2 % loss, 0.3 m
+  white position noise per axis, 0.05 m/s velocity noise);
+* *disturbance*: a zero-mean Gauss-Markov current (marine, σ = 0.05 m/s,
+  T = 300 s) or gusts (multirotor, σ = 0.5 m/s, T = 10 s) on top of the
+  situation's own mean flow, acting on leader and follower alike.
+
+**Leader replay.** Nothing the follower does changes the leader, so the
+leader's motion for a (situation, vehicle, seed) is simulated once per
+process (:func:`leader_track`) and replayed, sample for sample, as a
+prescribed trajectory (:class:`Replay`) in every run that shares it. The
+follower sees bit-identical leader states either way (a test checks this).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from flexfollow.controller import Controller
 from flexfollow.geometry import formation_vector, leader_frame
 from flexfollow.parameters import Formation, Limits
 from flexfollow.sim.disturbances import GnssNoise, OceanCurrent, Wind
-from flexfollow.sim.leaders import Circle, Scripted, ScriptEntry, WaypointRoute
+from flexfollow.sim.leaders import Circle, Lawnmower, Scripted, ScriptEntry, WaypointRoute
 from flexfollow.sim.links import LeaderLink
 from flexfollow.sim.world import Body, FormationChange, World
+from flexfollow.state import VehicleState
 from flexfollow.vehicles.auv import remus100
 from flexfollow.vehicles.base import Vehicle
 from flexfollow.vehicles.multirotor import multirotor
 from flexfollow.vehicles.simple_marine import simple_marine
 from flexfollow.vehicles.usv import otter
 
-SUITE_VERSION = "1"
+SUITE_VERSION = "2"
+
+DT = 0.05
+"""Simulator and guidance step of every case [s] (20 Hz)."""
 
 
 class VehicleKind(StrEnum):
@@ -53,6 +78,8 @@ class Situation(StrEnum):
     DEGRADED_LINK = "degraded_link"
     CROSS_CURRENT = "cross_current"
     GNSS_NOISE = "gnss_noise"
+    MOOS_TURN = "moos_turn"
+    SURVEY = "survey"
 
 
 @dataclass(frozen=True)
@@ -119,11 +146,37 @@ class Case:
     event: float | None = None
 
 
-SITUATIONS_QUICK = (Situation.STRAIGHT, Situation.SHARP_TURN, Situation.RECKLESS_BEARING)
-"""The ``--quick`` subset."""
+SITUATIONS_QUICK = (Situation.SHARP_TURN, Situation.RECKLESS_BEARING)
+"""The ``--quick`` subset (with the otter and the multirotor only)."""
 
-TUNING_SITUATIONS = (Situation.STRAIGHT, Situation.SHARP_TURN)
-"""Where gains are tuned; every other situation is then held out."""
+EVALUATION_SEEDS = (0, 1, 2, 3, 4)
+"""The seeds every column is evaluated on (≥ 5: docs/benchmark.md, "Statistics")."""
+
+TRAINING: tuple[tuple[Situation, int], ...] = (
+    (Situation.SHARP_TURN, 1001),
+    (Situation.STEPS, 1002),
+    (Situation.DEGRADED_LINK, 1003),
+)
+"""The tuning set: (situation, seed) pairs. A turn, reference changes and a
+lossy link, each with a seed of its own, disjoint from
+:data:`EVALUATION_SEEDS`; every other situation is held out, and every
+evaluation seed is."""
+
+TRAINING_QUICK: tuple[tuple[Situation, int], ...] = ((Situation.SHARP_TURN, 1001),)
+"""The ``--quick`` tuning set."""
+
+TUNING_SITUATIONS = tuple(dict.fromkeys(s for s, _ in TRAINING))
+"""The situations that appear in the tuning set (marked † in the report)."""
+
+NOMINAL_LINK = {"rate_hz": 10.0, "latency": 0.1, "loss": 0.02, "sigma": 0.3, "velocity_std": 0.05}
+"""The leader link of every situation that has none of its own."""
+
+_PURPOSE = {"start": 1, "link": 2, "link_noise": 3, "disturbance": 4, "nav": 5}
+
+
+def seed_of(seed: int, purpose: str) -> np.random.SeedSequence:
+    """The stream of one random process of a case (module docstring)."""
+    return np.random.SeedSequence([seed, _PURPOSE[purpose]])
 
 
 def _start(
@@ -139,55 +192,93 @@ def _start(
     return start
 
 
-def _leader_start(body: Body, p: Profile) -> np.ndarray:
-    if body.trajectory is not None:
-        return np.asarray(body.trajectory.state(0.0).position, dtype=np.float64)
-    return np.array([0.0, 0.0, p.depth])
+class Replay:
+    """A recorded leader motion replayed exactly at the recording's sample times.
+
+    ``state(t)`` returns the sample k = round(t/dt) (the world asks only at
+    sample times); a time between samples is refused rather than guessed.
+    """
+
+    def __init__(
+        self,
+        dt: float,
+        position: ArrayLike,
+        velocity: ArrayLike,
+        heading: ArrayLike,
+        yaw_rate: ArrayLike,
+    ) -> None:
+        self.dt = float(dt)
+        self.position = np.array(position, dtype=np.float64)
+        self.velocity = np.array(velocity, dtype=np.float64)
+        self.heading = [float(h) for h in np.asarray(heading)]
+        self.yaw_rate = [float(r) for r in np.asarray(yaw_rate)]
+        for a in (self.position, self.velocity):
+            a.setflags(write=False)
+
+    def _index(self, t: float) -> int:
+        k = round(t / self.dt)
+        if abs(k * self.dt - t) > 1e-6 or not 0 <= k < len(self.heading):
+            raise ValueError(f"Replay has no sample at t={t!r} s")
+        return k
+
+    def state(self, t: float) -> VehicleState:
+        k = self._index(t)
+        return VehicleState.unchecked(
+            self.position[k], self.velocity[k], self.heading[k], self.yaw_rate[k]
+        )
+
+    def sample(self, times: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        idx = [self._index(float(t)) for t in np.asarray(times, dtype=np.float64)]
+        return self.position[idx].copy(), self.velocity[idx].copy()
 
 
-def build_case(
-    situation: Situation,
-    kind: VehicleKind,
-    controller: ControllerFactory,
-    seed: int = 0,
-    *,
-    quick: bool = False,
-) -> Case:
-    """The world of ``situation`` for ``kind`` with the controller under test."""
+@dataclass(frozen=True)
+class _Scene:
+    """Everything of a case except the follower's controller."""
+
+    leader: Callable[[], Body]
+    """Builds a fresh leader body (controllers hold state)."""
+    formation: Formation
+    schedule: tuple[FormationChange, ...]
+    link: Callable[[], LeaderLink | None]
+    current: Callable[[], OceanCurrent | None]
+    wind: Callable[[], Wind | None]
+    nav_noise: Callable[[], GnssNoise | None]
+    duration: float
+    event: float | None
+    planar_leader: bool
+
+
+ASSEMBLE = 150.0
+"""The evaluation window opens this long after the start [s]."""
+
+
+def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _Scene:
     p = PROFILES[kind]
     u, dist = p.cruise, p.distance
-    formation = Formation(dist, p.bearing)
-    limits = Limits(p.u_max, p.u_min)
-    leader_vehicle = p.factory()
-    follower_vehicle = p.factory(command_delay=p.delay)
     z = p.depth
-    scale = 0.5 if quick else 1.0
-    assemble = 150.0  # s: the evaluation starts after this
-
+    formation = Formation(dist, p.bearing)
+    probe = p.factory()
+    planar = probe.planar
     duration = 500.0
     schedule: tuple[FormationChange, ...] = ()
-    link: LeaderLink | None = None
-    current: OceanCurrent | None = None
-    wind: Wind | None = None
-    nav_noise: GnssNoise | None = None
-    leader_body: Body
+    flow = np.zeros(3)
     length = 10_000.0
-
-    def route(
-        waypoints: list[tuple[float, float]], lookahead: float = p.lookahead
-    ) -> WaypointRoute:
-        pts = (
-            np.array([[n, e, z] for n, e in waypoints])
-            if not leader_vehicle.planar
-            else np.array(waypoints)
-        )
-        return WaypointRoute(pts, u, lookahead, max(5.0, 0.4 * lookahead))
-
-    def leader(ctrl: Controller) -> Body:
-        return Body("leader", leader_vehicle, ctrl, position=np.array([0.0, 0.0, z]), speed=u)
-
-    leader_body = leader(route([(0.0, 0.0), (length, 0.0)]))
+    own_link: Callable[[], LeaderLink | None] | None = None
+    nav: Callable[[], GnssNoise | None] = lambda: None  # noqa: E731
     event: float | None = None
+
+    def pts(waypoints: list[tuple[float, float]]) -> np.ndarray:
+        return np.array([[n, e, z] for n, e in waypoints]) if not planar else np.array(waypoints)
+
+    def route(waypoints: list[tuple[float, float]], lookahead: float = p.lookahead) -> Callable[[], Body]:
+        def make() -> Body:
+            ctrl = WaypointRoute(pts(waypoints), u, lookahead, max(5.0, 0.4 * lookahead))
+            return Body("leader", p.factory(), ctrl, position=np.array([0.0, 0.0, z]), speed=u)
+
+        return make
+
+    leader = route([(0.0, 0.0), (length, 0.0)])
     if situation is Situation.STRAIGHT:
         duration = 400.0
     elif situation is Situation.STEPS:
@@ -201,14 +292,15 @@ def build_case(
     elif situation is Situation.SUSTAINED_TURN:
         radius = 5.0 * dist
         circle = Circle((radius, 0.0, z), radius, u, clockwise=True, start_angle_deg=180.0)
-        leader_body = Body("leader", trajectory=circle)
+
+        def leader() -> Body:
+            return Body("leader", trajectory=circle)
+
         duration = 500.0
     elif situation is Situation.SHARP_TURN:
         event = 220.0
         turn_at = u * event
-        leader_body = leader(
-            route([(0.0, 0.0), (turn_at, 0.0), (turn_at, length)], lookahead=0.5 * p.lookahead)
-        )
+        leader = route([(0.0, 0.0), (turn_at, 0.0), (turn_at, length)], 0.5 * p.lookahead)
         duration = 450.0
     elif situation is Situation.RECKLESS_BEARING:
         duration = 400.0
@@ -216,63 +308,156 @@ def build_case(
         event = 220.0
         schedule = (FormationChange(Formation(dist, 300.0), time=event),)
     elif situation is Situation.STOP_RESTART:
-        course = 0.0
-        event = 200.0
-        script = Scripted([
-            ScriptEntry(0.0, course, u, depth=z if not leader_vehicle.planar else None),
-            ScriptEntry(event, course, 0.0),
-            ScriptEntry(320.0, course, u),
-        ])  # fmt: skip
-        leader_body = leader(script)
+        event = stop = 200.0
+
+        def leader() -> Body:
+            script = Scripted([
+                ScriptEntry(0.0, 0.0, u, depth=z if not planar else None),
+                ScriptEntry(stop, 0.0, 0.0),
+                ScriptEntry(320.0, 0.0, u),
+            ])  # fmt: skip
+            return Body("leader", p.factory(), script, position=np.array([0.0, 0.0, z]), speed=u)
+
         duration = 500.0
     elif situation is Situation.DEGRADED_LINK:
-        link = LeaderLink(1.0, latency=0.5, loss=0.2, seed=seed + 11)
+        own_link = lambda: LeaderLink(  # noqa: E731
+            1.0, latency=0.5, loss=0.2, seed=seed_of(seed, "link")
+        )
         event = 250.0
         turn_at = u * event
-        leader_body = leader(route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)]))
+        leader = route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)])
         duration = 500.0
     elif situation is Situation.CROSS_CURRENT:
-        flow = np.array([0.0, 0.3 * u, 0.0])
-        if kind is VehicleKind.MULTIROTOR:
-            wind = Wind(flow * 2.0, seed=seed + 13)  # a 3 m/s crosswind for the 5 m/s UAV
-        else:
-            current = OceanCurrent(flow, seed=seed + 13)
+        flow = np.array([0.0, 0.3 * u, 0.0]) * (2.0 if kind is VehicleKind.MULTIROTOR else 1.0)
         duration = 400.0
     elif situation is Situation.GNSS_NOISE:
-        link = LeaderLink(5.0, latency=0.1, position_noise=GnssNoise(1.5, 3.0, seed=seed + 17,
-                          time_constant=20.0), seed=seed + 19)  # fmt: skip
-        nav_noise = GnssNoise(1.5, 3.0, seed=seed + 23, time_constant=20.0)
+        own_link = lambda: LeaderLink(  # noqa: E731
+            5.0, latency=0.1, seed=seed_of(seed, "link"), position_noise=GnssNoise(
+                1.5, 3.0, seed=seed_of(seed, "link_noise"), time_constant=20.0)
+        )  # fmt: skip
+        nav = lambda: GnssNoise(1.5, 3.0, seed=seed_of(seed, "nav"), time_constant=20.0)  # noqa: E731
         event = 250.0
         turn_at = u * event
-        leader_body = leader(route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)]))
+        leader = route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)])
+        duration = 450.0
+    elif situation is Situation.MOOS_TURN:
+        # The MOOS-IvP BHV_Trail example: 2 m/s north for 400 m, a 90° right
+        # turn, east for 400 m; the follower at Ψ = 270°. Legs scale as 200 s
+        # of the vehicle's cruise speed (literally 400 m for simple_marine).
+        formation = Formation(dist, 270.0)
+        event = 200.0
+        leg = u * event
+        leader = route([(0.0, 0.0), (leg, 0.0), (leg, leg)], 0.5 * p.lookahead)
+        duration = 2.0 * event
+    elif situation is Situation.SURVEY:
+        # A lawnmower survey: legs of 130 s at U, 3·D apart, turning to starboard.
+        event = 130.0
+        spacing = 3.0 * dist
+
+        def leader() -> Body:
+            origin = (0.0, 0.0, z) if not planar else (0.0, 0.0)
+            mower = Lawnmower(origin, 0.0, u * event, spacing, 3, u, lookahead=p.lookahead,
+                              acceptance_radius=max(5.0, 0.4 * p.lookahead))  # fmt: skip
+            return Body("leader", p.factory(), mower, position=np.array([0.0, 0.0, z]), speed=u)
+
         duration = 450.0
     else:  # pragma: no cover - every member is handled above
         raise ValueError(f"unknown situation {situation!r}")
 
-    start_course = 0.0
+    if own_link is None:
+        nl = NOMINAL_LINK
+
+        def link() -> LeaderLink | None:
+            noise = GnssNoise(nl["sigma"], nl["sigma"], seed=seed_of(seed, "link_noise"))
+            return LeaderLink(nl["rate_hz"], latency=nl["latency"], loss=nl["loss"],
+                              position_noise=noise, velocity_noise_std=nl["velocity_std"],
+                              seed=seed_of(seed, "link"))  # fmt: skip
+    else:
+        link = own_link
+
+    mean = flow
+
+    def current() -> OceanCurrent | None:
+        if kind is VehicleKind.MULTIROTOR:
+            return None
+        return OceanCurrent.from_std(mean, 0.05, 300.0, seed=seed_of(seed, "disturbance"))
+
+    def wind() -> Wind | None:
+        if kind is not VehicleKind.MULTIROTOR:
+            return None
+        return Wind.from_std(mean, 0.5, 10.0, seed=seed_of(seed, "disturbance"))
+
+    if quick:
+        duration = ASSEMBLE + 0.5 * (duration - ASSEMBLE)
+    return _Scene(leader, formation, schedule, link, current, wind, nav, duration, event, planar)
+
+
+@functools.lru_cache(maxsize=64)
+def leader_track(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> Replay:
+    """The leader's motion in a case, simulated alone (module docstring).
+
+    A pure function of its arguments, memoised per process: a run that
+    shares (situation, vehicle, seed) reuses it instead of simulating the
+    leader again.
+    """
+    sc = _scene(situation, kind, seed, quick)
+    world = World([sc.leader()], dt=DT, current=sc.current(), wind=sc.wind())
+    r = world.run(sc.duration)["leader"]
+    return Replay(DT, r.position, r.velocity, r.heading, r.yaw_rate)
+
+
+def build_case(
+    situation: Situation,
+    kind: VehicleKind,
+    controller: ControllerFactory,
+    seed: int = 0,
+    *,
+    quick: bool = False,
+    replay: bool = True,
+) -> Case:
+    """The world of ``situation`` for ``kind`` with the controller under test.
+
+    ``replay`` (default) replays the leader from :func:`leader_track` instead
+    of simulating it in the same world; the results are the same.
+    """
+    p = PROFILES[kind]
+    sc = _scene(situation, kind, seed, quick)
+    leader_body = sc.leader()
     if leader_body.trajectory is not None:
-        v0 = leader_body.trajectory.state(0.0).velocity
-        start_course = math.atan2(float(v0[1]), float(v0[0]))
-    ctrl = controller(formation, limits, follower_vehicle)
+        s0 = leader_body.trajectory.state(0.0)
+        origin = np.asarray(s0.position, dtype=np.float64)
+        course = math.atan2(float(s0.velocity[1]), float(s0.velocity[0]))
+    else:
+        origin, course = leader_body.position, leader_body.heading
+    if replay and leader_body.vehicle is not None:
+        leader_body = Body("leader", trajectory=leader_track(situation, kind, seed, quick))
+    formation = sc.formation
+    follower_vehicle = p.factory(command_delay=p.delay)
+    rng = np.random.default_rng(seed_of(seed, "start"))
+    radius = 0.2 * p.distance * math.sqrt(rng.uniform())
+    angle = rng.uniform(0.0, 2.0 * math.pi)
+    start = _start(p, formation, course, origin)
+    start[:2] += radius * np.array([math.cos(angle), math.sin(angle)])
+    heading = math.radians(rng.uniform(-20.0, 20.0)) % (2.0 * math.pi)
+    ctrl = controller(formation, Limits(p.u_max, p.u_min), follower_vehicle)
     follower = Body(
         "follower",
         follower_vehicle,
         ctrl,
-        position=_start(p, formation, start_course, _leader_start(leader_body, p)),
-        speed=u,
+        position=start,
+        heading=heading,
+        speed=p.cruise,
         leader="leader",
-        link=link,
-        navigation_noise=nav_noise,
-        schedule=schedule,
+        link=sc.link(),
+        navigation_noise=sc.nav_noise(),
+        schedule=sc.schedule,
     )
-    world = World([leader_body, follower], dt=0.05, current=current, wind=wind)
-    if quick:
-        duration = assemble + scale * (duration - assemble)
+    world = World([leader_body, follower], dt=DT, current=sc.current(), wind=sc.wind())
     return Case(
         world=world,
-        duration=duration,
-        window=(assemble, duration),
+        duration=sc.duration,
+        window=(ASSEMBLE, sc.duration),
         collision_radius=p.collision_radius,
-        distance=dist,
-        event=event,
+        distance=p.distance,
+        event=sc.event,
     )
