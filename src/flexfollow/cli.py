@@ -261,32 +261,53 @@ def demo(
 def bench(
     quick: Annotated[bool, typer.Option("--quick", help="The CI subset (< 2 min).")] = False,
     out: Annotated[
-        Path | None,
-        typer.Option(
-            "--out", "-o", help="Folder (default: docs/, or out/bench-quick with --quick)."
-        ),
+        Path, typer.Option("--out", "-o", help="Folder (docs to regenerate docs/benchmark.md).")
+    ] = Path("out/bench"),
+    budget: Annotated[
+        int | None, typer.Option(help="Tuning evaluations per parameter (default 8; quick 2).")
     ] = None,
-    budget: Annotated[int | None, typer.Option(help="Tuning runs per controller.")] = None,
-    seed: Annotated[int, typer.Option(help="Seed of the suite and the tuning.")] = 0,
+    seed: Annotated[int, typer.Option(help="Seed of the tuning.")] = 0,
     processes: Annotated[
         int | None, typer.Option(help="Worker processes (default: cores).")
     ] = None,
 ) -> None:
     """Run the formation benchmark: every controller, tuned the same way, on every situation."""
     from flexfollow.bench import suite
+    from flexfollow.bench.runner import ProgressPrinter
 
-    folder = out if out is not None else Path("out/bench-quick" if quick else "docs")
     start = time.perf_counter()
-    result = suite.run_suite(quick=quick, budget=budget, seed=seed, processes=processes)
-    written = suite.write(result, folder)
+    progress = ProgressPrinter()
+    try:
+        result = suite.run_suite(quick=quick, budget_per_parameter=budget, seed=seed,
+                                 processes=processes, progress=progress)  # fmt: skip
+    finally:
+        progress.close()
+    written = suite.write(result, out)
     failed = [o for o in result["outcomes"] if o["error"] is not None]
     console.print(
-        f"{result['runs']} simulations in {time.perf_counter() - start:.0f} s; wrote "
+        f"{result['runs']['total']} simulations in {time.perf_counter() - start:.0f} s; wrote "
         + ", ".join(str(p) for p in written)
     )
     if failed:
         err_console.print(f"[bold red]{len(failed)} runs failed[/]: " + failed[0]["error"])
         raise typer.Exit(code=1)
+
+
+@app.command()
+def tune(
+    scenario: Annotated[Path, typer.Argument(help="Scenario file with one follower.")],
+    set_: SetOption = None,
+    seeds: Annotated[int, typer.Option(min=1, help="Tuning runs per candidate.")] = 3,
+    budget: Annotated[int, typer.Option(min=1, help="Evaluations per parameter.")] = 8,
+    processes: Annotated[
+        int | None, typer.Option(help="Worker processes (default: cores).")
+    ] = None,
+) -> None:
+    """Tune the follower's controller for this scenario (CMA-ES, the benchmark's tuner)."""
+    from flexfollow.bench import tune as tuning
+
+    tuning.command(_resolve(scenario), set_ or [], seeds=seeds, budget=budget,
+                   processes=processes, console=console, err_console=err_console)  # fmt: skip
 
 
 @app.command("list")

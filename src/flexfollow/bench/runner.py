@@ -20,6 +20,7 @@ chunks, with a progress callback after every chunk.
 
 from __future__ import annotations
 
+import math
 import multiprocessing
 import os
 import time
@@ -64,8 +65,15 @@ class Spec:
 
     def key(self) -> tuple[Any, ...]:
         """What determines the run's result (everything but the label)."""
-        return (self.controller, self.params, self.situation, self.vehicle, self.seed,
-                self.quick, self.wrapper)  # fmt: skip
+        return (
+            self.controller,
+            self.params,
+            self.situation,
+            self.vehicle,
+            self.seed,
+            self.quick,
+            self.wrapper,
+        )
 
 
 @dataclass(frozen=True)
@@ -98,9 +106,11 @@ METRICS = ("rms_error", "p95_error", "assembly_time", "min_separation", "effort"
 """The numeric scores of an :class:`Outcome`, in report order (plus ``collided``)."""
 
 
-def true_formation_error(result: SimResult, planar: bool) -> FloatArray:
+def true_formation_error(
+    result: SimResult, planar: bool, follower: str = "follower", leader: str = "leader"
+) -> FloatArray:
     """e(t) = |E_true − r_f| (:func:`flexfollow.metrics.error_norm`)."""
-    return error_norm(result, "follower", leader="leader", horizontal=planar)
+    return error_norm(result, follower, leader=leader, horizontal=planar)
 
 
 def _factory(spec: Spec) -> Any:
@@ -137,9 +147,12 @@ def run_spec(spec: Spec) -> Outcome:
         planar = case.world.bodies[1].vehicle.planar if case.world.bodies[1].vehicle else True
         result = case.world.run(case.duration)
     except Exception as exc:  # a controller that crashes still gets a row
-        return replace(base, error=f"{type(exc).__name__}: {exc}",
-                       wall_time=time.perf_counter() - start,
-                       cpu_time=time.process_time() - cpu)  # fmt: skip
+        return replace(
+            base,
+            error=f"{type(exc).__name__}: {exc}",
+            wall_time=time.perf_counter() - start,
+            cpu_time=time.process_time() - cpu,
+        )
     scores = score(result, planar, case.window, case.distance, case.event)
     return replace(
         base,
@@ -156,12 +169,15 @@ def score(
     window: tuple[float, float],
     distance: float,
     event: float | None,
+    *,
+    follower: str = "follower",
+    leader: str = "leader",
 ) -> dict[str, Any]:
     """The scores of one run (module docstring); ``min_separation`` is always a number."""
     t = result.time
-    err = true_formation_error(result, planar)
+    err = true_formation_error(result, planar, follower, leader)
     w = (t >= window[0]) & (t <= window[1]) & np.isfinite(err)
-    lead, fol = result["leader"], result["follower"]
+    lead, fol = result[leader], result[follower]
     rel = fol.position - lead.position
     if planar:
         rel = rel[:, :2]
@@ -230,25 +246,29 @@ class Workers:
             self._pool.join()
             self._pool = None
 
+    def imap(
+        self, fn: Callable[[Any], Any], items: Sequence[Any], progress: Progress | None = None
+    ) -> list[Any]:
+        """``[fn(x) for x in items]`` on the pool (``fn`` and items picklable), in order."""
+        out = []
+        if self._pool is None or len(items) <= 1:
+            it: Iterable[Any] = map(fn, items)
+        else:
+            chunk = max(1, min(4, len(items) // (8 * self.processes)))
+            it = self._pool.imap(fn, items, chunksize=chunk)
+        for i, r in enumerate(it):
+            out.append(r)
+            if progress is not None:
+                progress(i + 1, len(items))
+        return out
+
     def map(self, specs: Sequence[Spec], progress: Progress | None = None) -> list[Outcome]:
         """Run ``specs`` and return their outcomes in order (identical specs run once)."""
         unique: dict[tuple[Any, ...], Spec] = {}
         for s in specs:
             unique.setdefault(s.key(), s)
         todo = list(unique.values())
-        total = len(todo)
-        done: dict[tuple[Any, ...], Outcome] = {}
-        if self._pool is None or total <= 1:
-            for i, s in enumerate(todo):
-                done[s.key()] = run_spec(s)
-                if progress is not None:
-                    progress(i + 1, total)
-        else:
-            chunk = max(1, min(8, total // (4 * self.processes)))
-            for i, o in enumerate(self._pool.imap(run_spec, todo, chunksize=chunk)):
-                done[todo[i].key()] = o
-                if progress is not None:
-                    progress(i + 1, total)
+        done = {s.key(): o for s, o in zip(todo, self.imap(run_spec, todo, progress), strict=True)}
         return [replace(done[s.key()], label=s.label or s.controller) for s in specs]
 
 
@@ -287,8 +307,18 @@ def grid(
                 if kind not in entry.vehicles:
                     continue
                 for seed in seeds:
-                    out.append(Spec(name, tuple(sorted(params.items())), sit, kind, seed, quick,
-                                    label, wrapper))  # fmt: skip
+                    out.append(
+                        Spec(
+                            name,
+                            tuple(sorted(params.items())),
+                            sit,
+                            kind,
+                            seed,
+                            quick,
+                            label,
+                            wrapper,
+                        )
+                    )
     return out
 
 
@@ -297,3 +327,62 @@ def parse_label(label: str) -> tuple[str, str]:
     head = label.split("@", 1)[0]
     name, _, wrapper = head.partition("+")
     return name, wrapper
+
+
+class ProgressPrinter:
+    """Shows ``(phase, done, total)`` progress: a bar on a terminal, and plain
+    lines on ``stream`` (default stderr) when it is not one (CI logs, pipes),
+    at most every ``every`` seconds and at each phase's end."""
+
+    def __init__(self, stream: Any = None, *, every: float = 10.0) -> None:
+        import sys
+
+        self.stream = sys.stderr if stream is None else stream
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.every = every
+        self._start = time.perf_counter()
+        self._last: dict[str, float] = {}
+        self._bar: Any = None
+        self._tasks: dict[str, Any] = {}
+
+    def __call__(self, phase: str, done: int, total: int) -> None:
+        if self.tty:
+            from rich.console import Console
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+                TimeRemainingColumn,
+            )
+
+            if self._bar is None:
+                self._bar = Progress(
+                    TextColumn("{task.description:<11}"),
+                    BarColumn(),
+                    MofNCompleteColumn(),
+                    TimeElapsedColumn(),
+                    TimeRemainingColumn(),
+                    console=Console(file=self.stream),
+                )
+                self._bar.start()
+            if phase not in self._tasks:
+                self._tasks[phase] = self._bar.add_task(phase, total=total)
+            self._bar.update(self._tasks[phase], completed=done, total=total)
+            return
+        now = time.perf_counter()
+        if done < total and now - self._last.get(phase, -math.inf) < self.every:
+            return
+        self._last[phase] = now
+        pct = 100.0 * done / total if total else 100.0
+        print(
+            f"{phase}: {done}/{total} runs ({pct:.0f} %), {now - self._start:.0f} s",
+            file=self.stream,
+            flush=True,
+        )
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+            self._bar = None

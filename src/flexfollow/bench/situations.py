@@ -57,8 +57,11 @@ from flexfollow.vehicles.usv import otter
 
 SUITE_VERSION = "2"
 
-DT = 0.05
-"""Simulator and guidance step of every case [s] (20 Hz)."""
+DT = 0.1
+"""Simulator and guidance step of every case [s]: 10 Hz, a usual guidance
+rate for these vehicles. Version 1 ran at 20 Hz; at 10 Hz the RMS errors of
+the sharp-turn and steps cases agree with 20 Hz to within 1 % for every
+vehicle (one chaotic AUV case aside), at half the cost (docs/benchmark.md)."""
 
 
 class VehicleKind(StrEnum):
@@ -271,7 +274,9 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
     def pts(waypoints: list[tuple[float, float]]) -> np.ndarray:
         return np.array([[n, e, z] for n, e in waypoints]) if not planar else np.array(waypoints)
 
-    def route(waypoints: list[tuple[float, float]], lookahead: float = p.lookahead) -> Callable[[], Body]:
+    def route(
+        waypoints: list[tuple[float, float]], lookahead: float = p.lookahead
+    ) -> Callable[[], Body]:
         def make() -> Body:
             ctrl = WaypointRoute(pts(waypoints), u, lookahead, max(5.0, 0.4 * lookahead))
             return Body("leader", p.factory(), ctrl, position=np.array([0.0, 0.0, z]), speed=u)
@@ -280,14 +285,14 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
 
     leader = route([(0.0, 0.0), (length, 0.0)])
     if situation is Situation.STRAIGHT:
-        duration = 400.0
+        duration = 300.0
     elif situation is Situation.STEPS:
-        duration = 600.0
+        duration = 500.0
         event = 200.0
         schedule = (
             FormationChange(Formation(1.5 * dist, p.bearing), time=event),
-            FormationChange(Formation(1.5 * dist, p.bearing + 60.0), time=320.0),
-            FormationChange(Formation(dist, p.bearing), time=440.0),
+            FormationChange(Formation(1.5 * dist, p.bearing + 60.0), time=300.0),
+            FormationChange(Formation(dist, p.bearing), time=400.0),
         )
     elif situation is Situation.SUSTAINED_TURN:
         radius = 5.0 * dist
@@ -296,16 +301,16 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
         def leader() -> Body:
             return Body("leader", trajectory=circle)
 
-        duration = 500.0
+        duration = 400.0
     elif situation is Situation.SHARP_TURN:
         event = 220.0
         turn_at = u * event
         leader = route([(0.0, 0.0), (turn_at, 0.0), (turn_at, length)], 0.5 * p.lookahead)
-        duration = 450.0
-    elif situation is Situation.RECKLESS_BEARING:
         duration = 400.0
+    elif situation is Situation.RECKLESS_BEARING:
+        duration = 350.0
         formation = Formation(dist, 90.0)  # starboard, then across the leader to port
-        event = 220.0
+        event = 200.0
         schedule = (FormationChange(Formation(dist, 300.0), time=event),)
     elif situation is Situation.STOP_RESTART:
         event = stop = 200.0
@@ -314,11 +319,11 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
             script = Scripted([
                 ScriptEntry(0.0, 0.0, u, depth=z if not planar else None),
                 ScriptEntry(stop, 0.0, 0.0),
-                ScriptEntry(320.0, 0.0, u),
+                ScriptEntry(300.0, 0.0, u),
             ])  # fmt: skip
             return Body("leader", p.factory(), script, position=np.array([0.0, 0.0, z]), speed=u)
 
-        duration = 500.0
+        duration = 450.0
     elif situation is Situation.DEGRADED_LINK:
         own_link = lambda: LeaderLink(  # noqa: E731
             1.0, latency=0.5, loss=0.2, seed=seed_of(seed, "link")
@@ -326,10 +331,10 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
         event = 250.0
         turn_at = u * event
         leader = route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)])
-        duration = 500.0
+        duration = 450.0
     elif situation is Situation.CROSS_CURRENT:
         flow = np.array([0.0, 0.3 * u, 0.0]) * (2.0 if kind is VehicleKind.MULTIROTOR else 1.0)
-        duration = 400.0
+        duration = 350.0
     elif situation is Situation.GNSS_NOISE:
         own_link = lambda: LeaderLink(  # noqa: E731
             5.0, latency=0.1, seed=seed_of(seed, "link"), position_noise=GnssNoise(
@@ -339,7 +344,7 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
         event = 250.0
         turn_at = u * event
         leader = route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)])
-        duration = 450.0
+        duration = 400.0
     elif situation is Situation.MOOS_TURN:
         # The MOOS-IvP BHV_Trail example: 2 m/s north for 400 m, a 90° right
         # turn, east for 400 m; the follower at Ψ = 270°. Legs scale as 200 s
@@ -360,7 +365,7 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
                               acceptance_radius=max(5.0, 0.4 * p.lookahead))  # fmt: skip
             return Body("leader", p.factory(), mower, position=np.array([0.0, 0.0, z]), speed=u)
 
-        duration = 450.0
+        duration = 420.0
     else:  # pragma: no cover - every member is handled above
         raise ValueError(f"unknown situation {situation!r}")
 

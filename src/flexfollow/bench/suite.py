@@ -1,19 +1,23 @@
-"""The formation benchmark: tune every controller the same way, run the suite, report.
+"""The formation benchmark (suite version 2): tune every controller the same way,
+evaluate on held-out situations and seeds, report with confidence intervals.
 
 Procedure (the same for every controller, so none gets more care):
 
-1. **Tuning**, per controller *and vehicle type*, on the tuning subset
-   (:data:`~flexfollow.bench.situations.TUNING_SITUATIONS`): the controller's
-   defaults plus ``budget − 1`` candidates drawn from its parameter ranges by
-   a seeded random search (log-uniform for ranges spanning a decade or more).
-   The objective is the mean over those runs of RMS formation error / D, plus
-   5 per collision and 10 per failed or unscored run. The best candidate is
-   the controller's *tuned* configuration for that vehicle.
-2. **Evaluation**: defaults and tuned configurations on every situation and
-   vehicle; the tuning situations are reported too but marked, and the
-   held-out ones carry the comparison.
-3. **Report**: ``benchmark.json`` (every outcome) and ``docs/benchmark.md``
-   (tables: controller × situation per vehicle, best per column in bold).
+1. **Tuning**, per controller *and vehicle type*, by CMA-ES
+   (:mod:`flexfollow.bench.tune`) over every exposed parameter and option of
+   the controller's registry entry, with a budget of 8 evaluations per
+   parameter, on the training set :data:`~flexfollow.bench.situations.TRAINING`
+   (three situations, each with its own seed). The objective
+   (:func:`objective`) is the mean over those runs of RMS formation error / D,
+   plus 5 per collision and 10 per failed or unscored run.
+2. **Evaluation**: the defaults and the tuned configuration (and, per
+   baseline, each wrapper of :data:`~flexfollow.bench.runner.WRAPPERS`) on
+   every situation and vehicle over the evaluation seeds
+   (:data:`~flexfollow.bench.situations.EVALUATION_SEEDS`, disjoint from the
+   training seeds). Columns of the training situations are marked †.
+3. **Report**: every run's scores, every cell's mean and 95 % t interval
+   (:mod:`flexfollow.bench.stats`), the verdicts, ``benchmark.json``,
+   ``benchmark.md`` and ``benchmark.png``.
 """
 
 from __future__ import annotations
@@ -21,23 +25,40 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Sequence
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from flexfollow.bench import stats, tune
 from flexfollow.bench.controllers import REGISTRY
-from flexfollow.bench.runner import Outcome, Spec, run_many
+from flexfollow.bench.runner import METRICS, WRAPPERS, Outcome, Progress, Spec, Workers
 from flexfollow.bench.situations import (
+    DT,
+    EVALUATION_SEEDS,
+    NOMINAL_LINK,
     PROFILES,
     SITUATIONS_QUICK,
     SUITE_VERSION,
-    TUNING_SITUATIONS,
+    TRAINING,
+    TRAINING_QUICK,
     Situation,
     VehicleKind,
 )
+
+COLLISION_PENALTY = 5.0
+FAILURE_PENALTY = 10.0
+
+PhaseProgress = Callable[[str, int, int], None]
+"""``progress(phase, done, total)`` with phase ``"tuning"`` or ``"evaluation"``."""
+
+
+def is_subject(name: str) -> bool:
+    """Whether a registry entry is the project's own law (a ``flexfollow*`` entry)
+    rather than a baseline: the verdicts compare subjects against baselines."""
+    return name.startswith("flexfollow")
 
 
 def objective(outcomes: Iterable[Outcome]) -> float:
@@ -46,124 +67,152 @@ def objective(outcomes: Iterable[Outcome]) -> float:
     for o in outcomes:
         d = PROFILES[VehicleKind(o.vehicle)].distance
         if o.error is not None or o.rms_error is None or not math.isfinite(o.rms_error):
-            scores.append(10.0)
+            scores.append(FAILURE_PENALTY)
             continue
-        scores.append(o.rms_error / d + (5.0 if o.collided else 0.0))
+        scores.append(o.rms_error / d + (COLLISION_PENALTY if o.collided else 0.0))
     return float(np.mean(scores)) if scores else math.inf
 
 
-def candidates(name: str, budget: int, seed: int) -> list[dict[str, float]]:
-    """The defaults, then ``budget − 1`` seeded random draws from the ranges."""
-    entry = REGISTRY[name]
-    rng = np.random.default_rng(np.random.SeedSequence([seed, *map(ord, name)]))
-    out = [dict(entry.defaults)]
-    for _ in range(max(0, budget - 1)):
-        c = dict(entry.defaults)
-        for key, (lo, hi) in entry.space.items():
-            if lo > 0.0 and hi / lo >= 10.0:
-                v = float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
-            else:
-                v = float(rng.uniform(lo, hi))
-            c[key] = float(round(v)) if key in entry.integer else v
-        out.append(c)
-    return out
-
-
-@dataclass(frozen=True)
-class Tuned:
-    controller: str
-    vehicle: VehicleKind
-    params: dict[str, float]
-    score: float
-    default_score: float
-    trials: list[tuple[dict[str, float], float]]
+def _params(p: dict[str, Any]) -> tuple[tuple[str, Any], ...]:
+    return tuple(sorted(p.items()))
 
 
 def tune_all(
     names: Sequence[str],
     *,
-    budget: int,
-    seed: int = 0,
+    pool: Workers,
+    training: Sequence[tuple[Situation, int]],
+    vehicles: Sequence[VehicleKind],
     quick: bool = False,
-    vehicles: Sequence[VehicleKind] = tuple(VehicleKind),
-    processes: int | None = None,
-) -> dict[tuple[str, VehicleKind], Tuned]:
-    """Tune every (controller, vehicle) pair in one parallel batch, same budget each."""
-    specs: list[Spec] = []
-    index: list[tuple[str, VehicleKind, int]] = []
-    cands = {n: candidates(n, budget, seed) for n in names}
-    for n in names:
-        for kind in vehicles:
-            if kind not in REGISTRY[n].vehicles:
-                continue
-            for ci, c in enumerate(cands[n]):
-                for sit in TUNING_SITUATIONS:
-                    specs.append(Spec(n, tuple(sorted(c.items())), sit, kind, seed, quick, n))
-                    index.append((n, kind, ci))
-    outcomes = run_many(specs, processes)
-    grouped: dict[tuple[str, VehicleKind, int], list[Outcome]] = {}
-    for o, key in zip(outcomes, index, strict=True):
-        grouped.setdefault(key, []).append(o)
-    out: dict[tuple[str, VehicleKind], Tuned] = {}
-    for n in names:
-        for kind in vehicles:
-            if kind not in REGISTRY[n].vehicles:
-                continue
-            scored = [(c, objective(grouped[(n, kind, ci)])) for ci, c in enumerate(cands[n])]
-            best = min(scored, key=lambda cs: cs[1])
-            out[(n, kind)] = Tuned(n, kind, best[0], best[1], scored[0][1], scored)
+    budget_per_parameter: int = tune.BUDGET_PER_PARAMETER,
+    seed: int = 0,
+    progress: Progress | None = None,
+) -> dict[tuple[str, VehicleKind], tune.Result]:
+    """Tune every (controller, vehicle) pair by CMA-ES in lock-step batches."""
+    problems = [
+        tune.Problem(
+            (n, kind),
+            tune.space_of(REGISTRY[n]),
+            REGISTRY[n].defaults,
+            budget_per_parameter * tune.space_of(REGISTRY[n]).dimension,
+        )
+        for n in names
+        for kind in vehicles
+        if kind in REGISTRY[n].vehicles
+    ]
+    total = sum(tune.planned_evaluations(p) for p in problems) * len(training)
+    done = 0
+
+    def evaluate(requests: list[tune.Request]) -> list[float]:
+        nonlocal done
+        specs = []
+        for key, params in requests:
+            assert isinstance(key, tuple)
+            name, kind = str(key[0]), VehicleKind(key[1])
+            specs += [Spec(name, _params(params), sit, kind, s, quick, name) for sit, s in training]
+        base = done
+        out = pool.map(specs, None if progress is None else lambda i, _n: progress(base + i, total))
+        done += len(specs)
+        k = len(training)
+        return [objective(out[i * k : (i + 1) * k]) for i in range(len(requests))]
+
+    results = tune.minimize(problems, evaluate, seed=seed)
+    return {key: r for key, r in results.items()}  # type: ignore[misc]
+
+
+def labels_for(name: str) -> list[tuple[str, str, str]]:
+    """(label, wrapper, configuration) rows of a controller: defaults and tuned,
+    and the same with each wrapper for a baseline."""
+    wrappers = [""] + ([] if is_subject(name) else list(WRAPPERS))
+    out = []
+    for w in wrappers:
+        head = name + (f"+{w}" if w else "")
+        out += [(head, w, "default"), (f"{head}@tuned", w, "tuned")]
     return out
 
 
 def run_suite(
     *,
     quick: bool = False,
-    budget: int | None = None,
+    budget_per_parameter: int | None = None,
     seed: int = 0,
     processes: int | None = None,
     controllers: Sequence[str] | None = None,
+    progress: PhaseProgress | None = None,
 ) -> dict[str, Any]:
     """Tune, evaluate and return the machine-readable benchmark."""
     names = list(controllers) if controllers else list(REGISTRY)
     vehicles = (VehicleKind.OTTER, VehicleKind.MULTIROTOR) if quick else tuple(VehicleKind)
     situations = SITUATIONS_QUICK if quick else tuple(Situation)
-    budget = (4 if quick else 12) if budget is None else budget
-    start = time.perf_counter()
-    tuned = tune_all(names, budget=budget, seed=seed, quick=quick, vehicles=vehicles,
-                     processes=processes)  # fmt: skip
-    tune_wall = time.perf_counter() - start
-    specs = []
-    for n in names:
-        for sit in situations:
+    training = TRAINING_QUICK if quick else TRAINING
+    factor = (
+        (2 if quick else tune.BUDGET_PER_PARAMETER)
+        if budget_per_parameter is None
+        else (budget_per_parameter)
+    )
+    seeds = EVALUATION_SEEDS
+    start, cpu0 = time.perf_counter(), time.process_time()
+
+    def phase(name: str) -> Progress | None:
+        return None if progress is None else (lambda i, n: progress(name, i, n))
+
+    with Workers(processes) as pool:
+        tuned = tune_all(
+            names,
+            pool=pool,
+            training=training,
+            vehicles=vehicles,
+            quick=quick,
+            budget_per_parameter=factor,
+            seed=seed,
+            progress=phase("tuning"),
+        )
+        tune_wall = time.perf_counter() - start
+        specs = []
+        for n in names:
             for kind in vehicles:
                 if kind not in REGISTRY[n].vehicles:
                     continue
-                for label, params in (
-                    (n, REGISTRY[n].defaults),
-                    (f"{n}@tuned", tuned[(n, kind)].params),
-                ):
-                    specs.append(Spec(n, tuple(sorted(params.items())), sit, kind, seed, quick,
-                                      label))  # fmt: skip
-    outcomes = run_many(specs, processes)
-    return {
+                for label, wrapper, config in labels_for(n):
+                    params = (
+                        REGISTRY[n].defaults if config == "default" else tuned[(n, kind)].params
+                    )
+                    for sit in situations:
+                        for s in seeds:
+                            specs.append(
+                                Spec(n, _params(dict(params)), sit, kind, s, quick, label, wrapper)
+                            )
+        outcomes = pool.map(specs, phase("evaluation"))
+    wall = time.perf_counter() - start
+    tuning_runs = sum(len(r.trials) for r in tuned.values()) * len(training)
+    bench: dict[str, Any] = {
         "suite_version": SUITE_VERSION,
         "quick": quick,
         "seed": seed,
-        "budget_per_controller": budget,
-        "tuning_situations": [str(s) for s in TUNING_SITUATIONS],
+        "dt": DT,
+        "evaluation_seeds": list(seeds),
+        "training": [[str(s), k] for s, k in training],
+        "tuning_situations": list(dict.fromkeys(str(s) for s, _ in training)),
+        "budget_per_parameter": factor,
+        "nominal_link": NOMINAL_LINK,
         "situations": [str(s) for s in situations],
         "vehicles": [str(v) for v in vehicles],
+        "wrappers": list(WRAPPERS),
         "controllers": {
             n: {
                 "describes": REGISTRY[n].describes,
+                "baseline": not is_subject(n),
                 "defaults": REGISTRY[n].defaults,
+                "space": {k: list(v) for k, v in REGISTRY[n].space.items()},
+                "choices": {k: list(v) for k, v in tune.space_of(REGISTRY[n]).choices.items()},
                 "tuned": {
                     str(k): {
-                        "params": t.params,
-                        "objective_default": t.default_score,
-                        "objective_tuned": t.score,
+                        "params": r.params,
+                        "objective_default": r.default_score,
+                        "objective_tuned": r.score,
+                        "evaluations": len(r.trials),
                     }
-                    for (nn, k), t in tuned.items()
+                    for (nn, k), r in tuned.items()
                     if nn == n
                 },
             }
@@ -172,174 +221,431 @@ def run_suite(
         "outcomes": [o.to_dict() for o in outcomes],
         "wall_time_s": {
             "tuning": round(tune_wall, 1),
-            "evaluation": round(time.perf_counter() - start - tune_wall, 1),
+            "evaluation": round(wall - tune_wall, 1),
+            "total": round(wall, 1),
         },
-        "runs": len(specs) + sum(len(t.trials) * len(TUNING_SITUATIONS) for t in tuned.values()),
+        "runs": {
+            "tuning": tuning_runs,
+            "evaluation": len({s.key() for s in specs}),
+            "total": tuning_runs + len({s.key() for s in specs}),
+        },
+        "cpu_time_s": {
+            "workers": round(sum(o.cpu_time for o in outcomes), 1),
+            "main": round(time.process_time() - cpu0, 1),
+        },
     }
+    bench["cells"] = cells(bench)
+    bench["verdicts"] = verdicts(bench)
+    return bench
 
 
-def summary(bench: dict[str, Any]) -> list[str]:
-    """How often each controller is best in a column, and flexfollow's tally."""
-    wins: dict[str, int] = {}
-    columns = 0
-    for vehicle in bench["vehicles"]:
-        for sit in bench["situations"]:
-            here = [
-                o for o in bench["outcomes"] if o["vehicle"] == vehicle and o["situation"] == sit
-            ]
-            if not here:
-                continue
-            columns += 1
-            best = min(here, key=lambda o: _cell(o)[0])
-            wins[best["controller"]] = wins.get(best["controller"], 0) + 1
-    ranked = ", ".join(f"{n} {k}" for n, k in sorted(wins.items(), key=lambda kv: -kv[1]))
-    lines = [f"**Summary.** Best RMS error per column (vehicle × situation, {columns} columns, "
-             f"any configuration): {ranked}."]  # fmt: skip
-    for label, line in _tallies(bench).items():
-        lines.append(f"{label} against the best baseline there: {line}.")
-    return [" ".join(lines), ""]
+# --------------------------------------------------------------------------- cells
 
 
-def _tallies(bench: dict[str, Any]) -> dict[str, str]:
-    out = {}
-    for line in verdict(bench):
-        if line.startswith("**flexfollow"):
-            label, rest = line.split("**: ", 1)
-            out[label.strip("*")] = rest.rstrip(".")
+def oracle(version: str = SUITE_VERSION) -> dict[str, dict[str, float]] | None:
+    """The stored physical limit per column, ``oracle_v<version>.json`` next to this
+    module ("vehicle/situation" → {"rms": m, ...}), or None when there is none."""
+    f = resources.files("flexfollow.bench") / f"oracle_v{version}.json"
+    if not f.is_file():
+        return None
+    data: dict[str, dict[str, float]] = json.loads(f.read_text())
+    return data
+
+
+def _interval(values: list[float]) -> dict[str, Any] | None:
+    if not values:
+        return None
+    iv = stats.mean_ci(values)
+    return {"mean": iv.mean, "lo": iv.lo, "hi": iv.hi, "n": iv.n}
+
+
+def cells(bench: dict[str, Any]) -> list[dict[str, Any]]:
+    """One record per (label, vehicle, situation): per metric the mean and 95 % t
+    interval over the seeds where it is defined, collisions, failures and the
+    ratio of the mean RMS error to the oracle's (None without an oracle)."""
+    lim = oracle(bench["suite_version"])
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    for o in bench["outcomes"]:
+        groups.setdefault((o["label"], o["vehicle"], o["situation"]), []).append(o)
+    out = []
+    for (label, vehicle, sit), rows in groups.items():
+        rows = sorted(rows, key=lambda o: o["seed"])
+        ok = [o for o in rows if o["error"] is None]
+        rec: dict[str, Any] = {
+            "label": label,
+            "controller": rows[0]["controller"],
+            "wrapper": rows[0]["wrapper"],
+            "vehicle": vehicle,
+            "situation": sit,
+            "seeds": [o["seed"] for o in rows],
+            "collisions": sum(bool(o["collided"]) for o in rows),
+            "failures": len(rows) - len(ok),
+            "assembled": sum(o["assembly_time"] is not None for o in ok),
+        }
+        for m in METRICS:
+            rec[m] = _interval([float(o[m]) for o in ok if o[m] is not None])
+        rms = rec["rms_error"]
+        ref = None if lim is None else lim.get(f"{vehicle}/{sit}", {}).get("rms")
+        rec["oracle_rms"] = ref
+        rec["oracle_ratio"] = (rms["mean"] / ref) if (rms and ref) else None
+        out.append(rec)
     return out
 
 
-TIE_BAND = 0.10
-"""Within ±10 % of the best baseline's RMS error counts as a tie ..."""
-TIE_FLOOR = 0.1
-"""... or within 0.1 m of it (sub-decimetre differences are noise, not skill)."""
+def _cell_value(c: dict[str, Any]) -> float:
+    """Rank of a cell: mean RMS error; a failure or a collision never ranks best."""
+    if c["failures"] or c["rms_error"] is None:
+        return math.inf
+    return float(c["rms_error"]["mean"]) + (1e6 if c["collisions"] else 0.0)
 
 
-def verdict(bench: dict[str, Any]) -> list[str]:
-    """Win / tie / lose of flexfollow (defaults, and tuned) against the best baseline
-    per vehicle and situation: a collision loses; otherwise within ±10 % of the
-    best baseline's RMS error is a tie."""
-    outcomes = bench["outcomes"]
-    lines = [
-        "## Where flexfollow wins, ties and loses",
-        "",
-        "Per vehicle and situation, flexfollow's RMS error against the best of all",
-        "baseline configurations (defaults and tuned) there; a collision loses, within",
-        f"±{TIE_BAND:.0%} (or {TIE_FLOOR:g} m) of the best baseline is a tie; a baseline",
-        "that collided does not count as best. † = a tuning situation.",
-        "",
+def _per_seed(bench: dict[str, Any], label: str, vehicle: str, sit: str) -> dict[int, Any]:
+    return {
+        o["seed"]: o
+        for o in bench["outcomes"]
+        if o["label"] == label and o["vehicle"] == vehicle and o["situation"] == sit
+    }
+
+
+def compare(bench: dict[str, Any], a: str, b: str, vehicle: str, sit: str) -> dict[str, Any]:
+    """Verdict of label ``a`` against ``b`` in one column, over their common seeds
+    (:func:`flexfollow.bench.stats.verdict`); a failed run counts as a collision."""
+    ra, rb = _per_seed(bench, a, vehicle, sit), _per_seed(bench, b, vehicle, sit)
+    common = sorted(set(ra) & set(rb))
+    bad_a = sum(bool(ra[s]["collided"]) or ra[s]["rms_error"] is None for s in common)
+    bad_b = sum(bool(rb[s]["collided"]) or rb[s]["rms_error"] is None for s in common)
+    both = [s for s in common if ra[s]["rms_error"] is not None and rb[s]["rms_error"] is not None]
+    va = [float(ra[s]["rms_error"]) for s in both]
+    vb = [float(rb[s]["rms_error"]) for s in both]
+    if not both:
+        v = (
+            stats.Verdict.TIE
+            if bad_a == bad_b
+            else (stats.Verdict.WIN if bad_a < bad_b else stats.Verdict.LOSS)
+        )
+        return {"verdict": str(v), "difference": None}
+    v = stats.verdict(va, vb, a_collisions=bad_a, b_collisions=bad_b)
+    d = stats.paired(va, vb)
+    return {"verdict": str(v), "difference": {"mean": d.mean, "lo": d.lo, "hi": d.hi, "n": d.n}}
+
+
+def verdicts(bench: dict[str, Any]) -> dict[str, Any]:
+    """Per subject label (flexfollow's rows): against the single best baseline
+    configuration per column, and against each baseline (its best configuration
+    per column); plus how many columns are within 5 % of the best baseline."""
+    by_col: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for c in bench["cells"]:
+        by_col.setdefault((c["vehicle"], c["situation"]), []).append(c)
+    subjects = [
+        lb for lb in dict.fromkeys(c["label"] for c in bench["cells"]) if is_subject(bench_name(lb))
     ]
-    for label in ("flexfollow", "flexfollow@tuned"):
-        tally = {"win": 0, "tie": 0, "lose": 0}
+    out: dict[str, Any] = {}
+    for label in subjects:
         rows = []
+        per: dict[str, dict[str, int]] = {}
+        within = 0
         for vehicle in bench["vehicles"]:
             for sit in bench["situations"]:
-                here = [o for o in outcomes if o["vehicle"] == vehicle and o["situation"] == sit]
-                mine = next((o for o in here if o["label"] == label), None)
-                others = [o for o in here if o["controller"] != "flexfollow"]
-                if mine is None or not others:
+                here = by_col.get((vehicle, sit), [])
+                mine = next((c for c in here if c["label"] == label), None)
+                base = [c for c in here if not is_subject(c["controller"])]
+                if mine is None or not base:
                     continue
-                best = min(others, key=lambda o: _cell(o)[0])
-                v_mine, t_mine = _cell(mine)
-                v_best, t_best = _cell(best)
-                if mine["collided"] or not math.isfinite(v_mine):
-                    result = "lose"
-                elif abs(v_mine - v_best) <= max(TIE_BAND * v_best, TIE_FLOOR):
-                    result = "tie"
-                elif v_mine < v_best:
-                    result = "win"
-                else:
-                    result = "lose"
-                tally[result] += 1
-                mark = " †" if sit in bench["tuning_situations"] else ""
-                rows.append(f"| {vehicle} | {sit}{mark} | {t_mine} | {best['label']}: {t_best} "
-                            f"| {result} |")  # fmt: skip
-        lines += [
-            f"**{label}**: {tally['win']} wins, {tally['tie']} ties, {tally['lose']} losses.",
-            "",
-            "| vehicle | situation | flexfollow [m] | best baseline [m] | verdict |",
-            "|---|---|---|---|---|",
-            *rows,
-            "",
+                best = min(base, key=_cell_value)
+                res = compare(bench, label, best["label"], vehicle, sit)
+                if (
+                    _cell_value(mine) <= 1.05 * _cell_value(best)
+                    and not mine["collisions"]
+                    and math.isfinite(_cell_value(mine))
+                ):
+                    within += 1
+                rows.append({"vehicle": vehicle, "situation": sit, "best": best["label"], **res})
+                for ctrl in dict.fromkeys(c["controller"] for c in base):
+                    mine_b = min((c for c in base if c["controller"] == ctrl), key=_cell_value)
+                    r = compare(bench, label, mine_b["label"], vehicle, sit)["verdict"]
+                    t = per.setdefault(ctrl, {"win": 0, "tie": 0, "loss": 0})
+                    t[r] += 1
+        tally = {"win": 0, "tie": 0, "loss": 0}
+        for r in rows:
+            tally[r["verdict"]] += 1
+        out[label] = {
+            "best_baseline": {"tally": tally, "columns": rows},
+            "per_baseline": per,
+            "within_5_percent": within,
+        }
+    return out
+
+
+def bench_name(label: str) -> str:
+    return label.split("@", 1)[0].split("+", 1)[0]
+
+
+# --------------------------------------------------------------------------- report
+
+_METRIC_TITLES = {
+    "rms_error": ("RMS formation error", "m", 2),
+    "p95_error": ("95th percentile of the formation error", "m", 2),
+    "assembly_time": ("Time to assemble", "s", 0),
+    "min_separation": ("Minimum separation to the leader", "m", 1),
+    "effort": ("Control effort, mean |Δν|/Δt", "m/s²", 3),
+}
+
+
+def _fmt_ci(iv: dict[str, Any] | None, digits: int) -> str:
+    if iv is None:
+        return "—"
+    text = f"{iv['mean']:.{digits}f}"
+    if iv.get("hi") is not None:
+        text += f" ± {iv['hi'] - iv['mean']:.{digits}f}"
+    return text
+
+
+def _fmt_ratio(x: float | None) -> str:
+    return "—" if x is None else f"{x:.2f}"
+
+
+def summary(bench: dict[str, Any]) -> list[str]:
+    """The tallies of every subject label, one paragraph."""
+    parts = []
+    n_cols = len(bench["vehicles"]) * len(bench["situations"])
+    for label, v in bench["verdicts"].items():
+        t = v["best_baseline"]["tally"]
+        ratios = [
+            c["oracle_ratio"]
+            for c in bench["cells"]
+            if c["label"] == label and c["oracle_ratio"] is not None
         ]
-    return lines
+        limit = f"; median ratio to the oracle {float(np.median(ratios)):.2f}" if ratios else ""
+        collisions = sum(c["collisions"] for c in bench["cells"] if c["label"] == label)
+        parts.append(
+            f"**{label}** against the best baseline per column: {t['win']} wins, "
+            f"{t['tie']} ties, {t['loss']} losses; best or within 5 % of the best in "
+            f"{v['within_5_percent']} of {n_cols}; {collisions} collisions in "
+            f"{sum(len(c['seeds']) for c in bench['cells'] if c['label'] == label)} runs{limit}."
+        )
+    if oracle(bench["suite_version"]) is None:
+        parts.append("No oracle is stored for this suite version yet: the ratio columns show —.")
+    return [" ".join(parts), ""]
 
 
-def _cell(o: dict[str, Any]) -> tuple[float, str]:
-    if o["error"] is not None or o["rms_error"] is None:
-        return math.inf, "failed"
-    text = f"{o['rms_error']:.2f}"
-    if o["collided"]:
-        text += " ✗"
-    return o["rms_error"] + (1e6 if o["collided"] else 0.0), text
+def _method(bench: dict[str, Any]) -> list[str]:
+    training = ", ".join(f"{s} (seed {k})" for s, k in bench["training"])
+    seeds = ", ".join(str(s) for s in bench["evaluation_seeds"])
+    nl = bench["nominal_link"]
+    return [
+        "## Method",
+        "",
+        "**Situations.** Each vehicle type follows at its own cruise speed U and",
+        "distance D (the tables' headers); the follower starts 2·D behind its slot and",
+        "the evaluation window opens at t = 150 s. Version 2 adds `moos_turn` (the",
+        "MOOS-IvP BHV_Trail example: the leader runs north for 200 s, turns 90° to",
+        "starboard and runs east; the follower at Ψ = 270°; at U = 2 m/s these are the",
+        "example's literal 400 m legs, and the legs scale with U for the other vehicles)",
+        "and `survey` (a three-leg lawnmower, legs of 130 s at U, 3·D apart, turning to",
+        "starboard). The leader's motion does not depend on the follower, so it is",
+        "simulated once per case and replayed exactly (bit-identical follower runs).",
+        f"Simulation and guidance run at {1.0 / bench['dt']:g} Hz.",
+        "",
+        "**Seeds.** Every situation is random in three independent ways, each from its",
+        "own seed stream: the follower's start (within 0.2·D of the nominal start,",
+        "heading within ±20°); the leader link where the situation has none of its own",
+        f"({nl['rate_hz']:g} Hz, {nl['latency']:g} s latency, {nl['loss']:.0%} loss, "
+        f"{nl['sigma']:g} m white position noise per axis, {nl['velocity_std']:g} m/s",
+        "velocity noise); and a zero-mean Gauss-Markov current (marine, σ = 0.05 m/s,",
+        "T = 300 s) or gust field (multirotor, σ = 0.5 m/s, T = 10 s) on top of the",
+        f"situation's own mean flow. Every cell is evaluated on seeds {seeds}.",
+        "",
+        "**Tuning** (`flexfollow.bench.tune`). CMA-ES (the `cma` package) over every",
+        "parameter and option of each controller's registry entry, in the unit cube",
+        "(log scale for ranges spanning a decade or more; a categorical option splits",
+        "its coordinate into equal bins, one per choice, so the budget is not split",
+        "between categories); σ₀ = 0.25, starting from the defaults, with",
+        f"{bench['budget_per_parameter']} evaluations per parameter (rounded up to whole",
+        "CMA-ES generations). CMA-ES needs no gradient, tolerates the non-smooth",
+        "objective of a closed-loop simulation and is invariant to the scaling of the",
+        "ranges; Optuna's TPE would spend its first ten trials on random sampling, most",
+        "of an 8·n budget for a one- or two-parameter baseline. Objective: the mean of",
+        "RMS error / D (+5 per collision, +10 per failed run) over the training set",
+        f"{training}; every other situation, and every evaluation seed, is held out.",
+        "The tuned configuration is the best evaluated, the defaults included. The",
+        "same tuner is `flexfollow tune SCENARIO`.",
+        "",
+        "**Statistics** (`flexfollow.bench.stats`). Cells show the mean ± the half-width",
+        "of the 95 % Student-t interval over the seeds (with 5 seeds a bootstrap has 126",
+        "distinct resamples and under-covers; the t interval is exact for normal errors).",
+        "A verdict compares two configurations in a column by the paired differences of",
+        "their RMS errors over the common seeds (both see the same noise seed for seed):",
+        "a configuration that collided in any seed loses against one that never did;",
+        "otherwise it wins when the t interval of the mean difference lies below zero,",
+        f"loses when it lies above, with |mean| ≥ {stats.TIE_FLOOR:g} m, and ties otherwise.",
+        "Best baseline = the baseline configuration (defaults or tuned) with the lowest",
+        "mean RMS error and no collision; per baseline = that baseline's better",
+        "configuration in the column.",
+        "",
+        "**Scores** (`flexfollow.bench.runner`), from the true leader state: RMS, 95th",
+        "percentile and max of the formation error over the window; time to assemble",
+        "(within max(1 m, 0.05·D) until the situation's first event); minimum separation",
+        "to the leader over the whole run (✗ = below the collision radius, with the",
+        "number of seeds); control effort, the mean |Δν|/Δt of the set-point over the",
+        "window. Ratio to the oracle: the mean RMS error over the oracle's RMS error for",
+        "the column (the physical limit, `oracle_v<version>.json`).",
+        "",
+        "**Wrappers.** Rows `<baseline>+<wrapper>` (e.g. a safety filter) appear for each",
+        "entry of `flexfollow.bench.runner.WRAPPERS`, with the baseline's own defaults",
+        "and tuned parameters; the tuning does not see the wrapper."
+        + ("" if bench["wrappers"] else " None is registered in this run."),
+        "",
+    ]
 
 
 def markdown(bench: dict[str, Any]) -> str:
     """docs/benchmark.md from the machine-readable benchmark."""
+    runs = bench["runs"]
+    wt = bench["wall_time_s"]
+    n_seeds = len(bench["evaluation_seeds"])
     lines = [
         "# Formation benchmark",
         "",
         "flexfollow's law against the follow modes people use today, on the same",
-        "vehicles and situations. Regenerate with `flexfollow bench` (full) or",
-        "`flexfollow bench --quick` (the CI subset). Machine-readable: `benchmark.json`.",
+        "vehicles and situations. Regenerate with `flexfollow bench --out docs` (full)",
+        "or `flexfollow bench --quick` (the CI subset). Machine-readable: `benchmark.json`.",
         "",
-        f"Suite version {bench['suite_version']}, seed {bench['seed']}, "
-        f"{'quick' if bench['quick'] else 'full'} run, {bench['runs']} simulations "
-        f"(tuning {bench['wall_time_s']['tuning']} s, evaluation "
-        f"{bench['wall_time_s']['evaluation']} s wall).",
-        "",
-        "Cells: RMS formation error [m] over the evaluation window, measured from",
-        "the *true* leader state (`flexfollow.bench.runner`); ✗ = came closer to the",
-        "leader than the collision radius; **bold** = best in the column (a collision",
-        "never wins). `name@tuned` = after the common tuning procedure: for each "
-        f"controller and vehicle, {bench['budget_per_controller']} candidate parameter sets "
-        "(the defaults and seeded random draws from the ranges below), each run on "
-        f"{', '.join(bench['tuning_situations'])} (columns marked †, so read the others "
-        "for held-out performance).",
+        f"Suite version {bench['suite_version']}, {'quick' if bench['quick'] else 'full'} run: "
+        f"{runs['total']} simulations ({runs['tuning']} tuning, {runs['evaluation']} evaluation) "
+        f"in {wt['total']:.0f} s wall ({wt['tuning']:.0f} s tuning), "
+        f"{bench['cpu_time_s']['workers']:.0f} s of simulation CPU time.",
         "",
         "![Held-out summary](benchmark.png)",
         "",
+        "## Summary",
+        "",
         *summary(bench),
+        *_method(bench),
     ]
-    outcomes = bench["outcomes"]
+    cells_by = {(c["label"], c["vehicle"], c["situation"]): c for c in bench["cells"]}
+    sits = bench["situations"]
+    mark = {s: s + (" †" if s in bench["tuning_situations"] else "") for s in sits}
+    lim = oracle(bench["suite_version"])
     for vehicle in bench["vehicles"]:
-        rows = [o for o in outcomes if o["vehicle"] == vehicle]
-        labels = list(dict.fromkeys(o["label"] for o in rows))
-        sits = bench["situations"]
+        labels = list(dict.fromkeys(c["label"] for c in bench["cells"] if c["vehicle"] == vehicle))
         prof = PROFILES[VehicleKind(vehicle)]
         lines += [
             f"## {vehicle}",
             "",
             f"D = {prof.distance:g} m at Ψ = {prof.bearing:g}°, leader at {prof.cruise:g} m/s, "
             f"u_max = {prof.u_max:g} m/s, set-point delay {prof.delay:g} s, "
-            f"collision radius {prof.collision_radius:g} m.",
+            f"collision radius {prof.collision_radius:g} m. † = a tuning situation.",
             "",
         ]
-        header = (
-            "| controller | "
-            + " | ".join(s + (" †" if s in bench["tuning_situations"] else "") for s in sits)
-            + " |"
-        )
-        lines += [header, "|---" * (len(sits) + 1) + "|"]
-        best: dict[str, float] = {}
-        for s in sits:
-            vals = [_cell(o)[0] for o in rows if o["situation"] == s]
-            best[s] = min(vals) if vals else math.inf
-        for label in labels:
-            cells = []
+        for metric, (title, unit, digits) in _METRIC_TITLES.items():
+            ci = metric == "rms_error"
+            lines += [
+                f"{title} [{unit}], mean"
+                + (
+                    f" ± 95 % half-width over {n_seeds} seeds; **bold** = "
+                    "best mean without collision; ✗k = collided in k seeds:"
+                    if ci
+                    else f" over {n_seeds} seeds:"
+                ),
+                "",
+                "| controller | " + " | ".join(mark[s] for s in sits) + " |",
+                "|---" * (len(sits) + 1) + "|",
+            ]
+            best = {}
             for s in sits:
-                o = next((o for o in rows if o["label"] == label and o["situation"] == s), None)
-                if o is None:
-                    cells.append("—")
-                    continue
-                v, text = _cell(o)
-                cells.append(
-                    f"**{text}**" if v == best[s] and math.isfinite(v) and v < 1e6 else text
-                )
-            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+                col = [cells_by[(lb, vehicle, s)] for lb in labels if (lb, vehicle, s) in cells_by]
+                best[s] = min((_cell_value(c) for c in col), default=math.inf)
+            for label in labels:
+                row = []
+                for s in sits:
+                    c = cells_by.get((label, vehicle, s))
+                    if c is None:
+                        row.append("—")
+                        continue
+                    text = (
+                        _fmt_ci(c[metric], digits)
+                        if ci
+                        else ("—" if c[metric] is None else f"{c[metric]['mean']:.{digits}f}")
+                    )
+                    if metric == "assembly_time" and c["assembled"] < len(c["seeds"]):
+                        text += f" ({c['assembled']}/{len(c['seeds'])})"
+                    if ci and c["collisions"]:
+                        text += f" ✗{c['collisions']}"
+                    if ci and c["failures"]:
+                        text += f" (failed {c['failures']})"
+                    if (
+                        ci
+                        and math.isfinite(best[s])
+                        and best[s] < 1e6
+                        and (_cell_value(c) == best[s])
+                    ):
+                        text = f"**{text}**"
+                    row.append(text)
+                lines.append(f"| {label} | " + " | ".join(row) + " |")
+            if ci:
+                refs = [
+                    "—"
+                    if lim is None or f"{vehicle}/{s}" not in lim
+                    else f"{lim[f'{vehicle}/{s}']['rms']:.2f}"
+                    for s in sits
+                ]
+                lines.append("| *oracle (physical limit)* | " + " | ".join(refs) + " |")
+            lines.append("")
+    lines += _verdict_lines(bench)
+    lines += _reading()
+    lines += _controllers(bench)
+    return "\n".join(lines)
+
+
+def _verdict_lines(bench: dict[str, Any]) -> list[str]:
+    cells_by = {(c["label"], c["vehicle"], c["situation"]): c for c in bench["cells"]}
+    lines = ["## Where flexfollow wins, ties and loses", ""]
+    for label, v in bench["verdicts"].items():
+        t = v["best_baseline"]["tally"]
+        lines += [
+            f"**{label}** against the best baseline per column: {t['win']} wins, {t['tie']} "
+            f"ties, {t['loss']} losses (RMS error [m], mean ± 95 % half-width; Δ = paired "
+            "mean difference and its 95 % interval; ÷ oracle = ratio to the physical limit).",
+            "",
+            "| vehicle | situation | flexfollow | ÷ oracle | best baseline | ÷ oracle | Δ [m] "
+            "| verdict |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for r in v["best_baseline"]["columns"]:
+            mine = cells_by[(label, r["vehicle"], r["situation"])]
+            best = cells_by[(r["best"], r["vehicle"], r["situation"])]
+            d = r["difference"]
+            dtext = (
+                "—"
+                if d is None or d["lo"] is None
+                else (f"{d['mean']:+.2f} [{d['lo']:+.2f}, {d['hi']:+.2f}]")
+            )
+            sit = r["situation"] + (" †" if r["situation"] in bench["tuning_situations"] else "")
+
+            def cell(c: dict[str, Any]) -> str:
+                text = _fmt_ci(c["rms_error"], 2)
+                return text + (f" ✗{c['collisions']}" if c["collisions"] else "")
+
+            lines.append(
+                f"| {r['vehicle']} | {sit} | {cell(mine)} | {_fmt_ratio(mine['oracle_ratio'])} "
+                f"| {r['best']}: {cell(best)} | {_fmt_ratio(best['oracle_ratio'])} | {dtext} "
+                f"| {r['verdict']} |"
+            )
+        lines += [
+            "",
+            f"**{label}** against each baseline (its better configuration per column):",
+            "",
+            "| baseline | wins | ties | losses |",
+            "|---|---|---|---|",
+        ]
+        for ctrl, tt in v["per_baseline"].items():
+            lines.append(f"| {ctrl} | {tt['win']} | {tt['tie']} | {tt['loss']} |")
         lines.append("")
-    lines += verdict(bench)
-    lines += [
+    return lines
+
+
+def _reading() -> list[str]:
+    return [
         "## Reading the tables",
         "",
         "- The slot asked for is relative to the leader's *course over ground* (the",
@@ -355,19 +661,29 @@ def markdown(bench: dict[str, Any]) -> str:
         "  holds the slot only to within that radius.",
         "- PX4 Follow-Target runs on the multirotor only, MOOS Trail on the marine",
         "  vehicles only; the others run everywhere.",
-        "",
-        "## Controllers",
+        "- A tie means the seeds cannot tell the two apart at 95 %, not that they are",
+        "  equal; the intervals are over 5 seeds and widen where the runs scatter.",
         "",
     ]
+
+
+def _controllers(bench: dict[str, Any]) -> list[str]:
+    lines = ["## Controllers", ""]
     for n, c in bench["controllers"].items():
-        defaults = ", ".join(f"{k} = {v:.3g}" for k, v in c["defaults"].items())
+        defaults = ", ".join(f"{k} = {_v(v)}" for k, v in c["defaults"].items())
         lines.append(f"- **{n}**: {c['describes']}. Defaults: {defaults}.")
         for vehicle, t in c["tuned"].items():
-            tuned = ", ".join(f"{k} = {v:.3g}" for k, v in t["params"].items())
-            lines.append(f"  - {vehicle}: {tuned} (objective {t['objective_default']:.3f} → "
-                         f"{t['objective_tuned']:.3f})")  # fmt: skip
+            tuned = ", ".join(f"{k} = {_v(v)}" for k, v in t["params"].items())
+            lines.append(
+                f"  - {vehicle}: {tuned} (objective {t['objective_default']:.3f} → "
+                f"{t['objective_tuned']:.3f}, {t['evaluations']} evaluations)"
+            )
     lines.append("")
-    return "\n".join(lines)
+    return lines
+
+
+def _v(v: Any) -> str:
+    return f"{v:.3g}" if isinstance(v, float) else str(v)
 
 
 def write(bench: dict[str, Any], out_dir: Path) -> list[Path]:
@@ -398,16 +714,17 @@ def figure(bench: dict[str, Any]) -> Any:
             rows = [
                 Outcome(**o)
                 for o in bench["outcomes"]
-                if o["label"] == label and o["vehicle"] == vehicle
+                if o["label"] == label
+                and o["vehicle"] == vehicle
                 and (o["situation"] in held_out or not held_out)
-            ]  # fmt: skip
+            ]
             values.append(objective(rows) if rows else np.nan)
         x = np.arange(len(labels)) + (j - (len(vehicles) - 1) / 2) * width
         ax.bar(x, values, width, label=vehicle)
     ax.set_xticks(np.arange(len(labels)), labels, rotation=30, ha="right")
     ax.set_ylabel("mean RMS error / D (+5 per collision)")
     ax.set_yscale("log")
-    ax.set_title("Held-out situations" if held_out else "All situations")
+    ax.set_title("Held-out situations, evaluation seeds" if held_out else "All situations")
     ax.legend()
     ax.grid(True, axis="y", alpha=0.3)
     return fig

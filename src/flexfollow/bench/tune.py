@@ -14,7 +14,8 @@ of the budget. The cube is the same for every controller, as is σ₀ = 0.25.
 
 **Budget.** :data:`BUDGET_PER_PARAMETER` (8) evaluations of the objective
 per tuned parameter, n = number of parameters: the defaults first, then
-CMA-ES generations (λ = 4 + ⌊3 ln n⌋ candidates each) until 8·n evaluations
+CMA-ES generations (λ = 4 + ⌊3 ln n⌋ candidates each; for n = 1 the
+search runs in two coordinates, the second ignored, as ``cma`` needs two) until 8·n evaluations
 are reached, the last generation completed (so at most λ − 1 more). The
 result is the best configuration evaluated, the defaults included: tuning
 never reports a configuration worse on its own objective than the defaults.
@@ -57,7 +58,9 @@ class Space:
     def __post_init__(self) -> None:
         for name, (lo, hi) in self.ranges.items():
             if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-                raise ValueError(f"Space.ranges[{name!r}] must be finite low < high, got {(lo, hi)}")
+                raise ValueError(
+                    f"Space.ranges[{name!r}] must be finite low < high, got {(lo, hi)}"
+                )
         for name, opts in self.choices.items():
             if len(opts) < 1:
                 raise ValueError(f"Space.choices[{name!r}] must have at least one option")
@@ -104,7 +107,7 @@ class Space:
                 w = math.exp(math.log(lo) + float(u[i]) * (math.log(hi) - math.log(lo)))
             else:
                 w = lo + float(u[i]) * (hi - lo)
-            out[name] = int(round(w)) if name in self.integer else w
+            out[name] = round(w) if name in self.integer else w
         k = len(self.ranges)
         for j, (name, opts) in enumerate(self.choices.items()):
             out[name] = opts[min(len(opts) - 1, int(float(u[k + j]) * len(opts)))]
@@ -189,9 +192,16 @@ def minimize(
     for p in problems:
         if p.space.dimension == 0:
             continue
-        x0 = p.space.encode(p.defaults)
-        opts = {"bounds": [0.0, 1.0], "seed": _cma_seed(seed, p.key), "verbose": -9}
-        strategies[p.key] = cma.CMAEvolutionStrategy(x0.tolist(), SIGMA0, opts)
+        x0 = p.space.encode(p.defaults).tolist()
+        if len(x0) == 1:  # cma refuses one dimension: a second coordinate, ignored
+            x0.append(0.5)
+        opts = {
+            "bounds": [0.0, 1.0],
+            "seed": _cma_seed(seed, p.key),
+            "verbose": -9,
+            "popsize": population(p.space.dimension),
+        }
+        strategies[p.key] = cma.CMAEvolutionStrategy(x0, SIGMA0, opts)
         left[p.key] = max(0, p.evaluations - 1)
     by_key = {p.key: p for p in problems}
     while any(n > 0 for n in left.values()):
@@ -203,7 +213,8 @@ def minimize(
             xs = es.ask()
             asked.append((key, xs))
             space = by_key[key].space
-            requests += [(key, {**full[key], **space.decode(x)}) for x in xs]
+            n = space.dimension
+            requests += [(key, {**full[key], **space.decode(x[:n])}) for x in xs]
             left[key] -= len(xs)
         scores = run(requests)
         i = 0
@@ -215,7 +226,9 @@ def minimize(
     out: dict[Hashable, Result] = {}
     for p in problems:
         t = trials[p.key]
-        best = min(range(len(t)), key=lambda j: (t[j][1] if math.isfinite(t[j][1]) else math.inf, j))
+        best = min(
+            range(len(t)), key=lambda j: (t[j][1] if math.isfinite(t[j][1]) else math.inf, j)
+        )
         out[p.key] = Result(dict(t[best][0]), t[best][1], t[0][1], list(t))
     return out
 
@@ -227,3 +240,300 @@ def space_of(entry: Any) -> Space:
         frozenset(getattr(entry, "integer", frozenset())),
         {k: tuple(v) for k, v in dict(getattr(entry, "choices", {})).items()},
     )
+
+
+def population(dimension: int) -> int:
+    """CMA-ES's default population λ = 4 + ⌊3 ln n⌋."""
+    return 4 + int(3.0 * math.log(dimension)) if dimension > 0 else 0
+
+
+def planned_evaluations(problem: Problem) -> int:
+    """How many objective evaluations :func:`minimize` spends on ``problem``:
+    the defaults plus whole generations until the budget is reached."""
+    lam = population(problem.space.dimension)
+    if lam == 0:
+        return 1
+    return 1 + lam * math.ceil(max(0, problem.evaluations - 1) / lam)
+
+
+# --------------------------------------------------------------------------- flexfollow tune
+
+SCENARIO_KEYS: dict[str, dict[str, str]] = {
+    "flexfollow": {
+        "k0": "gains.k0_m",
+        "kl": "gains.kl_m",
+        "kp": "gains.kp",
+        "ks": "gains.ks_m",
+        "feedforward": "feedforward",
+    },
+}
+"""Where a registry parameter lives in a scenario's ``[vehicles.follow]`` table,
+per controller; a parameter not listed here is ``params.<name>``."""
+
+WINDOW_START_FRACTION = 0.2
+"""``flexfollow tune`` scores from this fraction of the run on (after assembly)."""
+
+KEEP_OUT_FRACTION = 0.1
+"""``flexfollow tune`` counts a collision below this fraction of D."""
+
+
+def scenario_key(controller: str, param: str) -> str:
+    """The key path of ``param`` inside ``[vehicles.follow]`` (:data:`SCENARIO_KEYS`)."""
+    return SCENARIO_KEYS.get(controller, {}).get(param, f"params.{param}")
+
+
+def _toml(value: Value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, int):
+        return str(value)
+    return f"{float(value):.6g}" if math.isfinite(float(value)) else "nan"
+
+
+def _lookup(follow: Any, path: str) -> Any:
+    node = follow
+    for part in path.split("."):
+        if isinstance(node, Mapping):
+            if part not in node:
+                return None
+            node = node[part]
+        else:
+            node = getattr(node, part, None)
+        if node is None:
+            return None
+    return node
+
+
+@dataclass(frozen=True)
+class ScenarioTask:
+    """One run of a scenario for ``flexfollow tune`` (picklable for the pool)."""
+
+    path: str
+    overrides: tuple[str, ...]
+    seed: int
+    follower: str
+    leader: str
+    window_start: float
+    keep_out: float
+
+
+def run_scenario_task(task: ScenarioTask) -> dict[str, Any]:
+    """Load, run and score one scenario run (runner's scores; ``error`` on failure)."""
+    from flexfollow.bench.runner import score
+    from flexfollow.scenario import build_world, load
+
+    try:
+        sc = load(task.path, list(task.overrides), seed=task.seed)
+        world = build_world(sc)
+        result = world.run(sc.scenario.duration_s)
+        follow = next(v.follow for v in sc.vehicles if v.name == task.follower)
+        assert follow is not None
+        planar = result[task.follower].planar
+        window = (task.window_start, float(result.time[-1]))
+        out = score(result, planar, window, follow.distance_m, None, follower=task.follower,
+                    leader=task.leader)  # fmt: skip
+    except Exception as exc:
+        return {"error": f"{type(exc).__name__}: {exc}", "rms_error": None, "collided": False}
+    out["collided"] = out["min_separation"] < task.keep_out
+    out["error"] = None
+    return out
+
+
+def _score_of(outcome: Mapping[str, Any], distance: float) -> float:
+    if outcome["error"] is not None or outcome["rms_error"] is None:
+        return 10.0
+    return float(outcome["rms_error"]) / distance + (5.0 if outcome["collided"] else 0.0)
+
+
+@dataclass(frozen=True)
+class TuneReport:
+    """What ``flexfollow tune`` found.
+
+    Attributes:
+        controller, follower: the tuned follower and its controller.
+        before, after: the scores of the scenario's own seed with the file's
+            parameters and with the tuned ones (held out from the tuning).
+        initial, tuned: the parameters.
+        result: the optimiser's result (trials, objectives).
+        training_seeds: the seeds the tuning ran on.
+    """
+
+    controller: str
+    follower: str
+    before: dict[str, Any]
+    after: dict[str, Any]
+    initial: Params
+    tuned: Params
+    result: Result
+    training_seeds: tuple[int, ...]
+
+    def overrides(self) -> list[str]:
+        """The tuned parameters as ``--set`` overrides."""
+        return [
+            f"vehicles.{self.follower}.follow.{scenario_key(self.controller, k)}={_toml(v)}"
+            for k, v in self.tuned.items()
+        ]
+
+    def snippet(self) -> str:
+        """The tuned parameters as a TOML fragment of the follower's ``[vehicles.follow]``."""
+        flat: dict[str, Value] = {
+            scenario_key(self.controller, k): v for k, v in self.tuned.items()
+        }
+        tables: dict[str, dict[str, Value]] = {}
+        lines = [f'[vehicles.follow]  # of the vehicle named "{self.follower}"',
+                 f"controller = {_toml(self.controller)}"]  # fmt: skip
+        for key, v in flat.items():
+            head, _, rest = key.partition(".")
+            if rest:
+                tables.setdefault(head, {})[rest] = v
+            else:
+                lines.append(f"{key} = {_toml(v)}")
+        for head, kv in tables.items():
+            inner = ", ".join(f"{k} = {_toml(v)}" for k, v in kv.items())
+            lines.append(f"{head} = {{ {inner} }}")
+        return "\n".join(lines) + "\n"
+
+
+def tune_scenario(
+    path: str,
+    overrides: Sequence[str] = (),
+    *,
+    seeds: int = 3,
+    budget_per_parameter: int = BUDGET_PER_PARAMETER,
+    processes: int | None = None,
+    window_start: float | None = None,
+    keep_out: float | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> TuneReport:
+    """Tune the one follower of a scenario file (``flexfollow tune``).
+
+    The objective is the bench's (:func:`flexfollow.bench.suite.objective`)
+    over ``seeds`` runs with seeds scenario seed + 1 … + ``seeds``: RMS of the
+    true formation error over [``window_start``, end] / D (default start:
+    20 % of the run), +5 when the follower came within ``keep_out`` of its
+    leader (default 0.1·D), +10 for a failed run. The before/after scores are
+    of the scenario's own seed, which the tuning never sees.
+
+    Raises:
+        ScenarioError: the file does not load.
+        ValueError: not exactly one follower, or a controller the benchmark
+            registry does not know.
+    """
+    from flexfollow.bench.controllers import REGISTRY
+    from flexfollow.bench.runner import Workers
+    from flexfollow.scenario import load
+
+    sc = load(path, list(overrides))
+    fols = [v for v in sc.vehicles if v.follow is not None]
+    if len(fols) != 1:
+        raise ValueError(
+            f"{path}: flexfollow tune needs exactly one follower, found {len(fols)}"
+            + (f" ({', '.join(v.name for v in fols)})" if fols else "")
+        )
+    vcfg = fols[0]
+    follow = vcfg.follow
+    assert follow is not None
+    name = follow.controller
+    if name not in REGISTRY:
+        raise ValueError(f"{path}: controller {name!r} has no tuning space; known: "
+                         f"{', '.join(REGISTRY)}")  # fmt: skip
+    entry = REGISTRY[name]
+    initial: Params = {}
+    for k, default in entry.defaults.items():
+        v = _lookup(follow, scenario_key(name, k))
+        initial[k] = default if v is None else v
+    space = space_of(entry)
+    duration = sc.scenario.duration_s
+    t0 = WINDOW_START_FRACTION * duration if window_start is None else window_start
+    r_keep = KEEP_OUT_FRACTION * follow.distance_m if keep_out is None else keep_out
+    base = sc.scenario.seed
+    train = tuple(base + 1 + i for i in range(seeds))
+    problem = Problem(name, space, initial, budget_per_parameter * space.dimension)
+    total = planned_evaluations(problem) * len(train)
+    done = 0
+
+    def task(params: Mapping[str, Value], seed: int) -> ScenarioTask:
+        ovs = [*overrides, *[
+            f"vehicles.{vcfg.name}.follow.{scenario_key(name, k)}={_toml(v)}"
+            for k, v in params.items()
+        ]]  # fmt: skip
+        return ScenarioTask(str(path), tuple(ovs), seed, vcfg.name, follow.leader, t0, r_keep)
+
+    with Workers(processes) as pool:
+
+        def evaluate(requests: list[Request]) -> list[float]:
+            nonlocal done
+            tasks = [task(p, s) for _, p in requests for s in train]
+            start = done
+            prog = (
+                None if progress is None else (lambda i, _n: progress("tuning", start + i, total))
+            )
+            outs = pool.imap(run_scenario_task, tasks, prog)
+            done += len(tasks)
+            k = len(train)
+            return [
+                float(np.mean([_score_of(o, follow.distance_m) for o in outs[i * k : (i + 1) * k]]))
+                for i in range(len(requests))
+            ]
+
+        result = minimize([problem], evaluate)[name]
+        before, after = pool.imap(
+            run_scenario_task, [task(initial, base), task(result.params, base)]
+        )
+    return TuneReport(name, vcfg.name, before, after, initial, result.params, result, train)
+
+
+def command(
+    path: Any,
+    overrides: Sequence[str],
+    *,
+    seeds: int,
+    budget: int,
+    processes: int | None,
+    console: Any,
+    err_console: Any,
+) -> TuneReport:
+    """``flexfollow tune``: tune, print the before/after table and the snippet."""
+    import typer
+    from rich.table import Table
+
+    from flexfollow.bench.runner import ProgressPrinter
+    from flexfollow.scenario import ScenarioError
+
+    progress = ProgressPrinter()
+    try:
+        report = tune_scenario(str(path), overrides, seeds=seeds, budget_per_parameter=budget,
+                               processes=processes, progress=progress)  # fmt: skip
+    except (ScenarioError, ValueError) as exc:
+        err_console.print(f"[bold red]error:[/] {exc}")
+        raise typer.Exit(code=2) from None
+    finally:
+        progress.close()
+    table = Table(title=f"{report.follower} ({report.controller}), scenario seed — held out",
+                  title_justify="left")  # fmt: skip
+    for col in ("", "RMS (m)", "p95 (m)", "max (m)", "min sep. (m)", "effort (m/s²)", "collided"):
+        table.add_column(col, justify="left" if not col else "right")
+
+    def fmt(v: Any, digits: int = 2) -> str:
+        return "—" if v is None else f"{v:.{digits}f}"
+
+    for label, o in (("before", report.before), ("after", report.after)):
+        if o["error"] is not None:
+            table.add_row(label, f"failed: {o['error']}", "", "", "", "", "")
+            continue
+        table.add_row(label, fmt(o["rms_error"]), fmt(o["p95_error"]), fmt(o["max_error"]),
+                      fmt(o["min_separation"]), fmt(o["effort"], 3),
+                      "yes" if o["collided"] else "no")  # fmt: skip
+    console.print(table)
+    r = report.result
+    console.print(
+        f"objective {r.default_score:.4f} → {r.score:.4f} over training seeds "
+        f"{', '.join(map(str, report.training_seeds))} ({len(r.trials)} evaluations)"
+    )
+    console.print("\nPaste into the scenario file:\n")
+    console.print(report.snippet(), markup=False, highlight=False)
+    console.print("or run with:", " ".join(f"--set {o}" for o in report.overrides()),
+                  markup=False, highlight=False)  # fmt: skip
+    return report
