@@ -1,59 +1,138 @@
-"""The formation benchmark: scoring from the true leader, the common tuning procedure, reports."""
+"""The formation benchmark: scoring from the true leader, the suite's structure, reports."""
 
 from __future__ import annotations
+
+import json
 
 import numpy as np
 import pytest
 
-from flexfollow.bench import suite
+from flexfollow.bench import runner, suite
 from flexfollow.bench.controllers import REGISTRY, make_factory
 from flexfollow.bench.runner import Outcome, Spec, grid, run_many, run_spec, true_formation_error
-from flexfollow.bench.situations import PROFILES, Situation, VehicleKind, build_case
+from flexfollow.bench.situations import (
+    EVALUATION_SEEDS,
+    PROFILES,
+    SITUATIONS_QUICK,
+    SUITE_VERSION,
+    TRAINING,
+    TRAINING_QUICK,
+    Situation,
+    VehicleKind,
+    build_case,
+)
 from flexfollow.demo import build as build_demo
 
 
 def test_true_error_matches_the_law_for_a_follower_that_trusts_perfect_data() -> None:
-    # With a perfect link the Follower's own l equals the true error (course frame).
     r = build_demo(seed=1).run(200.0)
     ours = true_formation_error(r, planar=True)
-    # The demo's link is noisy; compare against E recomputed from the truth by hand.
     lead, fol = r["leader"], r["follower"]
     k = 3000
     course = np.arctan2(lead.velocity[k, 1], lead.velocity[k, 0])
     psi = np.radians(fol.reference[k, 1])
     d = fol.reference[k, 0]
-    e = lead.position[k, :2] + d * np.array(
-        [np.cos(course + psi), np.sin(course + psi)]
-    )  # bearing clockwise from the course
+    e = lead.position[k, :2] + d * np.array([np.cos(course + psi), np.sin(course + psi)])
     assert ours[k] == pytest.approx(np.linalg.norm(e - fol.position[k, :2]), abs=1e-9)
+
+
+def test_suite_structure_seeds_are_disjoint_and_every_column_has_five() -> None:
+    assert SUITE_VERSION == "2"
+    assert len(EVALUATION_SEEDS) >= 5 and len(set(EVALUATION_SEEDS)) == len(EVALUATION_SEEDS)
+    for training in (TRAINING, TRAINING_QUICK):
+        seeds = [s for _, s in training]
+        assert not set(seeds) & set(EVALUATION_SEEDS)
+    assert len({s for s, _ in TRAINING}) >= 3  # several situations ...
+    assert len({k for _, k in TRAINING}) >= 3  # ... and several seeds
+    assert {Situation.MOOS_TURN, Situation.SURVEY} <= set(Situation)
+    held_out = set(Situation) - {s for s, _ in TRAINING}
+    assert len(held_out) >= 6
+
+
+def test_seeds_change_the_start_the_link_and_the_disturbance() -> None:
+    factory = make_factory("flexfollow", {})
+    a = build_case(Situation.STRAIGHT, VehicleKind.OTTER, factory, seed=0, quick=True)
+    b = build_case(Situation.STRAIGHT, VehicleKind.OTTER, factory, seed=1, quick=True)
+    fa, fb = a.world.bodies[1], b.world.bodies[1]
+    assert not np.array_equal(fa.position, fb.position) and fa.heading != fb.heading
+    assert fa.link is not None and fb.link is not None
+    assert a.world.current is not None and b.world.current is not None
+    assert not np.allclose(a.world.current.value(100.0), b.world.current.value(100.0))
+    c = build_case(Situation.STRAIGHT, VehicleKind.OTTER, factory, seed=0, quick=True)
+    assert np.array_equal(fa.position, c.world.bodies[1].position)  # and seeded
 
 
 def test_every_situation_builds_for_every_vehicle() -> None:
     factory = make_factory("flexfollow", {})
     for sit in Situation:
         for kind in VehicleKind:
-            case = build_case(sit, kind, factory, seed=0, quick=True)
+            case = build_case(sit, kind, factory, seed=0, quick=True, replay=False)
             assert case.window[0] < case.window[1] <= case.duration
             assert case.distance == PROFILES[kind].distance
 
 
-def test_run_spec_scores_a_straight_run_and_reports_failures() -> None:
+@pytest.mark.parametrize("situation", [Situation.MOOS_TURN, Situation.STEPS])
+def test_the_replayed_leader_gives_bit_identical_runs(situation: Situation) -> None:
+    factory = make_factory("constant_bearing", {})
+    runs = []
+    for replay in (False, True):
+        case = build_case(situation, VehicleKind.SIMPLE_MARINE, factory, seed=2, quick=True,
+                          replay=replay)  # fmt: skip
+        runs.append(case.world.run(case.duration))
+    for name in ("leader", "follower"):
+        assert np.array_equal(runs[0][name].position, runs[1][name].position)
+        assert np.array_equal(runs[0][name].velocity, runs[1][name].velocity)
+
+
+def test_moos_turn_is_the_literal_example_for_simple_marine() -> None:
+    case = build_case(Situation.MOOS_TURN, VehicleKind.SIMPLE_MARINE,
+                      make_factory("flexfollow", {}), seed=0, replay=False)  # fmt: skip
+    route = case.world.bodies[0].controller
+    wp = np.asarray(route.waypoints)  # type: ignore[union-attr]
+    assert np.allclose(wp[:, :2], [[0.0, 0.0], [400.0, 0.0], [400.0, 400.0]])
+    assert case.world.bodies[1].controller.formation.bearing_deg == 270.0  # type: ignore[union-attr]
+
+
+def test_run_spec_scores_a_run_and_reports_failures() -> None:
     ok = run_spec(Spec("flexfollow", (), Situation.STRAIGHT, VehicleKind.OTTER, quick=True))
-    assert ok.error is None and ok.rms_error is not None and ok.rms_error < 1.0
+    assert ok.error is None and ok.rms_error is not None and ok.rms_error < 3.0
+    assert ok.p95_error is not None and ok.max_error is not None
+    assert ok.rms_error <= ok.max_error and ok.p95_error <= ok.max_error
     assert ok.min_separation is not None and ok.min_separation > 20.0 and not ok.collided
+    assert ok.effort is not None and ok.effort > 0.0 and ok.cpu_time > 0.0
     bad = run_spec(Spec("flexfollow", (("nope", 1.0),), Situation.STRAIGHT, VehicleKind.OTTER))
     assert bad.error is not None and "nope" in bad.error and bad.rms_error is None
+    wrapped = run_spec(Spec("flexfollow", (), Situation.STRAIGHT, VehicleKind.OTTER, wrapper="x"))
+    assert wrapped.error is not None and "unknown wrapper 'x'" in wrapped.error
 
 
-def test_parallel_and_serial_runs_agree() -> None:
+def test_a_registered_wrapper_wraps_the_baselines_rows(monkeypatch: pytest.MonkeyPatch) -> None:
+    seen = []
+
+    def wrap(ctrl, formation, limits, vehicle):  # type: ignore[no-untyped-def]
+        seen.append(type(ctrl).__name__)
+        return ctrl
+
+    monkeypatch.setitem(runner.WRAPPERS, "safe", wrap)
+    rows = suite.labels_for("px4")
+    assert ("px4+safe", "safe", "default") in rows and ("px4+safe@tuned", "safe", "tuned") in rows
+    assert all(w == "" for _, w, _ in suite.labels_for("flexfollow"))  # the subject is not wrapped
+    o = run_spec(Spec("px4", (), Situation.STRAIGHT, VehicleKind.MULTIROTOR, quick=True,
+                      label="px4+safe", wrapper="safe"))  # fmt: skip
+    assert o.error is None and o.wrapper == "safe" and seen == ["PX4FollowTarget"]
+    assert runner.parse_label("px4+safe@tuned") == ("px4", "safe")
+
+
+def test_parallel_and_serial_runs_agree_and_duplicates_run_once() -> None:
     specs = [
         Spec("flexfollow", (("k0", k0),), Situation.STRAIGHT, VehicleKind.MULTIROTOR, quick=True)
         for k0 in (10.0, 40.0)
     ]
     serial = run_many(specs, processes=1)
-    parallel = run_many(specs, processes=2)
-    for a, b in zip(serial, parallel, strict=True):
+    parallel = run_many([*specs, specs[0]], processes=2)
+    for a, b in zip(serial, parallel, strict=False):
         assert a.rms_error == b.rms_error and a.min_separation == b.min_separation
+    assert parallel[2].rms_error == parallel[0].rms_error
 
 
 def test_objective_penalises_collisions_and_failures() -> None:
@@ -66,53 +145,95 @@ def test_objective_penalises_collisions_and_failures() -> None:
     assert suite.objective([fail]) == pytest.approx(10.0)
 
 
-def test_candidates_are_seeded_in_range_and_start_with_defaults() -> None:
-    for name, entry in REGISTRY.items():
-        a = suite.candidates(name, 8, seed=3)
-        b = suite.candidates(name, 8, seed=3)
-        assert a == b and a[0] == entry.defaults and len(a) == 8
-        for c in a[1:]:
-            for key, (lo, hi) in entry.space.items():
-                assert lo <= c[key] <= hi
-        assert suite.candidates(name, 8, seed=4) != a
+def test_grid_pairs_controllers_with_vehicles_they_suit_over_every_seed() -> None:
+    specs = grid({"flexfollow": {}, "px4@tuned": {"responsiveness": 0.5}}, [Situation.STRAIGHT],
+                 list(VehicleKind), seeds=EVALUATION_SEEDS)  # fmt: skip
+    assert len(specs) == (len(VehicleKind) + 1) * len(EVALUATION_SEEDS)
+    assert {s.label for s in specs} == {"flexfollow", "px4@tuned"}
 
 
-def test_grid_only_pairs_controllers_with_vehicles_they_suit() -> None:
-    specs = grid({"flexfollow": {}, "flexfollow@tuned": {"k0": 5.0}}, [Situation.STRAIGHT],
-                 list(VehicleKind))  # fmt: skip
-    assert len(specs) == 2 * len(VehicleKind)
-    assert {s.label for s in specs} == {"flexfollow", "flexfollow@tuned"}
-
-
-def test_markdown_marks_the_best_per_column_and_never_a_collision() -> None:
-    base = {"controller": "c", "situation": "straight", "vehicle": "otter", "seed": 0}
-    outcomes = [
-        Outcome(**base, label="a", rms_error=0.5, collided=True).to_dict(),
-        Outcome(**base, label="b", rms_error=1.0).to_dict(),
-        Outcome(**base, label="c", rms_error=2.0).to_dict(),
-    ]
+def _synthetic_bench(rows: dict[str, list[float]], collided: dict[str, int] | None = None) -> dict:
+    outcomes = []
+    for label, values in rows.items():
+        for seed, v in enumerate(values):
+            hit = (collided or {}).get(label, 0) > seed
+            outcomes.append(Outcome(controller=label.split("@")[0], label=label,
+                                    situation="straight", vehicle="otter", seed=seed,
+                                    rms_error=v, p95_error=v, max_error=v, assembly_time=10.0,
+                                    min_separation=1.0 if hit else 20.0, collided=hit,
+                                    effort=0.1).to_dict())  # fmt: skip
     bench = {
-        "suite_version": "1", "seed": 0, "quick": True, "runs": 3, "budget_per_controller": 1,
-        "wall_time_s": {"tuning": 0, "evaluation": 0}, "tuning_situations": [],
-        "situations": ["straight"], "vehicles": ["otter"], "controllers": {}, "outcomes": outcomes,
+        "suite_version": "test", "quick": True, "seed": 0, "dt": 0.1,
+        "evaluation_seeds": [0, 1, 2, 3, 4], "training": [], "tuning_situations": [],
+        "budget_per_parameter": 8, "nominal_link": {"rate_hz": 10.0, "latency": 0.1,
+        "loss": 0.02, "sigma": 0.3, "velocity_std": 0.05}, "situations": ["straight"],
+        "vehicles": ["otter"], "wrappers": [], "controllers": {}, "outcomes": outcomes,
+        "wall_time_s": {"tuning": 0, "evaluation": 0, "total": 0},
+        "runs": {"tuning": 0, "evaluation": len(outcomes), "total": len(outcomes)},
+        "cpu_time_s": {"workers": 0, "main": 0},
     }  # fmt: skip
+    bench["cells"] = suite.cells(bench)
+    bench["verdicts"] = suite.verdicts(bench)
+    return bench
+
+
+def test_verdicts_against_the_best_baseline_and_each_baseline() -> None:
+    bench = _synthetic_bench({
+        "flexfollow": [1.0, 2.0, 3.0, 4.0, 5.0],
+        "pure_pursuit": [2.0, 3.1, 3.9, 5.0, 6.1],  # ≈ 1 m worse seed for seed: a win
+        "constant_bearing": [0.5, 4.0, 1.0, 6.0, 2.0],  # lower mean 2.7, noisy: a tie
+        "ardupilot_classic": [0.1, 0.1, 0.1, 0.1, 0.1],  # best but collides
+    }, collided={"ardupilot_classic": 1})  # fmt: skip
+    v = bench["verdicts"]["flexfollow"]
+    col = v["best_baseline"]["columns"][0]
+    assert col["best"] == "constant_bearing"  # a colliding baseline is never the best
+    assert col["verdict"] == "tie" and v["best_baseline"]["tally"] == {"win": 0, "tie": 1,
+                                                                        "loss": 0}  # fmt: skip
+    assert v["per_baseline"]["pure_pursuit"] == {"win": 1, "tie": 0, "loss": 0}
+    assert v["per_baseline"]["ardupilot_classic"] == {"win": 1, "tie": 0, "loss": 0}
+    cell = next(c for c in bench["cells"] if c["label"] == "flexfollow")
+    assert cell["rms_error"]["mean"] == pytest.approx(3.0) and cell["rms_error"]["n"] == 5
+    assert cell["oracle_ratio"] is None  # no oracle file for this version
     md = suite.markdown(bench)
-    assert "| a | 0.50 ✗ |" in md and "| b | **1.00** |" in md and "| c | 2.00 |" in md
+    assert "| flexfollow | 3.00 ± 1.96 |" in md  # t(0.975, 4)·√2.5/√5 = 1.963
+    assert "**2.70 ± " in md and "✗1" in md and "| *oracle (physical limit)* | — |" in md
+    json.dumps(bench)  # machine-readable as is
 
 
-def test_verdict_counts_wins_ties_and_losses() -> None:
-    def o(label: str, controller: str, sit: str, rms: float, collided: bool = False) -> dict:
-        return Outcome(controller=controller, label=label, situation=sit, vehicle="otter",
-                       seed=0, rms_error=rms, collided=collided).to_dict()  # fmt: skip
+def test_oracle_ratios_fill_in_when_an_oracle_exists(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(suite, "oracle", lambda version="": {"otter/straight": {"rms": 0.5}})
+    bench = _synthetic_bench({"flexfollow": [1.0, 1.0, 1.0, 1.0, 1.0],
+                              "pure_pursuit": [2.0, 2.0, 2.0, 2.0, 2.0]})  # fmt: skip
+    cell = next(c for c in bench["cells"] if c["label"] == "flexfollow")
+    assert cell["oracle_ratio"] == pytest.approx(2.0)
+    assert "| *oracle (physical limit)* | 0.50 |" in suite.markdown(bench)
 
-    outcomes = [
-        o("flexfollow", "flexfollow", "a", 1.0), o("pp", "pp", "a", 2.0),  # win
-        o("flexfollow", "flexfollow", "b", 1.05), o("pp", "pp", "b", 1.0),  # tie (±10 %)
-        o("flexfollow", "flexfollow", "c", 3.0), o("pp", "pp", "c", 1.0),  # lose
-        o("flexfollow", "flexfollow", "d", 0.5, True), o("pp", "pp", "d", 9.0),  # collision: lose
-        o("flexfollow", "flexfollow", "e", 0.03), o("pp", "pp", "e", 0.001),  # < 0.1 m: tie
-    ]  # fmt: skip
-    bench = {"vehicles": ["otter"], "situations": list("abcde"), "tuning_situations": [],
-             "outcomes": outcomes}  # fmt: skip
-    lines = suite.verdict(bench)
-    assert "**flexfollow**: 1 wins, 2 ties, 2 losses." in lines
+
+def test_quick_run_end_to_end_on_a_tiny_subset(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    monkeypatch.setattr(suite, "SITUATIONS_QUICK", (Situation.STRAIGHT,))
+    monkeypatch.setattr(suite, "TRAINING_QUICK", ((Situation.STRAIGHT, 1001),))
+    monkeypatch.setattr(suite, "EVALUATION_SEEDS", (0, 1))
+    calls: list[tuple[str, int, int]] = []
+    bench = suite.run_suite(quick=True, controllers=["flexfollow", "ardupilot_classic"],
+                            budget_per_parameter=1, processes=2,
+                            progress=lambda p, i, n: calls.append((p, i, n)))  # fmt: skip
+    assert bench["vehicles"] == ["otter", "multirotor"]
+    labels = {o["label"] for o in bench["outcomes"]}
+    assert labels == {"flexfollow", "flexfollow@tuned", "ardupilot_classic",
+                      "ardupilot_classic@tuned"}  # fmt: skip
+    assert all(o["error"] is None for o in bench["outcomes"])
+    assert {p for p, _, _ in calls} == {"tuning", "evaluation"}
+    assert calls[-1][1] == calls[-1][2]
+    assert set(bench["verdicts"]) == {"flexfollow", "flexfollow@tuned"}
+    tuned = bench["controllers"]["flexfollow"]["tuned"]["otter"]
+    assert tuned["objective_tuned"] <= tuned["objective_default"]
+    written = suite.write(bench, tmp_path)
+    assert [p.name for p in written] == ["benchmark.json", "benchmark.md", "benchmark.png"]
+    assert json.loads((tmp_path / "benchmark.json").read_text())["suite_version"] == "2"
+    assert "## Where flexfollow wins, ties and loses" in (tmp_path / "benchmark.md").read_text()
+
+
+def test_registry_and_quick_subset_cover_the_documented_columns() -> None:
+    assert set(SITUATIONS_QUICK) <= set(Situation)
+    for entry in REGISTRY.values():
+        assert entry.vehicles
