@@ -237,3 +237,15 @@ def test_registry_and_quick_subset_cover_the_documented_columns() -> None:
     assert set(SITUATIONS_QUICK) <= set(Situation)
     for entry in REGISTRY.values():
         assert entry.vehicles
+
+
+def test_assembly_time_is_the_first_hold_of_the_band_before_the_event() -> None:
+    t = np.arange(0.0, 100.0, 0.5)
+    err = np.where(t < 30.0, 10.0, 0.5)
+    err[(t > 40.0) & (t < 42.0)] = 5.0  # a blip: the hold restarts after it
+    assert runner.assembly_time(t, err, 1.0, None, hold=20.0) == pytest.approx(42.0)
+    assert runner.assembly_time(t, err, 1.0, 60.0, hold=20.0) is None  # 42 + 20 > 60
+    assert runner.assembly_time(t, np.full_like(t, 0.1), 1.0, 50.0) == 0.0
+    err[t > 80.0] = 9.0  # leaving the band later (a turn) does not undo it
+    assert runner.assembly_time(t, err, 1.0, None, hold=20.0) == pytest.approx(42.0)
+    assert runner.assembly_time(t, np.full_like(t, np.nan), 1.0, None) is None

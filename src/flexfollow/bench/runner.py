@@ -9,8 +9,9 @@ controller's own estimate, so a controller cannot look good by mis-estimating:
   evaluation window;
 * minimum separation to the leader over the whole run, and a collision when
   it falls below the profile's radius;
-* assembly time: first time after which e ≤ max(1 m, 0.05 D) holds until
-  the first event of the situation (or the end); None when it never does;
+* assembly time: first time from which e ≤ max(1 m, 0.05 D) holds for
+  20 s, before the situation's first event (or the end); None when never
+  (:func:`assembly_time`);
 * control effort: mean |Δν|/Δt of the commanded velocity over the window
   [m/s²] (how hard the set-point is pushed around).
 
@@ -182,16 +183,7 @@ def score(
     if planar:
         rel = rel[:, :2]
     sep = float(np.min(np.linalg.norm(rel, axis=1)))
-    eps = max(1.0, 0.05 * distance)
-    upto = (t <= (event if event is not None else t[-1])) & np.isfinite(err)
-    outside = np.flatnonzero(upto & (err > eps))
-    assembly: float | None
-    if outside.size == 0:
-        assembly = 0.0
-    elif outside[-1] < np.flatnonzero(upto)[-1]:
-        assembly = float(t[outside[-1] + 1])
-    else:
-        assembly = None
+    assembly = assembly_time(t, err, max(1.0, 0.05 * distance), event)
     dnu = np.linalg.norm(np.diff(fol.command, axis=0), axis=1) / result.dt
     dw = w[:-1] & np.isfinite(dnu)
     return {
@@ -202,6 +194,32 @@ def score(
         "min_separation": sep,
         "effort": float(np.mean(dnu[dw])) if dw.any() else None,
     }
+
+
+ASSEMBLY_HOLD = 20.0
+"""The follower counts as assembled once it holds the band this long [s]."""
+
+
+def assembly_time(
+    t: FloatArray, err: FloatArray, band: float, event: float | None, hold: float = ASSEMBLY_HOLD
+) -> float | None:
+    """The first time t_a with e ≤ ``band`` throughout [t_a, t_a + hold], where
+    t_a + hold is no later than ``event`` (or the end); None when there is none.
+
+    Holding for a while, rather than until the event, keeps a leader that
+    starts its turn a few seconds early (a route's look-ahead) from erasing
+    an assembly that happened.
+    """
+    end = event if event is not None else float(t[-1])
+    inside = np.isfinite(err) & (err <= band)
+    dt = float(t[1] - t[0]) if t.size > 1 else 1.0
+    h = max(1, round(hold / dt)) + 1
+    if inside.size < h:
+        return None
+    cs = np.concatenate([[0], np.cumsum(inside)])
+    full = (cs[h:] - cs[:-h]) == h  # all of samples k .. k+h-1 inside
+    ok = np.flatnonzero(full & (t[: full.size] + hold <= end + 1e-9))
+    return float(t[ok[0]]) if ok.size else None
 
 
 def workers() -> int:

@@ -252,7 +252,7 @@ class _Scene:
     planar_leader: bool
 
 
-ASSEMBLE = 150.0
+ASSEMBLE = 100.0
 """The evaluation window opens this long after the start [s]."""
 
 
@@ -285,14 +285,14 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
 
     leader = route([(0.0, 0.0), (length, 0.0)])
     if situation is Situation.STRAIGHT:
-        duration = 300.0
+        duration = 250.0
     elif situation is Situation.STEPS:
-        duration = 500.0
-        event = 200.0
+        duration = 450.0
+        event = 150.0
         schedule = (
             FormationChange(Formation(1.5 * dist, p.bearing), time=event),
-            FormationChange(Formation(1.5 * dist, p.bearing + 60.0), time=300.0),
-            FormationChange(Formation(dist, p.bearing), time=400.0),
+            FormationChange(Formation(1.5 * dist, p.bearing + 60.0), time=250.0),
+            FormationChange(Formation(dist, p.bearing), time=350.0),
         )
     elif situation is Situation.SUSTAINED_TURN:
         radius = 5.0 * dist
@@ -301,50 +301,50 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
         def leader() -> Body:
             return Body("leader", trajectory=circle)
 
-        duration = 400.0
+        duration = 350.0
     elif situation is Situation.SHARP_TURN:
-        event = 220.0
+        event = 170.0
         turn_at = u * event
         leader = route([(0.0, 0.0), (turn_at, 0.0), (turn_at, length)], 0.5 * p.lookahead)
-        duration = 400.0
-    elif situation is Situation.RECKLESS_BEARING:
         duration = 350.0
+    elif situation is Situation.RECKLESS_BEARING:
+        duration = 300.0
         formation = Formation(dist, 90.0)  # starboard, then across the leader to port
-        event = 200.0
+        event = 150.0
         schedule = (FormationChange(Formation(dist, 300.0), time=event),)
     elif situation is Situation.STOP_RESTART:
-        event = stop = 200.0
+        event = stop = 150.0
 
         def leader() -> Body:
             script = Scripted([
                 ScriptEntry(0.0, 0.0, u, depth=z if not planar else None),
                 ScriptEntry(stop, 0.0, 0.0),
-                ScriptEntry(300.0, 0.0, u),
+                ScriptEntry(250.0, 0.0, u),
             ])  # fmt: skip
             return Body("leader", p.factory(), script, position=np.array([0.0, 0.0, z]), speed=u)
 
-        duration = 450.0
+        duration = 400.0
     elif situation is Situation.DEGRADED_LINK:
         own_link = lambda: LeaderLink(  # noqa: E731
             1.0, latency=0.5, loss=0.2, seed=seed_of(seed, "link")
         )
-        event = 250.0
+        event = 200.0
         turn_at = u * event
         leader = route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)])
-        duration = 450.0
+        duration = 400.0
     elif situation is Situation.CROSS_CURRENT:
         flow = np.array([0.0, 0.3 * u, 0.0]) * (2.0 if kind is VehicleKind.MULTIROTOR else 1.0)
-        duration = 350.0
+        duration = 300.0
     elif situation is Situation.GNSS_NOISE:
         own_link = lambda: LeaderLink(  # noqa: E731
             5.0, latency=0.1, seed=seed_of(seed, "link"), position_noise=GnssNoise(
                 1.5, 3.0, seed=seed_of(seed, "link_noise"), time_constant=20.0)
         )  # fmt: skip
         nav = lambda: GnssNoise(1.5, 3.0, seed=seed_of(seed, "nav"), time_constant=20.0)  # noqa: E731
-        event = 250.0
+        event = 200.0
         turn_at = u * event
         leader = route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)])
-        duration = 400.0
+        duration = 350.0
     elif situation is Situation.MOOS_TURN:
         # The MOOS-IvP BHV_Trail example: 2 m/s north for 400 m, a 90° right
         # turn, east for 400 m; the follower at Ψ = 270°. Legs scale as 200 s
@@ -355,7 +355,8 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
         leader = route([(0.0, 0.0), (leg, 0.0), (leg, leg)], 0.5 * p.lookahead)
         duration = 2.0 * event
     elif situation is Situation.SURVEY:
-        # A lawnmower survey: legs of 130 s at U, 3·D apart, turning to starboard.
+        # A lawnmower survey: legs of 130 s at U, 3·D apart, turning to starboard;
+        # the first turn ends the assembly.
         event = 130.0
         spacing = 3.0 * dist
 
@@ -365,7 +366,7 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
                               acceptance_radius=max(5.0, 0.4 * p.lookahead))  # fmt: skip
             return Body("leader", p.factory(), mower, position=np.array([0.0, 0.0, z]), speed=u)
 
-        duration = 420.0
+        duration = 400.0
     else:  # pragma: no cover - every member is handled above
         raise ValueError(f"unknown situation {situation!r}")
 

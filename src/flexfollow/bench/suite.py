@@ -360,8 +360,8 @@ def verdicts(bench: dict[str, Any]) -> dict[str, Any]:
                 ):
                     within += 1
                 rows.append({"vehicle": vehicle, "situation": sit, "best": best["label"], **res})
-                for ctrl in dict.fromkeys(c["controller"] for c in base):
-                    mine_b = min((c for c in base if c["controller"] == ctrl), key=_cell_value)
+                for ctrl in dict.fromkeys(_head(c["label"]) for c in base):
+                    mine_b = min((c for c in base if _head(c["label"]) == ctrl), key=_cell_value)
                     r = compare(bench, label, mine_b["label"], vehicle, sit)["verdict"]
                     t = per.setdefault(ctrl, {"win": 0, "tie": 0, "loss": 0})
                     t[r] += 1
@@ -374,6 +374,11 @@ def verdicts(bench: dict[str, Any]) -> dict[str, Any]:
             "within_5_percent": within,
         }
     return out
+
+
+def _head(label: str) -> str:
+    """A row label without its configuration tag: ``px4+safe@tuned`` → ``px4+safe``."""
+    return label.split("@", 1)[0]
 
 
 def bench_name(label: str) -> str:
@@ -437,7 +442,8 @@ def _method(bench: dict[str, Any]) -> list[str]:
         "",
         "**Situations.** Each vehicle type follows at its own cruise speed U and",
         "distance D (the tables' headers); the follower starts 2·D behind its slot and",
-        "the evaluation window opens at t = 150 s. Version 2 adds `moos_turn` (the",
+        "the evaluation window opens at t = 100 s (version 1: 150 s, every event 50 s",
+        "later; the follower assembles well within 100 s). Version 2 adds `moos_turn` (the",
         "MOOS-IvP BHV_Trail example: the leader runs north for 200 s, turns 90° to",
         "starboard and runs east; the follower at Ψ = 270°; at U = 2 m/s these are the",
         "example's literal 400 m legs, and the legs scale with U for the other vehicles)",
@@ -479,16 +485,26 @@ def _method(bench: dict[str, Any]) -> list[str]:
         "otherwise it wins when the t interval of the mean difference lies below zero,",
         f"loses when it lies above, with |mean| ≥ {stats.TIE_FLOOR:g} m, and ties otherwise.",
         "Best baseline = the baseline configuration (defaults or tuned) with the lowest",
-        "mean RMS error and no collision; per baseline = that baseline's better",
-        "configuration in the column.",
+        "mean RMS error and no collision (the lowest mean if every one collided); per",
+        "baseline = that baseline's better configuration in the column (a wrapped",
+        "baseline, `name+wrapper`, counts as a baseline of its own).",
         "",
         "**Scores** (`flexfollow.bench.runner`), from the true leader state: RMS, 95th",
         "percentile and max of the formation error over the window; time to assemble",
-        "(within max(1 m, 0.05·D) until the situation's first event); minimum separation",
+        "(the first time from which the error stays within max(1 m, 0.05·D) for 20 s,",
+        "before the situation's first event; (k/5) = assembled in k seeds); minimum separation",
         "to the leader over the whole run (✗ = below the collision radius, with the",
         "number of seeds); control effort, the mean |Δν|/Δt of the set-point over the",
         "window. Ratio to the oracle: the mean RMS error over the oracle's RMS error for",
         "the column (the physical limit, `oracle_v<version>.json`).",
+        "",
+        "**Speed.** The leader's motion is simulated once per (situation, vehicle, seed)",
+        "and replayed; runs go to a persistent pool of one worker process per core in",
+        "small chunks, and identical runs (a tuned configuration equal to the defaults)",
+        "run once. Simulation and guidance run at 10 Hz (version 1: 20 Hz); on the",
+        "sharp-turn and steps cases the RMS errors at 10 Hz and 20 Hz agree within 1 %",
+        "for every vehicle and controller tried, one chaotic AUV case aside, at half",
+        "the cost. Progress goes to stderr: a bar on a terminal, plain lines otherwise.",
         "",
         "**Wrappers.** Rows `<baseline>+<wrapper>` (e.g. a safety filter) appear for each",
         "entry of `flexfollow.bench.runner.WRAPPERS`, with the baseline's own defaults",
@@ -728,3 +744,30 @@ def figure(bench: dict[str, Any]) -> Any:
     ax.legend()
     ax.grid(True, axis="y", alpha=0.3)
     return fig
+
+
+def plan(
+    *, quick: bool = False, budget_per_parameter: int | None = None
+) -> list[tuple[str, VehicleKind, Situation, int, int]]:
+    """What :func:`run_suite` simulates: (controller, vehicle, situation, seed
+    count, runs) rows, tuning and evaluation together (before identical runs
+    are merged, so an upper bound by the evaluations of unchanged defaults)."""
+    from collections import Counter
+
+    vehicles = (VehicleKind.OTTER, VehicleKind.MULTIROTOR) if quick else tuple(VehicleKind)
+    situations = SITUATIONS_QUICK if quick else tuple(Situation)
+    training = TRAINING_QUICK if quick else TRAINING
+    factor = (2 if quick else tune.BUDGET_PER_PARAMETER) if budget_per_parameter is None else (
+        budget_per_parameter)  # fmt: skip
+    count: Counter[tuple[str, VehicleKind, Situation]] = Counter()
+    for n in REGISTRY:
+        space = tune.space_of(REGISTRY[n])
+        evals = tune.planned_evaluations(tune.Problem(n, space, {}, factor * space.dimension))
+        for kind in vehicles:
+            if kind not in REGISTRY[n].vehicles:
+                continue
+            for sit, _ in training:
+                count[(n, kind, sit)] += evals
+            for sit in situations:
+                count[(n, kind, sit)] += len(labels_for(n)) * len(EVALUATION_SEEDS)
+    return [(n, k, s, len(EVALUATION_SEEDS), c) for (n, k, s), c in count.items()]
