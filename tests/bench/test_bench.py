@@ -115,7 +115,7 @@ def test_a_registered_wrapper_wraps_the_baselines_rows(monkeypatch: pytest.Monke
 
     monkeypatch.setitem(runner.WRAPPERS, "safe", wrap)
     rows = suite.labels_for("px4")
-    assert ("px4+safe", "safe", "default") in rows and ("px4+safe@tuned", "safe", "tuned") in rows
+    assert ("px4+safe", "safe", "default") in rows and len(rows) == 3  # defaults only
     assert all(w == "" for _, w, _ in suite.labels_for("flexfollow"))  # the subject is not wrapped
     o = run_spec(Spec("px4", (), Situation.STRAIGHT, VehicleKind.MULTIROTOR, quick=True,
                       label="px4+safe", wrapper="safe"))  # fmt: skip

@@ -48,7 +48,9 @@ WRAPPERS: dict[str, Wrapper] = {}
 """Controller wrappers by suffix: a spec with ``wrapper="safe"`` runs
 ``WRAPPERS["safe"](controller, formation, limits, vehicle)`` and its rows are
 labelled ``<name>+safe``. Empty until a wrapper is registered; the suite
-adds one row per baseline and wrapper (:data:`flexfollow.bench.suite.WRAPPED`)."""
+then adds rows per baseline and wrapper (:data:`flexfollow.bench.suite.WRAPPED_CONFIGS`).
+Register a wrapper here, at import time: a spec carries only the wrapper's
+name, and each worker process looks it up in its own copy of this mapping."""
 
 
 @dataclass(frozen=True)
@@ -260,7 +262,10 @@ class Workers:
         tb: TracebackType | None,
     ) -> None:
         if self._pool is not None:
-            self._pool.terminate() if exc_type is not None else self._pool.close()
+            if exc_type is not None:
+                self._pool.terminate()
+            else:
+                self._pool.close()
             self._pool.join()
             self._pool = None
 

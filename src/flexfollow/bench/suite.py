@@ -120,14 +120,22 @@ def tune_all(
     return {key: r for key, r in results.items()}  # type: ignore[misc]
 
 
+WRAPPED_CONFIGS: tuple[str, ...] = ("default",)
+"""Which configurations of a baseline also run inside each wrapper of
+:data:`~flexfollow.bench.runner.WRAPPERS`: the defaults (what a user of the
+mode gets); adding ``"tuned"`` doubles the wrappers' cost (per wrapper
+≈ 1100 runs, ≈ 4 min on 2 cores for the defaults alone)."""
+
+
 def labels_for(name: str) -> list[tuple[str, str, str]]:
     """(label, wrapper, configuration) rows of a controller: defaults and tuned,
-    and the same with each wrapper for a baseline."""
-    wrappers = [""] + ([] if is_subject(name) else list(WRAPPERS))
-    out = []
-    for w in wrappers:
-        head = name + (f"+{w}" if w else "")
-        out += [(head, w, "default"), (f"{head}@tuned", w, "tuned")]
+    and for a baseline the :data:`WRAPPED_CONFIGS` inside each wrapper."""
+    out = [(name, "", "default"), (f"{name}@tuned", "", "tuned")]
+    if is_subject(name):
+        return out
+    for w in WRAPPERS:
+        for config in WRAPPED_CONFIGS:
+            out.append((f"{name}+{w}" + ("@tuned" if config == "tuned" else ""), w, config))
     return out
 
 
@@ -507,8 +515,8 @@ def _method(bench: dict[str, Any]) -> list[str]:
         "the cost. Progress goes to stderr: a bar on a terminal, plain lines otherwise.",
         "",
         "**Wrappers.** Rows `<baseline>+<wrapper>` (e.g. a safety filter) appear for each",
-        "entry of `flexfollow.bench.runner.WRAPPERS`, with the baseline's own defaults",
-        "and tuned parameters; the tuning does not see the wrapper."
+        "entry of `flexfollow.bench.runner.WRAPPERS`, with the baseline's defaults",
+        "(`suite.WRAPPED_CONFIGS`); the tuning does not see the wrapper."
         + ("" if bench["wrappers"] else " None is registered in this run."),
         "",
     ]
