@@ -8,7 +8,8 @@ new ``SUITE_VERSION``.
 
 Per vehicle type (:data:`PROFILES`) the situations scale with the cruise speed
 U and the formation distance D; the follower starts 2·D behind its
-equilibrium and the evaluation window opens after the first assembly.
+equilibrium and the evaluation window opens at :data:`ASSEMBLE` (100 s),
+after the first assembly.
 
 **What a seed changes** (version 2; docs/benchmark.md, "Seeds"): every
 situation is random in three independent ways, each drawn from its own
@@ -398,7 +399,7 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
     return _Scene(leader, formation, schedule, link, current, wind, nav, duration, event, planar)
 
 
-@functools.lru_cache(maxsize=64)
+@functools.lru_cache(maxsize=256)
 def leader_track(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> Replay:
     """The leader's motion in a case, simulated alone (module docstring).
 
