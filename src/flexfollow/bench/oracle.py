@@ -1,0 +1,580 @@
+"""The physical limit of a benchmark column: an offline optimal follower.
+
+The oracle knows the leader's whole future and the follower's motion
+envelope, and solves one optimal control problem per column: minimise the
+benchmark's own score — the mean of e(t)² = |E_true(t) − r_f(t)|² over the
+column's evaluation window (:mod:`flexfollow.bench.runner`; E_true is the
+slot of the *true* leader, :func:`flexfollow.metrics.error_norm`) — subject
+to the follower's speed, acceleration and turn-rate envelope, the set-point
+delay and a keep-out circle of the column's collision radius around the
+leader. Its RMS is a lower bound on every controller's RMS in that column
+(docs/benchmark-oracle.md says why, and where that argument is approximate).
+
+What the oracle commands: a follower that talks to its autopilot through
+velocity set-points can only move the way autopilot + vehicle let it. The
+oracle therefore plans the *motion* the closed loop can fly — a point mass
+whose water-relative velocity w = v − c (c: the water current; 0 for the
+multirotor, whose velocity loop holds velocity over ground) stays inside the
+envelope identified from the vehicle's own closed-loop step responses
+(:func:`identify`):
+
+    ṗ = v,  v̇ = a  (a piecewise constant over steps of h),
+    |w| ≤ w_max,  |w| ≥ w_min (AUVs),
+    −a_dec ≤ a·ŵ ≤ a_acc,  |a × ŵ| ≤ min(a_lat, ω_max |w|),   (heading vehicles)
+    |a| ≤ a_max,                                                (multirotor)
+    |p − r_l| ≥ R_keep-out,   a = 0 for t < the set-point delay.
+
+Every limit is the largest value the real closed loop showed in its step
+responses, times a margin (:data:`MARGIN`), so the set of motions is a
+relaxation of what any set-point sequence through the real autopilot and
+vehicle can produce: the reduced model is deliberately more agile than the
+vehicle, never less. With the leader's future known, the set-point delay
+only fixes the first δ seconds (any later command can be issued δ early).
+
+Discretisation: nodes every h = 0.5 s, exact double-integrator steps, the
+envelope and keep-out imposed at the nodes (|w|² is convex in t within a
+step, so the speed bound holds between nodes too), the objective evaluated
+exactly on the simulator's 0.05 s samples of the window. Solved with CasADi
+(exact derivatives) and IPOPT from the reference run's own follower track.
+
+Regenerate the stored values for the current suite version::
+
+    python -m flexfollow.bench.oracle            # all columns → oracle_v<SUITE_VERSION>.json
+    python -m flexfollow.bench.oracle --vehicle otter --situation sharp_turn
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexfollow.bench.situations import (
+    PROFILES,
+    SUITE_VERSION,
+    Situation,
+    VehicleKind,
+    build_case,
+)
+from flexfollow.controller import Controller
+from flexfollow.follower import Follower
+from flexfollow.parameters import Formation, Gains, Limits
+from flexfollow.sim.leaders import Scripted, ScriptEntry
+from flexfollow.sim.world import Body, SimResult, World
+from flexfollow.vehicles.base import Vehicle
+
+FloatArray = np.ndarray
+
+MARGIN = 1.15
+"""Factor on every identified acceleration and turn-rate limit (and 1 + (MARGIN − 1)/5
+on the top speed): the envelope errs on the agile side, so the oracle stays a lower bound."""
+
+STEP = 0.5
+"""Node spacing h [s] of the discretisation."""
+
+SMOOTHING = 1e-5
+"""Weight [s⁴] of the mean |a|² added to the objective (conditioning only; see :func:`solve`)."""
+
+HOLONOMIC = frozenset({VehicleKind.MULTIROTOR})
+"""Vehicles whose velocity can turn without a heading change (no turn-rate limit)."""
+
+OUT = Path(__file__).with_name(f"oracle_v{SUITE_VERSION}.json")
+"""Where the stored values of the current suite version live."""
+
+MODEL = (
+    "reduced: point mass inside the envelope identified from the closed-loop "
+    "step responses of the simulator's vehicle + autopilot"
+)
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """What the closed loop (autopilot + vehicle) can do, water-relative (SI).
+
+    Attributes:
+        v_max: top speed [m/s]; v_min: slowest speed it holds [m/s] (0: can stop).
+        a_acc, a_dec: along-track acceleration / deceleration limits [m/s²].
+        a_lat: lateral acceleration limit [m/s²].
+        turn_rate: course-rate limit ω_max [rad/s] (``math.inf`` for holonomic).
+        a_max: limit on |a| [m/s²] (``math.inf`` where the along/lateral limits apply).
+    """
+
+    v_max: float
+    v_min: float
+    a_acc: float
+    a_dec: float
+    a_lat: float
+    turn_rate: float
+    a_max: float
+
+    def __post_init__(self) -> None:
+        for name in ("v_max", "a_acc", "a_dec", "a_lat", "turn_rate", "a_max"):
+            value = getattr(self, name)
+            if not value > 0.0:
+                raise ValueError(f"Envelope.{name} must be > 0, got {value!r}")
+        if not 0.0 <= self.v_min < self.v_max:
+            raise ValueError(
+                f"Envelope.v_min must be in [0, v_max={self.v_max!r}), got {self.v_min!r}"
+            )
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One oracle problem on the simulator's sample grid (horizontal, NED).
+
+    Attributes:
+        time: (T,) sample times [s], from 0, evenly spaced.
+        slot: (T, 2) E_true: where the follower should be [m].
+        leader: (T, 2) the true leader position [m] (for the keep-out).
+        window: (t0, t1) evaluation window [s].
+        start_position, start_velocity: (2,) follower start [m], [m/s].
+        envelope: the follower's :class:`Envelope`.
+        drift: (2,) water current [m/s] (the envelope holds for v − drift).
+        delay: set-point delay [s]: the start velocity is held until then.
+        keep_out: radius [m] around the leader the follower must stay out of.
+    """
+
+    time: FloatArray
+    slot: FloatArray
+    leader: FloatArray
+    window: tuple[float, float]
+    start_position: FloatArray
+    start_velocity: FloatArray
+    envelope: Envelope
+    drift: FloatArray
+    delay: float = 0.0
+    keep_out: float = 0.0
+    guess_position: FloatArray | None = None
+    """(T, 2) optional initial guess of the follower track [m]."""
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.time, dtype=np.float64)
+        n = t.shape[0]
+        if t.ndim != 1 or n < 3 or not np.all(np.diff(t) > 0.0):
+            raise ValueError("Problem.time must be a strictly increasing (T,) array, T ≥ 3")
+        for name in ("slot", "leader"):
+            a = np.asarray(getattr(self, name), dtype=np.float64)
+            if a.shape != (n, 2) or not np.all(np.isfinite(a)):
+                raise ValueError(f"Problem.{name} must be a finite ({n}, 2) array, got {a.shape}")
+        t0, t1 = self.window
+        if not (t[0] <= t0 < t1 <= t[-1] + 1e-9):
+            raise ValueError(f"Problem.window must lie in [{t[0]}, {t[-1]}], got {self.window!r}")
+        if self.delay < 0.0 or self.keep_out < 0.0:
+            raise ValueError(
+                f"Problem.delay and keep_out must be ≥ 0, got {self.delay!r}, {self.keep_out!r}"
+            )
+
+
+@dataclass(frozen=True)
+class Solution:
+    """The oracle's answer.
+
+    Attributes:
+        rms, p95: RMS and 95th percentile of e over the window [m].
+        min_separation: smallest horizontal distance to the leader, whole run [m].
+        status: IPOPT's return status; success: whether IPOPT converged.
+        iterations: IPOPT iterations; wall_time: solve time [s].
+        position, velocity: (T, 2) the oracle's track on the sample grid.
+    """
+
+    rms: float
+    p95: float
+    min_separation: float
+    status: str
+    success: bool
+    iterations: int
+    wall_time: float
+    position: FloatArray
+    velocity: FloatArray
+
+
+def solve(problem: Problem, step: float = STEP, smoothing: float | None = None) -> Solution:
+    """Solve ``problem`` with IPOPT (module docstring: model and discretisation).
+
+    Raises:
+        ImportError: CasADi is not installed (``pip install flexfollow[oracle]``).
+    """
+    try:
+        import casadi as ca
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise ImportError("the oracle needs CasADi: pip install 'flexfollow[oracle]'") from exc
+
+    start = time.perf_counter()
+    t = np.asarray(problem.time, dtype=np.float64)
+    env = problem.envelope
+    h = float(step)
+    k_nodes = math.ceil((t[-1] - t[0]) / h - 1e-9)
+    nodes = t[0] + h * np.arange(k_nodes + 1)
+    # decision vector: P (K+1, 2), V (K+1, 2), A (K, 2)
+    npv = 2 * (k_nodes + 1)
+    x = ca.SX.sym("x", 2 * npv + 2 * k_nodes)
+    px, py = x[0:npv:2], x[1:npv:2]
+    vx, vy = x[npv : 2 * npv : 2], x[npv + 1 : 2 * npv : 2]
+    ax, ay = x[2 * npv :: 2], x[2 * npv + 1 :: 2]
+
+    g: list[Any] = []
+    lbg: list[float] = []
+    ubg: list[float] = []
+
+    def add(expr: Any, lo: float, hi: float) -> None:
+        g.append(expr)
+        size = int(expr.shape[0])
+        lbg.extend([lo] * size)
+        ubg.extend([hi] * size)
+
+    k = slice(0, k_nodes)
+    k1 = slice(1, k_nodes + 1)
+    add(px[k1] - px[k] - h * vx[k] - 0.5 * h * h * ax, 0.0, 0.0)
+    add(py[k1] - py[k] - h * vy[k] - 0.5 * h * h * ay, 0.0, 0.0)
+    add(vx[k1] - vx[k] - h * ax, 0.0, 0.0)
+    add(vy[k1] - vy[k] - h * ay, 0.0, 0.0)
+
+    cx, cy = float(problem.drift[0]), float(problem.drift[1])
+    wx, wy = vx - cx, vy - cy
+    add(wx * wx + wy * wy, -math.inf if env.v_min <= 0.0 else env.v_min**2, env.v_max**2)
+    wxk, wyk = wx[k], wy[k]
+    w2 = wxk * wxk + wyk * wyk
+    wn = ca.sqrt(w2 + 1e-4)
+    along = ax * wxk + ay * wyk  # a·w = a_along |w|
+    cross = wxk * ay - wyk * ax  # w × a = a_lat |w|
+    if math.isfinite(env.a_max):
+        add(ax * ax + ay * ay, -math.inf, env.a_max**2)
+    if math.isfinite(env.a_acc) or math.isfinite(env.a_dec):
+        add(along - env.a_acc * wn, -math.inf, 0.0)
+        add(along + env.a_dec * wn, 0.0, math.inf)
+    if math.isfinite(env.a_lat):
+        add(cross * cross - (env.a_lat**2) * w2, -math.inf, 0.0)
+    if math.isfinite(env.turn_rate):
+        add(cross * cross - (env.turn_rate**2) * w2 * w2, -math.inf, 0.0)
+    if problem.keep_out > 0.0:
+        lead = _interp(t, problem.leader, nodes)
+        dx, dy = px - lead[:, 0], py - lead[:, 1]
+        add(dx * dx + dy * dy, problem.keep_out**2, math.inf)
+
+    # bounds: start state fixed, accelerations zero while the delay holds them
+    lbx = np.full(x.shape[0], -math.inf)
+    ubx = np.full(x.shape[0], math.inf)
+    p0 = np.asarray(problem.start_position, dtype=np.float64)
+    v0 = np.asarray(problem.start_velocity, dtype=np.float64)
+    lbx[0:2] = ubx[0:2] = p0
+    lbx[npv : npv + 2] = ubx[npv : npv + 2] = v0
+    held = int(np.count_nonzero(nodes[:-1] < problem.delay - 1e-9))
+    lbx[2 * npv : 2 * npv + 2 * held] = 0.0
+    ubx[2 * npv : 2 * npv + 2 * held] = 0.0
+
+    # objective: mean squared error on the window's samples, exact within steps
+    t0, t1 = problem.window
+    w = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
+    ts = t[w]
+    idx = np.minimum(((ts - t[0]) / h + 1e-9).astype(int), k_nodes - 1)
+    s = ts - nodes[idx]
+    slot = np.asarray(problem.slot, dtype=np.float64)[w]
+    sel = _selector(idx, k_nodes + 1)
+    sel_a = _selector(idx, k_nodes)
+    sd, sdd = ca.DM(s), ca.DM(0.5 * s * s)
+    fx = ca.mtimes(sel, px) + sd * ca.mtimes(sel, vx) + sdd * ca.mtimes(sel_a, ax)
+    fy = ca.mtimes(sel, py) + sd * ca.mtimes(sel, vy) + sdd * ca.mtimes(sel_a, ay)
+    ex, ey = fx - ca.DM(slot[:, 0]), fy - ca.DM(slot[:, 1])
+    objective = (ca.sumsqr(ex) + ca.sumsqr(ey)) / float(ts.size)
+    # a tiny penalty on ∫|a|² removes the chattering (Fuller) arcs of a
+    # bounded-acceleration tracking problem; it can raise the mean squared
+    # error by at most SMOOTHING · mean |a|² (module docstring)
+    eps = SMOOTHING if smoothing is None else smoothing
+    objective += eps * (ca.sumsqr(ax) + ca.sumsqr(ay)) * h / float(t[-1] - t[0])
+
+    x0 = _guess(problem, t, nodes, h)
+    nlp = {"x": x, "f": objective, "g": ca.vertcat(*g)}
+    opts: dict[str, Any] = {
+        "ipopt.print_level": 0,
+        "print_time": False,
+        "ipopt.max_iter": 3000,
+        "ipopt.tol": 1e-8,
+        "ipopt.acceptable_tol": 1e-6,
+        "ipopt.mu_strategy": "adaptive",
+        "ipopt.sb": "yes",
+    }
+    solver = ca.nlpsol("oracle", "ipopt", nlp, opts)
+    res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=np.array(lbg), ubg=np.array(ubg))
+    stats = solver.stats()
+    xs = np.asarray(res["x"], dtype=np.float64).ravel()
+    pos, vel = _reconstruct(xs, t, nodes, h, k_nodes)
+    err = np.linalg.norm(pos[w] - slot, axis=1)
+    sep = np.linalg.norm(pos - np.asarray(problem.leader, dtype=np.float64), axis=1)
+    return Solution(
+        rms=float(np.sqrt(np.mean(err**2))),
+        p95=float(np.percentile(err, 95.0)),
+        min_separation=float(np.min(sep)),
+        status=str(stats.get("return_status", "")),
+        success=bool(stats.get("success", False)),
+        iterations=int(stats.get("iter_count", -1)),
+        wall_time=time.perf_counter() - start,
+        position=pos,
+        velocity=vel,
+    )
+
+
+def _selector(idx: np.ndarray, n: int) -> Any:
+    import casadi as ca
+
+    rows = np.arange(idx.size)
+    sp = ca.Sparsity.triplet(idx.size, n, rows.tolist(), idx.tolist())
+    return ca.DM(sp, np.ones(idx.size))
+
+
+def _interp(t: FloatArray, y: FloatArray, at: FloatArray) -> FloatArray:
+    return np.stack([np.interp(at, t, y[:, i]) for i in range(y.shape[1])], axis=1)
+
+
+def _guess(problem: Problem, t: FloatArray, nodes: FloatArray, h: float) -> FloatArray:
+    """Initial guess: the given track (or the slot), its velocity and acceleration."""
+    track = problem.slot if problem.guess_position is None else problem.guess_position
+    p = _interp(t, np.asarray(track, dtype=np.float64), nodes)
+    p[0] = problem.start_position
+    v = np.gradient(p, h, axis=0)
+    v[0] = problem.start_velocity
+    a = np.diff(v, axis=0) / h
+    return np.concatenate([p.ravel(), v.ravel(), a.ravel()])
+
+
+def _reconstruct(
+    xs: FloatArray, t: FloatArray, nodes: FloatArray, h: float, k_nodes: int
+) -> tuple[FloatArray, FloatArray]:
+    npv = 2 * (k_nodes + 1)
+    p = xs[:npv].reshape(-1, 2)
+    v = xs[npv : 2 * npv].reshape(-1, 2)
+    a = xs[2 * npv :].reshape(-1, 2)
+    idx = np.minimum(((t - nodes[0]) / h + 1e-9).astype(int), k_nodes - 1)
+    s = (t - nodes[idx])[:, None]
+    pos = p[idx] + s * v[idx] + 0.5 * s * s * a[idx]
+    vel = v[idx] + s * a[idx]
+    return pos, vel
+
+
+# --------------------------------------------------------------------------
+# Identification of the envelope from the simulator's closed loop
+# --------------------------------------------------------------------------
+
+
+def _scripted_run(vehicle: Vehicle, entries: list[ScriptEntry], speed: float, depth: float,
+                  duration: float) -> SimResult:  # fmt: skip
+    body = Body(
+        "vehicle", vehicle, Scripted(entries), position=np.array([0.0, 0.0, depth]), speed=speed
+    )
+    return World([body], dt=0.05).run(duration)
+
+
+def identify(kind: VehicleKind) -> Envelope:
+    """The closed-loop envelope of ``kind``'s follower (no set-point delay), from step
+    responses in the simulator: speed steps u_min → u_max → u_min → U, and course
+    steps of +90°, +180°, −90° at 0.5·U, U and u_max. Limits are the largest values
+    seen, times :data:`MARGIN`."""
+    p = PROFILES[kind]
+    depth = p.depth if not p.factory().planar else None
+    lo, hi, u = p.u_min, p.u_max, p.cruise
+    # (start speed, orders, duration): speed steps, then course steps at three speeds
+    runs = [(lo, [(0.0, 0.0, lo), (20.0, 0.0, hi), (70.0, 0.0, lo), (120.0, 0.0, u)], 150.0)]
+    for s in (max(lo, 0.5 * u), u, hi):
+        runs.append((s, [(0.0, 0.0, s), (20.0, 90.0, s), (60.0, 270.0, s), (100.0, 180.0, s)],
+                     140.0))  # fmt: skip
+    v_max = a_acc = a_dec = a_lat = w_max = a_tot = 0.0
+    v_min = math.inf
+    for speed, orders, duration in runs:
+        entries = [ScriptEntry(t0, c, s, depth) for t0, c, s in orders]
+        res = _scripted_run(p.factory(), entries, speed, p.depth, duration)
+        tr = res["vehicle"]
+        v = tr.velocity[:, :2]
+        a = np.gradient(v, res.dt, axis=0)
+        spd = np.linalg.norm(v, axis=1)
+        moving = spd > 0.1
+        vhat = v[moving] / spd[moving, None]
+        along = np.sum(a[moving] * vhat, axis=1)
+        lat = np.abs(vhat[:, 0] * a[moving, 1] - vhat[:, 1] * a[moving, 0])
+        v_max = max(v_max, float(spd.max()))
+        a_acc = max(a_acc, float(along.max()))
+        a_dec = max(a_dec, float(-along.min()))
+        a_lat = max(a_lat, float(lat.max()))
+        a_tot = max(a_tot, float(np.linalg.norm(a, axis=1).max()))
+        fast = spd[moving] > 0.3
+        if fast.any():
+            w_max = max(w_max, float((lat[fast] / spd[moving][fast]).max()))
+        if lo > 0.0:
+            v_min = min(v_min, float(spd[res.time > 1.0].min()))
+    m = MARGIN
+    holo = kind in HOLONOMIC
+    return Envelope(
+        v_max=v_max * (1.0 + (m - 1.0) / 5.0),
+        v_min=(v_min / m) if lo > 0.0 and math.isfinite(v_min) else 0.0,
+        a_acc=math.inf if holo else a_acc * m,
+        a_dec=math.inf if holo else a_dec * m,
+        a_lat=math.inf if holo else a_lat * m,
+        turn_rate=math.inf if holo else w_max * m,
+        a_max=a_tot * m if holo else math.inf,
+    )
+
+
+# --------------------------------------------------------------------------
+# A benchmark column as an oracle problem
+# --------------------------------------------------------------------------
+
+
+def _reference_controller(f: Formation, lim: Limits, vehicle: Vehicle) -> Controller:
+    """Any controller will do (the leader does not depend on the follower); the
+    paper's law gives a feasible initial guess."""
+    return Follower(f, Gains(50.0, 20.0, 1.0, 20.0), lim, planar=vehicle.planar)
+
+
+def slot_track(result: SimResult, follower: str = "follower", leader: str = "leader") -> FloatArray:
+    """(T, 3) E_true: the slot of the true leader, exactly as
+    :func:`flexfollow.metrics.error_norm` builds it (course frame of the true
+    leader's course over ground, last course held below 0.3 m/s)."""
+    lead, fol = result[leader], result[follower]
+    ref = fol.reference
+    v = lead.velocity
+    speed = np.hypot(v[:, 0], v[:, 1])
+    course = np.arctan2(v[:, 1], v[:, 0])
+    idx = np.where(speed >= 0.3, np.arange(course.size), 0)
+    np.maximum.accumulate(idx, out=idx)
+    course = course[idx]
+    psi, phi, d = np.radians(ref[:, 1]), np.radians(ref[:, 2]), ref[:, 0]
+    c, s = np.cos(course), np.sin(course)
+    a = d * np.cos(phi) * np.cos(psi)
+    b = d * np.cos(phi) * np.sin(psi)
+    out: FloatArray = lead.position + np.stack([a * c - b * s, a * s + b * c, -d * np.sin(phi)], 1)
+    return out
+
+
+@dataclass(frozen=True)
+class Column:
+    """A column's oracle problem plus what the reference run scored."""
+
+    problem: Problem
+    reference_rms: float
+    vertical_range: float
+
+
+def column_problem(
+    situation: Situation,
+    kind: VehicleKind,
+    *,
+    seed: int = 0,
+    quick: bool = False,
+    envelope: Envelope | None = None,
+) -> Column:
+    """The oracle problem of one column: leader and slot from a reference run of
+    :func:`~flexfollow.bench.situations.build_case` (the leader never depends on
+    the follower), the follower's start, window, delay and keep-out from the case."""
+    case = build_case(situation, kind, _reference_controller, seed, quick=quick)
+    world = case.world
+    fol_body = world.bodies[1]
+    vehicle = fol_body.vehicle
+    if vehicle is None:  # pragma: no cover - the suite's followers are vehicles
+        raise ValueError("the follower of a benchmark case must be a vehicle")
+    result = world.run(case.duration)
+    slot = slot_track(result)
+    lead, fol = result["leader"], result["follower"]
+    # the runner scores the samples with a finite error only (the last sample
+    # has no reference yet): keep the run up to the last scored sample
+    scored = np.flatnonzero(np.all(np.isfinite(slot), axis=1))
+    if scored.size == 0 or not np.all(np.isfinite(slot[scored[0] : scored[-1] + 1])):
+        raise ValueError(f"{kind}/{situation}: the reference run's reference has gaps")
+    n = scored[-1] + 1
+    t = result.time[:n]
+    window = (case.window[0], min(case.window[1], float(t[-1])))
+    w = (t >= window[0]) & (t <= window[1])
+    slot = np.where(np.isfinite(slot[:n]), slot[:n], lead.position[:n])
+    diff = slot - fol.position[:n]
+    err = np.linalg.norm(diff[:, :2] if vehicle.planar else diff, axis=1)
+    drift = np.zeros(2)
+    if world.current is not None and kind not in HOLONOMIC:
+        drift = np.asarray(world.current.values(t)[:, :2].mean(axis=0), dtype=np.float64)
+    env = identify(kind) if envelope is None else envelope
+    problem = Problem(
+        time=t,
+        slot=slot[:, :2],
+        leader=lead.position[:n, :2],
+        window=window,
+        start_position=fol.position[0, :2],
+        start_velocity=fol.velocity[0, :2],
+        envelope=env,
+        drift=drift,
+        delay=vehicle.command_delay,
+        keep_out=case.collision_radius,
+        guess_position=fol.position[:n, :2],
+    )
+    vertical = 0.0 if vehicle.planar else float(np.ptp(slot[w, 2]))
+    return Column(problem, float(np.sqrt(np.mean(err[w] ** 2))), vertical)
+
+
+def oracle_column(
+    situation: Situation, kind: VehicleKind, *, seed: int = 0, quick: bool = False,
+    envelope: Envelope | None = None,
+) -> dict[str, Any]:  # fmt: skip
+    """Solve one column; the entry stored in ``oracle_v<SUITE_VERSION>.json``."""
+    start = time.perf_counter()
+    col = column_problem(situation, kind, seed=seed, quick=quick, envelope=envelope)
+    sol = solve(col.problem)
+    env = col.problem.envelope
+    return {
+        "rms": round(sol.rms, 4),
+        "p95": round(sol.p95, 4),
+        "min_separation": round(sol.min_separation, 3),
+        "model": MODEL,
+        "envelope": {k: (round(v, 4) if math.isfinite(v) else None) for k, v in vars(env).items()},
+        "solver": f"casadi {_casadi_version()} ipopt: {sol.status}",
+        "success": sol.success,
+        "iterations": sol.iterations,
+        "reference_rms": round(col.reference_rms, 4),
+        "slot_vertical_range": round(col.vertical_range, 4),
+        "wall_time_s": round(time.perf_counter() - start, 1),
+    }
+
+
+def _casadi_version() -> str:
+    from importlib.metadata import version
+
+    return version("casadi")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m flexfollow.bench.oracle``: solve the suite's columns and store them."""
+    ap = argparse.ArgumentParser(prog="python -m flexfollow.bench.oracle", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap.add_argument("--vehicle", action="append", choices=[str(v) for v in VehicleKind])
+    ap.add_argument("--situation", action="append", choices=[str(s) for s in Situation])
+    ap.add_argument("--out", type=Path, default=OUT, help="JSON file (default: %(default)s)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    kinds = [VehicleKind(v) for v in args.vehicle] if args.vehicle else list(VehicleKind)
+    sits = [Situation(s) for s in args.situation] if args.situation else list(Situation)
+    out: dict[str, Any] = {}
+    if args.out.exists():
+        out = json.loads(args.out.read_text())
+    columns = out.setdefault("columns", {})
+    out["suite_version"] = SUITE_VERSION
+    out["seed"] = args.seed
+    out["command"] = "python -m flexfollow.bench.oracle"
+    out["model"] = MODEL
+    out["margin"] = MARGIN
+    out["step_s"] = STEP
+    envelopes = {k: identify(k) for k in kinds}
+    for kind in kinds:
+        for sit in sits:
+            entry = oracle_column(sit, kind, seed=args.seed, envelope=envelopes[kind])
+            columns[f"{kind}/{sit}"] = entry
+            print(f"{kind}/{sit}: rms {entry['rms']:.3f} m (reference run "
+                  f"{entry['reference_rms']:.3f} m), {entry['solver']}, "
+                  f"{entry['wall_time_s']} s", flush=True)  # fmt: skip
+            out["columns"] = dict(sorted(columns.items()))
+            args.out.write_text(json.dumps(out, indent=1, sort_keys=True) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
