@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -161,3 +162,20 @@ def test_stored_values_cover_the_suite_and_are_bounds() -> None:
     for key, entry in data["columns"].items():
         assert entry["success"], key
         assert entry["rms"] <= entry["reference_rms"] + 1e-3, key
+
+
+def test_stored_values_are_below_every_controller_in_the_published_benchmark() -> None:
+    bench = Path(__file__).parents[2] / "docs" / "benchmark.json"
+    if not oracle.OUT.exists() or not bench.exists():
+        pytest.skip("no stored oracle or no published benchmark")
+    data = json.loads(oracle.OUT.read_text())["columns"]
+    published = json.loads(bench.read_text())
+    if published["suite_version"] != SUITE_VERSION or published["quick"]:
+        pytest.skip("the published benchmark is not the full run of this suite version")
+    checked = 0
+    for o in published["outcomes"]:
+        key = f"{o['vehicle']}/{o['situation']}"
+        if key in data and o["rms_error"] is not None and o["seed"] == published["seed"]:
+            assert data[key]["rms"] <= o["rms_error"] + 1e-3, (key, o["label"], o["rms_error"])
+            checked += 1
+    assert checked > 0

@@ -24,7 +24,7 @@ envelope identified from the vehicle's own closed-loop step responses
     |a| ≤ a_max,                                                (multirotor)
     |p − r_l| ≥ R_keep-out,   a = 0 for t < the set-point delay.
 
-Every limit is the largest value the real closed loop showed in its step
+Every limit is the largest value the simulated closed loop showed in its step
 responses, times a margin (:data:`MARGIN`), so the set of motions is a
 relaxation of what any set-point sequence through the real autopilot and
 vehicle can produce: the reduced model is deliberately more agile than the
@@ -34,8 +34,10 @@ only fixes the first δ seconds (any later command can be issued δ early).
 Discretisation: nodes every h = 0.5 s, exact double-integrator steps, the
 envelope and keep-out imposed at the nodes (|w|² is convex in t within a
 step, so the speed bound holds between nodes too), the objective evaluated
-exactly on the simulator's 0.05 s samples of the window. Solved with CasADi
-(exact derivatives) and IPOPT from the reference run's own follower track.
+exactly on the simulator's 0.05 s samples of the window, plus a tiny
+penalty on ∫|a|² (:data:`SMOOTHING`) that removes chattering arcs. Solved
+with CasADi (exact derivatives) and IPOPT, starting from a feasible chase of
+the slot (:func:`chase`), or from the reference run's track if that fails.
 
 Regenerate the stored values for the current suite version::
 
@@ -50,7 +52,7 @@ import json
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -333,14 +335,65 @@ def _interp(t: FloatArray, y: FloatArray, at: FloatArray) -> FloatArray:
 
 
 def _guess(problem: Problem, t: FloatArray, nodes: FloatArray, h: float) -> FloatArray:
-    """Initial guess: the given track (or the slot), its velocity and acceleration."""
-    track = problem.slot if problem.guess_position is None else problem.guess_position
-    p = _interp(t, np.asarray(track, dtype=np.float64), nodes)
+    """Initial guess: the given track, or (None) a feasible track that chases the slot."""
+    if problem.guess_position is None:
+        p, v, a = chase(problem, nodes)
+        return np.concatenate([p.ravel(), v.ravel(), a.ravel()])
+    p = _interp(t, np.asarray(problem.guess_position, dtype=np.float64), nodes)
     p[0] = problem.start_position
     v = np.gradient(p, h, axis=0)
     v[0] = problem.start_velocity
     a = np.diff(v, axis=0) / h
     return np.concatenate([p.ravel(), v.ravel(), a.ravel()])
+
+
+def chase(problem: Problem, nodes: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """A track inside the envelope that chases the slot: a PD law on the slot
+    (ω = 0.1 rad/s, ζ = 1) with the slot's acceleration fed forward, its
+    acceleration clipped to the envelope at each node (along, lateral, turn
+    rate, |a|) and the along part trimmed to keep w_min ≤ |w| ≤ w_max."""
+    env = problem.envelope
+    h = float(nodes[1] - nodes[0])
+    t = np.asarray(problem.time, dtype=np.float64)
+    slot = _interp(t, np.asarray(problem.slot, dtype=np.float64), nodes)
+    sv = np.gradient(slot, h, axis=0)
+    sa = np.gradient(sv, h, axis=0)
+    c = np.asarray(problem.drift, dtype=np.float64)
+    n = nodes.size
+    p = np.zeros((n, 2))
+    v = np.zeros((n, 2))
+    a = np.zeros((n - 1, 2))
+    p[0], v[0] = problem.start_position, problem.start_velocity
+    wn, zeta = 0.1, 1.0
+    for k in range(n - 1):
+        if nodes[k] < problem.delay - 1e-9:
+            acc = np.zeros(2)
+        else:
+            acc = sa[k] + wn * wn * (slot[k] - p[k]) + 2.0 * zeta * wn * (sv[k] - v[k])
+            acc = _clip_to_envelope(acc, v[k] - c, env, h)
+        a[k] = acc
+        v[k + 1] = v[k] + h * acc
+        p[k + 1] = p[k] + h * v[k] + 0.5 * h * h * acc
+    return p, v, a
+
+
+def _clip_to_envelope(acc: FloatArray, w: FloatArray, env: Envelope, h: float) -> FloatArray:
+    if math.isfinite(env.a_max):
+        m = float(np.hypot(*acc))
+        if m > env.a_max:
+            acc = acc * (env.a_max / m)
+    speed = float(np.hypot(*w))
+    if speed < 1e-6:
+        return np.zeros(2) if not math.isfinite(env.a_max) else acc
+    x = w / speed
+    y = np.array([-x[1], x[0]])
+    along, lat = float(acc @ x), float(acc @ y)
+    along = min(max(along, -env.a_dec), env.a_acc)
+    lat_max = min(env.a_lat, env.turn_rate * speed)
+    lat = min(max(lat, -lat_max), lat_max)
+    along = min(along, (env.v_max - speed) / h)  # stay within the speed band
+    along = max(along, (env.v_min - speed) / h)
+    return along * x + lat * y
 
 
 def _reconstruct(
@@ -519,7 +572,15 @@ def oracle_column(
     """Solve one column; the entry stored in ``oracle_v<SUITE_VERSION>.json``."""
     start = time.perf_counter()
     col = column_problem(situation, kind, seed=seed, quick=quick, envelope=envelope)
-    sol = solve(col.problem)
+    # The problem is not convex (turn-rate, minimum-speed and keep-out
+    # constraints): start from a feasible chase of the slot (:func:`chase`)
+    # and, if IPOPT does not converge from there, from the reference run's track.
+    sol = solve(replace(col.problem, guess_position=None))
+    start_from = "chase"
+    if not sol.success:
+        other = solve(col.problem)
+        if other.success and (not sol.success or other.rms < sol.rms):
+            sol, start_from = other, "reference track"
     env = col.problem.envelope
     return {
         "rms": round(sol.rms, 4),
@@ -530,10 +591,29 @@ def oracle_column(
         "solver": f"casadi {_casadi_version()} ipopt: {sol.status}",
         "success": sol.success,
         "iterations": sol.iterations,
+        "start": start_from,
         "reference_rms": round(col.reference_rms, 4),
         "slot_vertical_range": round(col.vertical_range, 4),
         "wall_time_s": round(time.perf_counter() - start, 1),
     }
+
+
+RATIO_FLOOR = 0.05
+"""[m] below this oracle RMS a column has no meaningful ratio (the limit is ~0)."""
+
+
+def stored(path: Path = OUT) -> dict[str, dict[str, Any]]:
+    """The stored oracle entries, "vehicle/situation" → entry; {} when none is stored."""
+    if not path.exists():
+        return {}
+    columns: dict[str, dict[str, Any]] = json.loads(path.read_text())["columns"]
+    return columns
+
+
+def ratio(rms: float, oracle_rms: float, floor: float = RATIO_FLOOR) -> float | None:
+    """rms / oracle_rms, or None where the oracle is below ``floor`` (read the
+    difference rms − oracle_rms there instead)."""
+    return rms / oracle_rms if oracle_rms >= floor else None
 
 
 def _casadi_version() -> str:
