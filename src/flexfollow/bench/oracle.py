@@ -415,8 +415,9 @@ def _reconstruct(
 # --------------------------------------------------------------------------
 
 
-def _scripted_run(vehicle: Vehicle, entries: list[ScriptEntry], speed: float, depth: float,
-                  duration: float) -> SimResult:  # fmt: skip
+def _scripted_run(
+    vehicle: Vehicle, entries: list[ScriptEntry], speed: float, depth: float, duration: float
+) -> SimResult:
     body = Body(
         "vehicle", vehicle, Scripted(entries), position=np.array([0.0, 0.0, depth]), speed=speed
     )
@@ -434,8 +435,9 @@ def identify(kind: VehicleKind) -> Envelope:
     # (start speed, orders, duration): speed steps, then course steps at three speeds
     runs = [(lo, [(0.0, 0.0, lo), (20.0, 0.0, hi), (70.0, 0.0, lo), (120.0, 0.0, u)], 150.0)]
     for s in (max(lo, 0.5 * u), u, hi):
-        runs.append((s, [(0.0, 0.0, s), (20.0, 90.0, s), (60.0, 270.0, s), (100.0, 180.0, s)],
-                     140.0))  # fmt: skip
+        runs.append(
+            (s, [(0.0, 0.0, s), (20.0, 90.0, s), (60.0, 270.0, s), (100.0, 180.0, s)], 140.0)
+        )
     v_max = a_acc = a_dec = a_lat = w_max = a_tot = 0.0
     v_min = math.inf
     for speed, orders, duration in runs:
@@ -566,18 +568,24 @@ def column_problem(
 
 
 def oracle_column(
-    situation: Situation, kind: VehicleKind, *, seed: int = 0, quick: bool = False,
+    situation: Situation,
+    kind: VehicleKind,
+    *,
+    seed: int = 0,
+    quick: bool = False,
     envelope: Envelope | None = None,
-) -> dict[str, Any]:  # fmt: skip
+    both_starts: bool = False,
+) -> dict[str, Any]:
     """Solve one column; the entry stored in ``oracle_v<SUITE_VERSION>.json``."""
     start = time.perf_counter()
     col = column_problem(situation, kind, seed=seed, quick=quick, envelope=envelope)
     # The problem is not convex (turn-rate, minimum-speed and keep-out
     # constraints): start from a feasible chase of the slot (:func:`chase`)
-    # and, if IPOPT does not converge from there, from the reference run's track.
+    # and, if IPOPT does not converge from there (or ``both_starts`` and the
+    # error is not zero), from the reference run's track; keep the better.
     sol = solve(replace(col.problem, guess_position=None))
     start_from = "chase"
-    if not sol.success:
+    if not sol.success or (both_starts and sol.rms > 0.01):
         other = solve(col.problem)
         if other.success and (not sol.success or other.rms < sol.rms):
             sol, start_from = other, "reference track"
@@ -624,12 +632,20 @@ def _casadi_version() -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m flexfollow.bench.oracle``: solve the suite's columns and store them."""
-    ap = argparse.ArgumentParser(prog="python -m flexfollow.bench.oracle", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap = argparse.ArgumentParser(
+        prog="python -m flexfollow.bench.oracle",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--vehicle", action="append", choices=[str(v) for v in VehicleKind])
     ap.add_argument("--situation", action="append", choices=[str(s) for s in Situation])
     ap.add_argument("--out", type=Path, default=OUT, help="JSON file (default: %(default)s)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--both-starts",
+        action="store_true",
+        help="also start from the reference track where the error is not zero",
+    )
     args = ap.parse_args(argv)
     kinds = [VehicleKind(v) for v in args.vehicle] if args.vehicle else list(VehicleKind)
     sits = [Situation(s) for s in args.situation] if args.situation else list(Situation)
@@ -639,18 +655,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     columns = out.setdefault("columns", {})
     out["suite_version"] = SUITE_VERSION
     out["seed"] = args.seed
-    out["command"] = "python -m flexfollow.bench.oracle"
+    out["command"] = "python -m flexfollow.bench.oracle" + (
+        " --both-starts" if args.both_starts else ""
+    )
     out["model"] = MODEL
     out["margin"] = MARGIN
     out["step_s"] = STEP
     envelopes = {k: identify(k) for k in kinds}
     for kind in kinds:
         for sit in sits:
-            entry = oracle_column(sit, kind, seed=args.seed, envelope=envelopes[kind])
+            entry = oracle_column(
+                sit, kind, seed=args.seed, envelope=envelopes[kind], both_starts=args.both_starts
+            )
             columns[f"{kind}/{sit}"] = entry
-            print(f"{kind}/{sit}: rms {entry['rms']:.3f} m (reference run "
-                  f"{entry['reference_rms']:.3f} m), {entry['solver']}, "
-                  f"{entry['wall_time_s']} s", flush=True)  # fmt: skip
+            print(
+                f"{kind}/{sit}: rms {entry['rms']:.3f} m (reference run "
+                f"{entry['reference_rms']:.3f} m), {entry['solver']}, "
+                f"{entry['wall_time_s']} s",
+                flush=True,
+            )
             out["columns"] = dict(sorted(columns.items()))
             args.out.write_text(json.dumps(out, indent=1, sort_keys=True) + "\n")
     return 0
