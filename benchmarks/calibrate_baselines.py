@@ -35,6 +35,7 @@ import argparse
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -421,6 +422,7 @@ def run_ardupilot(root: Path, speedup: float, frame: str = "--boat") -> dict[str
     finally:
         os.killpg(proc.pid, 15)
         proc.wait(timeout=20)
+        shutil.rmtree(run_dir, ignore_errors=True)
 
 
 def ardupilot_pair(root: Path | None, speedup: float, within: float) -> dict[str, Any]:
@@ -568,6 +570,7 @@ def run_px4(root: Path) -> dict[str, Any]:
     finally:
         os.killpg(proc.pid, 15)
         proc.wait(timeout=20)
+        shutil.rmtree(run_dir, ignore_errors=True)
 
 
 def px4_pair(root: Path | None, within: float) -> dict[str, Any]:
