@@ -323,5 +323,15 @@ def _resolve(scenario: Path) -> Path:
     raise typer.Exit(code=2)
 
 
+def _register_runtime() -> None:
+    """The runtime's commands (follow, sim-vehicle, publish-leader): flexfollow.runtime.cli."""
+    from flexfollow.runtime.cli import register
+
+    register(app)
+
+
+_register_runtime()
+
+
 def main() -> None:
     app()

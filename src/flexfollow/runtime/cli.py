@@ -1,0 +1,202 @@
+"""The runtime's commands: ``follow``, ``sim-vehicle`` and ``publish-leader``.
+
+Registered on the main ``flexfollow`` app by :func:`register`. pymavlink is
+imported only when a command runs, so the rest of the command line works
+without the ``runtime`` extra.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+from pathlib import Path
+from types import FrameType
+from typing import Annotated
+
+import typer
+
+
+def _on_signals(stop: threading.Event) -> None:
+    def handler(signum: int, frame: FrameType | None) -> None:
+        del signum, frame
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def _floats(text: str, n: tuple[int, ...], what: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise typer.BadParameter(
+            f"{what}: expected comma-separated numbers, got {text!r}"
+        ) from None
+    if len(values) not in n:
+        raise typer.BadParameter(
+            f"{what}: expected {' or '.join(map(str, n))} numbers, got {text!r}"
+        )
+    return values
+
+
+def _missing_runtime() -> None:
+    try:
+        import pymavlink  # noqa: F401
+    except ImportError:
+        typer.echo(
+            "error: the runtime needs pymavlink: pip install 'flexfollow[runtime]'", err=True
+        )
+        raise typer.Exit(code=2) from None
+
+
+def follow(
+    config: Annotated[Path, typer.Argument(help="Node configuration (TOML), docs/runtime.md.")],
+    check: Annotated[bool, typer.Option("--check", help="Validate the file and exit.")] = False,
+) -> None:
+    """Run the follower node: leader reports in, velocity set-points out, until SIGINT/SIGTERM."""
+    _missing_runtime()
+    from flexfollow.runtime import config as cfg
+    from flexfollow.runtime.node import FollowNode, configure_logging
+
+    try:
+        conf = cfg.load(config)
+    except cfg.ConfigError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=2) from None
+    if check:
+        typer.echo(f"ok {config}")
+        return
+    configure_logging()
+    node = FollowNode(conf)
+    _on_signals(node.stop_event)
+    node.run()
+
+
+def sim_vehicle(
+    model: Annotated[
+        str, typer.Option(help="Simulator model: otter, simple_marine, multirotor, remus100, …")
+    ] = "otter",
+    url: Annotated[
+        str, typer.Option(help="MAVLink link (pymavlink form).")
+    ] = "udpin:127.0.0.1:14551",
+    sysid: Annotated[int, typer.Option(help="MAVLink system id.")] = 1,
+    home: Annotated[
+        str, typer.Option(help="LAT,LON[,ALT] of the NED origin.")
+    ] = "-35.363261,149.165230,584",
+    start: Annotated[str, typer.Option(help="Start position N,E[,D] [m] about home.")] = "0,0",
+    heading: Annotated[float, typer.Option(help="Start heading [deg].")] = 0.0,
+    speedup: Annotated[float, typer.Option(help="Simulated seconds per wall second.")] = 1.0,
+    duration: Annotated[
+        float | None, typer.Option(help="Stop after this many simulated seconds.")
+    ] = None,
+    armed: Annotated[bool, typer.Option(help="Start armed.")] = False,
+    mode: Annotated[str, typer.Option(help="Start mode: manual, hold, guided, rtl.")] = "manual",
+) -> None:
+    """A simulator model behind a MAVLink face that behaves like ArduPilot in GUIDED."""
+    _missing_runtime()
+    from flexfollow.runtime.mav import Mode
+    from flexfollow.runtime.sim_vehicle import SimVehicle, SimVehicleConfig
+
+    h = _floats(home, (2, 3), "--home")
+    s = _floats(start, (2, 3), "--start")
+    try:
+        conf = SimVehicleConfig(
+            model=model,
+            url=url,
+            sysid=sysid,
+            home=(h[0], h[1], h[2] if len(h) == 3 else 0.0),
+            start=(s[0], s[1], s[2] if len(s) == 3 else 0.0),
+            heading_deg=heading,
+            speedup=speedup,
+            armed=armed,
+            mode=Mode(mode),
+        )
+    except ValueError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=2) from None
+    vehicle = SimVehicle(conf)
+    stop = threading.Event()
+    _on_signals(stop)
+    try:
+        vehicle.run(duration, stop=stop)
+    finally:
+        vehicle.close()
+        c = vehicle.counters
+        print(
+            f"sim-vehicle: t={vehicle.t:.1f} s, set-points {c.setpoints} "
+            f"(refused {c.setpoints_refused}, ignored {c.setpoints_ignored}), "
+            f"timeouts {c.timeouts}",
+            file=sys.stderr,
+        )
+
+
+def publish_leader(
+    to: Annotated[list[str], typer.Option("--to", help="MAVLink link to publish on (repeatable).")],
+    legs: Annotated[str | None, typer.Option(help="SPEED@COURSE_DEG:DURATION_S,… legs.")] = None,
+    track: Annotated[
+        Path | None, typer.Option(help="Replay a track CSV (t,x,y[,z] or t,lat,lon[,alt]).")
+    ] = None,
+    scenario: Annotated[
+        Path | None, typer.Option(help="Replay a body of this scenario file.")
+    ] = None,
+    body: Annotated[str, typer.Option(help="The scenario body to replay.")] = "leader",
+    sysid: Annotated[int, typer.Option(help="The leader's MAVLink system id.")] = 2,
+    message: Annotated[
+        str, typer.Option(help="global_position_int, follow_target or both.")
+    ] = "both",
+    rate: Annotated[float, typer.Option(help="Publication rate [Hz].")] = 10.0,
+    home: Annotated[
+        str, typer.Option(help="LAT,LON[,ALT] of the NED origin.")
+    ] = "-35.363261,149.165230,584",
+    start: Annotated[str, typer.Option(help="Start N,E[,D] [m] about home (legs only).")] = "0,0",
+    speedup: Annotated[float, typer.Option(help="Leader seconds per wall second.")] = 1.0,
+    duration: Annotated[float | None, typer.Option(help="Stop after this many seconds.")] = None,
+) -> None:
+    """Publish a simulated or replayed leader as GLOBAL_POSITION_INT and FOLLOW_TARGET."""
+    _missing_runtime()
+    from flexfollow.runtime import mav
+    from flexfollow.runtime.publish import (
+        LeaderMessage,
+        LeaderPublisher,
+        Legs,
+        Motion,
+        from_scenario,
+        from_track_csv,
+        parse_legs,
+    )
+
+    if sum(x is not None for x in (legs, track, scenario)) != 1:
+        typer.echo("error: give exactly one of --legs, --track, --scenario", err=True)
+        raise typer.Exit(code=2)
+    h = _floats(home, (2, 3), "--home")
+    ref = (h[0], h[1], h[2] if len(h) == 3 else 0.0)
+    try:
+        motion: Motion
+        if legs is not None:
+            s = _floats(start, (2, 3), "--start")
+            motion = Legs(parse_legs(legs), (s[0], s[1], s[2] if len(s) == 3 else 0.0))
+        elif track is not None:
+            motion = from_track_csv(track, ref)
+        else:
+            assert scenario is not None
+            motion = from_scenario(scenario, body)
+        kind = LeaderMessage(message)
+    except (ValueError, KeyError, OSError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=2) from None
+    conns = [mav.connect(u, source_system=sysid, source_component=1) for u in to]
+    pub = LeaderPublisher(motion, conns, home=ref, message=kind, rate_hz=rate, speedup=speedup)
+    _on_signals(pub.stop_event)
+    try:
+        pub.run(duration)
+    finally:
+        for conn in conns:
+            conn.close()
+
+
+def register(app: typer.Typer) -> None:
+    """Add the runtime's commands to the ``flexfollow`` app."""
+    app.command("follow")(follow)
+    app.command("sim-vehicle")(sim_vehicle)
+    app.command("publish-leader")(publish_leader)

@@ -1,0 +1,615 @@
+"""``flexfollow follow``: the follower node between a leader's reports and an autopilot.
+
+One loop at ``node.rate_hz`` (in vehicle time):
+
+1. read every MAVLink message waiting on the vehicle link and the leader
+   link: the own vehicle's HEARTBEAT (mode, armed), GLOBAL_POSITION_INT
+   (position, velocity), LOCAL_POSITION_NED (velocity), ATTITUDE (heading,
+   yaw rate); the leader's GLOBAL_POSITION_INT or FOLLOW_TARGET from system
+   ``leader.sysid``, each stamped with its arrival time on the node clock
+   minus ``leader.latency_s``;
+2. :meth:`flexfollow.Follower.update` (estimation, latency compensation,
+   outlier gate, the law, the lost-leader failsafe);
+3. the geofence (outside the circle, the outward component of ν is removed)
+   and the vertical speed cap;
+4. SET_POSITION_TARGET_LOCAL_NED (velocity, with the acceleration
+   feed-forward where the autopilot accepts one, and a yaw when asked);
+5. the mode logic: only with ``vehicle.allow_mode_change`` does the node
+   switch to GUIDED (ArduPilot) or OFFBOARD (PX4, after ``node.prestream_s``
+   of set-points), and only with ``vehicle.allow_arm`` does it arm; after
+   ``failsafe.handback_after_s`` with the leader lost it hands the vehicle
+   back (HOLD or RTL) and stops commanding.
+
+The node clock is the own vehicle's ``time_boot_ms`` (extrapolated between
+messages by the wall clock × ``node.speedup``), so a simulator run faster
+than real time is followed at its own pace; before the first message it is
+the wall clock. Positions are converted to a local NED frame about the
+first own fix (:mod:`flexfollow.geodesy`); set-points are velocities, so the
+choice of origin does not matter to the autopilot.
+
+SIGINT / SIGTERM: a zero-velocity set-point is sent (three times), the
+recording is finished, the node exits with status 0.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from flexfollow import geodesy
+from flexfollow.follower import Follower
+from flexfollow.parameters import Formation, Limits
+from flexfollow.runtime import mav
+from flexfollow.runtime.config import (
+    FollowConfig,
+    Handback,
+    LeaderSource,
+    OffsetFrame,
+    YawDemand,
+)
+from flexfollow.runtime.mav import Autopilot, Mode
+from flexfollow.runtime.record import Recorder
+from flexfollow.state import Command, FollowerStatus, LeaderMeasurement, VehicleState
+
+log = logging.getLogger("flexfollow.runtime")
+
+STOP_REPEATS = 3
+"""Zero set-points sent at shutdown."""
+
+
+class JsonFormatter(logging.Formatter):
+    """One JSON object per line: wall time, level, event and the event's fields."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        doc: dict[str, Any] = {
+            "time": round(record.created, 3),
+            "level": record.levelname.lower(),
+            "event": record.getMessage(),
+        }
+        fields = getattr(record, "fields", None)
+        if isinstance(fields, dict):
+            doc.update(fields)
+        return json.dumps(doc, default=str)
+
+
+class VehicleClock:
+    """Node time [s] from the own vehicle's ``time_boot_ms``, extrapolated by the wall clock.
+
+    Monotonic: a vehicle reboot (``time_boot_ms`` jumping back) shifts the offset
+    so the node's time keeps increasing.
+    """
+
+    def __init__(self, speedup: float = 1.0) -> None:
+        self.speedup = speedup
+        self._wall0 = time.monotonic()
+        self._offset = 0.0
+        self._boot: float | None = None
+        self._boot_wall = 0.0
+        self._last = 0.0
+
+    def observe(self, time_boot_ms: int) -> None:
+        boot = time_boot_ms * 1e-3
+        now_wall = time.monotonic()
+        if self._boot is None:
+            self._offset = self.now() - boot
+        elif boot + self._offset < self._last - 5.0:  # rebooted
+            self._offset = self._last - boot
+        if self._boot is None or boot >= self._boot:
+            self._boot, self._boot_wall = boot, now_wall
+
+    def now(self) -> float:
+        wall = time.monotonic()
+        if self._boot is None:
+            t = (wall - self._wall0) * self.speedup
+        else:
+            ahead = min((wall - self._boot_wall) * self.speedup, 1.0)
+            t = self._boot + self._offset + ahead
+        self._last = max(self._last, t)
+        return self._last
+
+
+@dataclass
+class NodeCounters:
+    """What the node did (the exit summary; tests read it)."""
+
+    setpoints: int = 0
+    leader_reports: int = 0
+    leader_rejected: int = 0
+    """Leader messages not used (wrong system, malformed)."""
+    own_messages: int = 0
+    geofence_clips: int = 0
+    mode_requests: int = 0
+    arm_requests: int = 0
+    status: dict[str, int] = field(default_factory=dict)
+    handed_back: bool = False
+
+
+@dataclass
+class _Own:
+    position: np.ndarray | None = None
+    velocity: np.ndarray | None = None
+    lpn_velocity: np.ndarray | None = None
+    lpn_t: float = -math.inf
+    heading: float = 0.0
+    yaw_rate: float = 0.0
+    mode: int | None = None
+    armed: bool = False
+    heartbeat_t: float = -math.inf
+
+
+class FollowNode:
+    """The long-running follower (see the module docstring).
+
+    Args:
+        config: the validated file.
+        vehicle_conn, leader_conn: open pymavlink connections to use instead of
+            the configured URLs (tests); ``leader_conn`` None with no
+            ``leader.url`` reads the leader from the vehicle link.
+    """
+
+    def __init__(
+        self,
+        config: FollowConfig,
+        *,
+        vehicle_conn: Any | None = None,
+        leader_conn: Any | None = None,
+    ) -> None:
+        self.config = config
+        c = config
+        self.autopilot = c.vehicle.autopilot
+        self.frame = c.vehicle.frame
+        node = c.node
+        self.vehicle = (
+            vehicle_conn
+            if vehicle_conn is not None
+            else mav.connect(c.vehicle.url, source_system=node.sysid, source_component=node.compid)
+        )
+        if leader_conn is not None:
+            self.leader_link = leader_conn
+        elif c.leader.url is not None:
+            self.leader_link = mav.connect(
+                c.leader.url, source_system=node.sysid, source_component=node.compid
+            )
+        else:
+            self.leader_link = None
+        self.clock = VehicleClock(node.speedup)
+        self.formation = Formation(
+            c.formation.distance_m, c.formation.bearing_deg, c.formation.elevation_deg
+        )
+        self.follower = Follower(
+            self.formation,
+            c.gains_or_default(),
+            Limits(u_max=c.limits.max_speed_mps, u_min=c.limits.min_speed_mps),
+            planar=c.vehicle.planar,
+            timeout=c.failsafe.timeout_s,
+            stale_after=c.failsafe.stale_after_s,
+            failsafe=c.failsafe.action,
+        )
+        self.counters = NodeCounters()
+        self.reference: tuple[float, float, float] | None = None
+        self.own = _Own()
+        self._reports: list[LeaderMeasurement] = []
+        self._leader_velocity: np.ndarray | None = None
+        self._leader_position: np.ndarray | None = None
+        self._leader_heading: float | None = None
+        self._fence_center: np.ndarray | None = None
+        self._streaming_since: float | None = None
+        self._last_mode_request = -math.inf
+        self._last_arm_request = -math.inf
+        self._last_heartbeat = -math.inf
+        self._last_status_log = -math.inf
+        self._lost_since: float | None = None
+        self._handback_sent = False
+        self._last_status: FollowerStatus | None = None
+        self.last_command: Command | None = None
+        path = c.record_path()
+        self.recorder = (
+            None
+            if path is None
+            else Recorder(
+                path,
+                {
+                    "config": json.dumps(c.model_dump(mode="json")),
+                    "frame": "NED about the first own fix",
+                },
+            )
+        )
+        self.stop_event = threading.Event()
+        self._handback_mode = -1
+        if self.recorder is not None:
+            self.vehicle.mav.set_send_callback(self._on_send, "vehicle")
+
+    # -- logging ---------------------------------------------------------------
+    def event(self, name: str, level: int = logging.INFO, **fields: Any) -> None:
+        log.log(level, name, extra={"fields": fields})
+        if self.recorder is not None:
+            self.recorder.write("/follow/event", {"event": name, **fields})
+
+    def _record(self, topic: str, link: str, msg: Any) -> None:
+        if self.recorder is None:
+            return
+        self.recorder.write(
+            topic,
+            {
+                "link": link,
+                "type": msg.get_type(),
+                "src_system": msg.get_srcSystem(),
+                "src_component": msg.get_srcComponent(),
+                "fields": mav.message_fields(msg),
+            },
+        )
+
+    def _on_send(self, msg: Any, link: str) -> None:
+        self._record("/mavlink/out", link, msg)
+
+    # -- input -------------------------------------------------------------------
+    def _to_ned(self, lat: float, lon: float, alt: float) -> np.ndarray:
+        assert self.reference is not None
+        out: np.ndarray = geodesy.geodetic_to_ned(lat, lon, alt, self.reference)
+        return out
+
+    def _poll(self, conn: Any, link: str) -> None:
+        for _ in range(2000):
+            msg = conn.recv_msg()
+            if msg is None:
+                return
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
+                if link == "leader" or self.leader_link is None:
+                    self.counters.leader_rejected += 1
+                continue
+            self._record("/mavlink/in", link, msg)
+            src = msg.get_srcSystem()
+            if link == "vehicle" and src == self.config.vehicle.sysid:
+                self._own_message(msg, kind)
+            if src == self.config.leader.sysid and (link == "leader" or self.leader_link is None):
+                self._leader_message(msg, kind)
+
+    def _own_message(self, msg: Any, kind: str) -> None:
+        if msg.get_srcComponent() != self.config.vehicle.compid:
+            return
+        own = self.own
+        if kind == "HEARTBEAT":
+            if msg.type == mav.MAV.MAV_TYPE_GCS or msg.autopilot == mav.MAV.MAV_AUTOPILOT_INVALID:
+                return
+            armed = bool(msg.base_mode & mav.MAV.MAV_MODE_FLAG_SAFETY_ARMED)
+            mode = int(msg.custom_mode)
+            if mode != own.mode or armed != own.armed:
+                self.event(
+                    "vehicle_mode",
+                    mode=mav.mode_name(self.autopilot, self.frame, mode),
+                    custom_mode=mode,
+                    armed=armed,
+                )
+            own.mode, own.armed = mode, armed
+            own.heartbeat_t = self.clock.now()
+            return
+        if kind in ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE"):
+            self.counters.own_messages += 1
+            self.clock.observe(int(msg.time_boot_ms))
+        if kind == "GLOBAL_POSITION_INT":
+            fix = mav.decode_global_position_int(msg)
+            if self.reference is None:
+                self.reference = (fix.lat_deg, fix.lon_deg, fix.alt_m)
+                self.event("reference", lat=fix.lat_deg, lon=fix.lon_deg, alt=fix.alt_m)
+                gf = self.config.geofence
+                if gf is not None:
+                    c = self._to_ned(gf.center_lat_deg, gf.center_lon_deg, fix.alt_m)
+                    self._fence_center = c
+            own.position = self._to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m)
+            assert fix.velocity is not None
+            own.velocity = np.array(fix.velocity)
+        elif kind == "LOCAL_POSITION_NED":
+            own.lpn_velocity = np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64)
+            own.lpn_t = self.clock.now()
+        elif kind == "ATTITUDE":
+            own.heading = float(msg.yaw) % (2.0 * math.pi)
+            own.yaw_rate = float(msg.yawspeed)
+
+    def _leader_message(self, msg: Any, kind: str) -> None:
+        src = self.config.leader.source
+        if kind == "GLOBAL_POSITION_INT" and src is LeaderSource.GLOBAL_POSITION_INT:
+            fix = mav.decode_global_position_int(msg)
+        elif kind == "FOLLOW_TARGET" and src is LeaderSource.FOLLOW_TARGET:
+            fix = mav.decode_follow_target(msg)
+        else:
+            return
+        if self.reference is None:  # no own fix yet: nothing to relate the leader to
+            return
+        stamp = self.clock.now() - self.config.leader.latency_s
+        pos = self._to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m)
+        m = LeaderMeasurement(
+            stamp=stamp,
+            position=pos,
+            velocity=None if fix.velocity is None else np.array(fix.velocity),
+            heading=fix.heading,
+        )
+        if not m.is_finite():
+            self.counters.leader_rejected += 1
+            return
+        self.counters.leader_reports += 1
+        self._reports.append(m)
+        self._leader_position = pos
+        if fix.velocity is not None:
+            self._leader_velocity = np.array(fix.velocity)
+        self._leader_heading = fix.heading
+
+    def own_state(self) -> VehicleState | None:
+        own = self.own
+        if own.position is None or own.velocity is None:
+            return None
+        v = own.velocity
+        if own.lpn_velocity is not None and self.clock.now() - own.lpn_t < 0.5:
+            v = own.lpn_velocity
+        return VehicleState(own.position, v, own.heading, own.yaw_rate)
+
+    # -- control -------------------------------------------------------------------
+    def _update_formation(self) -> None:
+        """Fixed north/east offsets: Ψ from north = the configured bearing (FOLL_OFS_TYPE 0)."""
+        if self.config.formation.offset_frame is not OffsetFrame.NORTH_EAST:
+            return
+        v = self._leader_velocity
+        if v is None or math.hypot(v[0], v[1]) < 0.2:
+            return
+        course = math.degrees(math.atan2(v[1], v[0]))
+        want = (self.config.formation.bearing_deg - course) % 360.0
+        if abs(((want - self.follower.formation.bearing_deg) + 180.0) % 360.0 - 180.0) > 0.5:
+            f = self.follower.formation
+            self.follower.set_formation(Formation(f.distance, want, f.elevation_deg))
+
+    def _geofence(self, nu: np.ndarray) -> tuple[np.ndarray, bool]:
+        gf = self.config.geofence
+        if gf is None or self._fence_center is None or self.own.position is None:
+            return nu, False
+        clipped = False
+        r = self.own.position - self._fence_center
+        r[2] = 0.0
+        dist = float(np.hypot(r[0], r[1]))
+        if dist > gf.radius_m:
+            out = r / dist
+            radial = float(nu @ out)
+            if radial > 0.0:
+                nu = nu - radial * out
+                clipped = True
+        if gf.max_depth_m is not None and self.own.position[2] > gf.max_depth_m and nu[2] > 0.0:
+            nu = nu.copy()
+            nu[2] = 0.0
+            clipped = True
+        return nu, clipped
+
+    def _yaw(self, cmd: Command) -> float | None:
+        mode = self.config.formation.yaw
+        if mode is YawDemand.NONE:
+            return None
+        if mode is YawDemand.PATH:
+            return cmd.course
+        if mode is YawDemand.LEADER_HEADING:
+            if self._leader_heading is not None:
+                return self._leader_heading
+            v = self._leader_velocity
+            return None if v is None else math.atan2(v[1], v[0]) % (2 * math.pi)
+        p, q = self.own.position, self._leader_position
+        if p is None or q is None:
+            return None
+        return math.atan2(q[1] - p[1], q[0] - p[0]) % (2 * math.pi)
+
+    def _send_setpoint(self, t: float, cmd: Command) -> None:
+        nu, clipped = self._geofence(np.asarray(cmd.velocity, dtype=np.float64))
+        vmax = self.config.limits.max_vertical_speed_mps
+        if vmax is not None:
+            nu = nu.copy()
+            nu[2] = max(-vmax, min(vmax, float(nu[2])))
+        if clipped:
+            self.counters.geofence_clips += 1
+        acc = None
+        if self.config.vehicle.sends_acceleration and cmd.acceleration is not None:
+            a = np.asarray(cmd.acceleration, dtype=np.float64)
+            if np.all(np.isfinite(a)) and not clipped:
+                acc = (float(a[0]), float(a[1]), float(a[2]))
+        yaw = self._yaw(cmd)
+        velocity = (float(nu[0]), float(nu[1]), float(nu[2]))
+        mask = mav.send_velocity_setpoint(
+            self.vehicle,
+            self.config.vehicle.sysid,
+            self.config.vehicle.compid,
+            round(t * 1000.0),
+            velocity,
+            acceleration=acc,
+            yaw=yaw,
+        )
+        self.counters.setpoints += 1
+        if self.recorder is not None:
+            self.recorder.write(
+                "/follow/command",
+                {
+                    "t": t,
+                    "velocity": velocity,
+                    "acceleration": acc,
+                    "yaw": yaw,
+                    "type_mask": mask,
+                    "status": cmd.status.value,
+                    "geofence_clipped": clipped,
+                },
+            )
+
+    def _send_stop(self, t: float) -> None:
+        mav.send_velocity_setpoint(
+            self.vehicle,
+            self.config.vehicle.sysid,
+            self.config.vehicle.compid,
+            round(t * 1000.0),
+            (0.0, 0.0, 0.0),
+        )
+
+    def _wanted_mode(self) -> int:
+        mode = Mode.OFFBOARD if self.autopilot is Autopilot.PX4 else Mode.GUIDED
+        return mav.mode_number(self.autopilot, self.frame, mode)
+
+    def _mode_logic(self, t: float) -> None:
+        v = self.config.vehicle
+        own = self.own
+        if own.mode is None or self._handback_sent:
+            return
+        if self._streaming_since is None:
+            return
+        streamed = t - self._streaming_since
+        want = self._wanted_mode()
+        if (
+            v.allow_mode_change
+            and own.mode != want
+            and streamed >= self.config.node.prestream_s
+            and t - self._last_mode_request >= 1.0
+        ):
+            self._last_mode_request = t
+            self.counters.mode_requests += 1
+            mav.send_set_mode(self.vehicle, v.sysid, v.compid, self.autopilot, want)
+            self.event("request_mode", mode=mav.mode_name(self.autopilot, self.frame, want))
+        if (
+            v.allow_arm
+            and not own.armed
+            and (own.mode == want or not v.allow_mode_change)
+            and t - self._last_arm_request >= 1.0
+        ):
+            self._last_arm_request = t
+            self.counters.arm_requests += 1
+            mav.send_arm(self.vehicle, v.sysid, v.compid, True)
+            self.event("request_arm")
+
+    def _handback(self, t: float, status: FollowerStatus) -> None:
+        fs = self.config.failsafe
+        if status is not FollowerStatus.LOST:
+            self._lost_since = None
+            return
+        if self._lost_since is None:
+            self._lost_since = t
+        if fs.handback_after_s is None or self._handback_sent:
+            return
+        if t - self._lost_since >= fs.handback_after_s and self._streaming_since is not None:
+            mode = Mode.HOLD if fs.handback_mode is Handback.HOLD else Mode.RTL
+            number = mav.mode_number(self.autopilot, self.frame, mode)
+            v = self.config.vehicle
+            mav.send_set_mode(self.vehicle, v.sysid, v.compid, self.autopilot, number)
+            self._handback_sent = True
+            self._handback_mode = number
+            self.counters.handed_back = True
+            self.event(
+                "handback", level=logging.WARNING, mode=mode.value, lost_for_s=t - self._lost_since
+            )
+
+    def step(self) -> Command | None:
+        """One control step: read, update, send. Returns the command (None before a fix)."""
+        self._poll(self.vehicle, "vehicle")
+        if self.leader_link is not None:
+            self._poll(self.leader_link, "leader")
+        t = self.clock.now()
+        if t - self._last_heartbeat >= 1.0:
+            self._last_heartbeat = t
+            mav.send_heartbeat_gcs(self.vehicle)
+        if self._handback_sent:
+            # After a hand-back the autopilot is in charge; keep a PX4 stream only
+            # until it has left OFFBOARD (it would raise an offboard-loss failsafe).
+            if self.autopilot is Autopilot.PX4 and self.own.mode == self._wanted_mode():
+                self._send_stop(t)
+            return None
+        own = self.own_state()
+        if own is None:
+            return None
+        self._update_formation()
+        reports, self._reports = self._reports, []
+        cmd = self.follower.update(t, own, reports)
+        if self._streaming_since is None:
+            self._streaming_since = t
+        self._send_setpoint(t, cmd)
+        self.last_command = cmd
+        status = cmd.status
+        self.counters.status[status.value] = self.counters.status.get(status.value, 0) + 1
+        if status is not self._last_status:
+            level = logging.WARNING if status is FollowerStatus.LOST else logging.INFO
+            self.event("leader_status", level=level, status=status.value, t=round(t, 2))
+            self._last_status = status
+        self._mode_logic(t)
+        self._handback(t, status)
+        if t - self._last_status_log >= self.config.node.status_interval_s:
+            self._last_status_log = t
+            g = cmd.guidance
+            self.event(
+                "status",
+                t=round(t, 2),
+                status=status.value,
+                speed=round(cmd.speed, 3),
+                course_deg=round(math.degrees(cmd.course), 1),
+                error_m=None if g is None else round(float(np.linalg.norm(g.error)), 2),
+                leader_reports=self.counters.leader_reports,
+            )
+        return cmd
+
+    def run(self) -> NodeCounters:
+        """Loop until ``stop_event`` (a signal) or ``node.duration_s``; then stop and close."""
+        node = self.config.node
+        period = 1.0 / (node.rate_hz * node.speedup)
+        self.event(
+            "start",
+            vehicle=self.config.vehicle.url,
+            leader=self.config.leader.url or "vehicle link",
+            rate_hz=node.rate_hz,
+            gains=repr(self.follower.gains),
+        )
+        t_start = self.clock.now()
+        next_wall = time.monotonic()
+        try:
+            while not self.stop_event.is_set():
+                self.step()
+                if node.duration_s is not None and self.clock.now() - t_start >= node.duration_s:
+                    break
+                next_wall += period
+                delay = next_wall - time.monotonic()
+                if delay > 0:
+                    self.stop_event.wait(delay)
+                else:
+                    next_wall = time.monotonic()
+        finally:
+            self.shutdown()
+        return self.counters
+
+    def shutdown(self) -> None:
+        """A stop set-point (unless handed back), the recording finished, the links closed."""
+        t = self.clock.now()
+        if not self._handback_sent and self._streaming_since is not None:
+            for _ in range(STOP_REPEATS):
+                self._send_stop(t)
+                time.sleep(0.02)
+        self.event("shutdown", t=round(t, 2), **_summary(self.counters))
+        if self.recorder is not None:
+            self.recorder.close()
+        for conn in (self.vehicle, self.leader_link):
+            if conn is not None:
+                with contextlib.suppress(OSError):
+                    conn.close()
+
+
+def _summary(c: NodeCounters) -> dict[str, Any]:
+    return {
+        "setpoints": c.setpoints,
+        "leader_reports": c.leader_reports,
+        "leader_rejected": c.leader_rejected,
+        "geofence_clips": c.geofence_clips,
+        "status_counts": dict(c.status),
+        "handed_back": c.handed_back,
+    }
+
+
+def configure_logging(level: int = logging.INFO) -> None:
+    """Structured (JSON-lines) logs on stderr for the runtime's logger."""
+    handler = logging.StreamHandler()
+    handler.setFormatter(JsonFormatter())
+    log.handlers[:] = [handler]
+    log.setLevel(level)
+    log.propagate = False
