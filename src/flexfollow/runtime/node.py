@@ -10,7 +10,7 @@ One loop at ``node.rate_hz`` (in vehicle time):
    minus ``leader.latency_s``;
 2. :meth:`flexfollow.Follower.update` (estimation, latency compensation,
    outlier gate, the law, the lost-leader failsafe);
-3. the geofence (outside the circle, the outward component of ν is removed)
+3. the geofence (outside the circle, the radial part of ν becomes a return)
    and the vertical speed cap;
 4. SET_POSITION_TARGET_LOCAL_NED (velocity, with the acceleration
    feed-forward where the autopilot accepts one, and a yaw when asked);
@@ -63,6 +63,25 @@ log = logging.getLogger("flexfollow.runtime")
 
 STOP_REPEATS = 3
 """Zero set-points sent at shutdown."""
+FENCE_GAIN = 0.5
+"""[1/s] return speed per metre outside the geofence."""
+STREAM_HZ = 10.0
+"""Rate asked of the own vehicle's GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE."""
+
+
+def build_follower(config: FollowConfig) -> Follower:
+    """The node's :class:`~flexfollow.Follower` (default profile; gains from the file,
+    else :meth:`~flexfollow.Gains.for_vehicle` of the vehicle's response)."""
+    c = config
+    return Follower(
+        Formation(c.formation.distance_m, c.formation.bearing_deg, c.formation.elevation_deg),
+        c.gains_or_default(),
+        Limits(u_max=c.limits.max_speed_mps, u_min=c.limits.min_speed_mps),
+        planar=c.vehicle.planar,
+        timeout=c.failsafe.timeout_s,
+        stale_after=c.failsafe.stale_after_s,
+        failsafe=c.failsafe.action,
+    )
 
 
 class JsonFormatter(logging.Formatter):
@@ -184,15 +203,7 @@ class FollowNode:
         self.formation = Formation(
             c.formation.distance_m, c.formation.bearing_deg, c.formation.elevation_deg
         )
-        self.follower = Follower(
-            self.formation,
-            c.gains_or_default(),
-            Limits(u_max=c.limits.max_speed_mps, u_min=c.limits.min_speed_mps),
-            planar=c.vehicle.planar,
-            timeout=c.failsafe.timeout_s,
-            stale_after=c.failsafe.stale_after_s,
-            failsafe=c.failsafe.action,
-        )
+        self.follower = build_follower(c)
         self.counters = NodeCounters()
         self.reference: tuple[float, float, float] | None = None
         self.own = _Own()
@@ -224,6 +235,8 @@ class FollowNode:
         )
         self.stop_event = threading.Event()
         self._handback_mode = -1
+        self._last_own_message = -math.inf
+        self._last_stream_request = -math.inf
         if self.recorder is not None:
             self.vehicle.mav.set_send_callback(self._on_send, "vehicle")
 
@@ -239,6 +252,7 @@ class FollowNode:
         self.recorder.write(
             topic,
             {
+                "t": self.clock.now(),
                 "link": link,
                 "type": msg.get_type(),
                 "src_system": msg.get_srcSystem(),
@@ -291,10 +305,12 @@ class FollowNode:
                 )
             own.mode, own.armed = mode, armed
             own.heartbeat_t = self.clock.now()
+            self._request_streams()
             return
         if kind in ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE"):
             self.counters.own_messages += 1
             self.clock.observe(int(msg.time_boot_ms))
+            self._last_own_message = self.clock.now()
         if kind == "GLOBAL_POSITION_INT":
             fix = mav.decode_global_position_int(msg)
             if self.reference is None:
@@ -342,6 +358,21 @@ class FollowNode:
             self._leader_velocity = np.array(fix.velocity)
         self._leader_heading = fix.heading
 
+    def _request_streams(self) -> None:
+        """Ask for the position streams at 10 Hz until they arrive (every 5 s of silence)."""
+        now = self.clock.now()
+        if now - self._last_own_message < 2.0 or now - self._last_stream_request < 5.0:
+            return
+        self._last_stream_request = now
+        v = self.config.vehicle
+        for mid in (
+            mav.MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+            mav.MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+            mav.MAV.MAVLINK_MSG_ID_ATTITUDE,
+        ):
+            mav.request_message_interval(self.vehicle, v.sysid, v.compid, mid, STREAM_HZ)
+        self.event("request_streams", rate_hz=STREAM_HZ)
+
     def own_state(self) -> VehicleState | None:
         own = self.own
         if own.position is None or own.velocity is None:
@@ -374,10 +405,13 @@ class FollowNode:
         r[2] = 0.0
         dist = float(np.hypot(r[0], r[1]))
         if dist > gf.radius_m:
+            # Outside: the radial part of ν becomes a return at FENCE_GAIN·(excess)
+            # (at most u_max) whenever ν would not bring the vehicle back faster.
             out = r / dist
             radial = float(nu @ out)
-            if radial > 0.0:
-                nu = nu - radial * out
+            back = -min(self.config.limits.max_speed_mps, FENCE_GAIN * (dist - gf.radius_m))
+            if radial > back:
+                nu = nu + (back - radial) * out
                 clipped = True
         if gf.max_depth_m is not None and self.own.position[2] > gf.max_depth_m and nu[2] > 0.0:
             nu = nu.copy()

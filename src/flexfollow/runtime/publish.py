@@ -21,7 +21,7 @@ import math
 import re
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -117,6 +117,12 @@ class Legs:
         )
 
 
+    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(T, 3) positions and velocities at ``times`` (the simulator's Trajectory)."""
+        states = [self.state(float(t)) for t in np.asarray(times, dtype=np.float64)]
+        return np.array([s.position for s in states]), np.array([s.velocity for s in states])
+
+
 class Replay:
     """Linear interpolation of a sampled track (times, positions, velocities, headings)."""
 
@@ -181,6 +187,7 @@ class LeaderPublisher:
         message: LeaderMessage = LeaderMessage.BOTH,
         rate_hz: float = 10.0,
         speedup: float = 1.0,
+        clock: Callable[[], float] | None = None,
     ) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0.0):
             raise ValueError(f"rate_hz must be > 0, got {rate_hz!r}")
@@ -194,6 +201,9 @@ class LeaderPublisher:
         self.speedup = speedup
         self.counters = PublisherCounters()
         self.stop_event = threading.Event()
+        self.clock = clock
+        """Leader time [s]; None: the wall clock × speedup from :meth:`run`'s start. A
+        simulator's own clock keeps the leader in step with a vehicle that lags."""
 
     def publish(self, t: float) -> None:
         s = self.motion.state(t)
@@ -222,7 +232,7 @@ class LeaderPublisher:
         k = 0
         next_hb = 0.0
         while not self.stop_event.is_set():
-            t = (time.monotonic() - start) * self.speedup
+            t = (time.monotonic() - start) * self.speedup if self.clock is None else self.clock()
             if duration is not None and t > duration:
                 break
             if t >= next_hb:

@@ -155,8 +155,7 @@ class SimVehicle:
         self._timed_out = True
         self._last_course = math.radians(config.heading_deg)
         self._intervals = {mid: 1.0 / config.stream_hz for mid in _STREAM_IDS}
-        self._next_stream = dict.fromkeys(_STREAM_IDS, 0.0)
-        self._next_heartbeat = 0.0
+        self._next: dict[int | str, float] = {}
         self.conn = (
             conn
             if conn is not None
@@ -274,11 +273,18 @@ class SimVehicle:
         return (0.0, 0.0, 0.0)
 
     # -- streams -------------------------------------------------------------
+    def _due(self, key: int | str, interval: float) -> bool:
+        """True once per ``interval`` of simulated time (no drift from the step size)."""
+        due = self._next.get(key, 0.0)
+        if self.t + 1e-9 < due:
+            return False
+        self._next[key] = due + interval if self.t < due + interval else self.t + interval
+        return True
+
     def _send_streams(self) -> None:
         ms = round(self.t * 1000.0)
         s = self.state
-        if self.t >= self._next_heartbeat:
-            self._next_heartbeat = self.t + 1.0
+        if self._due("heartbeat", 1.0):
             base = MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
             if self.armed:
                 base |= MAV.MAV_MODE_FLAG_SAFETY_ARMED
@@ -292,8 +298,7 @@ class SimVehicle:
                 MAV.MAV_STATE_ACTIVE if self.armed else MAV.MAV_STATE_STANDBY,
             )
         gpi, lpn, att = _STREAM_IDS
-        if self.t >= self._next_stream[gpi]:
-            self._next_stream[gpi] = self.t + self._intervals[gpi]
+        if self._due(gpi, self._intervals[gpi]):
             lat, lon, alt = geodesy.ned_to_geodetic(s.position, self.config.home)
             mav.send_global_position_int(
                 self.conn,
@@ -305,14 +310,12 @@ class SimVehicle:
                 (float(s.velocity[0]), float(s.velocity[1]), float(s.velocity[2])),
                 s.heading,
             )
-        if self.t >= self._next_stream[lpn]:
-            self._next_stream[lpn] = self.t + self._intervals[lpn]
+        if self._due(lpn, self._intervals[lpn]):
             p, v = s.position, s.velocity
             self.conn.mav.local_position_ned_send(
                 ms, float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]), float(v[2])
             )
-        if self.t >= self._next_stream[att]:
-            self._next_stream[att] = self.t + self._intervals[att]
+        if self._due(att, self._intervals[att]):
             yaw = math.atan2(math.sin(s.heading), math.cos(s.heading))
             self.conn.mav.attitude_send(ms, 0.0, 0.0, yaw, 0.0, 0.0, s.yaw_rate)
 

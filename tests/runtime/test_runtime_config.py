@@ -1,0 +1,88 @@
+"""The node's configuration file: valid files load, every problem names the file and key."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("pymavlink")
+
+from flexfollow.runtime import config as cfg  # noqa: E402
+
+GOOD = """
+[vehicle]
+url = "tcp:127.0.0.1:5762"
+model = "otter"
+[formation]
+distance_m = 30.0
+bearing_deg = 270.0
+[limits]
+max_speed_mps = 3.0
+"""
+
+
+def test_a_minimal_file_loads_with_safe_defaults(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    path = tmp_path / "f.toml"
+    path.write_text(GOOD + '[node]\nrecord = "out/run.mcap"\n')
+    c = cfg.load(path)
+    assert not c.vehicle.allow_arm and not c.vehicle.allow_mode_change
+    assert c.leader.source is cfg.LeaderSource.GLOBAL_POSITION_INT and c.leader.sysid == 2
+    assert c.record_path() == tmp_path.resolve() / "out" / "run.mcap"
+    assert not c.vehicle.sends_acceleration  # ArduPilot Rover refuses it
+    g = c.gains_or_default()
+    assert g.k0 > 0 and g.ks > 0
+
+
+def _problems(text: str) -> dict[str, str]:
+    with pytest.raises(cfg.ConfigError) as info:
+        cfg.loads(text, name="node.toml")
+    assert str(info.value).startswith("node.toml")
+    return dict(info.value.problems)
+
+
+def test_every_problem_is_reported_with_its_key() -> None:
+    bad = GOOD.replace('url = "tcp:127.0.0.1:5762"', 'url = 5\nframe = "boat"')
+    bad = bad.replace("distance_m = 30.0", "distance_m = -1.0")
+    bad = bad.replace("max_speed_mps = 3.0", 'max_speed_mps = "3"\nspeed = 1')
+    problems = _problems(bad)
+    assert set(problems) == {
+        "vehicle.url",
+        "vehicle.frame",
+        "formation.distance_m",
+        "limits.max_speed_mps",
+        "limits.speed",
+    }
+    assert problems["limits.speed"] == "unknown key"
+    assert "'boat'" in problems["vehicle.frame"]
+
+
+@pytest.mark.parametrize(
+    ("extra", "key", "words"),
+    [
+        ('[vehicle]\nacceleration_feedforward = "on"', "vehicle", "refuses"),
+        ('[formation]\nyaw = "face_leader"', "", "yaw"),
+        ("[failsafe]\nhandback_after_s = 5.0", "", "allow_mode_change"),
+        ("[failsafe]\ntimeout_s = 1.0\nstale_after_s = 2.0", "failsafe", "stale_after_s"),
+        ("[node]\nrate_hz = 1.0", "node.rate_hz", "greater than or equal to 2"),
+        ("[leader]\nsysid = 1\n[node]\nsysid = 1", "", "must differ"),
+    ],
+)
+def test_rules_across_keys(extra: str, key: str, words: str) -> None:
+    text = GOOD
+    table = extra.split("\n", 1)[0]
+    if table in text:
+        text = text.replace(table, extra)
+    else:
+        text += extra + "\n"
+    problems = _problems(text)
+    assert key in problems, problems
+    assert words in problems[key]
+
+
+def test_toml_syntax_error_names_the_file() -> None:
+    problems = _problems("[vehicle\n")
+    assert "TOML syntax error" in problems[""]
+
+
+def test_unreadable_file(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(cfg.ConfigError, match="cannot read"):
+        cfg.load(tmp_path / "missing.toml")
