@@ -33,7 +33,9 @@ max_speed_mps = 3.0
 """
 
 
-def make_config(vehicle: str = "", leader: str = "", formation: str = "", extra: str = "") -> cfg.FollowConfig:
+def make_config(
+    vehicle: str = "", leader: str = "", formation: str = "", extra: str = ""
+) -> cfg.FollowConfig:
     return cfg.loads(BASE.format(vehicle=vehicle, leader=leader, formation=formation, extra=extra))
 
 

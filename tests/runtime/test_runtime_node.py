@@ -72,7 +72,7 @@ def test_follow_target_source_works_too() -> None:
 def test_lost_leader_stops_then_hands_back_to_hold() -> None:
     conf = make_config(
         "allow_arm = true\nallow_mode_change = true",
-        extra="[failsafe]\ntimeout_s = 3.0\naction = \"stop\"\nhandback_after_s = 5.0",
+        extra='[failsafe]\ntimeout_s = 3.0\naction = "stop"\nhandback_after_s = 5.0',
     )
     rig = make_rig(conf)
     try:

@@ -112,7 +112,14 @@ def test_mode_tables() -> None:
 
 def test_global_position_round_trip(face: Face) -> None:
     mav.send_global_position_int(
-        face.gcs, 1234, -35.1234567, 149.7654321, 12.345, 2.0, (1.23, -4.56, 0.07), math.radians(271.5)
+        face.gcs,
+        1234,
+        -35.1234567,
+        149.7654321,
+        12.345,
+        2.0,
+        (1.23, -4.56, 0.07),
+        math.radians(271.5),
     )
     mav.send_follow_target(face.gcs, 1234, -35.1234567, 149.7654321, 12.5, (1.0, 2.0, 0.5), 1.0)
     msgs = []

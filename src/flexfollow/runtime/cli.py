@@ -140,6 +140,10 @@ def publish_leader(
     scenario: Annotated[
         Path | None, typer.Option(help="Replay a body of this scenario file.")
     ] = None,
+    circle: Annotated[
+        str | None,
+        typer.Option(help="RADIUS,SPEED: a clockwise circle from the start, heading north."),
+    ] = None,
     body: Annotated[str, typer.Option(help="The scenario body to replay.")] = "leader",
     sysid: Annotated[int, typer.Option(help="The leader's MAVLink system id.")] = 2,
     message: Annotated[
@@ -161,13 +165,14 @@ def publish_leader(
         LeaderPublisher,
         Legs,
         Motion,
+        circle_from_start,
         from_scenario,
         from_track_csv,
         parse_legs,
     )
 
-    if sum(x is not None for x in (legs, track, scenario)) != 1:
-        typer.echo("error: give exactly one of --legs, --track, --scenario", err=True)
+    if sum(x is not None for x in (legs, track, scenario, circle)) != 1:
+        typer.echo("error: give exactly one of --legs, --track, --scenario, --circle", err=True)
         raise typer.Exit(code=2)
     h = _floats(home, (2, 3), "--home")
     ref = (h[0], h[1], h[2] if len(h) == 3 else 0.0)
@@ -176,6 +181,9 @@ def publish_leader(
         if legs is not None:
             s = _floats(start, (2, 3), "--start")
             motion = Legs(parse_legs(legs), (s[0], s[1], s[2] if len(s) == 3 else 0.0))
+        elif circle is not None:
+            radius, speed = _floats(circle, (2,), "--circle")
+            motion = circle_from_start(radius, speed)
         elif track is not None:
             motion = from_track_csv(track, ref)
         else:

@@ -6,6 +6,8 @@ Sources of the leader's motion (NED about ``home``):
   2 m/s on course 0° for 200 s, then (an abrupt turn) 2 m/s on course 90°
   for 200 s; after the last leg the leader stops;
 * a recorded track (CSV, :meth:`flexfollow.sim.leaders.RecordedTrack.from_csv`);
+* ``circle``: a clockwise circle of radius R at speed U, starting at the
+  origin heading north;
 * a body of a scenario file, run in-process first (a scenario's leader does
   not depend on its followers) and then replayed.
 
@@ -116,7 +118,6 @@ class Legs:
             math.radians(leg.course_deg) % (2 * math.pi),
         )
 
-
     def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(T, 3) positions and velocities at ``times`` (the simulator's Trajectory)."""
         states = [self.state(float(t)) for t in np.asarray(times, dtype=np.float64)]
@@ -146,6 +147,13 @@ class Replay:
             v = np.zeros(3)
         h = float(np.interp(tt, self.times, self.heading)) % (2 * math.pi)
         return VehicleState(p, v, h)
+
+
+def circle_from_start(radius: float, speed: float) -> Motion:
+    """A clockwise circle that starts at the origin heading north (centre R to the east)."""
+    from flexfollow.sim.leaders import Circle
+
+    return Circle(centre=(0.0, radius, 0.0), radius=radius, speed=speed, start_angle_deg=270.0)
 
 
 def from_track_csv(path: str | Path, reference: Sequence[float] | None = None) -> Replay:

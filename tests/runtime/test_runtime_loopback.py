@@ -1,0 +1,144 @@
+"""End to end across processes on loopback: publish-leader + sim-vehicle + follow.
+
+The three commands run as separate processes (sped up 5× to keep CI short);
+the steady offset they reach must be within 2× of the same scenario run
+in-process by the simulator (flexfollow.sim.world).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pymavlink")
+
+from flexfollow.runtime import analysis, config  # noqa: E402
+from flexfollow.runtime.node import build_follower  # noqa: E402
+from flexfollow.runtime.publish import circle_from_start  # noqa: E402
+from flexfollow.sim.world import Body, World  # noqa: E402
+from flexfollow.vehicles.usv import otter  # noqa: E402
+
+SPEEDUP = 5.0
+RADIUS, SPEED = 150.0, 1.5  # the leader turns clockwise all the time (a steady offset exists)
+DURATION = 150.0
+START = (-40.0, -30.0)  # follower start, NED [m] about the leader's start
+STEADY = 40.0  # [s] at the end over which the steady offset is averaged
+
+CONFIG = """
+[vehicle]
+url = "udpout:127.0.0.1:{vport}"
+model = "otter"
+allow_arm = true
+allow_mode_change = true
+[leader]
+url = "udpin:127.0.0.1:{lport}"
+sysid = 2
+[formation]
+distance_m = 30.0
+bearing_deg = 270.0
+[limits]
+max_speed_mps = 3.0
+[node]
+speedup = {speedup}
+record = "node.mcap"
+duration_s = {duration}
+"""
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-c", "from flexfollow.cli import main; main()", *args]
+
+
+def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + 10.0
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def _in_process_steady(conf: config.FollowConfig) -> float:
+    legs = circle_from_start(RADIUS, SPEED)
+    world = World(
+        [
+            Body("leader", trajectory=legs),
+            Body(
+                "follower",
+                vehicle=otter(),
+                controller=build_follower(conf),
+                position=np.array([START[0], START[1], 0.0]),
+                leader="leader",
+            ),
+        ],
+        dt=0.05,
+    )
+    r = world.run(DURATION)
+    fig = analysis.figures(
+        r.time, r["follower"].position, r["leader"].position, r["leader"].velocity,
+        30.0, 270.0, [DURATION], steady_window=STEADY,
+    )  # fmt: skip
+    return fig.steady[0]
+
+
+def test_three_processes_reach_and_hold_the_formation(tmp_path: Path) -> None:
+    vport, lport = _free_udp_port(), _free_udp_port()
+    cfg_path = tmp_path / "follow.toml"
+    cfg_path.write_text(CONFIG.format(vport=vport, lport=lport, speedup=SPEEDUP, duration=DURATION))
+    conf = config.load(cfg_path)
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    procs: list[subprocess.Popen[bytes]] = []
+    logs = {name: (tmp_path / f"{name}.log").open("wb") for name in ("sim", "pub", "node")}
+    try:
+        procs.append(subprocess.Popen(
+            _cli("sim-vehicle", "--model", "otter", "--url", f"udpin:127.0.0.1:{vport}",
+                 "--start", f"{START[0]},{START[1]}", "--speedup", str(SPEEDUP),
+                 "--duration", str(DURATION + 30)),
+            stdout=logs["sim"], stderr=subprocess.STDOUT, env=env,
+        ))  # fmt: skip
+        procs.append(subprocess.Popen(
+            _cli("publish-leader", "--to", f"udpout:127.0.0.1:{lport}", "--circle", f"{RADIUS},{SPEED}",
+                 "--message", "global_position_int", "--speedup", str(SPEEDUP),
+                 "--duration", str(DURATION + 30)),
+            stdout=logs["pub"], stderr=subprocess.STDOUT, env=env,
+        ))  # fmt: skip
+        time.sleep(3.0)  # the vehicle and the leader are on the air before the node starts
+        node = subprocess.Popen(
+            _cli("follow", str(cfg_path)), stdout=logs["node"], stderr=subprocess.STDOUT, env=env
+        )
+        procs.append(node)
+        node.wait(timeout=DURATION / SPEEDUP + 60.0)
+        assert node.returncode == 0, (tmp_path / "node.log").read_text()[-2000:]
+    finally:
+        _stop(procs)
+        for f in logs.values():
+            f.close()
+    node_log = (tmp_path / "node.log").read_text()
+    assert '"event": "shutdown"' in node_log
+    t, own, lead, lead_v = analysis.tracks_from_recording(tmp_path / "node.mcap")
+    assert t[-1] - t[0] > DURATION - 5.0
+    end = float(t[-1])
+    fig = analysis.figures(t, own, lead, lead_v, 30.0, 270.0, [end], steady_window=STEADY)
+    reference = _in_process_steady(conf)
+    print(f"steady offset across processes {fig.steady[0]:.3f} m, in-process {reference:.3f} m")
+    assert fig.time_to_tolerance < 100.0
+    assert reference > 0.05  # a real steady offset to compare with, not numerical zero
+    assert fig.steady[0] <= 2.0 * reference
