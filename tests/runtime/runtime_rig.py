@@ -9,11 +9,11 @@ import pytest
 
 pytest.importorskip("pymavlink")
 
-from flexfollow.runtime import config as cfg  # noqa: E402
-from flexfollow.runtime import mav  # noqa: E402
-from flexfollow.runtime.node import FollowNode  # noqa: E402
-from flexfollow.runtime.publish import LeaderMessage, LeaderPublisher, Legs, parse_legs  # noqa: E402
-from flexfollow.runtime.sim_vehicle import SimVehicle, SimVehicleConfig  # noqa: E402
+from flexfollow.runtime import config as cfg
+from flexfollow.runtime import mav
+from flexfollow.runtime.node import FollowNode
+from flexfollow.runtime.publish import LeaderMessage, LeaderPublisher, Legs, parse_legs
+from flexfollow.runtime.sim_vehicle import SimVehicle, SimVehicleConfig
 
 BASE = """
 [vehicle]

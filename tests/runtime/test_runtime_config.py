@@ -6,7 +6,7 @@ import pytest
 
 pytest.importorskip("pymavlink")
 
-from flexfollow.runtime import config as cfg  # noqa: E402
+from flexfollow.runtime import config as cfg
 
 GOOD = """
 [vehicle]

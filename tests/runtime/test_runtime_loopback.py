@@ -20,11 +20,11 @@ import pytest
 
 pytest.importorskip("pymavlink")
 
-from flexfollow.runtime import analysis, config  # noqa: E402
-from flexfollow.runtime.node import build_follower  # noqa: E402
-from flexfollow.runtime.publish import circle_from_start  # noqa: E402
-from flexfollow.sim.world import Body, World  # noqa: E402
-from flexfollow.vehicles.usv import otter  # noqa: E402
+from flexfollow.runtime import analysis, config
+from flexfollow.runtime.node import build_follower
+from flexfollow.runtime.publish import circle_from_start
+from flexfollow.sim.world import Body, World
+from flexfollow.vehicles.usv import otter
 
 SPEEDUP = 5.0
 RADIUS, SPEED = 150.0, 1.5  # the leader turns clockwise all the time (a steady offset exists)
@@ -115,8 +115,9 @@ def test_three_processes_reach_and_hold_the_formation(tmp_path: Path) -> None:
             stdout=logs["sim"], stderr=subprocess.STDOUT, env=env,
         ))  # fmt: skip
         procs.append(subprocess.Popen(
-            _cli("publish-leader", "--to", f"udpout:127.0.0.1:{lport}", "--circle", f"{RADIUS},{SPEED}",
-                 "--message", "global_position_int", "--speedup", str(SPEEDUP),
+            _cli("publish-leader", "--to", f"udpout:127.0.0.1:{lport}",
+                 "--circle", f"{RADIUS},{SPEED}", "--message", "global_position_int",
+                 "--speedup", str(SPEEDUP),
                  "--duration", str(DURATION + 30)),
             stdout=logs["pub"], stderr=subprocess.STDOUT, env=env,
         ))  # fmt: skip

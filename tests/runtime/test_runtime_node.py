@@ -9,10 +9,10 @@ import pytest
 
 pytest.importorskip("pymavlink")
 
-from runtime_rig import make_config, make_rig  # noqa: E402
+from runtime_rig import make_config, make_rig
 
-from flexfollow.runtime import analysis, mav, record  # noqa: E402
-from flexfollow.runtime.mav import MAV  # noqa: E402
+from flexfollow.runtime import analysis, mav, record
+from flexfollow.runtime.mav import MAV
 
 
 def _slot_error(rig) -> float:  # type: ignore[no-untyped-def]

@@ -8,9 +8,9 @@ import pytest
 
 pytest.importorskip("pymavlink")
 
-from flexfollow.runtime import mav  # noqa: E402
-from flexfollow.runtime.mav import MAV, Autopilot, Frame, Mode  # noqa: E402
-from flexfollow.runtime.sim_vehicle import SimVehicle, SimVehicleConfig  # noqa: E402
+from flexfollow.runtime import mav
+from flexfollow.runtime.mav import MAV, Autopilot, Frame, Mode
+from flexfollow.runtime.sim_vehicle import SimVehicle, SimVehicleConfig
 
 
 class Face:
