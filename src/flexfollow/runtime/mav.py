@@ -157,13 +157,15 @@ def mode_name(autopilot: Autopilot, frame: Frame, custom_mode: int) -> str:
     return f"mode {custom_mode}"
 
 
-def connect(url: str, *, source_system: int, source_component: int) -> Any:
+def connect(
+    url: str, *, source_system: int, source_component: int, autoreconnect: bool = True
+) -> Any:
     """Open a pymavlink connection (``udpin:``, ``udpout:``, ``tcp:``, ``tcpin:``, serial)."""
     return mavutil.mavlink_connection(
         url,
         source_system=source_system,
         source_component=source_component,
-        autoreconnect=True,
+        autoreconnect=autoreconnect,
         dialect="ardupilotmega",
     )
 

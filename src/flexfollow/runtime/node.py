@@ -312,6 +312,8 @@ class FollowNode:
             self.clock.observe(int(msg.time_boot_ms))
             self._last_own_message = self.clock.now()
         if kind == "GLOBAL_POSITION_INT":
+            if msg.lat == 0 and msg.lon == 0:  # no fix yet
+                return
             fix = mav.decode_global_position_int(msg)
             if self.reference is None:
                 self.reference = (fix.lat_deg, fix.lon_deg, fix.alt_m)
