@@ -27,10 +27,10 @@ from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from flexfollow.runtime import analysis, mav  # noqa: E402
-from flexfollow.runtime.mav import MAV  # noqa: E402
-from flexfollow.runtime.publish import Legs, parse_legs  # noqa: E402
-from flexfollow.runtime.sitl import SitlBoat, run_leader, sitl_dir  # noqa: E402
+from flexfollow.runtime import analysis, mav
+from flexfollow.runtime.mav import MAV
+from flexfollow.runtime.publish import Legs, parse_legs
+from flexfollow.runtime.sitl import SitlBoat, run_leader, sitl_dir
 
 D, BEARING, TOL = 30.0, 270.0, 6.0
 LEADER_START = (50.0, 30.0, 0.0)

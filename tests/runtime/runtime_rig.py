@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -34,9 +35,14 @@ max_speed_mps = 3.0
 
 
 def make_config(
-    vehicle: str = "", leader: str = "", formation: str = "", extra: str = ""
+    vehicle: str = "",
+    leader: str = "",
+    formation: str = "",
+    extra: str = "",
+    base_dir: Path | None = None,
 ) -> cfg.FollowConfig:
-    return cfg.loads(BASE.format(vehicle=vehicle, leader=leader, formation=formation, extra=extra))
+    text = BASE.format(vehicle=vehicle, leader=leader, formation=formation, extra=extra)
+    return cfg.loads(text, base_dir=base_dir)
 
 
 @dataclass

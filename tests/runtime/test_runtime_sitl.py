@@ -20,9 +20,9 @@ import pytest
 
 pytest.importorskip("pymavlink")
 
-from flexfollow.runtime import analysis, mav  # noqa: E402
-from flexfollow.runtime.publish import Legs, parse_legs  # noqa: E402
-from flexfollow.runtime.sitl import SitlBoat, run_leader, sitl_dir  # noqa: E402
+from flexfollow.runtime import analysis, mav
+from flexfollow.runtime.publish import Legs, parse_legs
+from flexfollow.runtime.sitl import SitlBoat, run_leader, sitl_dir
 
 pytestmark = pytest.mark.skipif(
     sitl_dir() is None,

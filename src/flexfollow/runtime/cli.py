@@ -156,6 +156,9 @@ def publish_leader(
     start: Annotated[str, typer.Option(help="Start N,E[,D] [m] about home (legs only).")] = "0,0",
     speedup: Annotated[float, typer.Option(help="Leader seconds per wall second.")] = 1.0,
     duration: Annotated[float | None, typer.Option(help="Stop after this many seconds.")] = None,
+    signing_key_file: Annotated[
+        Path | None, typer.Option(help="Sign with this MAVLink 2 key (64 hex digits).")
+    ] = None,
 ) -> None:
     """Publish a simulated or replayed leader as GLOBAL_POSITION_INT and FOLLOW_TARGET."""
     _missing_runtime()
@@ -194,6 +197,16 @@ def publish_leader(
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=2) from None
     conns = [mav.connect(u, source_system=sysid, source_component=1) for u in to]
+    if signing_key_file is not None:
+        from flexfollow.runtime.config import read_key
+
+        try:
+            key = read_key(signing_key_file)
+        except ValueError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(code=2) from None
+        for conn in conns:
+            conn.setup_signing(key, sign_outgoing=True)
     pub = LeaderPublisher(motion, conns, home=ref, message=kind, rate_hz=rate, speedup=speedup)
     _on_signals(pub.stop_event)
     try:

@@ -162,6 +162,19 @@ class LeaderSection(_Table):
     """A separate link for the leader (default: the vehicle's link)."""
     latency_s: NonNegative = 0.0
     """Subtracted from the arrival time to stamp each report."""
+    signing_key_file: str | None = None
+    """MAVLink 2 signing: a file holding the 32-byte secret key as 64 hex digits
+    (relative to the config file). With a key, unsigned, badly signed and
+    replayed leader messages are rejected and counted."""
+
+    @model_validator(mode="after")
+    def _check(self) -> Self:
+        if self.signing_key_file is not None and self.url is None:
+            raise ValueError(
+                "signing_key_file needs a separate leader link (url): the vehicle's link "
+                "carries the autopilot's own unsigned traffic"
+            )
+        return self
 
 
 class FormationSection(_Table):
@@ -287,11 +300,32 @@ class FollowConfig(_Table):
         r = VehicleResponse(r.time_constant, r.command_delay, self.limits.max_speed_mps)
         return Gains.for_vehicle(r, self.limits.cruise_speed_mps)
 
+    def signing_key(self) -> bytes | None:
+        """The leader link's secret key (32 bytes), or None without signing."""
+        if self.leader.signing_key_file is None:
+            return None
+        return read_key(self.base_dir / self.leader.signing_key_file)
+
     def record_path(self) -> Path | None:
         if self.node.record is None:
             return None
         p = Path(self.node.record)
         return p if p.is_absolute() else self.base_dir / p
+
+
+def read_key(path: Path) -> bytes:
+    """A MAVLink 2 signing key: 64 hex digits (surrounding white space ignored)."""
+    try:
+        text = path.read_text(encoding="ascii").strip()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"cannot read the signing key {str(path)!r}: {exc}") from None
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b""
+    if len(key) != 32:
+        raise ValueError(f"the signing key {str(path)!r} must be 64 hex digits (32 bytes)")
+    return key
 
 
 def _problems(exc: ValidationError) -> list[tuple[str, str]]:
@@ -322,9 +356,14 @@ def loads(text: str, *, name: str = "<string>", base_dir: Path | None = None) ->
         raise ConfigError(name, [("base_dir", "unknown key")])
     raw["base_dir"] = base_dir if base_dir is not None else Path.cwd()
     try:
-        return FollowConfig.model_validate(raw)
+        conf = FollowConfig.model_validate(raw)
     except ValidationError as exc:
         raise ConfigError(name, _problems(exc)) from None
+    try:
+        conf.signing_key()
+    except ValueError as exc:
+        raise ConfigError(name, [("leader.signing_key_file", str(exc))]) from None
+    return conf
 
 
 def load(path: str | Path) -> FollowConfig:

@@ -199,6 +199,14 @@ class FollowNode:
             )
         else:
             self.leader_link = None
+        key = c.signing_key()
+        if key is not None and self.leader_link is not None:
+            # Only signed leader messages pass; pymavlink turns the others (unsigned,
+            # wrong key, timestamp not newer than the stream's last: a replay) into
+            # BAD_DATA, which _poll counts and never uses.
+            self.leader_link.setup_signing(
+                key, sign_outgoing=False, allow_unsigned_callback=_refuse_unsigned
+            )
         self.clock = VehicleClock(node.speedup)
         self.formation = Formation(
             c.formation.distance_m, c.formation.bearing_deg, c.formation.elevation_deg
@@ -279,6 +287,14 @@ class FollowNode:
             if kind == "BAD_DATA":
                 if link == "leader" or self.leader_link is None:
                     self.counters.leader_rejected += 1
+                    n = self.counters.leader_rejected
+                    if n <= 10 or n % 100 == 0:  # logged, but a flood does not flood the log
+                        self.event(
+                            "leader_rejected",
+                            level=logging.WARNING,
+                            reason=str(getattr(msg, "reason", "")),
+                            count=n,
+                        )
                 continue
             self._record("/mavlink/in", link, msg)
             src = msg.get_srcSystem()
@@ -629,6 +645,11 @@ class FollowNode:
             if conn is not None:
                 with contextlib.suppress(OSError):
                     conn.close()
+
+
+def _refuse_unsigned(mav_obj: Any, msg_id: int) -> bool:
+    del mav_obj, msg_id
+    return False
 
 
 def _summary(c: NodeCounters) -> dict[str, Any]:
