@@ -214,6 +214,10 @@ class LeaderPublisher:
         simulator's own clock keeps the leader in step with a vehicle that lags."""
 
     def publish(self, t: float) -> None:
+        for conn in self.conns:  # a FaultyLink: its wire's clock is the leader's time
+            pump = getattr(conn, "pump", None)
+            if pump is not None:
+                pump(t)
         s = self.motion.state(t)
         lat, lon, alt = geodesy.ned_to_geodetic(s.position, self.home)
         ms = round(t * 1000.0)
