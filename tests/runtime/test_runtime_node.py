@@ -150,3 +150,23 @@ def test_recording_holds_what_was_received_and_sent(tmp_path) -> None:  # type: 
     assert all(m["type_mask"] == mav.MASK_VELOCITY for m in commands)
     events = [m["event"] for t, m in items if t == "/follow/event"]
     assert events[-1] == "shutdown"
+
+
+def test_a_backlog_keeps_the_senders_spacing() -> None:
+    """Reports that queued while the node was not scheduled are not taken as fresh."""
+    rig = make_rig(make_config("allow_arm = true\nallow_mode_change = true"))
+    try:
+        rig.run(30.0)
+        for _ in range(20):  # 2 s in which the node does not run; the leader keeps sending
+            rig.sim.poll()
+            rig.sim.step()
+            rig.sim.step()
+            rig.publisher.publish(rig.sim.t)  # type: ignore[union-attr]
+        rig.node.step()
+        stamps = [m.stamp for m in rig.node.last_reports]
+        assert len(stamps) == 20
+        assert max(stamps) - min(stamps) == pytest.approx(1.9, abs=0.05)
+        now = rig.node.clock.now()
+        assert now - max(stamps) < 0.2
+    finally:
+        rig.close()

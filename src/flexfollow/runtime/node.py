@@ -63,6 +63,8 @@ log = logging.getLogger("flexfollow.runtime")
 
 STOP_REPEATS = 3
 """Zero set-points sent at shutdown."""
+BATCH_SPAN_MAX = 10.0
+"""[s] the widest sender-time spread of one batch of leader reports trusted as such."""
 FENCE_GAIN = 0.5
 """[1/s] return speed per metre outside the geofence."""
 STREAM_HZ = 10.0
@@ -215,7 +217,9 @@ class FollowNode:
         self.counters = NodeCounters()
         self.reference: tuple[float, float, float] | None = None
         self.own = _Own()
-        self._reports: list[LeaderMeasurement] = []
+        self._batch: list[tuple[float, np.ndarray, np.ndarray | None, float | None]] = []
+        self.last_reports: list[LeaderMeasurement] = []
+        """The leader reports given to the follower at the last step."""
         self._leader_velocity: np.ndarray | None = None
         self._leader_position: np.ndarray | None = None
         self._leader_heading: float | None = None
@@ -358,23 +362,41 @@ class FollowNode:
             return
         if self.reference is None:  # no own fix yet: nothing to relate the leader to
             return
-        stamp = self.clock.now() - self.config.leader.latency_s
+        sender_ms = msg.time_boot_ms if kind == "GLOBAL_POSITION_INT" else msg.timestamp
         pos = self._to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m)
-        m = LeaderMeasurement(
-            stamp=stamp,
-            position=pos,
-            velocity=None if fix.velocity is None else np.array(fix.velocity),
-            heading=fix.heading,
-        )
-        if not m.is_finite():
-            self.counters.leader_rejected += 1
-            return
-        self.counters.leader_reports += 1
-        self._reports.append(m)
+        vel = None if fix.velocity is None else np.array(fix.velocity)
+        self._batch.append((float(sender_ms) * 1e-3, pos, vel, fix.heading))
         self._leader_position = pos
-        if fix.velocity is not None:
-            self._leader_velocity = np.array(fix.velocity)
+        if vel is not None:
+            self._leader_velocity = vel
         self._leader_heading = fix.heading
+
+    def _stamp_batch(self, now: float) -> list[LeaderMeasurement]:
+        """Stamp the leader reports read in this step.
+
+        The newest report of the batch is stamped with the time it was read minus
+        ``leader.latency_s``; the older ones of the same batch keep their spacing on
+        the sender's clock (its ``time_boot_ms`` / ``timestamp``). So a backlog that
+        built up while the node was not scheduled is not mistaken for fresh data.
+        A sender time that is not plausible (later than the newest, or more than
+        BATCH_SPAN_MAX before it) falls back to the read time.
+        """
+        batch, self._batch = self._batch, []
+        if not batch:
+            return []
+        newest = max(b[0] for b in batch)
+        base = now - self.config.leader.latency_s
+        out = []
+        for sender_s, pos, vel, heading in batch:
+            back = newest - sender_s
+            stamp = base - back if 0.0 <= back <= BATCH_SPAN_MAX else base
+            m = LeaderMeasurement(stamp=stamp, position=pos, velocity=vel, heading=heading)
+            if not m.is_finite():
+                self.counters.leader_rejected += 1
+                continue
+            self.counters.leader_reports += 1
+            out.append(m)
+        return out
 
     def _request_streams(self) -> None:
         """Ask for the position streams at 10 Hz until they arrive (every 5 s of silence)."""
@@ -562,6 +584,8 @@ class FollowNode:
         if self.leader_link is not None:
             self._poll(self.leader_link, "leader")
         t = self.clock.now()
+        reports = self._stamp_batch(t)
+        self.last_reports = reports
         if t - self._last_heartbeat >= 1.0:
             self._last_heartbeat = t
             mav.send_heartbeat_gcs(self.vehicle)
@@ -575,7 +599,6 @@ class FollowNode:
         if own is None:
             return None
         self._update_formation()
-        reports, self._reports = self._reports, []
         cmd = self.follower.update(t, own, reports)
         if self._streaming_since is None:
             self._streaming_since = t
