@@ -139,7 +139,7 @@ def test_recording_holds_what_was_received_and_sent(tmp_path) -> None:  # type: 
         rig.close()
     items = record.read(path)
     topics = {topic for topic, _ in items}
-    assert topics == set(record.TOPICS)
+    assert topics == set(record.TOPICS) - {"/leader/text"}  # (NMEA / AIS sources only)
     out_types = {m["type"] for t, m in items if t == "/mavlink/out"}
     assert {"SET_POSITION_TARGET_LOCAL_NED", "HEARTBEAT", "COMMAND_LONG"} <= out_types
     in_types = {(m["link"], m["type"]) for t, m in items if t == "/mavlink/in"}

@@ -132,7 +132,16 @@ def sim_vehicle(
 
 
 def publish_leader(
-    to: Annotated[list[str], typer.Option("--to", help="MAVLink link to publish on (repeatable).")],
+    to: Annotated[
+        list[str] | None, typer.Option("--to", help="MAVLink link to publish on (repeatable).")
+    ] = None,
+    nmea_to: Annotated[
+        list[str] | None, typer.Option(help="HOST:PORT for NMEA 0183 GGA/RMC/VTG (repeatable).")
+    ] = None,
+    ais_to: Annotated[
+        list[str] | None, typer.Option(help="HOST:PORT for AIS !AIVDM type 1 (repeatable).")
+    ] = None,
+    mmsi: Annotated[int, typer.Option(help="The leader's MMSI (AIS).")] = 0,
     legs: Annotated[str | None, typer.Option(help="SPEED@COURSE_DEG:DURATION_S,… legs.")] = None,
     track: Annotated[
         Path | None, typer.Option(help="Replay a track CSV (t,x,y[,z] or t,lat,lon[,alt]).")
@@ -196,7 +205,7 @@ def publish_leader(
     except (ValueError, KeyError, OSError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=2) from None
-    conns = [mav.connect(u, source_system=sysid, source_component=1) for u in to]
+    conns = [mav.connect(u, source_system=sysid, source_component=1) for u in to or []]
     if signing_key_file is not None:
         from flexfollow.runtime.config import read_key
 
@@ -207,11 +216,19 @@ def publish_leader(
             raise typer.Exit(code=2) from None
         for conn in conns:
             conn.setup_signing(key, sign_outgoing=True)
-    pub = LeaderPublisher(motion, conns, home=ref, message=kind, rate_hz=rate, speedup=speedup)
+    try:
+        pub = LeaderPublisher(
+            motion, conns, home=ref, message=kind, rate_hz=rate, speedup=speedup,
+            nmea_to=nmea_to or (), ais_to=ais_to or (), mmsi=mmsi,
+        )  # fmt: skip
+    except ValueError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=2) from None
     _on_signals(pub.stop_event)
     try:
         pub.run(duration)
     finally:
+        pub.close()
         for conn in conns:
             conn.close()
 

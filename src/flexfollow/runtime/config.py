@@ -52,6 +52,10 @@ class LeaderSource(StrEnum):
     """GLOBAL_POSITION_INT sent by system ``leader.sysid`` (as ArduPilot's FOLL_SYSID)."""
     FOLLOW_TARGET = "follow_target"
     """FOLLOW_TARGET (#144) sent by system ``leader.sysid``."""
+    NMEA = "nmea"
+    """NMEA 0183 GGA / RMC / VTG lines in UDP datagrams (a GNSS on the leader)."""
+    AIS = "ais"
+    """AIS ``!AIVDM`` position reports of ``leader.mmsi`` in UDP datagrams (a ship)."""
 
 
 class OffsetFrame(StrEnum):
@@ -162,13 +166,29 @@ class LeaderSection(_Table):
     """A separate link for the leader (default: the vehicle's link)."""
     latency_s: NonNegative = 0.0
     """Subtracted from the arrival time to stamp each report."""
+    mmsi: Annotated[int, Field(strict=True, ge=1, le=999_999_999)] | None = None
+    """The ship to follow (``source = "ais"``)."""
     signing_key_file: str | None = None
     """MAVLink 2 signing: a file holding the 32-byte secret key as 64 hex digits
     (relative to the config file). With a key, unsigned, badly signed and
     replayed leader messages are rejected and counted."""
 
+    @property
+    def is_text(self) -> bool:
+        return self.source in (LeaderSource.NMEA, LeaderSource.AIS)
+
     @model_validator(mode="after")
     def _check(self) -> Self:
+        if self.is_text:
+            if self.url is None or not self.url.startswith("udp:"):
+                raise ValueError(
+                    f"source {self.source.value!r} reads UDP datagrams: give url = "
+                    f"'udp:HOST:PORT', got {self.url!r}"
+                )
+            if self.signing_key_file is not None:
+                raise ValueError("signing_key_file applies to MAVLink sources only")
+        if self.source is LeaderSource.AIS and self.mmsi is None:
+            raise ValueError("source 'ais' needs mmsi, the ship to follow")
         if self.signing_key_file is not None and self.url is None:
             raise ValueError(
                 "signing_key_file needs a separate leader link (url): the vehicle's link "

@@ -193,7 +193,20 @@ class FollowNode:
             if vehicle_conn is not None
             else mav.connect(c.vehicle.url, source_system=node.sysid, source_component=node.compid)
         )
-        if leader_conn is not None:
+        self.text_link: Any = None
+        self.text_decoder: Any = None
+        if c.leader.is_text:
+            from flexfollow.runtime import nmea
+
+            assert c.leader.url is not None
+            self.text_link = leader_conn or nmea.UdpLines(c.leader.url[len("udp:") :])
+            if c.leader.source is LeaderSource.AIS:
+                assert c.leader.mmsi is not None
+                self.text_decoder = nmea.AisDecoder(c.leader.mmsi)
+            else:
+                self.text_decoder = nmea.NmeaDecoder()
+            self.leader_link = None
+        elif leader_conn is not None:
             self.leader_link = leader_conn
         elif c.leader.url is not None:
             self.leader_link = mav.connect(
@@ -217,7 +230,7 @@ class FollowNode:
         self.counters = NodeCounters()
         self.reference: tuple[float, float, float] | None = None
         self.own = _Own()
-        self._batch: list[tuple[float, np.ndarray, np.ndarray | None, float | None]] = []
+        self._batch: list[tuple[float | None, np.ndarray, np.ndarray | None, float | None]] = []
         self.last_reports: list[LeaderMeasurement] = []
         """The leader reports given to the follower at the last step."""
         self._leader_velocity: np.ndarray | None = None
@@ -304,7 +317,9 @@ class FollowNode:
             src = msg.get_srcSystem()
             if link == "vehicle" and src == self.config.vehicle.sysid:
                 self._own_message(msg, kind)
-            if src == self.config.leader.sysid and (link == "leader" or self.leader_link is None):
+            if src == self.config.leader.sysid and (
+                link == "leader" or (self.leader_link is None and self.text_link is None)
+            ):
                 self._leader_message(msg, kind)
 
     def _own_message(self, msg: Any, kind: str) -> None:
@@ -371,6 +386,29 @@ class FollowNode:
             self._leader_velocity = vel
         self._leader_heading = fix.heading
 
+    def _poll_text(self) -> None:
+        """NMEA / AIS lines: decoded, and stamped on arrival (no sender clock)."""
+        if self.text_link is None or self.reference is None:
+            return
+        now = self.clock.now()
+        for line in self.text_link.lines():
+            if self.recorder is not None:
+                self.recorder.write("/leader/text", {"t": now, "line": line})
+            before = self.text_decoder.rejected
+            fix = self.text_decoder.feed(line, now)
+            if self.text_decoder.rejected > before:
+                self.counters.leader_rejected += 1
+            if fix is None:
+                continue
+            alt = self.reference[2] if fix.alt_m is None else fix.alt_m
+            pos = self._to_ned(fix.lat_deg, fix.lon_deg, alt)
+            vel = None if fix.velocity is None else np.array(fix.velocity)
+            self._batch.append((None, pos, vel, fix.heading))
+            self._leader_position = pos
+            if vel is not None:
+                self._leader_velocity = vel
+            self._leader_heading = fix.heading
+
     def _stamp_batch(self, now: float) -> list[LeaderMeasurement]:
         """Stamp the leader reports read in this step.
 
@@ -384,11 +422,12 @@ class FollowNode:
         batch, self._batch = self._batch, []
         if not batch:
             return []
-        newest = max(b[0] for b in batch)
+        times = [b[0] for b in batch if b[0] is not None]
+        newest = max(times) if times else 0.0
         base = now - self.config.leader.latency_s
         out = []
         for sender_s, pos, vel, heading in batch:
-            back = newest - sender_s
+            back = -1.0 if sender_s is None else newest - sender_s
             stamp = base - back if 0.0 <= back <= BATCH_SPAN_MAX else base
             m = LeaderMeasurement(stamp=stamp, position=pos, velocity=vel, heading=heading)
             if not m.is_finite():
@@ -583,6 +622,7 @@ class FollowNode:
         self._poll(self.vehicle, "vehicle")
         if self.leader_link is not None:
             self._poll(self.leader_link, "leader")
+        self._poll_text()
         t = self.clock.now()
         reports = self._stamp_batch(t)
         self.last_reports = reports
@@ -664,7 +704,7 @@ class FollowNode:
         self.event("shutdown", t=round(t, 2), **_summary(self.counters))
         if self.recorder is not None:
             self.recorder.close()
-        for conn in (self.vehicle, self.leader_link):
+        for conn in (self.vehicle, self.leader_link, self.text_link):
             if conn is not None:
                 with contextlib.suppress(OSError):
                     conn.close()

@@ -11,7 +11,8 @@ Sources of the leader's motion (NED about ``home``):
 * a body of a scenario file, run in-process first (a scenario's leader does
   not depend on its followers) and then replayed.
 
-It is published as GLOBAL_POSITION_INT from system ``sysid`` (what
+It is published as NMEA 0183 GGA/RMC/VTG and AIS type-1 lines over UDP
+(``nmea_to``, ``ais_to``), and as GLOBAL_POSITION_INT from system ``sysid`` (what
 ArduPilot's FOLLOW mode and the node's ``global_position_int`` source read)
 and/or FOLLOW_TARGET (#144), at ``rate_hz``, with a HEARTBEAT at 1 Hz, to
 every given link. Time runs at ``speedup`` × the wall clock.
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import math
 import re
+import socket
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -32,7 +34,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from flexfollow import geodesy
-from flexfollow.runtime import mav
+from flexfollow.runtime import mav, nmea
 from flexfollow.runtime.mav import MAV
 from flexfollow.state import VehicleState
 
@@ -178,6 +180,13 @@ def from_scenario(path: str | Path, body: str) -> Replay:
     return Replay(result.time, track.position, track.velocity, track.heading)
 
 
+def _address(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    if not port.isdigit():
+        raise ValueError(f"expected HOST:PORT, got {text!r}")
+    return host or "127.0.0.1", int(port)
+
+
 @dataclass
 class PublisherCounters:
     sent: int = 0
@@ -196,6 +205,9 @@ class LeaderPublisher:
         rate_hz: float = 10.0,
         speedup: float = 1.0,
         clock: Callable[[], float] | None = None,
+        nmea_to: Sequence[str] = (),
+        ais_to: Sequence[str] = (),
+        mmsi: int = 0,
     ) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0.0):
             raise ValueError(f"rate_hz must be > 0, got {rate_hz!r}")
@@ -210,6 +222,12 @@ class LeaderPublisher:
         self.counters = PublisherCounters()
         self.stop_event = threading.Event()
         self.clock = clock
+        self.mmsi = mmsi
+        if ais_to and not (1 <= mmsi <= 999_999_999):
+            raise ValueError(f"mmsi must be a 9-digit number for AIS, got {mmsi!r}")
+        self._udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.nmea_to = [_address(a) for a in nmea_to]
+        self.ais_to = [_address(a) for a in ais_to]
         """Leader time [s]; None: the wall clock × speedup from :meth:`run`'s start. A
         simulator's own clock keeps the leader in step with a vehicle that lags."""
 
@@ -230,7 +248,20 @@ class LeaderPublisher:
                 )  # fmt: skip
             if self.message in (LeaderMessage.FOLLOW_TARGET, LeaderMessage.BOTH):
                 mav.send_follow_target(conn, ms, float(lat), float(lon), float(alt), vel, s.heading)
+        if self.nmea_to:
+            lines = nmea.encode_nmea(float(lat), float(lon), float(alt), vel, t)
+            data = ("\r\n".join(lines) + "\r\n").encode("ascii")
+            for addr in self.nmea_to:
+                self._udp.sendto(data, addr)
+        if self.ais_to:
+            lines = nmea.encode_ais(self.mmsi, float(lat), float(lon), vel, s.heading)
+            data = ("\r\n".join(lines) + "\r\n").encode("ascii")
+            for addr in self.ais_to:
+                self._udp.sendto(data, addr)
         self.counters.sent += 1
+
+    def close(self) -> None:
+        self._udp.close()
 
     def heartbeat(self) -> None:
         for conn in self.conns:

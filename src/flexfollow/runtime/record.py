@@ -15,6 +15,8 @@ opens them as they are):
     null, the follower ``status`` and what the geofence did.
 ``/follow/event``
     The node's structured log events (mode changes, failsafes, shutdown).
+``/leader/text``
+    Every NMEA 0183 / AIS line received (``{"t", "line"}``).
 
 ``log_time`` and ``publish_time`` are the wall clock [ns since the epoch];
 the node's own time base is the ``t`` field.
@@ -29,7 +31,7 @@ from typing import IO, Any
 
 from mcap.writer import Writer
 
-TOPICS = ("/mavlink/in", "/mavlink/out", "/follow/command", "/follow/event")
+TOPICS = ("/mavlink/in", "/mavlink/out", "/follow/command", "/follow/event", "/leader/text")
 _SCHEMA = json.dumps({"type": "object"}).encode()
 
 
