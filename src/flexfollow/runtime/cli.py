@@ -142,6 +142,11 @@ def publish_leader(
         list[str] | None, typer.Option(help="HOST:PORT for AIS !AIVDM type 1 (repeatable).")
     ] = None,
     mmsi: Annotated[int, typer.Option(help="The leader's MMSI (AIS).")] = 0,
+    zenoh_key: Annotated[
+        str | None, typer.Option(help="FLEET/VEHICLE: publish flexfollow/FLEET/VEHICLE/state.")
+    ] = None,
+    zenoh_listen: Annotated[list[str] | None, typer.Option(help="Zenoh listen endpoint.")] = None,
+    zenoh_connect: Annotated[list[str] | None, typer.Option(help="Zenoh connect endpoint.")] = None,
     legs: Annotated[str | None, typer.Option(help="SPEED@COURSE_DEG:DURATION_S,… legs.")] = None,
     track: Annotated[
         Path | None, typer.Option(help="Replay a track CSV (t,x,y[,z] or t,lat,lon[,alt]).")
@@ -216,10 +221,22 @@ def publish_leader(
             raise typer.Exit(code=2) from None
         for conn in conns:
             conn.setup_signing(key, sign_outgoing=True)
+    zpub = None
+    if zenoh_key is not None:
+        from flexfollow.runtime.zenoh_io import ZenohPublisher, state_key
+
+        fleet, _, name = zenoh_key.partition("/")
+        try:
+            zpub = ZenohPublisher(
+                state_key(fleet, name), listen=zenoh_listen or (), connect=zenoh_connect or ()
+            )
+        except ValueError as exc:
+            typer.echo(f"error: --zenoh-key: {exc}", err=True)
+            raise typer.Exit(code=2) from None
     try:
         pub = LeaderPublisher(
             motion, conns, home=ref, message=kind, rate_hz=rate, speedup=speedup,
-            nmea_to=nmea_to or (), ais_to=ais_to or (), mmsi=mmsi,
+            nmea_to=nmea_to or (), ais_to=ais_to or (), mmsi=mmsi, zenoh=zpub,
         )  # fmt: skip
     except ValueError as exc:
         typer.echo(f"error: {exc}", err=True)

@@ -56,6 +56,8 @@ class LeaderSource(StrEnum):
     """NMEA 0183 GGA / RMC / VTG lines in UDP datagrams (a GNSS on the leader)."""
     AIS = "ais"
     """AIS ``!AIVDM`` position reports of ``leader.mmsi`` in UDP datagrams (a ship)."""
+    ZENOH = "zenoh"
+    """The versioned JSON state on ``flexfollow/<fleet>/<vehicle>/state`` (Zenoh 1.x)."""
 
 
 class OffsetFrame(StrEnum):
@@ -168,6 +170,12 @@ class LeaderSection(_Table):
     """Subtracted from the arrival time to stamp each report."""
     mmsi: Annotated[int, Field(strict=True, ge=1, le=999_999_999)] | None = None
     """The ship to follow (``source = "ais"``)."""
+    zenoh_fleet: str | None = None
+    zenoh_vehicle: str | None = None
+    """``source = "zenoh"``: the key is ``flexfollow/<zenoh_fleet>/<zenoh_vehicle>/state``."""
+    zenoh_listen: tuple[str, ...] = ()
+    zenoh_connect: tuple[str, ...] = ()
+    """Zenoh endpoints (``tcp/127.0.0.1:7447``); multicast scouting is off."""
     signing_key_file: str | None = None
     """MAVLink 2 signing: a file holding the 32-byte secret key as 64 hex digits
     (relative to the config file). With a key, unsigned, badly signed and
@@ -185,6 +193,16 @@ class LeaderSection(_Table):
                     f"source {self.source.value!r} reads UDP datagrams: give url = "
                     f"'udp:HOST:PORT', got {self.url!r}"
                 )
+            if self.signing_key_file is not None:
+                raise ValueError("signing_key_file applies to MAVLink sources only")
+        if self.source is LeaderSource.ZENOH:
+            if self.zenoh_fleet is None or self.zenoh_vehicle is None:
+                raise ValueError("source 'zenoh' needs zenoh_fleet and zenoh_vehicle")
+            if not (self.zenoh_listen or self.zenoh_connect):
+                raise ValueError("source 'zenoh' needs zenoh_listen or zenoh_connect endpoints")
+            from flexfollow.runtime.zenoh_io import state_key
+
+            state_key(self.zenoh_fleet, self.zenoh_vehicle)
             if self.signing_key_file is not None:
                 raise ValueError("signing_key_file applies to MAVLink sources only")
         if self.source is LeaderSource.AIS and self.mmsi is None:

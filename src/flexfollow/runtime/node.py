@@ -195,7 +195,18 @@ class FollowNode:
         )
         self.text_link: Any = None
         self.text_decoder: Any = None
-        if c.leader.is_text:
+        self.zenoh_link: Any = None
+        if c.leader.source is LeaderSource.ZENOH:
+            from flexfollow.runtime.zenoh_io import ZenohLeader, state_key
+
+            assert c.leader.zenoh_fleet is not None and c.leader.zenoh_vehicle is not None
+            self.zenoh_link = ZenohLeader(
+                state_key(c.leader.zenoh_fleet, c.leader.zenoh_vehicle),
+                listen=c.leader.zenoh_listen,
+                connect=c.leader.zenoh_connect,
+            )
+            self.leader_link = None
+        elif c.leader.is_text:
             from flexfollow.runtime import nmea
 
             assert c.leader.url is not None
@@ -318,7 +329,8 @@ class FollowNode:
             if link == "vehicle" and src == self.config.vehicle.sysid:
                 self._own_message(msg, kind)
             if src == self.config.leader.sysid and (
-                link == "leader" or (self.leader_link is None and self.text_link is None)
+                link == "leader"
+                or (self.leader_link is None and self.text_link is None and self.zenoh_link is None)
             ):
                 self._leader_message(msg, kind)
 
@@ -404,6 +416,29 @@ class FollowNode:
             pos = self._to_ned(fix.lat_deg, fix.lon_deg, alt)
             vel = None if fix.velocity is None else np.array(fix.velocity)
             self._batch.append((None, pos, vel, fix.heading))
+            self._leader_position = pos
+            if vel is not None:
+                self._leader_velocity = vel
+            self._leader_heading = fix.heading
+
+    def _poll_zenoh(self) -> None:
+        """Zenoh states: the sender's stamp keeps the spacing within a batch."""
+        if self.zenoh_link is None:
+            return
+        before = self.zenoh_link.rejected
+        items = self.zenoh_link.poll()
+        self.counters.leader_rejected += self.zenoh_link.rejected - before
+        if self.reference is None:
+            return
+        for stamp, fix in items:
+            if self.recorder is not None:
+                self.recorder.write(
+                    "/leader/text", {"t": self.clock.now(), "zenoh": fix.__dict__, "stamp": stamp}
+                )
+            alt = self.reference[2] if fix.alt_m is None else fix.alt_m
+            pos = self._to_ned(fix.lat_deg, fix.lon_deg, alt)
+            vel = None if fix.velocity is None else np.array(fix.velocity)
+            self._batch.append((stamp, pos, vel, fix.heading))
             self._leader_position = pos
             if vel is not None:
                 self._leader_velocity = vel
@@ -623,6 +658,7 @@ class FollowNode:
         if self.leader_link is not None:
             self._poll(self.leader_link, "leader")
         self._poll_text()
+        self._poll_zenoh()
         t = self.clock.now()
         reports = self._stamp_batch(t)
         self.last_reports = reports
@@ -704,7 +740,7 @@ class FollowNode:
         self.event("shutdown", t=round(t, 2), **_summary(self.counters))
         if self.recorder is not None:
             self.recorder.close()
-        for conn in (self.vehicle, self.leader_link, self.text_link):
+        for conn in (self.vehicle, self.leader_link, self.text_link, self.zenoh_link):
             if conn is not None:
                 with contextlib.suppress(OSError):
                     conn.close()

@@ -208,6 +208,7 @@ class LeaderPublisher:
         nmea_to: Sequence[str] = (),
         ais_to: Sequence[str] = (),
         mmsi: int = 0,
+        zenoh: Any | None = None,
     ) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0.0):
             raise ValueError(f"rate_hz must be > 0, got {rate_hz!r}")
@@ -223,6 +224,8 @@ class LeaderPublisher:
         self.stop_event = threading.Event()
         self.clock = clock
         self.mmsi = mmsi
+        self.zenoh = zenoh
+        """A :class:`~flexfollow.runtime.zenoh_io.ZenohPublisher`, or None."""
         if ais_to and not (1 <= mmsi <= 999_999_999):
             raise ValueError(f"mmsi must be a 9-digit number for AIS, got {mmsi!r}")
         self._udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -258,10 +261,16 @@ class LeaderPublisher:
             data = ("\r\n".join(lines) + "\r\n").encode("ascii")
             for addr in self.ais_to:
                 self._udp.sendto(data, addr)
+        if self.zenoh is not None:
+            from flexfollow.runtime.zenoh_io import encode_state
+
+            self.zenoh.put(encode_state(t, float(lat), float(lon), float(alt), vel, s.heading))
         self.counters.sent += 1
 
     def close(self) -> None:
         self._udp.close()
+        if self.zenoh is not None:
+            self.zenoh.close()
 
     def heartbeat(self) -> None:
         for conn in self.conns:

@@ -1,0 +1,74 @@
+"""The leader's state over Zenoh: the versioned message, and the node following it."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import pytest
+
+pytest.importorskip("pymavlink")
+pytest.importorskip("zenoh")
+
+from runtime_rig import make_config, make_rig
+
+from flexfollow.runtime import analysis, zenoh_io
+from flexfollow.runtime.publish import LeaderMessage, LeaderPublisher, Legs, parse_legs
+
+
+def test_state_message_round_trip_and_rejections() -> None:
+    payload = zenoh_io.encode_state(1.5, -35.36, 149.16, 584.0, (2.0, 0.5, 0.0), 0.25)
+    stamp, fix = zenoh_io.decode_state(payload)
+    assert stamp == 1.5 and fix.velocity == (2.0, 0.5, 0.0) and fix.heading == 0.25
+    for bad, words in [
+        (b"not json", "not JSON"),
+        (payload.replace(b'"version": 1', b'"version": 2'), "version"),
+        (payload.replace(b'"lat_deg": -35.36', b'"lat_deg": "x"'), "lat_deg"),
+        (payload.replace(b"[2.0, 0.5, 0.0]", b"[2.0]"), "velocity_ned_mps"),
+    ]:
+        with pytest.raises(ValueError, match=words):
+            zenoh_io.decode_state(bad)
+    assert zenoh_io.state_key("fleet1", "leader") == "flexfollow/fleet1/leader/state"
+    with pytest.raises(ValueError, match="vehicle"):
+        zenoh_io.state_key("fleet1", "a/b")
+
+
+def _tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_node_follows_a_leader_over_zenoh() -> None:
+    port = _tcp_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    leader = (
+        'source = "zenoh"\nzenoh_fleet = "f1"\nzenoh_vehicle = "leader"\n'
+        f'zenoh_listen = ["{endpoint}"]'
+    )
+    rig = make_rig(make_config("allow_arm = true\nallow_mode_change = true", leader=leader),
+                   legs=None)  # fmt: skip
+    zpub = zenoh_io.ZenohPublisher("flexfollow/f1/leader/state", connect=[endpoint])
+    pub = LeaderPublisher(
+        Legs(parse_legs("1.5@0:1000")), [], home=rig.sim.config.home,
+        message=LeaderMessage.GLOBAL_POSITION_INT, zenoh=zpub,
+    )  # fmt: skip
+    rig.publisher = pub
+    try:
+        deadline = time.monotonic() + 20.0
+        while not zpub.publisher.matching_status.matching:
+            assert time.monotonic() < deadline, "zenoh peers did not connect"
+            time.sleep(0.05)
+        rig.run(120.0)
+        time.sleep(0.2)
+        assert rig.node.counters.leader_reports > 1000
+        assert rig.node.counters.leader_rejected == 0
+        s = pub.motion.state(rig.sim.t)
+        own = rig.sim.state.position
+        err = analysis.slot_error(
+            own[None, :2], s.position[None, :2], s.velocity[None, :2], 30.0, 270.0
+        )[0]
+        assert err < 3.0
+    finally:
+        pub.close()
+        rig.close()
