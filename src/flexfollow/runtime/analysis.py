@@ -58,15 +58,23 @@ def slot_error(
     bearing_deg: float,
     *,
     fixed_bearing: bool = False,
+    elevation_deg: float | None = None,
 ) -> np.ndarray:
-    """(T,) horizontal distance [m] of the follower from the slot."""
+    """(T,) distance [m] of the follower from the slot: horizontal, or in 3-D when
+    ``elevation_deg`` is given (then ``own`` and ``leader`` are (T, 3) NED)."""
     chi = np.arctan2(leader_velocity[:, 1], leader_velocity[:, 0])
     if fixed_bearing:
         chi = np.zeros_like(chi)
     ang = chi + math.radians(bearing_deg)
-    slot_n = leader[:, 0] + distance * np.cos(ang)
-    slot_e = leader[:, 1] + distance * np.sin(ang)
-    out: np.ndarray = np.hypot(own[:, 0] - slot_n, own[:, 1] - slot_e)
+    phi = 0.0 if elevation_deg is None else math.radians(elevation_deg)
+    horizontal = distance * math.cos(phi)
+    slot_n = leader[:, 0] + horizontal * np.cos(ang)
+    slot_e = leader[:, 1] + horizontal * np.sin(ang)
+    if elevation_deg is None:
+        out: np.ndarray = np.hypot(own[:, 0] - slot_n, own[:, 1] - slot_e)
+        return out
+    slot_d = leader[:, 2] - distance * math.sin(phi)
+    out = np.sqrt((own[:, 0] - slot_n) ** 2 + (own[:, 1] - slot_e) ** 2 + (own[:, 2] - slot_d) ** 2)
     return out
 
 
@@ -81,11 +89,17 @@ def figures(
     *,
     tolerance: float = 6.0,
     steady_window: float = 60.0,
+    elevation_deg: float | None = None,
 ) -> FormationFigures:
     """The figures of one run; ``leg_ends`` are the times [s] each leg ends (turns between)."""
     t = np.asarray(t, dtype=np.float64)
-    err = slot_error(own, leader, leader_velocity, distance, bearing_deg)
-    sep = np.hypot(own[:, 0] - leader[:, 0], own[:, 1] - leader[:, 1])
+    err = slot_error(
+        own, leader, leader_velocity, distance, bearing_deg, elevation_deg=elevation_deg
+    )
+    if elevation_deg is None:
+        sep = np.hypot(own[:, 0] - leader[:, 0], own[:, 1] - leader[:, 1])
+    else:
+        sep = np.linalg.norm(own[:, :3] - leader[:, :3], axis=1)
     inside = np.flatnonzero(err <= tolerance)
     t_tol = float(t[inside[0]] - t[0]) if inside.size else math.nan
     steady = []

@@ -76,7 +76,7 @@ class Track:
 
     t: np.ndarray
     position: np.ndarray
-    """(T, 2) NED about the follower's home [m]."""
+    """(T, 3) NED about the follower's home [m]."""
 
 
 class SitlBoat:
@@ -89,7 +89,11 @@ class SitlBoat:
         instance: int | None = None,
         speedup: float = 5.0,
         home: Sequence[float] = HOME,
+        frame: str = "boat",
     ) -> None:
+        if frame not in ("boat", "copter"):
+            raise ValueError(f"frame must be 'boat' or 'copter', got {frame!r}")
+        self.frame = frame
         folder = sitl_dir()
         if folder is None:
             raise FileNotFoundError("ArduPilot SITL (bin/ardurover) not found")
@@ -99,7 +103,7 @@ class SitlBoat:
         run_dir.mkdir(parents=True, exist_ok=True)
         self._log = (run_dir / "sitl.log").open("wb")
         self.proc = subprocess.Popen(
-            ["bash", str(folder / "sitl.sh"), str(run_dir), "-I", str(self.instance), "--boat",
+            ["bash", str(folder / "sitl.sh"), str(run_dir), "-I", str(self.instance), f"--{frame}",
              "--speedup", str(speedup), "--home", ",".join(str(x) for x in home)],
             stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True,
         )  # fmt: skip
@@ -110,7 +114,7 @@ class SitlBoat:
         self.mode = -1
         self.armed = False
         self.track_t: list[float] = []
-        self.track_p: list[tuple[float, float]] = []
+        self.track_p: list[tuple[float, float, float]] = []
 
     @property
     def serial1(self) -> str:
@@ -169,7 +173,7 @@ class SitlBoat:
                 ned = geodesy.geodetic_to_ned(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
                                               self.home[:3])  # fmt: skip
                 self.track_t.append(msg.time_boot_ms * 1e-3)
-                self.track_p.append((float(ned[0]), float(ned[1])))
+                self.track_p.append((float(ned[0]), float(ned[1]), float(ned[2])))
             if on_message is not None:
                 on_message(msg)
 
@@ -222,6 +226,24 @@ class SitlBoat:
                 raise TimeoutError(f"SITL not in mode {mode} (armed={armed}) in {timeout} s")
             self.pump()
             time.sleep(0.05)
+
+    def wait_altitude(self, height: float, timeout: float = 60.0) -> None:
+        """Until the vehicle is ``height`` [m] above home."""
+        deadline = time.monotonic() + timeout
+        while not (self.track_p and -self.track_p[-1][2] >= height):
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"SITL did not reach {height} m in {timeout} s")
+            self.pump()
+            time.sleep(0.05)
+
+    def wait_node(self, log: Path, timeout: float = 60.0) -> None:
+        """Until a node writing ``log`` has started commanding (its first status line)."""
+        deadline = time.monotonic() + timeout
+        while '"event": "status"' not in (log.read_text() if log.exists() else ""):
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"the node did not start in {timeout} s")
+            self.pump()
+            time.sleep(0.1)
 
     def command(self, command: int, *params: float, timeout: float = 10.0) -> None:
         """Send a COMMAND_LONG until it is acknowledged as accepted."""
