@@ -121,9 +121,10 @@ def figures(
 
 
 def tracks_from_recording(
-    path: str | Path, vehicle_sysid: int = 1, leader_sysid: int = 2
+    path: str | Path, vehicle_sysid: int = 1, leader_sysid: int = 2, *, three_d: bool = False
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(t, own NED, leader NED at t, leader velocity at t) from a node's MCAP recording.
+    """(t, own NED, leader NED at t, leader velocity at t) from a node's MCAP recording
+    (horizontal, or all three axes with ``three_d``).
 
     Uses the GLOBAL_POSITION_INT messages the node received (own and leader),
     in node time, about the first own fix; the leader is interpolated to the
@@ -143,7 +144,7 @@ def tracks_from_recording(
         elif msg["src_system"] == leader_sysid:
             lead_t.append(msg["t"])
             lead_ll.append(ll)
-            lead_v.append((f["vx"] * 0.01, f["vy"] * 0.01))
+            lead_v.append((f["vx"] * 0.01, f["vy"] * 0.01, f["vz"] * 0.01))
     if len(own_t) < 2 or len(lead_t) < 2:
         raise ValueError(f"{path}: too few GLOBAL_POSITION_INT messages to measure")
     ref = own_ll[0]
@@ -156,6 +157,7 @@ def tracks_from_recording(
     lt, lead_ned, lv = lt[order], lead_ned[order], np.asarray(lead_v)[order]
     keep = (ot >= lt[0]) & (ot <= lt[-1])
     ot, own_ned = ot[keep], own_ned[keep]
-    lead_at = np.stack([np.interp(ot, lt, lead_ned[:, i]) for i in range(2)], axis=1)
-    v_at = np.stack([np.interp(ot, lt, lv[:, i]) for i in range(2)], axis=1)
-    return ot, own_ned[:, :2], lead_at, v_at
+    n = 3 if three_d else 2
+    lead_at = np.stack([np.interp(ot, lt, lead_ned[:, i]) for i in range(n)], axis=1)
+    v_at = np.stack([np.interp(ot, lt, lv[:, i]) for i in range(n)], axis=1)
+    return ot, own_ned[:, :n], lead_at, v_at
