@@ -153,8 +153,10 @@ def test_node_flies_px4_in_offboard(tmp_path: Path) -> None:
         while (t := time.monotonic() - start) < 2 * LEG:
             s = legs.state(t)
             lat, lon, alt = geodesy.ned_to_geodetic(s.position + offset, home)
-            mav.send_global_position_int(link, round(t * 1000), float(lat), float(lon),
-                                         float(alt), 10.0, tuple(s.velocity), s.heading)  # fmt: skip
+            v = (float(s.velocity[0]), float(s.velocity[1]), float(s.velocity[2]))
+            mav.send_global_position_int(
+                link, round(t * 1000), float(lat), float(lon), float(alt), 10.0, v, s.heading
+            )
             time.sleep(0.1)
     finally:
         if node is not None:
