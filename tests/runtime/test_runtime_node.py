@@ -170,3 +170,51 @@ def test_a_backlog_keeps_the_senders_spacing() -> None:
         assert now - max(stamps) < 0.2
     finally:
         rig.close()
+
+
+def test_acceleration_feedforward_goes_in_the_same_setpoint_where_accepted() -> None:
+    """Copter / PX4 take Command.acceleration in the set-point (mask 3079); Rover never gets it."""
+    from flexfollow.state import Command
+
+    def with_acceleration(update):  # type: ignore[no-untyped-def]
+        def wrapped(t, own, leader):  # type: ignore[no-untyped-def]
+            cmd = update(t, own, leader)
+            return Command.from_velocity(
+                t, cmd.velocity, status=cmd.status, acceleration=np.array([0.1, 0.2, 0.0])
+            )
+
+        return wrapped
+
+    copter = make_config('frame = "copter"\nallow_arm = true\nallow_mode_change = true')
+    assert copter.vehicle.sends_acceleration
+    rig = make_rig(copter, model="multirotor")
+    rig.node.follower.update = with_acceleration(rig.node.follower.update)  # type: ignore[method-assign]
+    masks: list[int] = []
+    rig.sim.handle = _spy(rig.sim.handle, masks)  # type: ignore[method-assign]
+    try:
+        rig.run(5.0)
+        assert masks and set(masks) == {mav.MASK_VELOCITY_ACCEL}
+        assert rig.sim.counters.setpoints_refused == 0
+    finally:
+        rig.close()
+    boat = make_config("allow_arm = true\nallow_mode_change = true")
+    assert not boat.vehicle.sends_acceleration
+    rig = make_rig(boat)
+    rig.node.follower.update = with_acceleration(rig.node.follower.update)  # type: ignore[method-assign]
+    masks = []
+    rig.sim.handle = _spy(rig.sim.handle, masks)  # type: ignore[method-assign]
+    try:
+        rig.run(5.0)
+        assert masks and set(masks) == {mav.MASK_VELOCITY}
+        assert rig.sim.counters.setpoints_refused == 0
+    finally:
+        rig.close()
+
+
+def _spy(handle, masks: list[int]):  # type: ignore[no-untyped-def]
+    def wrapped(msg):  # type: ignore[no-untyped-def]
+        if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            masks.append(int(msg.type_mask))
+        handle(msg)
+
+    return wrapped
