@@ -90,10 +90,12 @@ class SitlBoat:
         speedup: float = 5.0,
         home: Sequence[float] = HOME,
         frame: str = "boat",
+        sysid: int = 1,
     ) -> None:
-        if frame not in ("boat", "copter"):
-            raise ValueError(f"frame must be 'boat' or 'copter', got {frame!r}")
+        if frame not in ("boat", "copter", "sub"):
+            raise ValueError(f"frame must be 'boat', 'copter' or 'sub', got {frame!r}")
         self.frame = frame
+        self.sysid = sysid
         folder = sitl_dir()
         if folder is None:
             raise FileNotFoundError("ArduPilot SITL (bin/ardurover) not found")
@@ -103,7 +105,7 @@ class SitlBoat:
         run_dir.mkdir(parents=True, exist_ok=True)
         self._log = (run_dir / "sitl.log").open("wb")
         self.proc = subprocess.Popen(
-            ["bash", str(folder / "sitl.sh"), str(run_dir), "-I", str(self.instance), f"--{frame}",
+            ["bash", str(folder / "sitl.sh"), str(run_dir), "-I", str(self.instance), f"--{frame}", "--sysid", str(sysid),
              "--speedup", str(speedup), "--home", ",".join(str(x) for x in home)],
             stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True,
         )  # fmt: skip
@@ -153,7 +155,7 @@ class SitlBoat:
             raise TimeoutError("no heartbeat from SITL")
         self.leader_mav = MAV.MAVLink(self.conn, srcSystem=2, srcComponent=1)
         for mid in (MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, MAV.MAVLINK_MSG_ID_HEARTBEAT):
-            mav.request_message_interval(self.conn, 1, 1, mid, 10.0 if mid == 33 else 1.0)
+            mav.request_message_interval(self.conn, self.sysid, 1, mid, 10.0 if mid == 33 else 1.0)
 
     def pump(self, on_message: Callable[[Any], None] | None = None) -> None:
         """Read what has arrived: keep the clock and the follower's track."""
@@ -161,7 +163,7 @@ class SitlBoat:
             msg = self.conn.recv_msg()
             if msg is None:
                 return
-            if msg.get_srcSystem() != 1:
+            if msg.get_srcSystem() != self.sysid:
                 continue
             kind = msg.get_type()
             if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
@@ -187,7 +189,7 @@ class SitlBoat:
             if time.monotonic() - last > 1.0:
                 last = time.monotonic()
                 for name, value in pending.items():
-                    self.conn.mav.param_set_send(1, 1, name.encode(), float(value),
+                    self.conn.mav.param_set_send(self.sysid, 1, name.encode(), float(value),
                                                  MAV.MAV_PARAM_TYPE_REAL32)  # fmt: skip
 
             def took(msg: Any) -> None:
@@ -258,7 +260,7 @@ class SitlBoat:
         while not acked[0]:
             if time.monotonic() > deadline:
                 raise TimeoutError(f"SITL did not accept command {command}")
-            self.conn.mav.command_long_send(1, 1, command, 0, *p)
+            self.conn.mav.command_long_send(self.sysid, 1, command, 0, *p)
             end = time.monotonic() + 0.5
             while time.monotonic() < end and not acked[0]:
                 self.pump(ack)
