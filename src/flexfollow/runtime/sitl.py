@@ -105,8 +105,8 @@ class SitlBoat:
         run_dir.mkdir(parents=True, exist_ok=True)
         self._log = (run_dir / "sitl.log").open("wb")
         self.proc = subprocess.Popen(
-            ["bash", str(folder / "sitl.sh"), str(run_dir), "-I", str(self.instance), f"--{frame}", "--sysid", str(sysid),
-             "--speedup", str(speedup), "--home", ",".join(str(x) for x in home)],
+            ["bash", str(folder / "sitl.sh"), str(run_dir), "-I", str(self.instance), f"--{frame}",
+             "--sysid", str(sysid), "--speedup", str(speedup), "--home", ",".join(str(x) for x in home)],
             stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True,
         )  # fmt: skip
         self.conn: Any = None
