@@ -106,7 +106,8 @@ class SitlBoat:
         self._log = (run_dir / "sitl.log").open("wb")
         self.proc = subprocess.Popen(
             ["bash", str(folder / "sitl.sh"), str(run_dir), "-I", str(self.instance), f"--{frame}",
-             "--sysid", str(sysid), "--speedup", str(speedup), "--home", ",".join(str(x) for x in home)],
+             "--sysid", str(sysid), "--speedup", str(speedup),
+             "--home", ",".join(str(x) for x in home)],
             stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True,
         )  # fmt: skip
         self.conn: Any = None
