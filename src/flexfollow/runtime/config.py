@@ -115,7 +115,7 @@ class VehicleSection(_Table):
 
     @model_validator(mode="after")
     def _check(self) -> Self:
-        from flexfollow.scenario.loading import MODELS
+        from flexfollow.registry import VEHICLES as MODELS
 
         if self.model is not None and self.model not in MODELS:
             raise ValueError(f"model must be one of {sorted(MODELS)}, got {self.model!r}")
@@ -136,10 +136,10 @@ class VehicleSection(_Table):
         return self
 
     def response(self) -> VehicleResponse:
-        from flexfollow.scenario.loading import MODELS
+        from flexfollow.registry import VEHICLES as MODELS
 
         if self.model is not None:
-            base = MODELS[self.model](0.0).response
+            base = MODELS[self.model].factory(0.0).response
         else:
             base = VehicleResponse(1.0, 0.0, 1.0)
         return VehicleResponse(

@@ -1,7 +1,7 @@
 """A simulator vehicle behind a MAVLink face that behaves like ArduPilot in GUIDED.
 
 ``flexfollow sim-vehicle`` runs one of the simulator's models
-(:data:`flexfollow.scenario.loading.MODELS`) in real time (or ``speedup``
+(:data:`flexfollow.registry.VEHICLES`) in real time (or ``speedup``
 times faster) and answers MAVLink as ArduPilot Rover (marine models), Copter
 (``multirotor``) or Sub (``remus100``) do in the parts the runtime uses:
 
@@ -102,7 +102,7 @@ class SimVehicleConfig:
     mode: Mode = Mode.MANUAL
 
     def __post_init__(self) -> None:
-        from flexfollow.scenario.loading import MODELS
+        from flexfollow.registry import VEHICLES as MODELS
 
         if self.model not in MODELS:
             raise ValueError(f"model must be one of {sorted(MODELS)}, got {self.model!r}")
@@ -133,11 +133,11 @@ class SimVehicle:
     """One simulated vehicle with its MAVLink face (see the module docstring)."""
 
     def __init__(self, config: SimVehicleConfig, *, conn: Any | None = None) -> None:
-        from flexfollow.scenario.loading import MODELS
+        from flexfollow.registry import VEHICLES as MODELS
 
         self.config = config
         self.frame = frame_of(config.model)
-        self.vehicle: Vehicle = MODELS[config.model](0.0)
+        self.vehicle: Vehicle = MODELS[config.model].factory(0.0)
         self.model = self.vehicle.model
         self.autopilot = self.vehicle.make_autopilot()
         self.x = np.asarray(
