@@ -281,3 +281,23 @@ def test_formation_schedule_by_time_and_by_leader_leg() -> None:
     assert distance(r, "follower", "leader")[-2] == pytest.approx(50.0, abs=1.5)
     with pytest.raises(ValueError, match="exactly one of time or leader_leg"):
         FormationChange(Formation(1.0, 0.0))
+
+
+def test_output_every_keeps_every_nth_step_and_the_last_bit_for_bit() -> None:
+    full = build_demo(seed=2).run(10.0)
+    thin = build_demo(seed=2).run(10.0, output_every=7)
+    kept = np.append(np.arange(0, full.time.size, 7), full.time.size - 1)
+    np.testing.assert_array_equal(thin.time, full.time[kept])
+    assert thin.output_every == 7 and thin.sample_dt == pytest.approx(0.35)
+    for name in full.names:
+        for what in ("position", "command", "state", "actuator", "reference", "phase", "leg"):
+            np.testing.assert_array_equal(
+                getattr(thin[name], what), getattr(full[name], what)[kept], err_msg=what
+            )
+
+
+def test_output_every_and_too_short_durations_are_refused_by_name() -> None:
+    with pytest.raises(ValueError, match="output_every must be a positive integer, got 0"):
+        build_demo(seed=1).run(1.0, output_every=0)
+    with pytest.raises(ValueError, match="at least one step"):
+        build_demo(seed=1).run(0.01)

@@ -1,23 +1,27 @@
 """The world: N vehicles, their controllers, links, disturbances and tows.
 
 One :class:`World` is one run. Each simulator step (fixed ``dt``, default
-0.05 s) at time t:
+0.05 s) at time t has four phases, in this order (methods of the run's
+``_Run``):
 
-1. every body's true state is observed (models: ``observe(x, env)``;
+1. **observe** — every body's true state (models: ``observe(x, env)``;
    prescribed trajectories: ``state(t)``);
-2. each follower's link is offered its leader's true state;
-3. every controlled body measures itself (GNSS noise on position, if set),
+2. **tow forces** — from the states at t (each sweep cable's lumped-mass
+   line is then advanced over the step with its ends moving at their
+   velocity at t: :func:`~flexfollow.sim.tow.cable_rk4_step`);
+3. **control** — each follower's link is offered its leader's true state;
+   every controlled body measures itself (GNSS noise on position, if set),
    receives what its link delivered by t, and its controller computes a
    velocity set-point, which reaches the autopilot after the vehicle's
    command delay; the autopilot's actuator commands pass the actuator delay;
-4. tow forces for the step are computed from the states at t (each sweep
-   cable's lumped-mass line is then advanced over the step with its ends
-   moving at their velocity at t: :func:`~flexfollow.sim.tow.cable_rk4_step`);
-5. every model is advanced by one RK4 step (:func:`~flexfollow.sim.integrate.rk4_step`)
-   with its actuator command and environment (current, wind, tow force)
-   held over the step.
+4. **integrate** — every model is advanced by one RK4 step
+   (:func:`~flexfollow.sim.integrate.rk4_step`) with its actuator command
+   and environment (current, wind, tow force) held over the step.
 
-Results are preallocated arrays in a :class:`SimResult`. Every random
+The final step (t = duration) is observed only. A recorder (``_Recorder``)
+keeps the time series in preallocated arrays, one sample every
+``output_every`` steps (default: every step), and hands them out as a
+:class:`SimResult`. Every random
 process (links, GNSS noise, current, wind) carries its own explicit seed,
 so a world built from the same description gives bit-identical results.
 """
@@ -244,6 +248,9 @@ class SimResult:
         tracks: one :class:`VehicleTrack` per body.
         link_counters: per follower name, (sent, dropped, delivered).
         tows: one :class:`TowTrack` per tow.
+        output_every: one sample was kept every this many steps (1: every
+            step); ``time`` holds the samples' times, the last interval may
+            be shorter.
     """
 
     time: FloatArray
@@ -252,6 +259,12 @@ class SimResult:
     tracks: tuple[VehicleTrack, ...]
     link_counters: dict[str, tuple[int, int, int]]
     tows: tuple[TowTrack, ...] = ()
+    output_every: int = 1
+
+    @property
+    def sample_dt(self) -> float:
+        """Nominal interval between samples [s]: ``output_every · dt``."""
+        return self.output_every * self.dt
 
     def __getitem__(self, name: str) -> VehicleTrack:
         try:
@@ -270,6 +283,7 @@ class _Runtime:
         self.sp_delay: CommandDelay[Command] | None = None
         self.act_delay: CommandDelay[FloatArray] | None = None
         self.u: FloatArray = np.zeros(0)
+        self.n_inputs = len(body.vehicle.model.input_names) if body.vehicle is not None else 0
         if body.vehicle is not None:
             self.autopilot = body.vehicle.make_autopilot()
             self.x = np.asarray(
@@ -336,193 +350,157 @@ class World:
             wind=zero if self.wind is None else self.wind.value(t),
         )
 
-    def run(self, duration: float, *, progress: Callable[[float], None] | None = None) -> SimResult:
+    def run(
+        self,
+        duration: float,
+        *,
+        progress: Callable[[float], None] | None = None,
+        output_every: int = 1,
+    ) -> SimResult:
         """Simulate ``duration`` [s] and return the time series.
+
+        ``output_every``: keep one sample every that many steps (and the
+        final step): the output rate is 1 / (``output_every`` · dt). The
+        default keeps every step. The simulation itself always steps at dt;
+        only what is recorded (and so the memory a run holds) shrinks.
 
         ``progress``, if given, is called with the fraction done (0-1) about
         every 1 % of the run (for progress bars).
         """
         if self._ran:
             raise SimulationError("a World runs once (controllers and links hold state)")
+        if isinstance(output_every, bool) or not isinstance(output_every, int) or output_every < 1:
+            raise ValueError(
+                f"World.run output_every must be a positive integer, got {output_every!r}"
+            )
+        n_steps = round(_checks.at_least("duration", duration, 0.0, strict=True) / self.dt)
+        if n_steps < 1:
+            raise ValueError(
+                f"World.run duration ({duration!r} s) must be at least one step "
+                f"(dt = {self.dt!r} s)"
+            )
         self._ran = True
-        dt = self.dt
-        n_steps = round(_checks.at_least("duration", duration, 0.0, strict=True) / dt)
-        n_t = n_steps + 1
-        rts = [_Runtime(b, dt) for b in self.bodies]
-        index = {n: i for i, n in enumerate(self.names)}
-        time = np.arange(n_t, dtype=np.float64) * dt
-        nv = len(rts)
-        pos = np.full((nv, n_t, 3), np.nan)
-        vel = np.full((nv, n_t, 3), np.nan)
-        head = np.full((nv, n_t), np.nan)
-        yaw_rate = np.full((nv, n_t), np.nan)
-        cmd = np.full((nv, n_t, 3), np.nan)
-        status = np.full((nv, n_t), -1, dtype=np.int8)
-        err = np.full((nv, n_t, 3), np.nan)
-        look = np.full((nv, n_t), np.nan)
-        equi = np.full((nv, n_t, 3), np.nan)
-        dvec = np.full((nv, n_t, 3), np.nan)
-        phase = np.full((nv, n_t), -1, dtype=np.int8)
-        ref = np.full((nv, n_t, 3), np.nan)
-        legs = np.full((nv, n_t), -1, dtype=np.int16)
-        pending = [list(b.schedule) for b in self.bodies]
-        states = [np.full((n_t, rt.x.size), np.nan) for rt in rts]
-        acts = [
-            np.full((n_t, len(rt.body.vehicle.model.input_names) if rt.body.vehicle else 0), np.nan)
-            for rt in rts
-        ]
-        leader_idx = [None if b.leader is None else index[b.leader] for b in self.bodies]
-        avoid_idx = [tuple(index[n] for n in b.avoid) for b in self.bodies]
-        true_states: list[VehicleState] = [VehicleState.unchecked(np.zeros(3), np.zeros(3))] * nv
-        n_tow = len(self.tows)
-        tow_idx = [(index[tw.a], index[tw.b]) for tw in self.tows]
-        tow_series = np.full((n_tow, 5, n_t), np.nan)
-        nodes: list[FloatArray | None] = [None] * n_tow
-        forces = np.zeros((nv, 3))
-
-        report_every = max(1, n_t // 100)
-        for k in range(n_t):
-            t = float(time[k])
+        run = _Run(self, n_steps, output_every)
+        dt, rec, towed = self.dt, run.rec, bool(self.tows)
+        report_every = max(1, (n_steps + 1) // 100)
+        for k in range(n_steps + 1):
+            t = k * dt
             if progress is not None and k % report_every == 0:
                 progress(k / n_steps)
             env = self._environment(t)
-            # 1. Observe.
-            for i, rt in enumerate(rts):
-                b = rt.body
-                if b.vehicle is not None:
-                    x = rt.x
-                    if not math.isfinite(float(x.sum())):
-                        raise SimulationError(
-                            f"body {b.name!r}: state became non-finite at t={t:.3f} s: "
-                            f"{x.tolist()!r}"
-                        )
-                    s = b.vehicle.model.observe(x, env)
-                    states[i][k] = x
-                else:
-                    assert b.trajectory is not None
-                    s = b.trajectory.state(t)
-                true_states[i] = s
-                pos[i, k] = s.position
-                vel[i, k] = s.velocity
-                head[i, k] = s.heading
-                yaw_rate[i, k] = s.yaw_rate
-            # 4. Tow forces from the states at t (recorded at every sample).
-            if n_tow:
-                forces[:] = 0.0
-                current = env.current
-                for j, (tw, (ia, ib)) in enumerate(zip(self.tows, tow_idx, strict=True)):
-                    ends = [
-                        tow_point_motion(
-                            true_states[m].position,
-                            true_states[m].velocity,
-                            true_states[m].heading,
-                            true_states[m].yaw_rate,
-                            _model_of(rts[m]).tow_point,
-                        )
-                        for m in (ia, ib)
-                    ]
-                    if nodes[j] is None:
-                        mean_v = 0.5 * (ends[0].velocity + ends[1].velocity)
-                        nodes[j] = initial_nodes(
-                            ends[0].position, ends[1].position, tw.cable,
-                            bight=tw.bight, velocity=mean_v,
-                        )  # fmt: skip
-                    xn = nodes[j]
-                    assert xn is not None
-                    if not math.isfinite(float(xn.sum())):
-                        raise SimulationError(
-                            f"tow {tw.a!r}-{tw.b!r}: cable state became non-finite at t={t:.3f} s"
-                        )
-                    cf = cable_forces(xn, ends[0], ends[1], current, tw.cable)
-                    forces[ia] += cf.force_a
-                    forces[ib] += cf.force_b
-                    tow_series[j, :, k] = (
-                        cf.tension_a, cf.tension_b, cf.tension_max, cf.stretch, cf.chord
-                    )  # fmt: skip
-                    if k < n_steps:
-                        nodes[j] = cable_rk4_step(t, xn, ends[0], ends[1], current, tw.cable, dt)
+            j = rec.slot(k)
+            run.observe(k, t, env, j)
+            if towed:
+                run.tow_forces(k, t, env, j)
             if k == n_steps:
                 break
-            # 2-3. Links, controllers, autopilots.
-            for i, rt in enumerate(rts):
-                b = rt.body
-                li = leader_idx[i]
-                if li is not None and b.link is not None:
-                    b.link.offer(t, true_states[li])
-                if b.vehicle is None:
-                    continue
-                assert b.controller is not None and rt.autopilot is not None
-                if pending[i]:
-                    _apply_schedule(
-                        pending[i], t, b.controller, rts[li] if li is not None else None
-                    )
-                leg = getattr(b.controller, "active_leg", None)
-                if isinstance(leg, int):
-                    legs[i, k] = leg
-                formation = getattr(b.controller, "formation", None)
-                if isinstance(formation, Formation):
-                    ref[i, k] = (formation.distance, formation.bearing_deg, formation.elevation_deg)
-                own = true_states[i]
-                if b.navigation_noise is not None:
-                    own = VehicleState.unchecked(
-                        b.navigation_noise.apply(t, own.position),
-                        own.velocity,
-                        own.heading,
-                        own.yaw_rate,
-                    )
-                msgs: list[LeaderMeasurement] | None = None
-                if li is not None:
-                    if b.link is not None:
-                        msgs = b.link.receive(t)
-                    else:
-                        ls = true_states[li]
-                        msgs = [LeaderMeasurement(t, ls.position, ls.velocity, heading=ls.heading)]
-                if avoid_idx[i] and isinstance(b.controller, Follower):
-                    nbs = np.array([true_states[j].position for j in avoid_idx[i]])
-                    c = b.controller.update(t, own, msgs, neighbours=nbs)
-                else:
-                    c = b.controller.update(t, own, msgs)
-                _record_command(c, i, k, cmd, status, err, look, equi, dvec, phase)
-                if rt.sp_delay is None:
-                    rt.sp_delay = CommandDelay(b.vehicle.command_delay, dt, c)
-                u = np.asarray(
-                    rt.autopilot.command(t, dt, own, rt.sp_delay.push(c)), dtype=np.float64
-                )
-                if rt.act_delay is None:
-                    rt.act_delay = CommandDelay(b.vehicle.actuator_delay, dt, u)
-                rt.u = rt.act_delay.push(u)
-                acts[i][k] = rt.u
-            # 5. Integrate.
-            for i, rt in enumerate(rts):
-                if rt.body.vehicle is not None:
-                    env_i = env
-                    if n_tow:
-                        env_i = Environment(
-                            current=env.current, wind=env.wind, force=forces[i].copy()
-                        )
-                    rt.x = rk4_step(rt.body.vehicle.model, t, rt.x, rt.u, env_i, dt)
+            run.control(t, j)
+            run.integrate(t, env)
+        if progress is not None:
+            progress(1.0)
+        return rec.result(self, run.rts)
 
+
+class _Recorder:
+    """The run's time series, preallocated, one sample every ``every`` steps.
+
+    Samples are taken at steps 0, e, 2e, … and at the final step (so the
+    last interval is shorter when the run is not a multiple of e steps).
+    With ``every = 1`` every step is kept. Memory is bounded by the number of
+    samples, not of steps: this is where an output rate takes effect.
+    """
+
+    def __init__(self, world: World, rts: Sequence[_Runtime], n_steps: int, every: int) -> None:
+        self.every = every
+        self.n_steps = n_steps
+        steps = np.arange(0, n_steps + 1, every)
+        if steps[-1] != n_steps:
+            steps = np.append(steps, n_steps)
+        n_t = steps.size
+        self.time: FloatArray = steps.astype(np.float64) * world.dt
+        nv = len(rts)
+        self.pos = np.full((nv, n_t, 3), np.nan)
+        self.vel = np.full((nv, n_t, 3), np.nan)
+        self.head = np.full((nv, n_t), np.nan)
+        self.yaw_rate = np.full((nv, n_t), np.nan)
+        self.cmd = np.full((nv, n_t, 3), np.nan)
+        self.status = np.full((nv, n_t), -1, dtype=np.int8)
+        self.err = np.full((nv, n_t, 3), np.nan)
+        self.look = np.full((nv, n_t), np.nan)
+        self.equi = np.full((nv, n_t, 3), np.nan)
+        self.dvec = np.full((nv, n_t, 3), np.nan)
+        self.phase = np.full((nv, n_t), -1, dtype=np.int8)
+        self.ref = np.full((nv, n_t, 3), np.nan)
+        self.legs = np.full((nv, n_t), -1, dtype=np.int16)
+        self.states = [np.full((n_t, rt.x.size), np.nan) for rt in rts]
+        self.acts = [np.full((n_t, rt.n_inputs), np.nan) for rt in rts]
+        self.tow_series = np.full((len(world.tows), 5, n_t), np.nan)
+
+    def slot(self, k: int) -> int:
+        """Row of step ``k`` in the series, or −1 when step k is not kept."""
+        e = self.every
+        if e == 1:
+            return k
+        if k % e == 0:
+            return k // e
+        return self.time.size - 1 if k == self.n_steps else -1
+
+    def observation(self, i: int, j: int, s: VehicleState, x: FloatArray | None) -> None:
+        self.pos[i, j] = s.position
+        self.vel[i, j] = s.velocity
+        self.head[i, j] = s.heading
+        self.yaw_rate[i, j] = s.yaw_rate
+        if x is not None:
+            self.states[i][j] = x
+
+    def reference(self, i: int, j: int, controller: Controller) -> None:
+        """The controller's route leg and formation reference as it starts the step."""
+        leg = getattr(controller, "active_leg", None)
+        if isinstance(leg, int):
+            self.legs[i, j] = leg
+        formation = getattr(controller, "formation", None)
+        if isinstance(formation, Formation):
+            self.ref[i, j] = (formation.distance, formation.bearing_deg, formation.elevation_deg)
+
+    def command(self, i: int, j: int, c: Command, u: FloatArray) -> None:
+        """What the controller commanded and the actuator command applied."""
+        self.cmd[i, j] = c.velocity
+        self.acts[i][j] = u
+        g = c.guidance
+        if g is None:
+            if c.status is FollowerStatus.LOST:
+                self.status[i, j] = _STATUS_CODE[c.status]
+            return
+        self.status[i, j] = _STATUS_CODE[c.status]
+        self.err[i, j] = g.error
+        self.look[i, j] = g.lookahead
+        self.equi[i, j] = g.equilibrium
+        self.dvec[i, j] = g.formation_vector
+        self.phase[i, j] = g.phase
+
+    def result(self, world: World, rts: Sequence[_Runtime]) -> SimResult:
         tracks = []
-        for i, b in enumerate(self.bodies):
+        for i, rt in enumerate(rts):
+            b = rt.body
             model = b.vehicle.model if b.vehicle is not None else None
             tracks.append(
                 VehicleTrack(
                     name=b.name,
-                    position=pos[i],
-                    velocity=vel[i],
-                    heading=head[i],
-                    yaw_rate=yaw_rate[i],
-                    command=cmd[i],
-                    status=status[i],
-                    error=err[i],
-                    lookahead=look[i],
-                    equilibrium=equi[i],
-                    formation_vector=dvec[i],
-                    phase=phase[i],
-                    reference=ref[i],
-                    leg=legs[i],
-                    state=states[i],
-                    actuator=acts[i],
+                    position=self.pos[i],
+                    velocity=self.vel[i],
+                    heading=self.head[i],
+                    yaw_rate=self.yaw_rate[i],
+                    command=self.cmd[i],
+                    status=self.status[i],
+                    error=self.err[i],
+                    lookahead=self.look[i],
+                    equilibrium=self.equi[i],
+                    formation_vector=self.dvec[i],
+                    phase=self.phase[i],
+                    reference=self.ref[i],
+                    leg=self.legs[i],
+                    state=self.states[i],
+                    actuator=self.acts[i],
                     state_names=tuple(model.state_names) if model else (),
                     actuator_names=tuple(model.input_names) if model else (),
                     leader=b.leader,
@@ -533,23 +511,171 @@ class World:
             )
         counters = {
             b.name: (b.link.sent, b.link.dropped, b.link.delivered)
-            for b in self.bodies
+            for b in world.bodies
             if b.link is not None
         }
-        if progress is not None:
-            progress(1.0)
         tow_tracks = tuple(
-            TowTrack(tw.a, tw.b, *(tow_series[j, c] for c in range(5)))
-            for j, tw in enumerate(self.tows)
+            TowTrack(tw.a, tw.b, *(self.tow_series[j, c] for c in range(5)))
+            for j, tw in enumerate(world.tows)
         )
         return SimResult(
-            time=time,
-            dt=dt,
-            names=self.names,
+            time=self.time,
+            dt=world.dt,
+            names=world.names,
             tracks=tuple(tracks),
             link_counters=counters,
             tows=tow_tracks,
+            output_every=self.every,
         )
+
+
+class _Run:
+    """One run of a :class:`World`: the per-body runtime, the tows' cable
+    states and the recorder, advanced one step at a time by named phases
+    (the order of the module docstring)."""
+
+    def __init__(self, world: World, n_steps: int, every: int) -> None:
+        self.world = world
+        self.dt = world.dt
+        self.n_steps = n_steps
+        self.rts = [_Runtime(b, world.dt) for b in world.bodies]
+        index = {n: i for i, n in enumerate(world.names)}
+        self.leader_idx = [None if b.leader is None else index[b.leader] for b in world.bodies]
+        self.avoid_idx = [tuple(index[n] for n in b.avoid) for b in world.bodies]
+        self.pending = [list(b.schedule) for b in world.bodies]
+        nv = len(self.rts)
+        self.true_states: list[VehicleState] = [
+            VehicleState.unchecked(np.zeros(3), np.zeros(3))
+        ] * nv
+        self.tow_idx = [(index[tw.a], index[tw.b]) for tw in world.tows]
+        self.nodes: list[FloatArray | None] = [None] * len(world.tows)
+        self.forces = np.zeros((nv, 3))
+        self.rec = _Recorder(world, self.rts, n_steps, every)
+
+    # 1. Observe every body's true state.
+    def observe(self, k: int, t: float, env: Environment, j: int) -> None:
+        for i, rt in enumerate(self.rts):
+            b = rt.body
+            if b.vehicle is not None:
+                x = rt.x
+                if not math.isfinite(float(x.sum())):
+                    raise SimulationError(
+                        f"body {b.name!r}: state became non-finite at t={t:.3f} s: {x.tolist()!r}"
+                    )
+                s = b.vehicle.model.observe(x, env)
+            else:
+                assert b.trajectory is not None
+                s = b.trajectory.state(t)
+                x = None
+            self.true_states[i] = s
+            if j >= 0:
+                self.rec.observation(i, j, s, x)
+
+    # 2. Tow forces from the states at t; advance each cable over the step.
+    def tow_forces(self, k: int, t: float, env: Environment, j: int) -> None:
+        forces = self.forces
+        forces[:] = 0.0
+        current = env.current
+        ts = self.true_states
+        for m_tow, (tw, (ia, ib)) in enumerate(zip(self.world.tows, self.tow_idx, strict=True)):
+            ends = [
+                tow_point_motion(
+                    ts[m].position, ts[m].velocity, ts[m].heading, ts[m].yaw_rate,
+                    _model_of(self.rts[m]).tow_point,
+                )
+                for m in (ia, ib)
+            ]  # fmt: skip
+            if self.nodes[m_tow] is None:
+                mean_v = 0.5 * (ends[0].velocity + ends[1].velocity)
+                self.nodes[m_tow] = initial_nodes(
+                    ends[0].position, ends[1].position, tw.cable, bight=tw.bight, velocity=mean_v
+                )
+            xn = self.nodes[m_tow]
+            assert xn is not None
+            if not math.isfinite(float(xn.sum())):
+                raise SimulationError(
+                    f"tow {tw.a!r}-{tw.b!r}: cable state became non-finite at t={t:.3f} s"
+                )
+            cf = cable_forces(xn, ends[0], ends[1], current, tw.cable)
+            forces[ia] += cf.force_a
+            forces[ib] += cf.force_b
+            if j >= 0:
+                self.rec.tow_series[m_tow, :, j] = (
+                    cf.tension_a, cf.tension_b, cf.tension_max, cf.stretch, cf.chord
+                )  # fmt: skip
+            if k < self.n_steps:
+                self.nodes[m_tow] = cable_rk4_step(
+                    t, xn, ends[0], ends[1], current, tw.cable, self.dt
+                )
+
+    # 3. Links, schedules, controllers, set-point and actuator delays.
+    def control(self, t: float, j: int) -> None:
+        dt = self.dt
+        ts = self.true_states
+        for i, rt in enumerate(self.rts):
+            b = rt.body
+            li = self.leader_idx[i]
+            if li is not None and b.link is not None:
+                b.link.offer(t, ts[li])
+            if b.vehicle is None:
+                continue
+            assert b.controller is not None and rt.autopilot is not None
+            if self.pending[i]:
+                _apply_schedule(
+                    self.pending[i], t, b.controller, self.rts[li] if li is not None else None
+                )
+            if j >= 0:
+                self.rec.reference(i, j, b.controller)
+            own = ts[i]
+            if b.navigation_noise is not None:
+                own = VehicleState.unchecked(
+                    b.navigation_noise.apply(t, own.position),
+                    own.velocity,
+                    own.heading,
+                    own.yaw_rate,
+                )
+            msgs: list[LeaderMeasurement] | None = None
+            if li is not None:
+                if b.link is not None:
+                    msgs = b.link.receive(t)
+                else:
+                    ls = ts[li]
+                    msgs = [LeaderMeasurement(t, ls.position, ls.velocity, heading=ls.heading)]
+            c = self._update(b.controller, i, t, own, msgs)
+            if rt.sp_delay is None:
+                rt.sp_delay = CommandDelay(b.vehicle.command_delay, dt, c)
+            u = np.asarray(rt.autopilot.command(t, dt, own, rt.sp_delay.push(c)), dtype=np.float64)
+            if rt.act_delay is None:
+                rt.act_delay = CommandDelay(b.vehicle.actuator_delay, dt, u)
+            rt.u = rt.act_delay.push(u)
+            if j >= 0:
+                self.rec.command(i, j, c, rt.u)
+
+    def _update(
+        self,
+        controller: Controller,
+        i: int,
+        t: float,
+        own: VehicleState,
+        msgs: list[LeaderMeasurement] | None,
+    ) -> Command:
+        """The controller's command; repulsion neighbours handed out here only."""
+        if self.avoid_idx[i] and isinstance(controller, Follower):
+            nbs = np.array([self.true_states[n].position for n in self.avoid_idx[i]])
+            return controller.update(t, own, msgs, neighbours=nbs)
+        return controller.update(t, own, msgs)
+
+    # 4. Advance every model by one RK4 step.
+    def integrate(self, t: float, env: Environment) -> None:
+        towed = bool(self.world.tows)
+        for i, rt in enumerate(self.rts):
+            if rt.body.vehicle is not None:
+                env_i = env
+                if towed:
+                    env_i = Environment(
+                        current=env.current, wind=env.wind, force=self.forces[i].copy()
+                    )
+                rt.x = rk4_step(rt.body.vehicle.model, t, rt.x, rt.u, env_i, self.dt)
 
 
 def _apply_schedule(
@@ -572,32 +698,6 @@ def _apply_schedule(
 def _model_of(rt: _Runtime) -> VehicleModel:
     assert rt.body.vehicle is not None
     return rt.body.vehicle.model
-
-
-def _record_command(
-    c: Command,
-    i: int,
-    k: int,
-    cmd: FloatArray,
-    status: np.ndarray,
-    err: FloatArray,
-    look: FloatArray,
-    equi: FloatArray,
-    dvec: FloatArray,
-    phase: np.ndarray,
-) -> None:
-    cmd[i, k] = c.velocity
-    g = c.guidance
-    if g is None:
-        if c.status is FollowerStatus.LOST:
-            status[i, k] = _STATUS_CODE[c.status]
-        return
-    status[i, k] = _STATUS_CODE[c.status]
-    err[i, k] = g.error
-    look[i, k] = g.lookahead
-    equi[i, k] = g.equilibrium
-    dvec[i, k] = g.formation_vector
-    phase[i, k] = g.phase
 
 
 def relative_bearing(result: SimResult, follower: str, leader: str) -> FloatArray:
