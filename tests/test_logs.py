@@ -289,6 +289,46 @@ def test_mcap_every_n(result: SimResult, tmp_path: Path) -> None:
             logs.write_mcap(result, tmp_path / "bad.mcap", every_n=bad)  # type: ignore[arg-type]
 
 
+def _plain(value: Any) -> Any:
+    """A decoded ROS 2 message as the nested dicts the reference encoder takes."""
+    if hasattr(value, "__slots__"):
+        return {k: _plain(getattr(value, k)) for k in value.__slots__}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
+def test_mcap_bytes_equal_the_reference_cdr_encoder(
+    mcap_messages: list[tuple[Any, Any, Any, Any]],
+) -> None:
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    defs = {
+        "nav_msgs/msg/Odometry": logs.ODOMETRY_MSGDEF,
+        "geometry_msgs/msg/TwistStamped": logs.TWIST_STAMPED_MSGDEF,
+        "geometry_msgs/msg/PointStamped": logs.POINT_STAMPED_MSGDEF,
+    }
+    encoders = {name: serialize_dynamic(name, text)[name] for name, text in defs.items()}
+    seen = set()
+    for schema, _, message, decoded in mcap_messages:
+        assert encoders[schema.name](_plain(decoded)) == message.data, schema.name
+        seen.add(schema.name)
+    assert seen == set(defs)
+
+
+def test_mcap_stamps_start_at_start_ns(result: SimResult, tmp_path: Path) -> None:
+    start = 1_714_564_800_250_000_000  # 2024-05-01T12:00:00.25Z
+    path = logs.write_mcap(result, tmp_path / "utc.mcap", every_n=100, start_ns=start)
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        odom = list(reader.iter_decoded_messages(topics=["/leader/odom"]))
+    stamps = [d.header.stamp.sec * 1_000_000_000 + d.header.stamp.nanosec for *_, d in odom]
+    assert stamps == [m.log_time for _, _, m, _ in odom]
+    assert stamps == [start + round(k * result.dt * 1e9) for k in range(0, len(result.time), 100)]
+    with pytest.raises(ValueError, match="start_ns must be a non-negative integer"):
+        logs.write_mcap(result, tmp_path / "bad.mcap", start_ns=-1)
+
+
 # The ROS 2 Humble field lists (type, name) of every type the logs use.
 HUMBLE: dict[str, list[tuple[str, ...]]] = {
     "nav_msgs/Odometry": [

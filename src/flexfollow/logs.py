@@ -41,22 +41,33 @@ MCAP (:func:`write_mcap`)
         The guidance equilibrium point E in ENU, frame ``"map"``, where the
         follower had one (not while its leader is lost).
 
-    Time: every message's log and publish time is the simulation time
-    [ns] (t = 0 → 0 ns) and ``header.stamp`` is the same instant as
-    ``sec``/``nanosec``. The simulation's ``dt`` and body names are in the
-    metadata record ``flexfollow``.
+    Time: every message's log and publish time is ``start_ns`` + the
+    simulation time [ns since the Unix epoch, UTC], and ``header.stamp`` is
+    the same instant as ``sec``/``nanosec``. ``flexfollow run`` passes the
+    scenario's start (``[scenario] start_utc``, else a recorded track's
+    first fix, else :data:`flexfollow.cli.DEFAULT_START_UTC`). The
+    simulation's ``dt``, the sample interval, ``start_ns`` and the body
+    names are in the metadata record ``flexfollow``.
+
+    Encoding: the three message types have a fixed CDR layout per body (a
+    stamp, constant frame strings, then float64s), so each topic's whole
+    series is encoded at once with numpy (``_FixedLayout``); the bytes are
+    those of the reference encoder, ``mcap_ros2`` (tested). Chunks are
+    zstd-compressed.
 """
 
 from __future__ import annotations
 
 import csv
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
-from mcap_ros2.writer import Writer as Ros2Writer
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
 
+from flexfollow import __version__
 from flexfollow.geometry import ned_to_enu
 from flexfollow.guidance import Phase
 from flexfollow.sim.world import SimResult, VehicleTrack
@@ -165,7 +176,6 @@ POINT_STAMPED_MSGDEF = "std_msgs/Header header\ngeometry_msgs/Point point\n" + (
 
 _STATUS_NAMES = [s.value for s in FollowerStatus]  # codes index FollowerStatus order
 _PHASE_NAMES = {int(p): p.name.lower() for p in Phase}
-_ZERO_COV = [0.0] * 36
 
 
 # --- CSV ---
@@ -194,23 +204,30 @@ def _names(codes: np.ndarray, names: dict[int, str] | list[str]) -> np.ndarray:
     return out
 
 
-def _track_rows(track: VehicleTrack, time: list[float], decimals: int | None) -> np.ndarray:
-    n = len(time)
-    rows = np.empty((n, len(CSV_COLUMNS)), dtype=object)
-    rows[:, 0] = time
-    rows[:, 1] = track.name
-    rows[:, 2:5] = _cells(track.position, decimals)
-    rows[:, 5:8] = _cells(track.velocity, decimals)
-    rows[:, 8] = _cells(np.degrees(track.heading), decimals)
-    rows[:, 9] = _cells(np.degrees(track.yaw_rate), decimals)
-    rows[:, 10:13] = _cells(track.command, decimals)
-    rows[:, 13] = _names(np.asarray(track.status), _STATUS_NAMES)
-    rows[:, 14] = _names(np.asarray(track.phase), _PHASE_NAMES)
-    rows[:, 15:18] = _cells(track.error, decimals)
-    rows[:, 18] = _cells(track.lookahead, decimals)
-    rows[:, 19:22] = _cells(track.equilibrium, decimals)
-    rows[:, 22:25] = _cells(track.reference, decimals)
-    return rows
+_BLOCK_ROWS = 20_000
+"""Rows converted to text at a time: the CSV writers' memory does not grow with the run."""
+
+
+def _track_rows(
+    track: VehicleTrack, time: list[float], decimals: int | None
+) -> Iterable[np.ndarray]:
+    for a in range(0, len(time), _BLOCK_ROWS):
+        b = min(a + _BLOCK_ROWS, len(time))
+        rows = np.empty((b - a, len(CSV_COLUMNS)), dtype=object)
+        rows[:, 0] = time[a:b]
+        rows[:, 1] = track.name
+        rows[:, 2:5] = _cells(track.position[a:b], decimals)
+        rows[:, 5:8] = _cells(track.velocity[a:b], decimals)
+        rows[:, 8] = _cells(np.degrees(track.heading[a:b]), decimals)
+        rows[:, 9] = _cells(np.degrees(track.yaw_rate[a:b]), decimals)
+        rows[:, 10:13] = _cells(track.command[a:b], decimals)
+        rows[:, 13] = _names(np.asarray(track.status[a:b]), _STATUS_NAMES)
+        rows[:, 14] = _names(np.asarray(track.phase[a:b]), _PHASE_NAMES)
+        rows[:, 15:18] = _cells(track.error[a:b], decimals)
+        rows[:, 18] = _cells(track.lookahead[a:b], decimals)
+        rows[:, 19:22] = _cells(track.equilibrium[a:b], decimals)
+        rows[:, 22:25] = _cells(track.reference[a:b], decimals)
+        yield rows
 
 
 def _write_rows(path: str | Path, header: Iterable[str], blocks: Iterable[np.ndarray]) -> Path:
@@ -231,7 +248,8 @@ def write_csv(result: SimResult, path: str | Path, *, decimals: int | None = Non
     an integer rounds each value (in its column's unit) to that many decimals.
     """
     time = _time_column(result)
-    return _write_rows(path, CSV_COLUMNS, (_track_rows(tr, time, decimals) for tr in result.tracks))
+    blocks = (rows for tr in result.tracks for rows in _track_rows(tr, time, decimals))
+    return _write_rows(path, CSV_COLUMNS, blocks)
 
 
 def write_tow_csv(result: SimResult, path: str | Path, *, decimals: int | None = None) -> Path:
@@ -261,15 +279,6 @@ def write_tow_csv(result: SimResult, path: str | Path, *, decimals: int | None =
 # --- MCAP ---
 
 
-def _stamp(ns: int) -> dict[str, int]:
-    sec, nanosec = divmod(ns, 1_000_000_000)
-    return {"sec": sec, "nanosec": nanosec}
-
-
-def _xyz(v: list[float]) -> dict[str, float]:
-    return {"x": v[0], "y": v[1], "z": v[2]}
-
-
 def _body_velocity_flu(velocity_ned: np.ndarray, heading: np.ndarray) -> np.ndarray:
     """Over-ground NED velocity (T, 3) in the body FLU frame of a yaw-only attitude."""
     c, s = np.cos(heading), np.sin(heading)
@@ -277,102 +286,178 @@ def _body_velocity_flu(velocity_ned: np.ndarray, heading: np.ndarray) -> np.ndar
     return np.stack([c * vn + s * ve, s * vn - c * ve, -vd], axis=1)
 
 
-def write_mcap(result: SimResult, path: str | Path, *, every_n: int = 1) -> Path:
+_CDR_LE = b"\x00\x01\x00\x00"
+"""CDR encapsulation header: plain CDR, little-endian (what ROS 2 writes)."""
+
+
+def _cdr_string(text: str, offset: int) -> tuple[bytes, int]:
+    """A CDR string at payload ``offset``: padding to 4, uint32 length with NUL, bytes, NUL."""
+    pad = -offset % 4
+    raw = text.encode() + b"\x00"
+    return b"\x00" * pad + len(raw).to_bytes(4, "little") + raw, offset + pad + 4 + len(raw)
+
+
+class _FixedLayout:
+    """A ROS 2 message whose CDR bytes have a fixed layout for one body: a
+    ``builtin_interfaces/Time`` stamp first, constant strings, then a block
+    of float64 values — the shape of every message :func:`write_mcap` writes.
+
+    The whole series is encoded at once into a numpy structured array (one
+    record per message), which is what makes the log cheap to write. The
+    bytes are those of the reference encoder (``mcap_ros2``), checked in the
+    tests: alignment is relative to the payload after the 4-byte
+    encapsulation header, a float64 is aligned to 8.
+    """
+
+    def __init__(self, strings: Sequence[str], n_floats: int) -> None:
+        offset = 8  # stamp: int32 sec, uint32 nanosec
+        middle = b""
+        for text in strings:
+            chunk, offset = _cdr_string(text, offset)
+            middle += chunk
+        pad = -offset % 8
+        middle += b"\x00" * pad
+        offset += pad
+        self.n_floats = n_floats
+        self.size = 4 + offset + 8 * n_floats
+        self.dtype = np.dtype(
+            {
+                "names": ["head", "sec", "nanosec", "middle", "values"],
+                "formats": ["S4", "<i4", "<u4", f"S{len(middle)}" if middle else "V0",
+                            ("<f8", (n_floats,))],
+                "offsets": [0, 4, 8, 12, 4 + offset],
+                "itemsize": self.size,
+            }
+        )  # fmt: skip
+        self.middle = middle
+
+    def encode(self, sec: np.ndarray, nanosec: np.ndarray, values: np.ndarray) -> bytes:
+        """All messages' CDR bytes, concatenated (``size`` bytes each)."""
+        rec = np.zeros(sec.shape[0], dtype=self.dtype)
+        rec["head"] = _CDR_LE
+        rec["sec"] = sec
+        rec["nanosec"] = nanosec
+        if self.middle:
+            rec["middle"] = self.middle
+        rec["values"] = values
+        return rec.tobytes()
+
+
+def write_mcap(
+    result: SimResult,
+    path: str | Path,
+    *,
+    every_n: int = 1,
+    start_ns: int = 0,
+) -> Path:
     """Write the result as an MCAP log of ROS 2 messages (see the module docstring).
 
-    ``every_n``: write every n-th step only (steps 0, n, 2n, …), for smaller
-    files. Returns the path.
+    ``every_n``: write every n-th sample only (samples 0, n, 2n, …), for
+    smaller files. ``start_ns``: the wall-clock instant of t = 0 [ns since
+    the Unix epoch, UTC] (:data:`DEFAULT_START_UTC` in the CLI when the
+    scenario names none); every stamp is ``start_ns`` + t. Returns the path.
     """
     if isinstance(every_n, bool) or not isinstance(every_n, int) or every_n < 1:
         raise ValueError(f"write_mcap: every_n must be a positive integer, got {every_n!r}")
+    if isinstance(start_ns, bool) or not isinstance(start_ns, int) or start_ns < 0:
+        raise ValueError(f"write_mcap: start_ns must be a non-negative integer, got {start_ns!r}")
     out = Path(path)
     steps = np.arange(0, len(result.time), every_n)
-    times_ns = [round(float(t) * 1e9) for t in np.asarray(result.time)[steps]]
+    times_ns = start_ns + np.round(np.asarray(result.time, dtype=np.float64)[steps] * 1e9).astype(
+        np.int64
+    )
+    sec, nanosec = np.divmod(times_ns, 1_000_000_000)
+    if sec.size and sec[-1] > np.iinfo(np.int32).max:
+        raise ValueError(f"write_mcap: stamps beyond 2038 do not fit ROS 2 Time (sec {sec[-1]})")
+    # (topic, schema, per-sample bytes or None to skip) for every body and topic.
+    streams: list[tuple[str, int, bytes, int, np.ndarray]] = []
     with out.open("wb") as f:
-        writer = Ros2Writer(f)
-        odom_schema = writer.register_msgdef("nav_msgs/msg/Odometry", ODOMETRY_MSGDEF)
-        twist_schema = writer.register_msgdef(
-            "geometry_msgs/msg/TwistStamped", TWIST_STAMPED_MSGDEF
-        )
-        point_schema = writer.register_msgdef(
-            "geometry_msgs/msg/PointStamped", POINT_STAMPED_MSGDEF
-        )
+        writer = McapWriter(f, chunk_size=4 * 1024 * 1024, compression=CompressionType.ZSTD)
+        writer.start(profile="ros2", library=f"flexfollow/{__version__}")
+        schemas = {
+            name: writer.register_schema(name, SchemaEncoding.ROS2, text.encode())
+            for name, text in (
+                ("nav_msgs/msg/Odometry", ODOMETRY_MSGDEF),
+                ("geometry_msgs/msg/TwistStamped", TWIST_STAMPED_MSGDEF),
+                ("geometry_msgs/msg/PointStamped", POINT_STAMPED_MSGDEF),
+            )
+        }
         writer.add_metadata(
             "flexfollow",
-            {"dt_s": repr(float(result.dt)), "bodies": ",".join(result.names), "frame": "ENU"},
+            {
+                "dt_s": repr(float(result.dt)),
+                "sample_dt_s": repr(float(result.sample_dt * every_n)),
+                "start_ns": str(start_ns),
+                "bodies": ",".join(result.names),
+                "frame": "ENU",
+            },
         )
+        for track in result.tracks:
+            for topic, schema, layout, values, ok in _body_streams(track, steps):
+                channel = writer.register_channel(topic, MessageEncoding.CDR, schemas[schema])
+                data = layout.encode(sec, nanosec, values)
+                streams.append((topic, channel, data, layout.size, ok))
         # Interleave the bodies' messages in time order (readers prefer it).
-        per_body = [_body_messages(tr, steps) for tr in result.tracks]
-        for j, ns in enumerate(times_ns):
-            stamp = _stamp(ns)
-            for name, (odom, cmd, equi) in zip(result.names, per_body, strict=True):
-                header = {"stamp": stamp, "frame_id": MAP_FRAME}
-                msg: dict[str, Any] = odom[j]
-                msg["header"] = header
-                writer.write_message(
-                    f"/{name}/odom", odom_schema, msg, log_time=ns, publish_time=ns
-                )
-                if cmd[j] is not None:
-                    twist = {"header": header, "twist": cmd[j]}
-                    writer.write_message(
-                        f"/{name}/cmd_vel", twist_schema, twist, log_time=ns, publish_time=ns
-                    )
-                if equi is not None and equi[j] is not None:
-                    point = {"header": header, "point": equi[j]}
-                    writer.write_message(
-                        f"/{name}/equilibrium", point_schema, point, log_time=ns, publish_time=ns
-                    )
+        add = writer.add_message
+        oks = [s[4].tolist() for s in streams]
+        for j, ns in enumerate(times_ns.tolist()):
+            for (_, channel, data, size, _), ok in zip(streams, oks, strict=True):
+                if ok[j]:
+                    add(channel, ns, data[j * size : (j + 1) * size], ns)
         writer.finish()  # type: ignore[no-untyped-call]
     return out
 
 
-_Messages = tuple[
-    list[dict[str, Any]], list[dict[str, Any] | None], list[dict[str, Any] | None] | None
-]
-
-
-def _body_messages(track: VehicleTrack, steps: np.ndarray) -> _Messages:
-    """One body's odometry bodies, cmd_vel twists and equilibrium points (None = skip)."""
-    child = f"{track.name}/base_link"
+def _body_streams(
+    track: VehicleTrack, steps: np.ndarray
+) -> list[tuple[str, str, _FixedLayout, np.ndarray, np.ndarray]]:
+    """One body's topics: (topic, schema, layout, (N, n) float values, (N,) which to write)."""
     for what in ("position", "velocity", "heading", "yaw_rate"):
         if not np.isfinite(np.asarray(getattr(track, what))[steps]).all():
             raise ValueError(f"write_mcap: body {track.name!r} has a non-finite {what}")
+    n = steps.size
     heading = np.asarray(track.heading, dtype=np.float64)[steps]
-    pos = ned_to_enu(np.asarray(track.position)[steps]).tolist()
     yaw = np.mod(np.pi / 2.0 - heading + np.pi, 2.0 * np.pi) - np.pi
-    qz, qw = np.sin(yaw / 2.0).tolist(), np.cos(yaw / 2.0).tolist()
-    vel = _body_velocity_flu(np.asarray(track.velocity, dtype=np.float64)[steps], heading).tolist()
-    wz = (-np.asarray(track.yaw_rate, dtype=np.float64)[steps]).tolist()
-    odom = [
-        {
-            "child_frame_id": child,
-            "pose": {
-                "pose": {
-                    "position": _xyz(p),
-                    "orientation": {"x": 0.0, "y": 0.0, "z": z, "w": w},
-                },
-                "covariance": _ZERO_COV,
-            },
-            "twist": {
-                "twist": {"linear": _xyz(v), "angular": {"x": 0.0, "y": 0.0, "z": r}},
-                "covariance": _ZERO_COV,
-            },
-        }
-        for p, z, w, v, r in zip(pos, qz, qw, vel, wz, strict=True)
+    # Odometry floats: position 3, orientation 4, covariance 36, linear 3, angular 3, covariance 36.
+    odom = np.zeros((n, 85))
+    odom[:, 0:3] = ned_to_enu(np.asarray(track.position, dtype=np.float64)[steps])
+    odom[:, 5] = np.sin(yaw / 2.0)
+    odom[:, 6] = np.cos(yaw / 2.0)
+    odom[:, 43:46] = _body_velocity_flu(
+        np.asarray(track.velocity, dtype=np.float64)[steps], heading
+    )
+    odom[:, 48] = -np.asarray(track.yaw_rate, dtype=np.float64)[steps]
+    name = track.name
+    out = [
+        (
+            f"/{name}/odom",
+            "nav_msgs/msg/Odometry",
+            _FixedLayout((MAP_FRAME, f"{name}/base_link"), 85),
+            odom,
+            np.ones(n, dtype=bool),
+        )
     ]
     cmd_ned = np.asarray(track.command, dtype=np.float64)[steps]
-    cmd_ok = np.isfinite(cmd_ned).all(axis=1).tolist()
-    cmd_enu = ned_to_enu(cmd_ned).tolist()
-    zero = {"x": 0.0, "y": 0.0, "z": 0.0}
-    cmd: list[dict[str, Any] | None] = [
-        {"linear": _xyz(c), "angular": zero} if ok else None
-        for c, ok in zip(cmd_enu, cmd_ok, strict=True)
-    ]
-    equi: list[dict[str, Any] | None] | None = None
+    twist = np.zeros((n, 6))
+    twist[:, 0:3] = np.nan_to_num(ned_to_enu(cmd_ned))
+    out.append(
+        (
+            f"/{name}/cmd_vel",
+            "geometry_msgs/msg/TwistStamped",
+            _FixedLayout((MAP_FRAME,), 6),
+            twist,
+            np.isfinite(cmd_ned).all(axis=1),
+        )
+    )
     if track.leader is not None:
         e_ned = np.asarray(track.equilibrium, dtype=np.float64)[steps]
-        e_ok = np.isfinite(e_ned).all(axis=1).tolist()
-        equi = [
-            _xyz(e) if ok else None for e, ok in zip(ned_to_enu(e_ned).tolist(), e_ok, strict=True)
-        ]
-    return odom, cmd, equi
+        out.append(
+            (
+                f"/{name}/equilibrium",
+                "geometry_msgs/msg/PointStamped",
+                _FixedLayout((MAP_FRAME,), 3),
+                np.nan_to_num(ned_to_enu(e_ned)),
+                np.isfinite(e_ned).all(axis=1),
+            )
+        )
+    return out
