@@ -19,6 +19,22 @@ which is exact (no iteration; round trips agree to ~1e-8 m from −5 km to
 h = p cos φ + z sin φ − a²/N. Angles are degrees at the interface (``lat``, ``lon``), metres
 elsewhere; ``alt`` is height above the ellipsoid (positive up, so
 ``alt − alt₀ = −z`` at the reference point).
+
+Two local frames are offered:
+
+* **tangent plane** (:func:`geodetic_to_ned`): exact Cartesian NED about the
+  reference. Straight lines stay straight, but the plane leaves the curved
+  surface: a point on the sea 100 km away lies ≈ 785 m *below* the plane
+  (z ≈ d²/2R), so a surface track converted this way dives.
+* **local level** (:func:`geodetic_to_local_level`), used for recorded
+  tracks: north and east are the tangent-plane components, and down is the
+  height difference, z = alt₀ − alt. A point at the reference height is at
+  z = 0 at any distance, so a surface track stays on the surface (z = 0)
+  and a depth or altitude is kept as such. The price is a small horizontal
+  distortion: the horizontal coordinates are the projection onto the
+  tangent plane, shorter than the distance along the surface by about
+  d³/(6R²) (≈ 4 m at 100 km, 0.004 %; 32 m at 200 km), and a straight
+  course bends by the same order.
 """
 
 from __future__ import annotations
@@ -167,3 +183,42 @@ def ned_to_geodetic(
     ref = geodetic_to_ecef(lat0, lon0, alt0)
     rot = _rotation_ecef_to_ned(lat0, lon0)
     return ecef_to_geodetic(arr @ rot + ref)
+
+
+def geodetic_to_local_level(
+    lat_deg: ArrayLike, lon_deg: ArrayLike, alt: ArrayLike, reference: Sequence[float]
+) -> FloatArray:
+    """Geodetic points → local-level NED [m] about ``reference`` (module docstring).
+
+    (x, y) = the north and east components of :func:`geodetic_to_ned`;
+    z = alt₀ − alt (height below the reference height, exact at any distance).
+    """
+    _, _, alt0 = as_reference(reference)
+    ned = geodetic_to_ned(lat_deg, lon_deg, alt, reference)
+    h = np.broadcast_to(np.asarray(alt, dtype=np.float64), ned.shape[:-1])
+    ned[..., 2] = alt0 - h
+    return ned
+
+
+def local_level_to_geodetic(
+    ned: ArrayLike, reference: Sequence[float], *, iterations: int = 8
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Inverse of :func:`geodetic_to_local_level`: (..., 3) → (lat°, lon°, alt m).
+
+    alt = alt₀ − z. The tangent-plane depth z_t of the point with that height
+    above (x, y) is found by the fixed-point iteration
+    z_t ← z_t + (h(x, y, z_t) − alt) (the plane's down axis is within d/R rad
+    of the local normal, so each step shrinks the height error by a factor
+    ≈ (d/R)²/2: 8 steps reach ≈ 1e-9 m at 1000 km).
+    """
+    arr = np.asarray(ned, dtype=np.float64)
+    if arr.shape[-1:] != (3,):
+        raise ValueError(f"ned must have shape (..., 3), got shape {arr.shape}")
+    _, _, alt0 = as_reference(reference)
+    target = alt0 - arr[..., 2]
+    tangent = arr.copy()
+    for _ in range(iterations):
+        _, _, h = ned_to_geodetic(tangent, reference)
+        tangent[..., 2] += h - target
+    lat, lon, _ = ned_to_geodetic(tangent, reference)
+    return lat, lon, target

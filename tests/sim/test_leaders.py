@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from flexfollow.controller import Controller
-from flexfollow.geodesy import geodetic_to_ned, ned_to_geodetic
+from flexfollow.geodesy import geodetic_to_ned, local_level_to_geodetic
 from flexfollow.sim.leaders import (
     Circle,
     ConstantVelocity,
@@ -375,25 +375,72 @@ def test_trajectory_state_refuses_non_finite_time() -> None:
         Circle((0, 0, 0), 5.0, 1.0).state(float("nan"))
 
 
-def test_recorded_track_interpolates_and_differentiates() -> None:
+def test_recorded_track_interpolates_a_circle_smoothly() -> None:
     circ = Circle((0.0, 0.0, 0.0), 50.0, 2.5, start_angle_deg=10.0)
     h = 0.5
     times = np.arange(0.0, 60.0 + h / 2, h)
-    pos, vel = circ.sample(times)
+    pos, _ = circ.sample(times)
     track = RecordedTrack(times, pos)
-    omega_h = 2.5 / 50.0 * h
-    bound = 2.5 * (1.0 - math.sin(omega_h) / omega_h) * 1.0001 + 1e-12
-    err = np.linalg.norm(track.velocities[1:-1] - vel[1:-1], axis=1)
-    assert np.max(err) <= bound  # central differences on a circle: U (1 − sinc(ωh))
     mid = 0.5 * (times[10] + times[11])
     st = track.state(float(mid))
-    np.testing.assert_allclose(st.position, 0.5 * (pos[10] + pos[11]))
-    np.testing.assert_allclose(st.velocity, 0.5 * (track.velocities[10] + track.velocities[11]))
-    assert st.yaw_rate == pytest.approx(2.5 / 50.0, rel=1e-3)
+    true_p, true_v = circ.sample(np.array([mid]))
+    # A cubic between fixes 1.25 m apart on a 50 m circle: mm-level position, cm/s velocity.
+    assert np.linalg.norm(st.position - true_p[0]) < 2e-3
+    assert np.linalg.norm(st.velocity - true_v[0]) < 0.02
+    assert st.yaw_rate == pytest.approx(2.5 / 50.0, rel=0.05)
     spos, svel = track.sample(np.array([mid, times[3]]))
     np.testing.assert_allclose(spos[0], st.position)
-    np.testing.assert_allclose(spos[1], pos[3])
+    np.testing.assert_allclose(spos[1], pos[3], atol=1e-12)
     np.testing.assert_allclose(svel[0], st.velocity)
+
+
+def _minutes_apart() -> RecordedTrack:
+    """A ship's AIS-like fixes 2-5 min apart along a curving, stopping track."""
+    rng = np.random.default_rng(7)
+    times = np.cumsum(np.r_[0.0, rng.uniform(120.0, 300.0, 24)])
+    course = np.cumsum(rng.normal(0.0, 0.5, times.size))
+    steps = (
+        np.column_stack([np.cos(course), np.sin(course)])
+        * 5.0
+        * np.r_[0.0, np.diff(times)][:, None]
+    )
+    steps[9] = 0.0  # a stop: two equal fixes
+    return RecordedTrack(times, np.cumsum(steps, axis=0))
+
+
+def test_recorded_velocity_is_the_derivative_of_the_replayed_position() -> None:
+    track = _minutes_apart()
+    tq = np.linspace(track.start_time + 1.0, track.end_time - 1.0, 4001)
+    eps = 1e-3
+    for t in tq[::40]:
+        st = track.state(float(t))
+        ahead, behind = track.state(float(t) + eps), track.state(float(t) - eps)
+        numeric = (ahead.position - behind.position) / (2 * eps)
+        np.testing.assert_allclose(st.velocity, numeric, atol=1e-5)
+        course = (ahead.heading - behind.heading + math.pi) % (2 * math.pi) - math.pi
+        if np.hypot(*st.velocity[:2]) > 0.1:
+            assert st.yaw_rate == pytest.approx(course / (2 * eps), abs=1e-5)
+    pos, vel = track.sample(tq)
+    for k in (0, 1234, 4000):
+        st = track.state(float(tq[k]))
+        np.testing.assert_allclose(pos[k], st.position, atol=1e-9)
+        np.testing.assert_allclose(vel[k], st.velocity, atol=1e-12)
+
+
+def test_sparse_fixes_drive_no_loops_or_reversals() -> None:
+    track = _minutes_apart()
+    p = track.positions
+    for i in range(p.shape[0] - 1):
+        ts = np.linspace(track.times[i], track.times[i + 1], 200)
+        pos, vel = track.sample(ts)
+        chord = p[i + 1] - p[i]
+        # Never backwards along the line between the two fixes, never outside their box.
+        assert np.all(vel @ chord >= -1e-12), i
+        lo, hi = np.minimum(p[i], p[i + 1]), np.maximum(p[i], p[i + 1])
+        assert np.all(pos >= lo - 1e-9) and np.all(pos <= hi + 1e-9), i
+    # The stop: two equal fixes hold still in between.
+    _, vel = track.sample(np.linspace(track.times[8], track.times[9], 50))
+    np.testing.assert_allclose(vel, 0.0, atol=1e-12)
 
 
 def test_recorded_track_parks_outside_its_time_span() -> None:
@@ -449,10 +496,12 @@ def test_csv_round_trip_geodetic(tmp_path: Path) -> None:
     assert np.max(np.linalg.norm(back.positions - track.positions, axis=1)) < 1e-3
 
 
-def test_csv_geodetic_defaults_to_first_row_and_reference_altitude(tmp_path: Path) -> None:
+def test_csv_geodetic_defaults_to_first_row_and_a_surface_track_stays_at_z0(
+    tmp_path: Path,
+) -> None:
     ref = (59.9, 10.7, 0.0)
     ned = np.array([[0.0, 0.0, 0.0], [100.0, 50.0, 0.0], [250.0, 80.0, 0.0]])
-    lat, lon, _ = ned_to_geodetic(ned, ref)
+    lat, lon, _ = local_level_to_geodetic(ned, ref)
     f = tmp_path / "latlon.csv"
     lines = ["# recorded by a test", "T, Lat, Lon, speed"]
     lines += [
@@ -461,11 +510,50 @@ def test_csv_geodetic_defaults_to_first_row_and_reference_altitude(tmp_path: Pat
     ]
     f.write_text("\n".join(lines) + "\n")
     track = RecordedTrack.from_csv(f)
-    np.testing.assert_allclose(track.positions[0], 0.0, atol=1e-9)
-    # No alt column: every row at the reference altitude, so z is exact, not flat.
-    expected = geodetic_to_ned(lat, lon, 0.0, (float(lat[0]), float(lon[0]), 0.0))
-    np.testing.assert_allclose(track.positions, expected, atol=1e-6)
-    np.testing.assert_allclose(track.positions[:, :2], ned[:, :2], atol=0.01)
+    np.testing.assert_allclose(track.positions, ned, atol=1e-6)
+    assert track.start_utc is None
+
+
+def test_a_100_km_surface_track_without_alt_stays_on_the_surface(tmp_path: Path) -> None:
+    ref = (58.0, 5.0, 0.0)
+    n = 121
+    ned = np.column_stack(
+        [np.linspace(0.0, 90_000.0, n), np.linspace(0.0, 60_000.0, n) ** 1.02, np.zeros(n)]
+    )
+    assert np.linalg.norm(ned[-1, :2]) > 100_000.0
+    lat, lon, _ = local_level_to_geodetic(ned, ref)
+    # The tangent plane would put the last fix hundreds of metres below the surface.
+    assert geodetic_to_ned(lat[-1], lon[-1], 0.0, ref)[2] > 700.0
+    f = tmp_path / "long.csv"
+    rows = [
+        f"{60.0 * k!r},{float(a)!r},{float(o)!r}"
+        for k, (a, o) in enumerate(zip(lat, lon, strict=True))
+    ]
+    f.write_text("t,lat,lon\n" + "\n".join(rows) + "\n")
+    track = RecordedTrack.from_csv(f)
+    np.testing.assert_allclose(track.positions[:, 2], 0.0, atol=1e-9)
+    pos, vel = track.sample(np.linspace(0.0, track.end_time, 5000))
+    np.testing.assert_allclose(pos[:, 2], 0.0, atol=1e-9)
+    np.testing.assert_allclose(vel[:, 2], 0.0, atol=1e-12)
+    np.testing.assert_allclose(track.positions[:, :2], ned[:, :2], atol=1e-6)
+    # With an alt column the height is kept: 30 m below the reference's is z = 30.
+    f.write_text("t,lat,lon,alt\n" + "\n".join(r + ",-30.0" for r in rows) + "\n")
+    deep = RecordedTrack.from_csv(f, reference=ref)
+    np.testing.assert_allclose(deep.positions[:, 2], 30.0, atol=1e-9)
+
+
+def test_csv_utc_column_gives_seconds_and_the_start_instant(tmp_path: Path) -> None:
+    f = tmp_path / "ais.csv"
+    f.write_text(
+        "utc,x,y\n2024-05-01T12:00:00Z,0,0\n2024-05-01T12:03:00.5+00:00,300,0\n"
+        "2024-05-01T14:06:00+02:00,600,10\n"
+    )
+    track = RecordedTrack.from_csv(f)
+    np.testing.assert_allclose(track.times, [0.0, 180.5, 360.0])
+    assert track.start_utc == 1_714_564_800 * 10**9
+    f.write_text("utc,x,y\n2024-05-01T12:00:00,0,0\nyesterday,1,1\n")
+    with pytest.raises(TrackFormatError, match=r"line 3, column 'utc'.*not an ISO 8601"):
+        RecordedTrack.from_csv(f)
 
 
 def test_csv_local_without_z(tmp_path: Path) -> None:

@@ -32,6 +32,7 @@ import csv
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
 from enum import StrEnum
 from os import PathLike
 from pathlib import Path
@@ -42,7 +43,7 @@ from numpy.typing import ArrayLike
 
 from flexfollow import _checks
 from flexfollow.controller import LeaderInput
-from flexfollow.geodesy import as_reference, geodetic_to_ned, ned_to_geodetic
+from flexfollow.geodesy import as_reference, geodetic_to_local_level, local_level_to_geodetic
 from flexfollow.state import Command, VehicleState
 
 FloatArray = _checks.FloatArray
@@ -659,28 +660,87 @@ _LOCAL = ("t", "x", "y", "z")
 _GEODETIC = ("t", "lat", "lon", "alt")
 
 
+def pchip_slopes(t: FloatArray, p: FloatArray) -> FloatArray:
+    """Node slopes (T, n) of the shape-preserving piecewise-cubic Hermite
+    interpolant (PCHIP) of samples ``p`` (T, n) at times ``t`` (T,), per column.
+
+    Fritsch & Carlson (1980, SIAM J. Numer. Anal. 17(2)) with the weighted
+    harmonic mean of Fritsch & Butland (1984): with h_k = t_{k+1} − t_k and
+    δ_k = (p_{k+1} − p_k)/h_k, an interior slope is 0 where δ_{k−1} and δ_k
+    differ in sign or either is 0, else (w₁ + w₂)/(w₁/δ_{k−1} + w₂/δ_k) with
+    w₁ = 2h_k + h_{k−1}, w₂ = h_k + 2h_{k−1}; the end slopes are the
+    three-point one-sided estimate, set to 0 if its sign differs from δ and
+    limited to 3δ when δ changes sign (the rule SciPy's PchipInterpolator
+    uses). Each column is then monotone between samples: it never goes
+    beyond its two neighbouring samples. With T = 2 the slopes are δ (linear).
+    """
+    h = np.diff(t)[:, None]
+    delta = np.diff(p, axis=0) / h
+    d = np.zeros_like(p)
+    if t.size == 2:
+        d[0] = d[1] = delta[0]
+        return d
+    h0, h1 = h[:-1], h[1:]
+    d0, d1 = delta[:-1], delta[1:]
+    w1, w2 = 2.0 * h1 + h0, h1 + 2.0 * h0
+    same = (np.sign(d0) * np.sign(d1)) > 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d[1:-1] = np.where(same, (w1 + w2) / (w1 / d0 + w2 / d1), 0.0)
+    for end, (ha, hb, da, db) in (
+        (0, (h[0], h[1], delta[0], delta[1])),
+        (-1, (h[-1], h[-2], delta[-1], delta[-2])),
+    ):
+        e = ((2.0 * ha + hb) * da - ha * db) / (ha + hb)
+        e = np.where(np.sign(e) != np.sign(da), 0.0, e)
+        e = np.where((np.sign(da) != np.sign(db)) & (np.abs(e) > 3.0 * np.abs(da)), 3.0 * da, e)
+        d[end] = e
+    return d
+
+
+def _utc_ns(path: str, text: str, line: int) -> int:
+    """An ISO 8601 instant as ns since the Unix epoch (UTC when no offset is given)."""
+    try:
+        when = datetime.fromisoformat(text)
+    except ValueError:
+        raise TrackFormatError(
+            path, f"{text!r} is not an ISO 8601 instant", line=line, column="utc"
+        ) from None
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=UTC)
+    return (when - _EPOCH) // timedelta(microseconds=1) * 1000
+
+
+_EPOCH = datetime(1970, 1, 1, tzinfo=UTC)
+
+
 class RecordedTrack:
-    """A leader replaying a recorded track, interpolated linearly in time.
+    """A leader replaying a recorded track along a smooth interpolant of its fixes.
 
     Args:
         times: (T,) strictly increasing sample times [s], T ≥ 2.
         positions: (T, 3) NED positions [m] (or (T, 2): z = 0).
+        start_utc: the UTC instant of ``times[0]`` [ns since the Unix epoch]
+            when the file said (a ``utc`` column), else None.
 
-    Position is interpolated linearly between samples. Velocity is
-    estimated at the samples by central differences (``numpy.gradient``:
-    second-order accurate on non-uniform spacing; one-sided at the two ends)
-    and itself interpolated linearly — no smoothing, so noise in the track
-    shows in the velocity. (The interpolated velocity is therefore smoother
-    than the derivative of the piecewise-linear position, which jumps at
-    every sample.) Heading is the course of the interpolated velocity (the
-    last moving course while the track stands still) and the yaw rate is the
-    course change per segment.
+    Position is the shape-preserving piecewise-cubic Hermite interpolant of
+    the fixes, per axis (:func:`pchip_slopes`), and the **velocity is its
+    exact derivative**, the yaw rate the curvature of the same curve
+    (ω = (v_N a_E − v_E a_N)/|v_xy|²): what a follower is told about the
+    leader's motion is the motion the leader makes, however far apart the
+    fixes are. Between two fixes each coordinate moves monotonically from
+    one to the other (no overshoot), so the replayed leader never runs
+    backwards along the line between consecutive fixes and draws no loops;
+    a pair of equal fixes is a stop. Heading is the course of the velocity
+    (the last moving course while the track stands still).
+    ``velocities`` holds the slopes at the fixes.
 
     Outside [``start_time``, ``end_time``] the leader is parked at the first
     (last) position with zero velocity and zero yaw rate.
     """
 
-    def __init__(self, times: ArrayLike, positions: ArrayLike) -> None:
+    def __init__(
+        self, times: ArrayLike, positions: ArrayLike, *, start_utc: int | None = None
+    ) -> None:
         t = np.asarray(times, dtype=np.float64)
         p = np.asarray(positions, dtype=np.float64)
         if t.ndim != 1 or t.size < 2:
@@ -703,12 +763,19 @@ class RecordedTrack:
             )
         if p.shape[1] == 2:
             p = np.column_stack([p, np.zeros(t.size)])
-        v = np.gradient(p, t, axis=0, edge_order=1)
+        self.start_utc = start_utc
+        v = pchip_slopes(t, p)
         self.times: FloatArray = t.copy()
         self.positions: FloatArray = p.copy()
         self.velocities: FloatArray = v
         for arr in (self.times, self.positions, self.velocities):
             arr.setflags(write=False)
+        # Cubic per segment in s = t − t_i: p = c0 + c1 s + c2 s² + c3 s³.
+        h = steps[:, None]
+        delta = np.diff(p, axis=0) / h
+        c2 = (3.0 * delta - 2.0 * v[:-1] - v[1:]) / h
+        c3 = (v[:-1] + v[1:] - 2.0 * delta) / (h * h)
+        self._coef: FloatArray = np.stack([p[:-1], v[:-1], c2, c3], axis=1)  # (T-1, 4, 3)
         # Node courses, forward-filled through stationary samples (back-filled at the start).
         speed = np.hypot(v[:, 0], v[:, 1])
         raw = np.mod(np.arctan2(v[:, 1], v[:, 0]), _TWO_PI)
@@ -719,8 +786,14 @@ class RecordedTrack:
             idx = np.maximum.accumulate(idx)
             idx[idx < 0] = int(np.argmax(moving))
             heads = raw[idx]
-        turn = (np.diff(heads) + math.pi) % _TWO_PI - math.pi
+        # Segment courses for a stop inside a segment: the course of its chord, else the node's.
+        chord = np.diff(p, axis=0)
+        chord_course = np.mod(np.arctan2(chord[:, 1], chord[:, 0]), _TWO_PI)
+        seg_head = np.where(
+            np.hypot(chord[:, 0], chord[:, 1]) > _EPS_SPEED, chord_course, heads[:-1]
+        )
         self._t: list[float] = t.tolist()
+        self._c: list[list[list[float]]] = self._coef.tolist()
         self._p: list[tuple[float, float, float]] = [
             (a, b, c) for a, b, c in cast("list[list[float]]", p.tolist())
         ]
@@ -728,7 +801,7 @@ class RecordedTrack:
             (a, b, c) for a, b, c in cast("list[list[float]]", v.tolist())
         ]
         self._head: list[float] = heads.tolist()
-        self._rate: list[float] = (turn / steps).tolist()
+        self._seg_head: list[float] = seg_head.tolist()
 
     @property
     def start_time(self) -> float:
@@ -747,21 +820,25 @@ class RecordedTrack:
             vel = self._v[k] if exact else (0.0, 0.0, 0.0)
             return _vehicle_state(self._p[k], vel, self._head[k], 0.0)
         i = bisect.bisect_right(times, t) - 1
-        f = (t - times[i]) / (times[i + 1] - times[i])
-        (ax, ay, az), (bx, by, bz) = self._p[i], self._p[i + 1]
-        (ux, uy, uz), (wx, wy, wz) = self._v[i], self._v[i + 1]
-        vx, vy = ux + f * (wx - ux), uy + f * (wy - uy)
+        s = t - times[i]
+        c0, c1, c2, c3 = self._c[i]
+        px, py, pz = (c0[j] + s * (c1[j] + s * (c2[j] + s * c3[j])) for j in range(3))
+        vx, vy, vz = (c1[j] + s * (2.0 * c2[j] + 3.0 * s * c3[j]) for j in range(3))
+        ax = 2.0 * c2[0] + 6.0 * s * c3[0]
+        ay = 2.0 * c2[1] + 6.0 * s * c3[1]
+        v2 = vx * vx + vy * vy
+        rate = (vx * ay - vy * ax) / v2 if v2 > _EPS_SPEED * _EPS_SPEED else 0.0
         return _vehicle_state(
-            (ax + f * (bx - ax), ay + f * (by - ay), az + f * (bz - az)),
-            (vx, vy, uz + f * (wz - uz)),
-            _course_of(vx, vy, self._head[i]),
-            self._rate[i],
+            (px, py, pz), (vx, vy, vz), _course_of(vx, vy, self._seg_head[i]), rate
         )
 
     def sample(self, times: ArrayLike) -> tuple[FloatArray, FloatArray]:
         tq = _times(times)
-        pos = np.column_stack([np.interp(tq, self.times, self.positions[:, j]) for j in range(3)])
-        vel = np.column_stack([np.interp(tq, self.times, self.velocities[:, j]) for j in range(3)])
+        i = np.clip(np.searchsorted(self.times, tq, side="right") - 1, 0, self.times.size - 2)
+        s = (np.clip(tq, self.times[0], self.times[-1]) - self.times[i])[:, None]
+        c = self._coef[i]
+        pos = c[:, 0] + s * (c[:, 1] + s * (c[:, 2] + s * c[:, 3]))
+        vel = c[:, 1] + s * (2.0 * c[:, 2] + 3.0 * s * c[:, 3])
         vel[(tq < self.times[0]) | (tq > self.times[-1])] = 0.0
         return pos, vel
 
@@ -778,10 +855,17 @@ class RecordedTrack:
 
         * ``t,x,y[,z]`` — local NED metres (z = 0 when absent);
         * ``t,lat,lon[,alt]`` — WGS-84 degrees and metres above the ellipsoid,
-          converted exactly (:mod:`flexfollow.geodesy`) to local NED about
+          converted to the local-level frame
+          (:func:`~flexfollow.geodesy.geodetic_to_local_level`) about
           ``reference`` = (lat°, lon°[, alt m]), or about the first row when
-          None. Without an ``alt`` column the altitude is the reference's, so
-          z grows with distance as the tangent plane leaves the ellipsoid.
+          None: north/east on the tangent plane, z = alt₀ − alt. Without an
+          ``alt`` column every fix is at the reference's height, so a surface
+          track stays at z = 0 however long it is.
+
+        Instead of ``t`` [s], the time may be a ``utc`` column of ISO 8601
+        instants (``2024-05-01T12:00:03Z``; no offset means UTC): t is then
+        the seconds since the first fix, and :attr:`start_utc` that fix's
+        instant (the scenario's start for the logs).
 
         Raises:
             TrackFormatError: naming the file, line number and column, for a
@@ -820,6 +904,9 @@ class RecordedTrack:
                 line=header_line,
             )
         layout = _GEODETIC if has_geo else _LOCAL
+        utc = "t" not in header and "utc" in header
+        if utc:
+            header = ["t" if c == "utc" else c for c in header]
         missing = [c for c in layout[:3] if c not in header]
         if missing:
             raise TrackFormatError(
@@ -831,6 +918,7 @@ class RecordedTrack:
         cols = [(c, header.index(c)) for c in layout if c in header]
         values = np.zeros((len(rows), 4))
         prev_t, prev_text, prev_line = -math.inf, "", 0
+        start_ns: int | None = None
         for r, (line, row) in enumerate(rows):
             if len(row) != len(header):
                 raise TrackFormatError(
@@ -841,6 +929,11 @@ class RecordedTrack:
                 )
             for c, j in cols:
                 text = row[j].strip()
+                if utc and c == "t":
+                    ns = _utc_ns(name, text, line)
+                    start_ns = ns if start_ns is None else start_ns
+                    values[r, 0] = (ns - start_ns) * 1e-9
+                    continue
                 try:
                     val = float(text)
                 except ValueError:
@@ -870,14 +963,14 @@ class RecordedTrack:
         if len(rows) < 2:
             raise TrackFormatError(name, f"needs at least 2 data rows, got {len(rows)}")
         if layout is _LOCAL:
-            return cls(values[:, 0], values[:, 1:])
+            return cls(values[:, 0], values[:, 1:], start_utc=start_ns)
         has_alt = "alt" in header
         lat0, lon0, alt0 = as_reference(
             (values[0, 1], values[0, 2], values[0, 3]) if reference is None else reference
         )
         alts = values[:, 3] if has_alt else np.full(len(rows), alt0)
-        ned = geodetic_to_ned(values[:, 1], values[:, 2], alts, (lat0, lon0, alt0))
-        return cls(values[:, 0], ned)
+        ned = geodetic_to_local_level(values[:, 1], values[:, 2], alts, (lat0, lon0, alt0))
+        return cls(values[:, 0], ned, start_utc=start_ns)
 
     def to_csv(
         self, path: str | PathLike[str], *, reference: Sequence[float] | None = None
@@ -893,7 +986,7 @@ class RecordedTrack:
                 for t, (x, y, z) in zip(self._t, self._p, strict=True):
                     w.writerow([repr(t), repr(x), repr(y), repr(z)])
                 return
-            lat, lon, alt = ned_to_geodetic(self.positions, reference)
+            lat, lon, alt = local_level_to_geodetic(self.positions, reference)
             w.writerow(_GEODETIC)
             for row in zip(self._t, lat.tolist(), lon.tolist(), alt.tolist(), strict=True):
                 w.writerow([repr(float(v)) for v in row])
