@@ -236,7 +236,8 @@ def test_every_behaviour_kind_builds_and_runs(write: Write, tmp_path: Path, kind
         np.testing.assert_allclose(radius, 100.0)
         np.testing.assert_allclose(lead.position[0], [0.0, 0.0, 0.0], atol=1e-9)
     elif kind == "track":
-        np.testing.assert_allclose(lead.position[t == 10.0][0], [10.0, 0.0, 0.0])  # a fix
+        k = int(np.argmin(np.abs(t - 10.0)))
+        np.testing.assert_allclose(lead.position[k], [10.0, 0.0, 0.0], atol=1e-9)  # a fix
     else:
         assert lead.state.shape[0] == t.size  # a vehicle model, not a trajectory
         assert np.hypot(*lead.velocity[-1, :2]) > 0.3
