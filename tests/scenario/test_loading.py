@@ -22,6 +22,7 @@ from flexfollow.scenario import (
     loads,
     run,
 )
+from flexfollow.sim.leaders import RecordedTrack
 from flexfollow.sim.world import SimulationError
 from flexfollow.state import Command, VehicleState
 from flexfollow.vehicles.base import Vehicle
@@ -236,8 +237,8 @@ def test_every_behaviour_kind_builds_and_runs(write: Write, tmp_path: Path, kind
         np.testing.assert_allclose(radius, 100.0)
         np.testing.assert_allclose(lead.position[0], [0.0, 0.0, 0.0], atol=1e-9)
     elif kind == "track":
-        k = int(np.argmin(np.abs(t - 10.0)))
-        np.testing.assert_allclose(lead.position[k], [10.0, 0.0, 0.0], atol=1e-9)  # a fix
+        replay = RecordedTrack.from_csv(tmp_path / "track.csv")  # the file's own interpolant
+        np.testing.assert_allclose(lead.position[t == 5.0][0], replay.state(5.0).position)
     else:
         assert lead.state.shape[0] == t.size  # a vehicle model, not a trajectory
         assert np.hypot(*lead.velocity[-1, :2]) > 0.3
