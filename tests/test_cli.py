@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from flexfollow.cli import app, shipped_scenarios
@@ -82,3 +83,57 @@ def test_list_and_version() -> None:
     assert res.exit_code == 0 and "fig5_reference_changes.toml" in res.output
     res = runner.invoke(app, ["--version"])
     assert res.exit_code == 0 and "flexfollow" in res.output
+
+
+def test_run_options_window_output_rate_start_and_piped_progress(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from mcap.reader import make_reader
+
+    from flexfollow import cli
+
+    monkeypatch.setattr(cli, "PROGRESS_EVERY_S", 0.0)
+    out = tmp_path / "run"
+    res = runner.invoke(
+        app,
+        ["run", "fig6_side_by_side", "--out", str(out), "--set", "scenario.duration_s=40",
+         "--set", 'scenario.start_utc="2024-05-01T12:00:00Z"', "--output-rate", "4",
+         "--window", "5:30"],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "% (" in res.stderr and "s simulated" in res.stderr  # plain lines, not a bar
+    doc = json.loads((out / "metrics.json").read_text())["variants"]["base"]
+    assert doc["follower"]["window"] == [5.0, 30.0]
+    assert doc["output_interval_s"] == 0.25
+    rows = (out / "timeseries.csv").read_text().splitlines()
+    assert len(rows) == 1 + 2 * 161  # header + 2 vehicles × (40 s · 4 Hz + 1)
+    with (out / "run.mcap").open("rb") as f:
+        first = next(make_reader(f).iter_messages())[2]
+    assert first.log_time == 1_714_564_800 * 10**9
+    assert (out / "formation_follower.png").stat().st_size > 0
+
+
+def test_bad_window_exits_2_naming_the_option(tmp_path: Path) -> None:
+    res = runner.invoke(
+        app, ["run", "fig6_side_by_side", "--out", str(tmp_path), "--window", "9:3"]
+    )
+    assert res.exit_code == 2 and "--window" in res.output
+    res = runner.invoke(
+        app,
+        ["run", "fig6_side_by_side", "--out", str(tmp_path), "--window", "0:99",
+         "--set", "scenario.duration_s=50"],
+    )  # fmt: skip
+    assert res.exit_code == 2 and "ends after the run" in res.output
+    assert not (tmp_path / "metrics.json").exists()
+
+
+def test_output_every_bounds_the_samples_of_long_runs() -> None:
+    from flexfollow.cli import DEFAULT_OUTPUT_RATE_HZ, MAX_SAMPLES, output_every
+
+    assert DEFAULT_OUTPUT_RATE_HZ == 10.0
+    assert output_every(0.05, 600.0, None) == 2  # 10 Hz
+    assert output_every(0.05, 600.0, 20.0) == 1 and output_every(0.05, 600.0, 1e3) == 1
+    twelve_hours = 12.8 * 3600.0
+    every = output_every(0.05, twelve_hours, None)
+    assert round(twelve_hours / 0.05) / every <= MAX_SAMPLES
+    assert output_every(0.05, twelve_hours, 10.0) == 2  # an explicit rate is kept

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -12,18 +13,21 @@ from flexfollow import Follower, Formation, Gains, Limits
 from flexfollow.guidance import Phase
 from flexfollow.metrics import (
     Quantity,
-    assembly_time,
     bearing_error,
     bearing_error_series,
     closest_approach,
     control_effort,
     course_alignment,
+    default_window,
     distance_error,
+    first_assembly_time,
     formation_error,
     intercept_time,
+    legs,
     physical_bound,
     reference_changes,
     separation,
+    settled_time,
     speed_steadiness,
     summarize,
     wrap_deg,
@@ -394,23 +398,40 @@ def _decay(l0: float, tau: float, d_ref: float, spike_at: float | None = None) -
     return _pair(t, d_ref + offset, 90.0, _reference(t, d_ref, 90.0))
 
 
-def test_assembly_time_of_an_exponential_decay() -> None:
+def test_settled_time_of_an_exponential_decay() -> None:
     l0, tau = 20.0, 10.0
     r = _decay(l0, tau, 10.0)  # default ε = max(1, 0.5) = 1 m
-    assert assembly_time(r, "follower") == pytest.approx(tau * math.log(l0 / 1.0), abs=1e-3)
-    assert assembly_time(r, "follower", eps=4.0) == pytest.approx(tau * math.log(5.0), abs=1e-3)
-    assert assembly_time(r, "follower", window=(5.0, 60.0)) == pytest.approx(
+    assert settled_time(r, "follower") == pytest.approx(tau * math.log(l0 / 1.0), abs=1e-3)
+    assert settled_time(r, "follower", eps=4.0) == pytest.approx(tau * math.log(5.0), abs=1e-3)
+    assert settled_time(r, "follower", window=(5.0, 60.0)) == pytest.approx(
         tau * math.log(20.0) - 5.0, abs=1e-3
     )
     # Default ε from D: 40 m → 2 m.
-    assert assembly_time(_decay(l0, tau, 40.0), "follower") == pytest.approx(
+    assert settled_time(_decay(l0, tau, 40.0), "follower") == pytest.approx(
         tau * math.log(10.0), abs=1e-3
     )
     # A later excursion restarts it; never settling gives None; already in gives 0.
-    spiked = assembly_time(_decay(l0, tau, 10.0, spike_at=45.0), "follower")
+    spiked = settled_time(_decay(l0, tau, 10.0, spike_at=45.0), "follower")
     assert spiked is not None and 45.0 < spiked < 45.06
-    assert assembly_time(r, "follower", eps=0.01) is None
-    assert assembly_time(r, "follower", eps=25.0) == 0.0
+    assert settled_time(r, "follower", eps=0.01) is None
+    assert settled_time(r, "follower", eps=25.0) == 0.0
+
+
+def test_first_assembly_is_the_first_entry_not_the_last() -> None:
+    l0, tau = 20.0, 10.0
+    r = _decay(l0, tau, 10.0)
+    want = tau * math.log(l0 / 1.0)
+    assert first_assembly_time(r, "follower") == pytest.approx(want, abs=1e-3)
+    assert first_assembly_time(r, "follower", window=(5.0, 60.0)) == pytest.approx(
+        want - 5.0, abs=1e-3
+    )
+    # A later excursion does not move it (it does move the settled time).
+    spiked = _decay(l0, tau, 10.0, spike_at=45.0)
+    assert first_assembly_time(spiked, "follower") == pytest.approx(want, abs=1e-3)
+    settled = settled_time(spiked, "follower")
+    assert settled is not None and settled > 45.0
+    assert first_assembly_time(r, "follower", eps=0.01) is None
+    assert first_assembly_time(r, "follower", eps=25.0) == 0.0
 
 
 # ----------------------------------------------------------------- summary
@@ -424,8 +445,14 @@ def test_summary_is_json_safe_with_none_for_missing() -> None:
     text = json.dumps(d, allow_nan=False)
     assert json.loads(text)["physical_bound"] is None
     assert d["assembly_time"] == pytest.approx(10.0 * math.log(20.0), abs=1e-3)
-    # In formation = after the assembly time: the decay's tail, all below ε_f = 1 m.
-    assert d["formation_error"]["max_abs"] is not None and d["formation_error"]["max_abs"] <= 1.0
+    assert d["settled_time"] == pytest.approx(10.0 * math.log(20.0), abs=1e-3)
+    # After the assembly: the decay's tail, all below ε_f = 1 m; p95 below the max.
+    fe = d["formation_error"]
+    assert fe["max_abs"] is not None and fe["max_abs"] <= 1.0
+    assert fe["p95"] is not None and fe["p95"] < fe["max_abs"]
+    # The share of the window within tolerance [%]: the samples after the assembly.
+    share = 100.0 * (60.0 - 10.0 * math.log(20.0)) / 60.0
+    assert d["time_in_formation"] == pytest.approx(share, abs=0.2)
     assert isinstance(d["reference_changes"], list)
     with pytest.raises(ValueError, match="no leader"):
         summarize(r, "leader")
@@ -449,7 +476,11 @@ def test_real_otter_pair_gives_plausible_metrics() -> None:
     assert m.assembly_time is not None and 0.0 < m.assembly_time < 150.0
     assert m.physical_bound is not None and m.physical_bound > 0.0
     assert m.assembly_ratio is not None and m.assembly_ratio >= 1.0
-    assert m.formation_fraction is not None and m.formation_fraction > 0.5
+    assert m.time_in_formation is not None and m.time_in_formation > 50.0
+    assert not m.vertical_counts and m.window == (0.0, 300.0)
+    first, second = m.legs  # cut at the reference change
+    assert first.end < 150.0 <= second.start and second.reference == (45.0, 135.0, 0.0)
+    assert second.assembly_time is not None and 0.0 < second.assembly_time < 150.0
     # After the assembly, the D step (30 → 45 m) is part of the window: its
     # 15 m transient bounds the max; the RMS stays small.
     assert m.formation_error.max_abs is not None and m.formation_error.max_abs <= 15.5
@@ -459,7 +490,78 @@ def test_real_otter_pair_gives_plausible_metrics() -> None:
     (step,) = m.reference_changes
     assert step.quantity is Quantity.DISTANCE and step.step == 15.0
     assert step.settled and step.settling_time is not None and step.settling_time < 150.0
-    closest = separation(r).closest
+    closest = separation(r, window=m.window).horizontal
+    assert m.leader_distance is not None
     assert (closest.distance, closest.time) == (m.leader_distance.distance, m.leader_distance.time)
     assert 25.0 < m.leader_distance.distance < 31.0  # it never cut inside the formation
     json.dumps(m.to_dict(), allow_nan=False)
+
+
+def test_a_planar_follower_over_a_submerged_leader_is_judged_horizontally() -> None:
+    # The USV-over-AUV case: slot D = 0 overhead, the leader 30 m down.
+    t = _times(100.0, 0.1)
+    n = t.size
+    lead_pos = np.column_stack([1.5 * t, np.zeros(n), np.full(n, 30.0)])
+    wobble = 0.5 * np.sin(t / 7.0)
+    pos = np.column_stack([1.5 * t, wobble, np.zeros(n)])
+    lead = _track("auv", lead_pos, np.tile([1.5, 0.0, 0.0], (n, 1)), time=t)
+    usv = _track("usv", pos, time=t, leader="auv", reference=_reference(t, 0.0, 0.0))
+    usv = dataclasses.replace(usv, planar=True)
+    r = _result(t, lead, usv)
+    m = summarize(r, "usv", u_max=3.0)
+    assert not m.vertical_counts and m.assembly_time == 0.0
+    assert m.formation_error.max_abs is not None and m.formation_error.max_abs <= 0.5 + 1e-9
+    assert m.vertical_error.mean == pytest.approx(30.0)  # reported, not counted
+    # D = 0: the distance error is the horizontal error (it also counts the final sample).
+    assert m.distance_error.samples == m.horizontal_error.samples + 1
+    assert m.distance_error.rms == pytest.approx(m.horizontal_error.rms, rel=1e-3)
+    assert m.bearing_error.samples == 0 and m.bearing_error.rms is None  # overhead: no bearing
+    assert m.leader_distance is not None and m.leader_distance.distance < 0.01  # horizontal
+    assert m.assembly_ratio is None  # started in its slot: nothing to assemble
+    # The same follower, not planar, is 30 m off its (3-D) slot.
+    m3 = summarize(_result(t, lead, dataclasses.replace(usv, planar=False)), "usv")
+    assert m3.vertical_counts and m3.assembly_time is None
+    assert m3.formation_error.rms == pytest.approx(30.0, abs=0.01)
+
+
+def test_the_default_window_ends_when_the_leader_stops_for_good() -> None:
+    t = _times(100.0, 0.1)
+    n = t.size
+    speed = np.where(t < 60.0, 1.0, 0.0)
+    lead_pos = np.column_stack([np.minimum(t, 60.0), np.zeros(n), np.zeros(n)])
+    lead_vel = np.column_stack([speed, np.zeros(n), np.zeros(n)])
+    # The follower holds 10 m abeam until the leader stops, then closes in to 2 m.
+    y = np.where(t < 60.0, 10.0, np.maximum(2.0, 10.0 - (t - 60.0)))
+    pos = np.column_stack([lead_pos[:, 0], y, np.zeros(n)])
+    lead = _track("leader", lead_pos, lead_vel, time=t)
+    foll = _track("follower", pos, time=t, leader="leader", reference=_reference(t, 10.0, 90.0))
+    r = _result(t, lead, foll)
+    w = default_window(r, "follower")
+    assert w[0] == 0.0 and w[1] == pytest.approx(59.9)
+    m = summarize(r, "follower")
+    assert m.window == w and m.formation_error.max_abs is not None
+    assert m.formation_error.max_abs < 1e-9
+    assert m.leader_distance is not None and m.leader_distance.distance == pytest.approx(10.0)
+    # Over the whole run the parked leader's last 40 s dominate.
+    whole = summarize(r, "follower", window=(0.0, 100.0))
+    assert whole.leader_distance is not None and whole.leader_distance.distance < 2.1
+    assert whole.formation_error.max_abs is not None and whole.formation_error.max_abs > 7.0
+
+
+def test_legs_cut_at_reference_changes_and_leader_legs() -> None:
+    t = _times(90.0, 0.1)
+    ref = _reference(t, np.where(t < 30.0, 10.0, 20.0), 90.0)
+    dist = np.where(t < 30.0, 10.0, 20.0 - 10.0 * np.exp(-(t - 30.0) / 3.0))
+    r = _pair(t, dist, 90.0, ref)
+    lead = r["leader"]
+    leg = np.where(t < 60.0, 0, 1).astype(np.int16)
+    leg[-1] = -1
+    r = _result(t, dataclasses.replace(lead, leg=leg), r["follower"])
+    a, b, c = legs(r, "follower")
+    assert (a.start, a.reference, a.leader_leg) == (0.0, (10.0, 90.0, 0.0), 0)
+    assert b.start == pytest.approx(30.0) and b.reference == (20.0, 90.0, 0.0)
+    assert c.start == pytest.approx(60.0) and c.leader_leg == 1
+    assert a.assembly_time == 0.0 and a.time_in_formation == 100.0
+    # 10 m off decaying with τ = 3 s into ε = 1 m: 3 ln 10 s.
+    assert b.assembly_time == pytest.approx(3.0 * math.log(10.0), abs=0.02)
+    assert b.error.max_abs is not None and b.error.max_abs <= 1.0

@@ -12,12 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from matplotlib.axes import Axes
-from matplotlib.collections import LineCollection
+from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Rectangle
 
-from flexfollow import plots
+from flexfollow import metrics, plots
 from flexfollow.demo import build as build_demo
 from flexfollow.guidance import Phase
 from flexfollow.sim.world import SimResult, TowTrack, VehicleTrack, distance, relative_bearing
@@ -64,6 +63,7 @@ def _track(
         state_names=(),
         actuator_names=(),
         leader=leader,
+        planar=True,
     )
     # Per-sample logs added to VehicleTrack later (e.g. ``leg``): "none" (−1).
     for f in dataclasses.fields(VehicleTrack):
@@ -131,12 +131,15 @@ def connectors(ax: Axes) -> LineCollection:
 
 
 def phase_spans(ax: Axes) -> list[tuple[str, float, float]]:
+    """(gid, t0, t1) of every shaded phase run: one collection of spans per phase."""
     out = []
-    for p in ax.patches:
-        gid = p.get_gid()
+    for c in ax.collections:
+        gid = c.get_gid()
         if gid and gid.startswith("phase:"):
-            assert isinstance(p, Rectangle)
-            out.append((gid, p.get_x(), p.get_x() + p.get_width()))
+            assert isinstance(c, PolyCollection)
+            for path in c.get_paths():
+                x = path.vertices[:, 0]
+                out.append((gid, float(x.min()), float(x.max())))
     return sorted(out, key=lambda s: s[1])
 
 
@@ -348,14 +351,63 @@ def test_speeds_and_course_alignment(demo: SimResult) -> None:
     assert "[deg]" in ax.get_ylabel()
 
 
-def test_error_is_on_a_log_axis() -> None:
-    res = synthetic()
+def test_error_is_on_a_log_axis_with_its_tolerance_and_a_floor() -> None:
+    # The follower 3 m outside its slot, drifting in to exactly on it (error 0).
+    offset = np.r_[np.linspace(3.0, 0.0, 150), np.zeros(51)]
+    res = synthetic(dist=30.0)
+    f = res["follower"]
+    pos = f.position.copy()
+    pos[:, 1] -= offset  # the slot is due west (Ψ = 270°): further west = further off
+    res = dataclasses.replace(res, tracks=(res["leader"], dataclasses.replace(f, position=pos)))
     ax = plots.plot_error(res, "follower").axes[0]
     assert ax.get_yscale() == "log"
-    np.testing.assert_allclose(
-        one_line(ax, "error").get_ydata(), np.linalg.norm(res["follower"].error, axis=1)
-    )
+    y = np.asarray(one_line(ax, "error").get_ydata())
+    want = metrics.error_norm(res, "follower")
+    ok = np.isfinite(want)
+    np.testing.assert_allclose(y[ok], np.maximum(want[ok], plots.ERROR_FLOOR_M), atol=1e-9)
+    assert want[ok].min() < 1e-9  # on the slot: the noise floor is drawn, not 1e-12
+    assert ax.get_ylim()[0] == plots.ERROR_FLOOR_M and np.nanmin(y) == plots.ERROR_FLOOR_M
+    np.testing.assert_allclose(one_line(ax, "tolerance").get_ydata(), 1.5)  # 0.05 · 30 m
     assert "[m]" in ax.get_ylabel() and len(phase_spans(ax)) == 3
+    assert ax.get_title()
+
+
+def test_formation_view_shows_the_follower_in_the_leaders_frame(demo: SimResult) -> None:
+    fig = plots.plot_formation_view(demo, "follower", "leader")
+    ax = fig.axes[0]
+    assert ax.get_title() and "along track" in ax.get_ylabel()
+    ref = demo["follower"].reference
+    slots = {tuple(r) for r in ref[np.all(np.isfinite(ref), axis=1)]}
+    marks = [ln for ln in ax.get_lines() if (ln.get_gid() or "").startswith("slot:")]
+    circles = [p for p in ax.patches if (p.get_gid() or "").startswith("tolerance:")]
+    assert len(marks) == len(circles) == len(slots) >= 1
+    # Each slot where D cos Φ at bearing Ψ puts it: x = across (starboard), y = along.
+    for mark in marks:
+        x, y = float(mark.get_xdata()[0]), float(mark.get_ydata()[0])
+        assert any(
+            math.isclose(x, d * math.sin(math.radians(p)), abs_tol=1e-9)
+            and math.isclose(y, d * math.cos(math.radians(p)), abs_tol=1e-9)
+            for d, p, _ in slots
+        )
+    # The path's end is the follower's last position relative to the leader,
+    # rotated into the leader's course (starboard = right of the course).
+    path = next(c for c in ax.collections if c.get_gid() == "path")
+    end = path.get_segments()[-1][-1]
+    rel = demo["follower"].position[-1] - demo["leader"].position[-1]
+    v = demo["leader"].velocity[-1]
+    c, s = v[0] / math.hypot(v[0], v[1]), v[1] / math.hypot(v[0], v[1])
+    np.testing.assert_allclose(end, [-rel[0] * s + rel[1] * c, rel[0] * c + rel[1] * s])
+
+
+def test_elongated_tracks_are_not_one_thin_line(demo: SimResult) -> None:
+    res = synthetic(duration=2000.0, dt=5.0, phase=np.full(401, 2))  # 2 km north, 30 m wide
+    ax = plots.plot_tracks(res).axes[0]
+    x0, x1 = ax.get_xlim()
+    assert ax.get_aspect() == "auto" and (x1 - x0) < 2000.0 / 4
+    assert any("not to scale" in t.get_text() for t in ax.texts)
+    # A compact run keeps the equal aspect.
+    ax = plots.plot_tracks(demo).axes[0]
+    assert ax.get_aspect() == 1.0 and not ax.texts
 
 
 def test_tow_tension_at_both_ends_and_stretch() -> None:

@@ -3,19 +3,27 @@
 ``flexfollow run SCENARIO --out DIR`` writes into DIR (one sub-folder per
 variant when the file has several):
 
-* ``timeseries.csv`` — one row per step and vehicle, with guidance internals;
+* ``timeseries.csv`` — one row per sample and vehicle, with guidance internals;
 * ``tow.csv`` — tension and stretch per tow, when the scenario has one;
 * ``metrics.json`` — every metric of every follower (docs/metrics.md);
-* ``*.png`` — the figures (docs/paper-reproduction.md shows them);
+* ``*.png`` — the figures (docs/outputs.md lists each one);
 * ``run.mcap`` — ``nav_msgs/msg/Odometry`` and ``geometry_msgs/msg/TwistStamped``
   per vehicle, for Foxglove and ``ros2 bag``.
+
+Samples are kept at the output rate (``--output-rate``, default
+:data:`DEFAULT_OUTPUT_RATE_HZ`, lowered for very long runs so that at most
+:data:`MAX_SAMPLES` are kept per vehicle); the simulation always steps at
+``step_s``. docs/outputs.md describes every file.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import re
+import sys
 import time
+from datetime import UTC, datetime, timedelta
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any
@@ -27,7 +35,7 @@ from rich.table import Table
 
 from flexfollow import __version__, logs, metrics, plots
 from flexfollow.scenario import Scenario, ScenarioError, build_world, load
-from flexfollow.sim.world import SimResult, SimulationError
+from flexfollow.sim.world import SimResult, SimulationError, World
 
 app = typer.Typer(
     name="flexfollow",
@@ -44,6 +52,20 @@ DEMO_SCENARIO = "fig5_reference_changes.toml"
 
 MCAP_RATE_HZ = 10.0
 """Rate of the MCAP log (the simulator steps faster; 10 Hz plays smoothly)."""
+
+DEFAULT_OUTPUT_RATE_HZ = 10.0
+"""Samples per second kept for the outputs (CSV, metrics, figures) by default."""
+
+MAX_SAMPLES = 200_000
+"""Most samples kept per vehicle by default (≈ 5.5 h at 10 Hz): longer runs
+get a lower output rate, so memory and file sizes stay bounded."""
+
+DEFAULT_START_UTC = "2024-01-01T00:00:00Z"
+"""The instant of t = 0 in the logs when neither ``[scenario] start_utc`` nor
+a recorded track (``utc`` column) gives one."""
+
+PROGRESS_EVERY_S = 10.0
+"""Seconds between plain progress lines when stderr is not a terminal."""
 
 
 def shipped_scenarios() -> dict[str, Path]:
@@ -67,16 +89,71 @@ def _load_or_exit(path: Path, overrides: list[str], seed: int | None) -> Scenari
         raise typer.Exit(code=2) from None
 
 
-def _run_with_progress(scenario: Scenario, label: str) -> tuple[SimResult, float]:
-    """Run one world; a progress bar appears once the run has taken over a second."""
+def output_every(step_s: float, duration_s: float, rate_hz: float | None) -> int:
+    """Steps per kept sample: ``rate_hz`` (default :data:`DEFAULT_OUTPUT_RATE_HZ`,
+    never faster than the step), and at most :data:`MAX_SAMPLES` samples
+    per vehicle when no rate is given."""
+    n_steps = max(1, round(duration_s / step_s))
+    rate = DEFAULT_OUTPUT_RATE_HZ if rate_hz is None else rate_hz
+    every = max(1, round(1.0 / (rate * step_s)))
+    if rate_hz is None:
+        every = max(every, math.ceil(n_steps / MAX_SAMPLES))
+    return every
+
+
+def start_ns(scenario: Scenario, world: World) -> int:
+    """The UTC instant of t = 0 [ns since the Unix epoch]: ``[scenario]
+    start_utc``, else the first recorded track's first fix (``utc`` column),
+    else :data:`DEFAULT_START_UTC`."""
+    text = scenario.scenario.start_utc
+    if text is None:
+        for body in world.bodies:
+            ns = getattr(body.trajectory, "start_utc", None)
+            if isinstance(ns, int):
+                return ns
+        text = DEFAULT_START_UTC
+    when = datetime.fromisoformat(text)
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=UTC)
+    return (when - datetime(1970, 1, 1, tzinfo=UTC)) // timedelta(microseconds=1) * 1000
+
+
+def _run_with_progress(
+    scenario: Scenario, label: str, rate_hz: float | None
+) -> tuple[SimResult, float, int]:
+    """Run one world; (result, wall time, start instant [ns]).
+
+    On a terminal a progress bar appears once the run has taken over a
+    second; otherwise (output piped or logged) plain lines go to stderr
+    every :data:`PROGRESS_EVERY_S` seconds.
+    """
     world = build_world(scenario)
+    t0_ns = start_ns(scenario, world)
+    every = output_every(scenario.scenario.step_s, scenario.scenario.duration_s, rate_hz)
     start = time.perf_counter()
     progress: Progress | None = None
     task = None
+    last_line = start
+    last_fraction = 0.0
+    duration = scenario.scenario.duration_s
+    terminal = err_console.is_terminal
 
     def tick(fraction: float) -> None:
-        nonlocal progress, task
-        if progress is None and time.perf_counter() - start > 1.0:
+        nonlocal progress, task, last_line, last_fraction
+        now = time.perf_counter()
+        if not terminal:
+            due = now - last_line >= PROGRESS_EVERY_S or (fraction >= 1.0 and now - start > 1.0)
+            if due and fraction > last_fraction:
+                last_line, last_fraction = now, fraction
+                left = (now - start) * (1.0 - fraction) / fraction if fraction > 0 else math.nan
+                print(
+                    f"{label}: {100 * fraction:3.0f}% ({fraction * duration:.0f}/{duration:.0f} s"
+                    f" simulated in {now - start:.0f} s, ~{left:.0f} s left)",
+                    file=sys.stderr,
+                    flush=True,
+                )
+            return
+        if progress is None and now - start > 1.0:
             progress = Progress(
                 TextColumn("{task.description}"),
                 BarColumn(),
@@ -91,47 +168,83 @@ def _run_with_progress(scenario: Scenario, label: str) -> tuple[SimResult, float
             progress.update(task, completed=fraction)
 
     try:
-        result = world.run(scenario.scenario.duration_s, progress=tick)
+        result = world.run(duration, progress=tick, output_every=every)
     finally:
         if progress is not None:
             progress.stop()
-    return result, time.perf_counter() - start
+    return result, time.perf_counter() - start, t0_ns
 
 
-def _follower_metrics(scenario: Scenario, result: SimResult) -> dict[str, Any]:
+def evaluation_window(
+    scenario: Scenario, window: tuple[float, float] | None
+) -> tuple[float, float] | None:
+    """The metrics window: the command line's, else ``[metrics] window_s``, else None
+    (each follower's default, docs/metrics.md)."""
+    if window is None and scenario.metrics is not None and scenario.metrics.window_s is not None:
+        window = (float(scenario.metrics.window_s[0]), float(scenario.metrics.window_s[1]))
+    if window is not None and window[1] > scenario.scenario.duration_s:
+        raise ValueError(
+            f"metrics window [{window[0]:g}, {window[1]:g}] s ends after the run "
+            f"(scenario.duration_s = {scenario.scenario.duration_s:g})"
+        )
+    return window
+
+
+def _follower_metrics(
+    scenario: Scenario, result: SimResult, window: tuple[float, float] | None
+) -> dict[str, Any]:
     out: dict[str, Any] = {}
+    eps = scenario.metrics.tolerance_m if scenario.metrics is not None else None
+    ends = []
     for name, leader, u_max in scenario.followers():
-        m = metrics.summarize(result, name, leader=leader, u_max=u_max)
+        m = metrics.summarize(result, name, leader=leader, u_max=u_max, eps=eps, window=window)
         out[name] = m.to_dict()
-    out["separation"] = metrics.separation(result).to_dict()
+        ends.append(m.window)
+    # Separation over the span the followers were judged on.
+    span = window or (ends and (min(w[0] for w in ends), max(w[1] for w in ends))) or None
+    out["separation"] = metrics.separation(result, window=span).to_dict()
     return out
 
 
-def _figures(scenario: Scenario, result: SimResult, out: Path) -> list[Path]:
+def _figures(
+    scenario: Scenario, result: SimResult, out: Path, measured: dict[str, Any]
+) -> list[Path]:
+    """Every PNG of one run (docs/outputs.md lists them)."""
     written = []
     events = scenario.leader_events(result)
+    name_ = scenario.scenario.name
+    eps = scenario.metrics.tolerance_m if scenario.metrics is not None else None
     for name, leader, _ in scenario.followers():
-        written.append(
-            plots.save(
-                plots.plot_summary(
-                    result, name, leader, events=events.get(leader, ()),
-                    title=f"{scenario.scenario.name}: {name} following {leader}",
-                ),
-                out / f"summary_{_slug(name)}.png",
-            )
+        slug = _slug(name)
+        fig = plots.plot_summary(
+            result, name, leader, events=events.get(leader, ()),
+            title=f"{name_}: {name} following {leader}",
         )  # fmt: skip
-        written.append(plots.save(plots.plot_error(result, name), out / f"error_{_slug(name)}.png"))
+        written.append(plots.save(fig, out / f"summary_{slug}.png"))
+        fig = plots.plot_error(
+            result, name, leader=leader, eps=eps, title=f"{name_}: {name} formation error"
+        )
+        written.append(plots.save(fig, out / f"error_{slug}.png"))
+        win = measured.get(name, {}).get("window")
+        fig = plots.plot_formation_view(
+            result, name, leader, eps=eps, window=tuple(win) if win else None,
+            title=f"{name_}: {name} in {leader}'s frame",
+        )  # fmt: skip
+        written.append(plots.save(fig, out / f"formation_{slug}.png"))
     if len(result.names) > 2:
-        written.append(plots.save(plots.plot_tracks(result), out / "tracks.png"))
+        fig = plots.plot_tracks(result, title=f"{name_}: tracks")
+        written.append(plots.save(fig, out / "tracks.png"))
     if result.tows:
-        written.append(plots.save(plots.plot_tow(result), out / "tow.png"))
+        fig = plots.plot_tow(result, title=f"{name_}: tow tension and stretch")
+        written.append(plots.save(fig, out / "tow.png"))
     return written
 
 
 def _metrics_table(title: str, rows: dict[str, Any]) -> Table:
     table = Table(title=title, title_justify="left")
-    for col in ("follower", "assembly [s]", "ratio", "|l| RMS [m]", "|l| max [m]",
-                "dist RMS [m]", "bearing RMS [°]", "min dist [m]"):  # fmt: skip
+    for col in ("follower", "parts", "assembly [s]", "in formation [%]", "RMS [m]",
+                "p95 [m]", "vertical RMS [m]", "dist RMS [m]", "bearing RMS [°]",
+                "min dist [m]", "ratio"):  # fmt: skip
         table.add_column(col, justify="right" if col != "follower" else "left")
 
     def fmt(value: Any, digits: int = 2) -> str:
@@ -147,21 +260,37 @@ def _metrics_table(title: str, rows: dict[str, Any]) -> Table:
     for name, m in rows.items():
         if not isinstance(m, dict) or "follower" not in m:
             continue
+        vertical = fmt(get(m, "vertical_error", "rms"))
         table.add_row(
             name,
+            "xyz" if m.get("vertical_counts") else "xy",
             fmt(get(m, "assembly_time"), 1),
-            fmt(get(m, "assembly_ratio")),
+            fmt(get(m, "time_in_formation"), 1),
             fmt(get(m, "formation_error", "rms")),
-            fmt(get(m, "formation_error", "max_abs")),
+            fmt(get(m, "formation_error", "p95")),
+            vertical if m.get("vertical_counts") else f"({vertical})",
             fmt(get(m, "distance_error", "rms")),
             fmt(get(m, "bearing_error", "rms"), 1),
             fmt(get(m, "leader_distance", "distance")),
+            fmt(get(m, "assembly_ratio")),
         )
     return table
 
 
-def run_scenario(scenario: Scenario, out: Path, *, mcap: bool = True) -> dict[str, Any]:
-    """Run every variant of ``scenario`` into ``out``; returns the metrics written."""
+def run_scenario(
+    scenario: Scenario,
+    out: Path,
+    *,
+    mcap: bool = True,
+    output_rate_hz: float | None = None,
+    window: tuple[float, float] | None = None,
+) -> dict[str, Any]:
+    """Run every variant of ``scenario`` into ``out``; returns the metrics written.
+
+    ``output_rate_hz``: samples kept per second (default: :func:`output_every`);
+    ``window``: the metrics' evaluation window [s] (default: ``[metrics]
+    window_s``, else each follower's default).
+    """
     out.mkdir(parents=True, exist_ok=True)
     names = scenario.variant_names()
     all_metrics: dict[str, Any] = {}
@@ -170,16 +299,20 @@ def run_scenario(scenario: Scenario, out: Path, *, mcap: bool = True) -> dict[st
         sc = scenario.variant(variant)
         folder = out if len(names) == 1 else out / _slug(variant)
         folder.mkdir(parents=True, exist_ok=True)
-        result, wall = _run_with_progress(sc, f"{sc.scenario.name} [{variant}]")
+        win = evaluation_window(sc, window)
+        result, wall, t0_ns = _run_with_progress(
+            sc, f"{sc.scenario.name} [{variant}]", output_rate_hz
+        )
         results[variant] = result
         logs.write_csv(result, folder / "timeseries.csv")
         if result.tows:
             logs.write_tow_csv(result, folder / "tow.csv")
         if mcap:
-            every = max(1, round(1.0 / (MCAP_RATE_HZ * result.dt)))
-            logs.write_mcap(result, folder / "run.mcap", every_n=every)
-        figs = _figures(sc, result, folder)
-        m = _follower_metrics(sc, result)
+            every = max(1, round(1.0 / (MCAP_RATE_HZ * result.sample_dt)))
+            logs.write_mcap(result, folder / "run.mcap", every_n=every, start_ns=t0_ns)
+        m = _follower_metrics(sc, result, win)
+        figs = _figures(sc, result, folder, m)
+        m["output_interval_s"] = result.sample_dt
         m["wall_time_s"] = round(wall, 3)
         m["real_time_factor"] = round(sc.scenario.duration_s / wall, 1) if wall > 0 else None
         all_metrics[variant] = m
@@ -217,15 +350,55 @@ def run(
     seed: Annotated[int | None, typer.Option(help="Seed (overrides the file's).")] = None,
     set_: SetOption = None,
     no_mcap: Annotated[bool, typer.Option("--no-mcap", help="Skip the MCAP log.")] = False,
+    output_rate: Annotated[
+        float | None,
+        typer.Option(
+            "--output-rate",
+            min=1e-6,
+            help=f"Samples kept per second [Hz] (default {DEFAULT_OUTPUT_RATE_HZ:g}, "
+            f"at most {MAX_SAMPLES} per vehicle).",
+        ),
+    ] = None,
+    window: Annotated[
+        str | None,
+        typer.Option(
+            "--window",
+            help="Metrics evaluation window START:END [s] (default: [metrics] window_s, "
+            "else until the leader stops).",
+        ),
+    ] = None,
 ) -> None:
     """Run a scenario: time series, metrics, figures and an MCAP log into OUT."""
     path = _resolve(scenario)
     sc = _load_or_exit(path, set_ or [], seed)
+    win = _window_option(window)
     try:
-        run_scenario(sc, out, mcap=not no_mcap)
+        for variant in sc.variant_names():
+            evaluation_window(sc.variant(variant), win)
+    except ValueError as exc:
+        err_console.print(f"[bold red]error:[/] {path}: {exc}")
+        raise typer.Exit(code=2) from None
+    try:
+        run_scenario(sc, out, mcap=not no_mcap, output_rate_hz=output_rate, window=win)
     except (ScenarioError, SimulationError) as exc:
         err_console.print(f"[bold red]error:[/] {exc}")
         raise typer.Exit(code=2) from None
+
+
+def _window_option(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    try:
+        a, b = (float(x) for x in text.split(":"))
+    except ValueError:
+        a = b = math.nan
+    if not (math.isfinite(a) and math.isfinite(b) and 0.0 <= a < b):
+        err_console.print(
+            f"[bold red]error:[/] --window must be START:END in seconds with 0 ≤ START < END, "
+            f"got {text!r}"
+        )
+        raise typer.Exit(code=2)
+    return a, b
 
 
 @app.command()

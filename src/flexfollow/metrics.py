@@ -39,6 +39,7 @@ from flexfollow.guidance import Phase
 from flexfollow.sim.world import SimResult, VehicleTrack, relative_bearing
 
 __all__ = [
+    "COURSE_HOLD_SPEED",
     "DEFAULT_BAND_FRACTION",
     "DEFAULT_BEARING_BAND",
     "DEFAULT_COURSE_SPEED",
@@ -46,29 +47,36 @@ __all__ = [
     "ClosestApproach",
     "ControlEffort",
     "FollowerMetrics",
+    "LegMetrics",
     "Quantity",
     "ReferenceChange",
     "Separation",
     "SpeedSteadiness",
     "Stats",
     "Window",
-    "assembly_time",
     "bearing_error",
     "bearing_error_series",
     "closest_approach",
     "control_effort",
+    "counts_vertical",
     "course_alignment",
     "course_difference_series",
+    "default_window",
     "distance_error",
     "distance_error_series",
     "error_norm",
+    "error_vector",
+    "first_assembly_time",
+    "held_course",
     "formation_error",
     "ground_speed",
     "intercept_time",
+    "legs",
     "physical_bound",
     "reference_changes",
     "reference_in_force",
     "separation",
+    "settled_time",
     "speed_steadiness",
     "summarize",
     "tolerance_series",
@@ -87,6 +95,10 @@ DEFAULT_BEARING_BAND = 2.0
 """Smallest settling band for a bearing step [deg]."""
 DEFAULT_COURSE_SPEED = 0.1
 """Speed over ground [m/s] below which a course is undefined (course alignment)."""
+COURSE_HOLD_SPEED = 0.3
+"""Leader speed [m/s] below which its formation frame keeps the last course
+(the formation error and bearing), and below which a leader counts as stopped
+for the default evaluation window."""
 
 _SIG_DIGITS = 6
 
@@ -137,12 +149,15 @@ class Stats(_ToDict):
         max_abs: max |x|, or None.
         mean: mean x (signed: a standing bias shows here), or None.
         samples: how many samples counted.
+        p95: the 95th percentile of |x| (linear interpolation between order
+            statistics, numpy's default), or None.
     """
 
     rms: float | None
     max_abs: float | None
     mean: float | None
     samples: int
+    p95: float | None = None
 
 
 @dataclass(frozen=True)
@@ -236,45 +251,88 @@ class ReferenceChange(_ToDict):
 
 
 @dataclass(frozen=True)
+class LegMetrics(_ToDict):
+    """One leg of a run: the samples between two changes of the formation
+    reference or of the leader's route leg (see :func:`legs`).
+
+    Attributes:
+        start, end: first and last sample of the leg (within the window) [s].
+        reference: (D [m], Ψ [deg], Φ [deg]) in force, or None before any.
+        leader_leg: the leader's route leg (0-based), or None.
+        assembly_time: from ``start`` until the error first is within ε_f [s],
+            or None if it never is on this leg.
+        time_in_formation: % of the leg's samples within ε_f, or None.
+        error: the counted error after the leg's assembly (RMS, p95, …) [m].
+    """
+
+    start: float
+    end: float
+    reference: tuple[float, float, float] | None
+    leader_leg: int | None
+    assembly_time: float | None
+    time_in_formation: float | None
+    error: Stats
+
+
+@dataclass(frozen=True)
 class FollowerMetrics(_ToDict):
     """Everything :func:`summarize` measures for one follower.
 
-    Statistics marked "in formation" count samples with ``phase == FORMATION``.
+    "After assembly" means the samples of the evaluation window from the
+    first assembly to the window's end. Errors are from the true leader
+    state (:func:`error_vector`), never the controller's estimate.
 
     Attributes:
         follower, leader: names.
-        duration: t_end − t_0 [s].
+        duration: t_end − t_0 of the run [s].
+        window: the evaluation window (t0, t1) [s] (given, or
+            :func:`default_window`).
+        vertical_counts: whether the vertical part counts as formation error
+            (:func:`counts_vertical`; False for a planar follower).
         tolerance: ε_f [m] if given, None for the default max(1 m, 0.05 D).
-        assembly_time: initial :func:`assembly_time` (before the first
-            reference change) [s], or None.
-        formation_fraction: share of samples with a guidance output that were
-            in formation.
-        formation_error: |l| in formation [m].
-        distance_error: distance error in formation [m].
-        bearing_error: bearing error in formation [deg].
-        course_alignment: follower minus leader course in formation [deg].
-        speed: follower speed in formation.
-        effort: control effort over the run.
-        leader_distance: closest approach to the leader.
+        assembly_time: :func:`first_assembly_time` from the window's start [s], or None.
+        settled_time: :func:`settled_time` over the window [s], or None.
+        time_in_formation: % of the window's samples with the error within ε_f.
+        formation_error: the counted error after assembly [m] (rms, p95, max).
+        horizontal_error: |e_xy| after assembly [m].
+        vertical_error: e_z (NED down, signed) after assembly [m]; reported
+            even when it does not count.
+        distance_error: distance error after assembly [m] (horizontal, against
+            D cos Φ, when the vertical does not count).
+        bearing_error: bearing error after assembly [deg] (no samples for a
+            slot overhead: :func:`bearing_error_series`).
+        course_alignment: follower minus leader course after assembly [deg].
+        speed: follower speed after assembly.
+        effort: control effort over the window.
+        leader_distance: closest approach to the leader in the window
+            (horizontal when the vertical does not count).
+        legs: per leg between reference changes / leader route legs.
         reference_changes: one entry per D or Ψ change.
         u_max: the follower's speed limit [m/s] if given.
         physical_bound: :func:`physical_bound` [s], or None.
-        assembly_ratio: assembly_time / physical_bound, or None.
+        assembly_ratio: assembly_time / physical_bound where that means
+            something (see :func:`summarize`), else None.
     """
 
     follower: str
     leader: str
     duration: float
+    window: tuple[float, float]
+    vertical_counts: bool
     tolerance: float | None
     assembly_time: float | None
-    formation_fraction: float | None
+    settled_time: float | None
+    time_in_formation: float | None
     formation_error: Stats
+    horizontal_error: Stats
+    vertical_error: Stats
     distance_error: Stats
     bearing_error: Stats
     course_alignment: Stats
     speed: SpeedSteadiness
     effort: ControlEffort
-    leader_distance: ClosestApproach
+    leader_distance: ClosestApproach | None
+    legs: tuple[LegMetrics, ...]
     reference_changes: tuple[ReferenceChange, ...]
     u_max: float | None
     physical_bound: float | None
@@ -339,11 +397,13 @@ def _stats(values: FloatArray, mask: np.ndarray) -> Stats:
     v = values[mask & np.isfinite(values)]
     if v.size == 0:
         return Stats(None, None, None, 0)
+    a = np.abs(v)
     return Stats(
         rms=float(np.sqrt(np.mean(v * v))),
-        max_abs=float(np.max(np.abs(v))),
+        max_abs=float(np.max(a)),
         mean=float(np.mean(v)),
         samples=int(v.size),
+        p95=float(np.percentile(a, 95.0)),
     )
 
 
@@ -369,39 +429,63 @@ def _interpolate_exit(t0: float, t1: float, m0: float, m1: float) -> float:
 # --------------------------------------------------------------------------- series
 
 
-def error_norm(
-    result: SimResult, follower: str, *, leader: str | None = None, horizontal: bool | None = None
-) -> FloatArray:
-    """|E_true − r_f| [m]: the formation error measured from the *true* leader state.
+def held_course(velocity: FloatArray) -> FloatArray:
+    """Course over ground atan2(v_E, v_N) [rad], the last one held while the
+    horizontal speed is below :data:`COURSE_HOLD_SPEED` (the first sample's
+    course until the body first moves)."""
+    speed = np.hypot(velocity[:, 0], velocity[:, 1])
+    course = np.arctan2(velocity[:, 1], velocity[:, 0])
+    idx = np.where(speed >= COURSE_HOLD_SPEED, np.arange(course.size), 0)
+    np.maximum.accumulate(idx, out=idx)
+    out: FloatArray = course[idx]
+    return out
+
+
+def error_vector(result: SimResult, follower: str, *, leader: str | None = None) -> FloatArray:
+    """(T, 3) formation error E_true − r_f [m] (NED) from the *true* leader state.
 
     E_true = r_l + 𝐃(D, Ψ, Φ) with the reference in force at each sample and
     the formation frame of the true leader's course over ground (course
     frame, docs/guidance-law.md step 2; the last course is held while the
-    leader is slower than 0.3 m/s). Horizontal for planar followers (the
-    track's ``planar``) unless ``horizontal`` says otherwise. NaN where no
-    reference is recorded. This never uses the controller's own estimate
-    (its ``error`` l is a diagnostic), so a controller cannot look good by
-    mis-estimating its leader.
+    leader is slower than 0.3 m/s). NaN where no reference is recorded. This
+    never uses the controller's own estimate (its ``error`` l is a
+    diagnostic), so a controller cannot look good by mis-estimating its leader.
     """
     lead_name = _leader_name(result, follower, leader)
     lead, fol = result[lead_name], result[follower]
-    flat = fol.planar if horizontal is None else horizontal
     ref = fol.reference
-    v = lead.velocity
-    speed = np.hypot(v[:, 0], v[:, 1])
-    course = np.arctan2(v[:, 1], v[:, 0])
-    idx = np.where(speed >= 0.3, np.arange(course.size), 0)
-    np.maximum.accumulate(idx, out=idx)
-    course = course[idx]
+    course = held_course(lead.velocity)
     psi, phi, d = np.radians(ref[:, 1]), np.radians(ref[:, 2]), ref[:, 0]
     c, s = np.cos(course), np.sin(course)
     a = d * np.cos(phi) * np.cos(psi)  # along x̂ = (c, s, 0)
     b = d * np.cos(phi) * np.sin(psi)  # along ŷ = (−s, c, 0)
     eq = lead.position + np.stack([a * c - b * s, a * s + b * c, -d * np.sin(phi)], axis=1)
-    err = eq - fol.position
-    if flat:
-        err = err[:, :2]
-    out: FloatArray = np.linalg.norm(err, axis=1)
+    out: FloatArray = eq - fol.position
+    return out
+
+
+def counts_vertical(result: SimResult, follower: str) -> bool:
+    """Whether the vertical part of the error counts as formation error.
+
+    The formation asked for decides: a planar follower (the track's
+    ``planar``: a surface vehicle told to hold a horizontal formation) is
+    judged on the horizontal part only — its leader's depth is not its
+    error; any other follower on all three components.
+    """
+    return not result[follower].planar
+
+
+def error_norm(
+    result: SimResult, follower: str, *, leader: str | None = None, horizontal: bool | None = None
+) -> FloatArray:
+    """|E_true − r_f| [m] (:func:`error_vector`): the formation error that counts.
+
+    Horizontal for planar followers (:func:`counts_vertical`) unless
+    ``horizontal`` says otherwise. NaN where no reference is recorded.
+    """
+    err = error_vector(result, follower, leader=leader)
+    flat = (not counts_vertical(result, follower)) if horizontal is None else horizontal
+    out: FloatArray = np.linalg.norm(err[:, :2] if flat else err, axis=1)
     return out
 
 
@@ -443,13 +527,22 @@ def bearing_error_series(
 ) -> FloatArray:
     """Bearing error [deg]: e_Ψ = wrap(ψ − Ψ) ∈ [−180, 180).
 
-    ψ is :func:`~flexfollow.sim.world.relative_bearing`: the follower's
-    horizontal bearing from the leader, clockwise from the leader's course over
-    ground (that course is north for a leader at exactly zero speed).
+    ψ is the follower's horizontal bearing from the leader, clockwise from
+    the leader's course over ground (held while the leader is slower than
+    0.3 m/s, as in :func:`error_vector`). NaN where the bearing means
+    nothing: where the slot's horizontal distance D cos Φ is below the
+    tolerance ε_f (a slot overhead or underneath the leader), and before the
+    first reference.
     """
     lead = _leader_name(result, follower, leader)
-    psi = relative_bearing(result, follower, lead)
-    out: FloatArray = wrap_deg(psi - reference_in_force(result, follower)[:, 1])
+    d = result[follower].position - result[lead].position
+    course = held_course(result[lead].velocity)
+    psi = np.degrees(np.mod(np.arctan2(d[:, 1], d[:, 0]) - course, 2.0 * math.pi))
+    ref = reference_in_force(result, follower)
+    out: FloatArray = wrap_deg(psi - ref[:, 1])
+    flat_d = ref[:, 0] * np.cos(np.radians(ref[:, 2]))
+    overhead = ~(flat_d >= tolerance_series(result, follower))
+    out[overhead] = np.nan
     return out
 
 
@@ -484,21 +577,59 @@ def ground_speed(result: SimResult, name: str, *, horizontal: bool = False) -> F
 # --------------------------------------------------------------------------- metrics
 
 
-def assembly_time(
+def first_assembly_time(
     result: SimResult, follower: str, *, eps: float | None = None, window: Window | None = None
 ) -> float | None:
-    """Time [s] after which |l| ≤ ε_f holds for the rest of the run (or window).
+    """Time [s] from the window's start until |e| ≤ ε_f first holds (the assembly).
 
-    With m_k = |l_k| − ε_f(t_k) over the samples that have an error (within
+    e is :func:`error_norm` (the error that counts), ε_f the tolerance of
+    :func:`tolerance_series`. With m_k = e_k − ε_f(t_k) over the samples that
+    have an error (within ``window`` if given) and j the first sample with
+    m_j ≤ 0: T = the zero crossing of m interpolated between j − 1 and j,
+    minus the window's start (the run's first sample without a window).
+    0 if the first sample is inside; None if no sample is.
+    """
+    t = result.time
+    err = error_norm(result, follower)
+    tol = tolerance_series(result, follower, eps)
+    idx = np.flatnonzero(
+        _selection(result, result[follower], window, None) & np.isfinite(err) & np.isfinite(tol)
+    )
+    if idx.size == 0:
+        return None
+    w = _window(window)
+    start = float(t[0]) if w is None else w[0]
+    margin = err[idx] - tol[idx]
+    inside = np.flatnonzero(margin <= 0.0)
+    if inside.size == 0:
+        return None
+    j = int(inside[0])
+    if j == 0:
+        return max(0.0, float(t[idx[0]]) - start)
+    tc = _interpolate_exit(
+        float(t[idx[j - 1]]), float(t[idx[j]]), float(margin[j - 1]), float(margin[j])
+    )
+    return max(0.0, tc - start)
+
+
+def settled_time(
+    result: SimResult, follower: str, *, eps: float | None = None, window: Window | None = None
+) -> float | None:
+    """Time [s] after which |e| ≤ ε_f holds for the rest of the run (or window).
+
+    With m_k = e_k − ε_f(t_k) over the samples that have an error (within
     ``window`` if given), and j the last sample with m_j > 0:
 
-    T_a = t_j + (t_{j+1} − t_j) · m_j / (m_j − m_{j+1}) − t_start
+    T_s = t_j + (t_{j+1} − t_j) · m_j / (m_j − m_{j+1}) − t_start
 
     (the zero crossing of m, interpolated linearly between samples), where
     t_start is the window's start (the run's first sample without a window).
     0 if no sample is outside; None if the last sample is outside, or there is
     no sample. ε_f defaults to max(1 m, 0.05 D) with D in force at each sample
-    (:func:`~flexfollow.guidance.formation_tolerance`).
+    (:func:`~flexfollow.guidance.formation_tolerance`). On a run with later
+    disturbances (turns, reference changes) this lands after the last of them:
+    it is the time the formation *settled for good*, not when it assembled
+    (:func:`first_assembly_time`).
     """
     t = result.time
     err = error_norm(result, follower)
@@ -520,6 +651,45 @@ def assembly_time(
         float(t[idx[j]]), float(t[idx[j + 1]]), float(margin[j]), float(margin[j + 1])
     )
     return max(0.0, tc - start)
+
+
+def default_window(result: SimResult, follower: str, *, leader: str | None = None) -> Window:
+    """The evaluation window when none is given: from the run's start until
+    the leader stops for good.
+
+    t_end = the last sample at which the leader's horizontal speed is at
+    least :data:`COURSE_HOLD_SPEED` (0.3 m/s), or the run's end if it never
+    moves or is still moving. A leader parked at the end of its route or of
+    a recorded track has no course and no formation to keep; the samples
+    after it stopped would otherwise dominate the statistics (and the
+    minimum distance, as the follower closes in on a parked leader).
+    """
+    lead = _leader_name(result, follower, leader)
+    v = result[lead].velocity
+    t = result.time
+    moving = np.flatnonzero(np.hypot(v[:, 0], v[:, 1]) >= COURSE_HOLD_SPEED)
+    end = float(t[-1]) if moving.size == 0 else float(t[int(moving[-1])])
+    return float(t[0]), end
+
+
+def _boundaries(result: SimResult, follower: str, leader: str) -> list[int]:
+    """Sample indices where a leg starts: a change of the reference in force
+    (D, Ψ or Φ) or of the leader's route leg (the leader's ``leg``)."""
+    ref = reference_in_force(result, follower)
+    ok = np.all(np.isfinite(ref), axis=1)
+    dref = np.zeros(ref.shape[0], dtype=bool)
+    both = ok[1:] & ok[:-1]
+    diff = np.abs(ref[1:] - ref[:-1])
+    diff[:, 1] = np.abs(wrap_deg(ref[1:, 1] - ref[:-1, 1]))
+    dref[1:] = both & np.any(diff > 1e-9, axis=1)
+    leg = result[leader].leg.astype(np.int64)
+    have = leg >= 0
+    filled = np.where(have, np.arange(leg.size), -1)
+    np.maximum.accumulate(filled, out=filled)
+    held = np.where(filled >= 0, leg[np.maximum(filled, 0)], -1)
+    dleg = np.zeros(leg.size, dtype=bool)
+    dleg[1:] = (held[1:] != held[:-1]) & (held[:-1] >= 0) & have[1:]
+    return np.flatnonzero(dref | dleg).tolist()
 
 
 def formation_error(
@@ -917,6 +1087,65 @@ def reference_changes(
     return tuple(out)
 
 
+def legs(
+    result: SimResult,
+    follower: str,
+    *,
+    leader: str | None = None,
+    eps: float | None = None,
+    window: Window | None = None,
+) -> tuple[LegMetrics, ...]:
+    """Per-leg metrics: the window cut at every change of the formation
+    reference in force and of the leader's route leg.
+
+    For each leg [t_a, t_b]: the first assembly from t_a
+    (:func:`first_assembly_time` over the leg), the share of its samples
+    within ε_f [%], and the counted error's statistics from that assembly to
+    t_b (:class:`Stats`, with p95).
+    """
+    lead = _leader_name(result, follower, leader)
+    t = result.time
+    w = _window(window) or (float(t[0]), float(t[-1]))
+    inside = _selection(result, result[follower], w, None)
+    idx = np.flatnonzero(inside)
+    if idx.size == 0:
+        return ()
+    cuts = [k for k in _boundaries(result, follower, lead) if idx[0] < k <= idx[-1]]
+    edges = [int(idx[0]), *cuts, int(idx[-1]) + 1]
+    err = error_norm(result, follower)
+    tol = tolerance_series(result, follower, eps)
+    ref = reference_in_force(result, follower)
+    lead_leg = result[lead].leg
+    out = []
+    for k0, k1 in pairwise(edges):
+        if k1 <= k0:
+            continue
+        span = (float(t[k0]), float(t[k1 - 1]))
+        asm = first_assembly_time(result, follower, eps=eps, window=span)
+        e, m = err[k0:k1], tol[k0:k1]
+        known = np.isfinite(e) & np.isfinite(m)
+        share = 100.0 * float(np.mean(e[known] <= m[known])) if known.any() else None
+        mask = np.zeros(t.size, dtype=bool)
+        if asm is not None:
+            mask[k0:k1] = t[k0:k1] >= span[0] + asm - 1e-9
+        r = ref[k0]
+        leg_no = int(lead_leg[k0]) if lead_leg[k0] >= 0 else None
+        out.append(
+            LegMetrics(
+                start=span[0],
+                end=span[1],
+                reference=None
+                if not np.all(np.isfinite(r))
+                else (float(r[0]), float(r[1]), float(r[2])),
+                leader_leg=leg_no,
+                assembly_time=asm,
+                time_in_formation=share,
+                error=_stats(err, mask),
+            )
+        )
+    return tuple(out)
+
+
 def summarize(
     result: SimResult,
     follower: str,
@@ -924,60 +1153,86 @@ def summarize(
     leader: str | None = None,
     u_max: float | None = None,
     eps: float | None = None,
-    horizontal: bool = False,
+    window: Window | None = None,
 ) -> FollowerMetrics:
     """Every per-follower metric of this module (see :class:`FollowerMetrics`).
 
-    ``u_max`` [m/s] is the follower's speed limit (``Limits.u_max``); without
-    it the physical bound and the assembly ratio are None. ``eps`` overrides
-    ε_f; ``horizontal`` measures distances (and the bound) in the xy plane.
+    ``window`` is the evaluation window (default :func:`default_window`: the
+    run until the leader stops for good). ``u_max`` [m/s] is the follower's
+    speed limit (``Limits.u_max``); without it the physical bound and the
+    assembly ratio are None. ``eps`` overrides ε_f. Which parts of the error
+    count follows :func:`counts_vertical`: a planar follower is measured in
+    the horizontal plane (error, distance, bound and closest approach).
 
-    The assembly time is the *initial* assembly: :func:`assembly_time` over
-    the samples before the first reference change (the whole run without
-    one), so that it compares with the physical bound from t_0. Ratio =
-    assembly_time / physical_bound (None if either is None or the bound is 0).
+    The assembly is the *first* time the counted error is within ε_f, from
+    the window's start; the error statistics (RMS, p95, max) are over the
+    rest of the window (over the whole window when it never assembles).
+    The assembly ratio = assembly_time / physical_bound is given only where
+    its denominator means something: the window starts at the run's start,
+    the follower starts outside ε_f, and the bound is at least one sample
+    interval (a follower that starts in its slot has a
+    bound of ~0 s and nothing to assemble).
     """
     lead = _leader_name(result, follower, leader)
     tol = None if eps is None else _checks.at_least("eps", eps, 0.0)
-    changes = reference_changes(result, follower, leader=lead, horizontal=horizontal)
     t = result.time
-    initial: Window | None = None
-    if changes:
-        k = int(np.searchsorted(t, changes[0].time))
-        initial = (float(t[0]), float(t[max(k - 1, 0)]))
-    t_asm = assembly_time(result, follower, eps=tol, window=initial)
+    w = _window(window) if window is not None else default_window(result, follower, leader=lead)
+    assert w is not None
+    vertical = counts_vertical(result, follower)
+    flat = not vertical
+    changes = reference_changes(result, follower, leader=lead, horizontal=flat)
+    t_asm = first_assembly_time(result, follower, eps=tol, window=w)
     err = error_norm(result, follower, leader=lead)
     tol_series = tolerance_series(result, follower, tol)
-    known = np.isfinite(err) & np.isfinite(tol_series)
-    fraction = float(np.mean(err[known] <= tol_series[known])) if known.any() else None
+    in_win = _selection(result, result[follower], w, None)
+    known = in_win & np.isfinite(err) & np.isfinite(tol_series)
+    share = 100.0 * float(np.mean(err[known] <= tol_series[known])) if known.any() else None
+    # After assembly; without one, the whole window (how far off it stayed).
+    formed: Window = w if t_asm is None else (w[0] + t_asm, w[1])
+    after = _selection(result, result[follower], formed, None)
+    vec = error_vector(result, follower, leader=lead)
     bound = None
     if u_max is not None:
-        bound = physical_bound(result, follower, u_max, leader=lead, horizontal=horizontal)
+        bound = physical_bound(result, follower, u_max, leader=lead, horizontal=flat)
     ratio = None
-    if t_asm is not None and bound is not None and bound > 0.0:
+    first = np.flatnonzero(np.isfinite(err) & np.isfinite(tol_series))
+    starts_outside = first.size > 0 and err[first[0]] > tol_series[first[0]]
+    if (
+        t_asm is not None
+        and bound is not None
+        and bound >= result.sample_dt
+        and starts_outside
+        and abs(w[0] - float(t[0])) <= 1e-9 * max(1.0, abs(w[0]))
+    ):
         ratio = t_asm / bound
-    # "In formation": from the end of the initial assembly to the end of the
-    # run, judged by the true error (not the controller's own phase).
-    formed: Window | None = None
-    if t_asm is not None and t[0] + t_asm < t[-1]:
-        formed = (float(t[0] + t_asm), float(t[-1]))
-    win = formed if formed is not None else (float(t[-1]), float(t[-1]))
+    try:
+        closest: ClosestApproach | None = closest_approach(
+            result, follower, lead, horizontal=flat, window=w
+        )
+    except ValueError:
+        closest = None
     return FollowerMetrics(
         follower=follower,
         leader=lead,
         duration=float(t[-1] - t[0]),
+        window=w,
+        vertical_counts=vertical,
         tolerance=tol,
         assembly_time=t_asm,
-        formation_fraction=fraction,
-        formation_error=formation_error(result, follower, window=win),
+        settled_time=settled_time(result, follower, eps=tol, window=w),
+        time_in_formation=share,
+        formation_error=_stats(err, after),
+        horizontal_error=_stats(np.linalg.norm(vec[:, :2], axis=1), after),
+        vertical_error=_stats(vec[:, 2], after),
         distance_error=distance_error(
-            result, follower, leader=lead, horizontal=horizontal, window=win, phase=None
+            result, follower, leader=lead, horizontal=flat, window=formed, phase=None
         ),
-        bearing_error=bearing_error(result, follower, leader=lead, window=win, phase=None),
-        course_alignment=course_alignment(result, follower, leader=lead, window=win, phase=None),
-        speed=speed_steadiness(result, follower, window=win, phase=None, horizontal=horizontal),
-        effort=control_effort(result, follower),
-        leader_distance=closest_approach(result, follower, lead, horizontal=horizontal),
+        bearing_error=bearing_error(result, follower, leader=lead, window=formed, phase=None),
+        course_alignment=course_alignment(result, follower, leader=lead, window=formed, phase=None),
+        speed=speed_steadiness(result, follower, window=formed, phase=None, horizontal=flat),
+        effort=control_effort(result, follower, window=w),
+        leader_distance=closest,
+        legs=legs(result, follower, leader=lead, eps=tol, window=w),
         reference_changes=changes,
         u_max=None if u_max is None else float(u_max),
         physical_bound=bound,

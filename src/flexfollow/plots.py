@@ -40,7 +40,7 @@ from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Patch
+from matplotlib.patches import Circle, Patch
 from matplotlib.ticker import FuncFormatter, MaxNLocator
 
 from flexfollow._checks import FloatArray
@@ -49,9 +49,11 @@ from flexfollow.sim.world import SimResult, distance, relative_bearing
 
 __all__ = [
     "DPI",
+    "ERROR_FLOOR_M",
     "plot_course_alignment",
     "plot_distance_bearing",
     "plot_error",
+    "plot_formation_view",
     "plot_side_by_side",
     "plot_speeds",
     "plot_summary",
@@ -242,6 +244,40 @@ def _draw_paths(
     return handles
 
 
+ELONGATED = 6.0
+"""Track extent ratio (long side / short side) beyond which a position panel
+drops the equal aspect: a 5 km straight run 40 m wide would be one thin line."""
+
+
+def _fit_elongated(ax: Axes, paths: Sequence[_Path]) -> None:
+    """Stretch the short axis of an elongated track (the panel says so)."""
+    east = np.concatenate([p.east for p in paths]) if paths else np.zeros(0)
+    north = np.concatenate([p.north for p in paths]) if paths else np.zeros(0)
+    ok = np.isfinite(east) & np.isfinite(north)
+    if not ok.any():
+        return
+    w = float(np.ptp(east[ok]))
+    h = float(np.ptp(north[ok]))
+    long_, short = max(w, h), max(min(w, h), 1.0)
+    if long_ / short <= ELONGATED:
+        return
+    ax.set_aspect("auto")
+    pad = 0.08 * max(short, long_ / ELONGATED)
+    mid_e, mid_n = (
+        0.5 * (east[ok].max() + east[ok].min()),
+        0.5 * (north[ok].max() + north[ok].min()),
+    )
+    half = 0.5 * max(short, long_ / ELONGATED) + pad
+    if w >= h:
+        ax.set_ylim(mid_n - half, mid_n + half)
+    else:
+        ax.set_xlim(mid_e - half, mid_e + half)
+    ax.text(
+        0.01, 0.01, "not to scale: the short axis is stretched",
+        transform=ax.transAxes, fontsize="x-small", color="0.35", va="bottom",
+    )  # fmt: skip
+
+
 def _pairs_for(result: SimResult, names: Sequence[str]) -> list[tuple[int, int]]:
     """Connect each follower to its leader when both are drawn; else neighbours."""
     pairs = [
@@ -265,21 +301,26 @@ def _runs(values: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _shade_phases(ax: Axes, time: FloatArray, phase: np.ndarray) -> set[Phase]:
-    """Shade each run of a known phase; return the phases drawn."""
-    present: set[Phase] = set()
+    """Shade each run of a known phase (one span per run, full axis height;
+    one :class:`~matplotlib.collections.PolyCollection` per phase, gid
+    ``phase:<name>``, so a run that flickers between phases stays cheap to
+    draw); return the phases drawn."""
+    spans: dict[Phase, list[tuple[float, float]]] = {}
     valid = {int(p) for p in Phase}
     last = time.size - 1
     for s, e in _runs(np.asarray(phase)):
         code = int(phase[s])
         if code not in valid:
             continue
-        p = Phase(code)
-        span = ax.axvspan(
-            float(time[s]), float(time[min(e, last)]), color=_PHASE_COLOURS[p], lw=0, zorder=0
-        )
-        span.set_gid(f"phase:{p.name.lower()}")
-        present.add(p)
-    return present
+        t0, t1 = float(time[s]), float(time[min(e, last)])
+        spans.setdefault(Phase(code), []).append((t0, t1 - t0))
+    for p, ranges in spans.items():
+        coll = ax.broken_barh(
+            ranges, (0.0, 1.0), transform=ax.get_xaxis_transform(),
+            facecolors=_PHASE_COLOURS[p], linewidths=0, zorder=0,
+        )  # fmt: skip
+        coll.set_gid(f"phase:{p.name.lower()}")
+    return set(spans)
 
 
 def _phase_handles(present: Iterable[Phase]) -> list[Artist]:
@@ -494,8 +535,8 @@ def plot_tracks(
     paths = [_path(result, n, n, colours[n]) for n in names]
     handles = _draw_paths(ax, paths, _pairs_for(result, names), every_s)
     ax.legend(handles=handles, loc="best", fontsize="small", framealpha=0.85)
-    if title:
-        ax.set_title(title)
+    _fit_elongated(ax, paths)
+    ax.set_title(title or "tracks (north up)")
     return fig
 
 
@@ -542,6 +583,8 @@ def plot_distance_bearing(
         *_event_handles(events),
     ]
     _finish_legend(fig, own, ax_d, handles)
+    if own:
+        fig.suptitle(f"{follower}: distance and bearing from {leader}")
     return fig
 
 
@@ -565,6 +608,7 @@ def plot_speeds(
         *_event_handles(events),
     ]
     _finish_legend(fig, True, ax, handles)
+    ax.set_title("speed over ground")
     return fig
 
 
@@ -588,6 +632,7 @@ def plot_course_alignment(
         *_event_handles(events),
     ]
     _finish_legend(fig, True, ax, handles)
+    ax.set_title(f"course alignment: {follower} − {leader}")
     return fig
 
 
@@ -615,6 +660,7 @@ def plot_summary(
     paths = [_path(result, n, n, colours[n]) for n in (leader, follower)]
     handles = _draw_paths(ax_pos, paths, [(1, 0)], every_s)
     ax_pos.legend(handles=handles, loc="best", fontsize="small", framealpha=0.85)
+    _fit_elongated(ax_pos, paths)
     _draw_distance(ax_d, result, follower, leader, colours[follower])
     _draw_bearing(ax_b, result, follower, leader, colours[follower])
     _draw_speeds(ax_s, result, [leader, follower], colours)
@@ -632,8 +678,7 @@ def plot_summary(
         *_event_handles(events),
     ]
     _finish_legend(fig, True, ax_d, legend)
-    if title:
-        fig.suptitle(title)
+    fig.suptitle(title or f"{follower} following {leader}")
     return fig
 
 
@@ -661,8 +706,8 @@ def plot_variants(
     ax = fig.add_subplot()
     handles = _draw_paths(ax, paths, [(i, 0) for i in range(1, len(paths))], every_s)
     ax.legend(handles=handles, loc="best", fontsize="small", framealpha=0.85)
-    if title:
-        ax.set_title(title)
+    _fit_elongated(ax, paths)
+    ax.set_title(title or f"{follower} in each variant, following {leader}")
     return fig
 
 
@@ -729,12 +774,13 @@ def plot_side_by_side(
         fontsize="small",
         framealpha=0.85,
     )
-    if title:
-        fig.suptitle(title)
+    fig.suptitle(title or f"{follower} following {leader}, one panel per run")
     return fig
 
 
-def plot_tow(result: SimResult, *, events: Sequence[float] = ()) -> Figure:
+def plot_tow(
+    result: SimResult, *, events: Sequence[float] = (), title: str | None = None
+) -> Figure:
     """Each tow's cable tension at both ends (and the largest segment tension,
     thin dotted) [N] and total stretch [m] against time; ``events`` dotted."""
     if not result.tows:
@@ -774,26 +820,144 @@ def plot_tow(result: SimResult, *, events: Sequence[float] = ()) -> Figure:
         ax_s.legend(loc="upper right", fontsize="small", framealpha=0.85)
     if events:
         _finish_legend(fig, True, ax_t, _event_handles(events))
+    names = ", ".join(f"{tw.a}–{tw.b}" for tw in result.tows)
+    fig.suptitle(title or f"tow {names}: tension and stretch")
     return fig
 
 
-def plot_error(result: SimResult, follower: str) -> Figure:
-    """The follower's formation error |l| [m] against time on a log axis,
-    with its phases shaded (samples without a guidance output are gaps)."""
+ERROR_FLOOR_M = 1e-3
+"""Smallest formation error drawn on the log axis of :func:`plot_error` [m]:
+smaller values (numerical noise of an exact follower) are drawn at the floor."""
+
+
+def plot_error(
+    result: SimResult,
+    follower: str,
+    *,
+    leader: str | None = None,
+    eps: float | None = None,
+    title: str | None = None,
+) -> Figure:
+    """The follower's formation error against time on a log axis, with its
+    tolerance ε_f (dashed) and phases shaded.
+
+    The error is the one the metrics count (:func:`flexfollow.metrics.error_norm`,
+    from the true leader state; horizontal for a planar follower); values
+    below :data:`ERROR_FLOOR_M` are drawn at the floor (the axis starts
+    there), so numerical noise of 1e-12 m does not stretch the axis over
+    ten decades. Samples without a reference are gaps.
+    """
+    from flexfollow import metrics
+
     track = result[follower]
-    err = np.linalg.norm(track.error, axis=1)
-    err[~(err > 0.0)] = np.nan
+    err = metrics.error_norm(result, follower, leader=leader)
+    tol = metrics.tolerance_series(result, follower, eps)
+    shown = np.where(np.isfinite(err), np.maximum(err, ERROR_FLOOR_M), np.nan)
     fig = _new_figure(8.0, 3.6)
     ax = fig.add_subplot()
     colour = _FOLLOWER_COLOURS[0]
-    (line,) = ax.plot(result.time, err, color=colour, lw=1.4)
+    (line,) = ax.plot(result.time, shown, color=colour, lw=1.4)
     line.set_gid("error")
+    (tl,) = ax.plot(result.time, tol, **_REFERENCE_STYLE)
+    tl.set_gid("tolerance")
     ax.set_yscale("log")
-    ax.set_ylabel("formation error |l| [m]")
+    top = np.nanmax(np.r_[shown, tol, 10 * ERROR_FLOOR_M])
+    ax.set_ylim(ERROR_FLOOR_M, 2.0 * float(top))
+    parts = "horizontal" if track.planar else "3-D"
+    ax.set_ylabel(f"formation error ({parts}) [m]")
     present = _shade_phases(ax, result.time, track.phase)
     _time_axis(ax, result.time)
-    handles = [_line_handle(colour, f"{follower} |l|"), *_phase_handles(present)]
+    handles = [
+        _line_handle(colour, f"{follower} error"),
+        Line2D([], [], label="tolerance ε_f", **_REFERENCE_STYLE),
+        *_phase_handles(present),
+    ]
     _finish_legend(fig, True, ax, handles)
+    ax.set_title(title or f"{follower}: formation error (log scale, floor {ERROR_FLOOR_M:g} m)")
+    return fig
+
+
+def plot_formation_view(
+    result: SimResult,
+    follower: str,
+    leader: str,
+    *,
+    eps: float | None = None,
+    window: tuple[float, float] | None = None,
+    title: str | None = None,
+) -> Figure:
+    """The follower seen from the leader: along-track (up, forward) against
+    across-track (right, starboard) [m], the view formation people look at.
+
+    Positions are r_f − r_l in the leader's course frame (the frame the
+    metrics use: :func:`flexfollow.metrics.error_vector`; course held while
+    the leader is slower than 0.3 m/s), horizontal part. The leader is a
+    triangle at the origin; each slot asked for during the run (D cos Φ at
+    bearing Ψ) is a cross with its tolerance circle ε_f; the follower's
+    path is coloured by time (light to dark), within ``window`` if given.
+    The axes are zoomed on the slots: the approach from far away is cut at
+    the frame (the track figure shows it).
+    """
+    from flexfollow import metrics
+
+    fol, lead = result[follower], result[leader]
+    t = result.time
+    course = metrics.held_course(lead.velocity)
+    rel = fol.position - lead.position
+    c, sn = np.cos(course), np.sin(course)
+    along = rel[:, 0] * c + rel[:, 1] * sn
+    across = -rel[:, 0] * sn + rel[:, 1] * c
+    keep = np.ones(t.size, dtype=bool)
+    if window is not None:
+        keep = (t >= window[0]) & (t <= window[1])
+    ref = metrics.reference_in_force(result, follower)
+    tol = metrics.tolerance_series(result, follower, eps)
+    ok = np.all(np.isfinite(ref), axis=1)
+    slots: dict[tuple[float, float, float], float] = {}
+    for r, e in zip(ref[ok & keep], tol[ok & keep], strict=True):
+        key = (float(r[0]), float(r[1]), float(r[2]))
+        slots.setdefault(key, float(e))
+    fig = _new_figure(6.4, 6.4)
+    ax = fig.add_subplot()
+    x, y = across[keep], along[keep]
+    pts = np.column_stack([x, y])
+    if pts.shape[0] > 1:
+        segs = np.stack([pts[:-1], pts[1:]], axis=1)
+        lc = LineCollection(list(segs), cmap="Oranges", linewidths=1.3, zorder=3)
+        lc.set_array(np.linspace(0.25, 1.0, segs.shape[0]))
+        lc.set_clim(0.0, 1.0)
+        lc.set_gid("path")
+        ax.add_collection(lc, autolim=False)
+    (lead_mark,) = ax.plot(0.0, 0.0, ls="none", marker="^", ms=11, color=_LEADER_COLOURS[0])
+    lead_mark.set_gid("leader")
+    extent = 5.0
+    for n, ((d, psi, phi), e) in enumerate(slots.items()):
+        horiz = d * math.cos(math.radians(phi))
+        sx, sy = horiz * math.sin(math.radians(psi)), horiz * math.cos(math.radians(psi))
+        (mark,) = ax.plot(sx, sy, ls="none", marker="+", ms=12, mew=1.6, color="black", zorder=5)
+        mark.set_gid(f"slot:{n}")
+        circle = Circle((sx, sy), e, fill=False, ec="black", ls="--", lw=1.0, zorder=4)
+        circle.set_gid(f"tolerance:{n}")
+        ax.add_patch(circle)
+        extent = max(extent, abs(sx) + 4 * e, abs(sy) + 4 * e, 1.25 * horiz)
+    ax.set_xlim(-extent, extent)
+    ax.set_ylim(-extent, extent)
+    ax.set_aspect("equal")
+    ax.grid(True, color="0.9", lw=0.6)
+    ax.set_xlabel("across track, starboard + [m]")
+    ax.set_ylabel("along track, ahead + [m]")
+    ax.legend(
+        handles=[
+            Line2D([], [], ls="none", marker="^", ms=9, color=_LEADER_COLOURS[0], label=leader),
+            Line2D([], [], color="tab:orange", lw=1.3, label=f"{follower} (darker = later)"),
+            Line2D([], [], ls="none", marker="+", ms=10, mew=1.6, color="black", label="slot"),
+            Line2D([], [], color="black", ls="--", lw=1.0, label="tolerance ε_f"),
+        ],
+        loc="upper right",
+        fontsize="small",
+        framealpha=0.85,
+    )
+    ax.set_title(title or f"{follower} in {leader}'s frame")
     return fig
 
 

@@ -120,6 +120,41 @@ class ScenarioSection(_Table):
     duration_s: Positive
     step_s: Positive = 0.05
     seed: Annotated[int, Field(strict=True, ge=0)] = 0
+    start_utc: Text | None = None  # ISO 8601 instant of t = 0 (logs); see docs/outputs.md
+
+    @field_validator("start_utc")
+    @classmethod
+    def _iso_instant(cls, value: str | None) -> str | None:
+        if value is not None:
+            from datetime import datetime
+
+            try:
+                datetime.fromisoformat(value)
+            except ValueError:
+                raise ValueError(
+                    f"start_utc must be an ISO 8601 instant like 2024-05-01T12:00:00Z, "
+                    f"got {value!r}"
+                ) from None
+        return value
+
+
+class MetricsConfig(_Table):
+    """``[metrics]``: how a run is judged (docs/metrics.md).
+
+    ``window_s`` = [start, end] [s] is the evaluation window of every
+    follower's metrics (default: from t = 0 until the leader stops for good);
+    ``tolerance_m`` replaces the default formation tolerance max(1 m, 0.05 D).
+    """
+
+    window_s: Annotated[tuple[NonNegative, NonNegative], Field()] | None = None
+    tolerance_m: Positive | None = None
+
+    @field_validator("window_s")
+    @classmethod
+    def _ordered(cls, value: tuple[float, float] | None) -> tuple[float, float] | None:
+        if value is not None and not value[0] < value[1]:
+            raise ValueError(f"window_s must be [start, end] with start < end, got {list(value)}")
+        return value
 
 
 class EnvironmentConfig(_Table):
@@ -642,6 +677,7 @@ class Scenario(_Table):
     vehicles: Annotated[tuple[VehicleConfig, ...], Field(min_length=1)]
     tows: tuple[TowConfig, ...] = ()
     variants: tuple[VariantConfig, ...] = ()
+    metrics: MetricsConfig | None = None
 
     _base_dir: Path = PrivateAttr(default_factory=Path.cwd)
     _source: Path | None = PrivateAttr(default=None)
