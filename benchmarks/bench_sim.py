@@ -1,9 +1,15 @@
-"""Simulator speed: real-time factor of a 10-minute Otter pair, cost per vehicle-step vs N.
+"""Simulator speed: real-time factor of a 10-minute Otter pair, cost per vehicle-step vs N,
+the whole ``flexfollow run`` with its outputs, and a long recorded track's time and memory.
 
-Run: .venv/bin/python benchmarks/bench_sim.py [--repeat 3]
-Prints medians over ``--repeat`` runs. Target: the 10-minute leader + follower
+Run: .venv/bin/python benchmarks/bench_sim.py [--repeat 3] [--long-hours 12.8]
+Prints medians over ``--repeat`` runs. Targets: the 10-minute leader + follower
 Otter scenario at dt = 0.05 s runs ≥ 200x faster than real time on one core;
-the cost per vehicle-step stays flat for N = 2, 10, 100 vehicles.
+the cost per vehicle-step stays flat for N = 2, 10, 100 vehicles; the whole
+``flexfollow run`` of the Otter pair (CSV, metrics, figures and MCAP
+included) ≥ 300x real time, with the log a small share. ``--long-hours H``
+(0 to skip) also runs ``flexfollow run`` on a generated H-hour WGS-84 ship
+track in a subprocess and prints its wall time, peak memory (max RSS) and
+output sizes.
 """
 
 from __future__ import annotations
@@ -45,10 +51,176 @@ def timed(n_vehicles: int, duration: float) -> float:
     return time.perf_counter() - start
 
 
+OTTER_PAIR_TOML = """
+[scenario]
+name = "bench_otter_pair"
+duration_s = 600.0
+step_s = 0.05
+
+[[vehicles]]
+name = "leader"
+model = "otter"
+speed_mps = 1.5
+  [vehicles.behaviour]
+  kind = "route"
+  waypoints_ned_m = [[0.0, 0.0], [3000.0, 0.0]]
+  speed_mps = 1.5
+  lookahead_m = 25.0
+  acceptance_radius_m = 10.0
+
+[[vehicles]]
+name = "follower"
+model = "otter"
+command_delay_s = 0.5
+position_ned_m = [-63.0, -20.0, 0.0]
+  [vehicles.follow]
+  leader = "leader"
+  distance_m = 32.0
+  bearing_deg = 90.0
+  gains = { k0_m = 50.0, kl_m = 20.0, kp = 1.0, ks_m = 20.0 }
+  u_max_mps = 3.0
+  planar = true
+    [vehicles.follow.link]
+    rate_hz = 5.0
+    latency_s = 0.1
+"""
+"""The Otter pair of :func:`world` as a scenario file, for the whole command."""
+
+
+def cli_run(repeat: int) -> None:
+    """The whole ``flexfollow run`` of the Otter pair, outputs included, and each part's share."""
+    import tempfile
+    from pathlib import Path
+
+    from flexfollow import cli, logs, plots
+    from flexfollow.scenario import loads
+
+    parts: dict[str, list[float]] = {}
+    wholes: list[float] = []
+    names = {
+        "simulation": (cli, "_run_with_progress"),
+        "csv": (logs, "write_csv"),
+        "mcap": (logs, "write_mcap"),
+        "metrics": (cli, "_follower_metrics"),
+        "figures": (cli, "_figures"),
+    }
+    originals = {k: getattr(m, f) for k, (m, f) in names.items()}
+
+    def timed_part(key: str) -> object:
+        fn = originals[key]
+
+        def wrapper(*a: object, **k: object) -> object:
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                parts.setdefault(key, []).append(time.perf_counter() - t0)
+
+        return wrapper
+
+    for key, (mod, fn) in names.items():
+        setattr(mod, fn, timed_part(key))
+    try:
+        for _ in range(repeat):
+            sc = loads(OTTER_PAIR_TOML)
+            with tempfile.TemporaryDirectory() as tmp:
+                t0 = time.perf_counter()
+                cli.run_scenario(sc, Path(tmp))
+                wholes.append(time.perf_counter() - t0)
+    finally:
+        for key, (mod, fn) in names.items():
+            setattr(mod, fn, originals[key])
+    whole = statistics.median(wholes)
+    print(f"flexfollow run, Otter pair 600 s (10 Hz outputs): {whole:.2f} s wall, "
+          f"{600.0 / whole:.0f}x real time (target ≥ 300x)")  # fmt: skip
+    for key in names:
+        m = statistics.median(parts[key])
+        print(f"  {key:>10}: {m:6.2f} s  ({100 * m / whole:4.1f} %)")
+    _ = plots  # figures are drawn by cli._figures
+
+
+def long_track(hours: float) -> None:
+    """``flexfollow run`` on a generated ``hours``-long WGS-84 ship track (no alt column)."""
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    from flexfollow.geodesy import local_level_to_geodetic
+
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        n = int(hours * 3600.0 / 60.0) + 1  # a fix a minute, 5 m/s, gently curving
+        t = np.arange(n) * 60.0
+        course = 0.3 * np.sin(t / 5000.0)
+        step = 300.0 * np.column_stack([np.cos(course), np.sin(course), np.zeros(n)])
+        step[0] = 0.0
+        lat, lon, _ = local_level_to_geodetic(np.cumsum(step, axis=0), (58.0, 5.0, 0.0))
+        rows = [f"{a!r},{b!r},{c!r}" for a, b, c in zip(t.tolist(), lat.tolist(), lon.tolist(),
+                                                        strict=True)]  # fmt: skip
+        (folder / "ship.csv").write_text("t,lat,lon\n" + "\n".join(rows) + "\n")
+        toml = f"""
+[scenario]
+name = "long_track"
+duration_s = {float(t[-1])!r}
+step_s = 0.05
+
+[[vehicles]]
+name = "ship"
+  [vehicles.behaviour]
+  kind = "track"
+  csv = "ship.csv"
+
+[[vehicles]]
+name = "usv"
+model = "otter"
+command_delay_s = 0.5
+position_ned_m = [0.0, -60.0, 0.0]
+speed_mps = 2.0
+  [vehicles.follow]
+  leader = "ship"
+  distance_m = 60.0
+  bearing_deg = 270.0
+  u_max_mps = 6.0
+  planar = true
+"""
+        (folder / "long.toml").write_text(toml)
+        code = (
+            "import resource, sys, time\n"
+            "from pathlib import Path\n"
+            "from flexfollow import cli\n"
+            "from flexfollow.scenario import load\n"
+            "t0 = time.perf_counter()\n"
+            "cli.run_scenario(load(Path(sys.argv[1])), Path(sys.argv[2]))\n"
+            "wall = time.perf_counter() - t0\n"
+            "peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024\n"
+            "print(f'{wall:.1f} {peak:.0f}')\n"
+        )
+        out = folder / "out"
+        res = subprocess.run(
+            [sys.executable, "-c", code, str(folder / "long.toml"), str(out)],
+            capture_output=True, text=True, check=True,
+        )  # fmt: skip
+        wall, peak = (float(x) for x in res.stdout.split()[-2:])
+        sizes = {p.name: p.stat().st_size / 1e6 for p in out.iterdir() if p.is_file()}
+    print(f"{hours:g} h recorded track ({n} fixes, {hours * 18:.0f} km): flexfollow run "
+          f"{wall:.0f} s wall ({hours * 3600 / wall:.0f}x real time), peak memory "
+          f"{peak:.0f} MB; CSV {sizes.get('timeseries.csv', 0):.0f} MB, "
+          f"MCAP {sizes.get('run.mcap', 0):.0f} MB")  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--long-hours", type=float, default=12.8)
+    parser.add_argument("--only", choices=("sim", "cli", "long"), default=None)
     args = parser.parse_args()
+    if args.only == "cli":
+        cli_run(args.repeat)
+        return
+    if args.only == "long":
+        long_track(args.long_hours)
+        return
     runs = [timed(2, 600.0) for _ in range(args.repeat)]
     wall = statistics.median(runs)
     print(f"10-min Otter leader + follower, dt 0.05 s: {wall:.2f} s wall, "
@@ -59,7 +231,12 @@ def main() -> None:
         steps = round(duration / 0.05)
         wall_n = statistics.median(timed(n, duration) for _ in range(args.repeat))
         print(f"{n:10d} {wall_n / (steps * n) * 1e6:20.1f}")
+    if args.only == "sim":
+        return
     parallel_speedup(args.repeat)
+    cli_run(args.repeat)
+    if args.long_hours > 0:
+        long_track(args.long_hours)
 
 
 def parallel_speedup(repeat: int) -> None:

@@ -50,7 +50,8 @@ def main() -> None:
         e = metrics.error_norm(r, "follower")[:-1]
         late = e[e.size // 2 :]
         c1[v] = {
-            "assembly_time_s": r2(metrics.assembly_time(r, "follower")),
+            "assembly_time_s": r2(metrics.first_assembly_time(r, "follower")),
+            "settled_time_s": r2(metrics.settled_time(r, "follower")),
             "physical_bound_s": r2(metrics.physical_bound(r, "follower", u_max=3.0)),
             "min_distance_m": r2(distance(r, "follower", "leader").min()),
             "late_error_mean_m": r2(late.mean()),

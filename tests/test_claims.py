@@ -54,14 +54,14 @@ def test_c1a_pure_pursuit_does_not_settle() -> None:
     pp, hybrid = late_error(run(FIG4, "pure pursuit")), late_error(run(FIG4, "hybrid"))
     # Persistent oscillation: metres of error in the second half, never inside ε_f.
     assert pp.mean() > 2.0 and pp.min() > 1.0
-    assert metrics.assembly_time(run(FIG4, "pure pursuit"), "follower") is None
+    assert metrics.settled_time(run(FIG4, "pure pursuit"), "follower") is None
     assert pp.std() > 20 * hybrid.std()
 
 
 def test_c1b_long_lookahead_closes_in_at_an_angle_and_assembles_slower() -> None:
     long_, hybrid = run(FIG4, "long fixed"), run(FIG4, "hybrid")
-    t_long = metrics.assembly_time(long_, "follower")
-    t_hybrid = metrics.assembly_time(hybrid, "follower")
+    t_long = metrics.first_assembly_time(long_, "follower")
+    t_hybrid = metrics.first_assembly_time(hybrid, "follower")
     assert t_long is not None and t_hybrid is not None
     assert t_long > 1.2 * t_hybrid
     d_long = distance(long_, "follower", "leader").min()
@@ -72,7 +72,7 @@ def test_c1b_long_lookahead_closes_in_at_an_angle_and_assembles_slower() -> None
 
 def test_c1c_hybrid_is_fast_and_stable() -> None:
     times = {
-        v: metrics.assembly_time(run(FIG4, v), "follower")
+        v: metrics.first_assembly_time(run(FIG4, v), "follower")
         for v in ("short fixed", "long fixed", "hybrid")
     }
     fixed = [t for v, t in times.items() if v != "hybrid" and t is not None]
@@ -264,7 +264,7 @@ def test_c6_towing_pair_holds_formation_and_reports_tension() -> None:
 def test_v_formation_assembles_without_collisions() -> None:
     r = run("v_formation.toml")
     for name in ("starboard", "port", "tail"):
-        assert metrics.assembly_time(r, name) is not None, name
+        assert metrics.settled_time(r, name) is not None, name
     sep = metrics.separation(r, window=(100.0, r.time[-1]))
     assert sep.closest is not None and sep.closest.distance > 10.0
 
@@ -273,7 +273,7 @@ def test_chain_second_follower_follows_the_first() -> None:
     r = run("chain.toml")
     first_turn = leg_switches(r)[0]
     for name in ("first", "second"):
-        assert metrics.assembly_time(r, name, window=(0.0, first_turn - 30.0)) is not None, name
+        assert metrics.settled_time(r, name, window=(0.0, first_turn - 30.0)) is not None, name
     # Measured: the turn disturbs the second link *less* than the first (the
     # first follower's path is a smoothed copy of the leader's): no amplification.
     t = r.time

@@ -107,8 +107,21 @@ class _Path:
     east: FloatArray
 
 
-def _new_figure(width: float, height: float) -> Figure:
-    return Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+def _new_figure(
+    width: float, height: float, *, margins: tuple[float, float, float, float] | None = None
+) -> Figure:
+    """A figure with constrained layout, or with fixed ``margins`` (left, right,
+    top, bottom) [inches] — about half the drawing time, for the figures every
+    run writes."""
+    if margins is None:
+        return Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+    fig = Figure(figsize=(width, height), dpi=DPI)
+    left, right, top, bottom = margins
+    fig.subplots_adjust(
+        left=left / width, right=1.0 - right / width, top=1.0 - top / height,
+        bottom=bottom / height, hspace=0.12,
+    )  # fmt: skip
+    return fig
 
 
 def _root_figure(ax: Axes) -> Figure:
@@ -357,7 +370,7 @@ def _finish_legend(fig: Figure, own: bool, ax: Axes, handles: Sequence[Artist]) 
     if own:
         fig.legend(
             handles=list(handles),
-            loc="outside lower center",
+            loc="outside lower center" if fig.get_layout_engine() else "lower center",
             ncols=len(handles) if len(handles) <= 8 else math.ceil(len(handles) / 2),
             fontsize="small",
             frameon=False,
@@ -651,7 +664,7 @@ def plot_summary(
     course alignment, with the follower's phases shaded and ``events`` dotted."""
     every_s = _check_every(every_s)
     colours = {leader: _LEADER_COLOURS[0], follower: _FOLLOWER_COLOURS[0]}
-    fig = _new_figure(8.0, 14.0)
+    fig = _new_figure(8.0, 14.0, margins=(0.9, 0.2, 0.45, 0.75))
     gs = fig.add_gridspec(5, 1, height_ratios=[3.4, 1.0, 1.0, 1.0, 1.0])
     ax_pos = fig.add_subplot(gs[0])
     ax_d = fig.add_subplot(gs[1])
@@ -853,7 +866,7 @@ def plot_error(
     err = metrics.error_norm(result, follower, leader=leader)
     tol = metrics.tolerance_series(result, follower, eps)
     shown = np.where(np.isfinite(err), np.maximum(err, ERROR_FLOOR_M), np.nan)
-    fig = _new_figure(8.0, 3.6)
+    fig = _new_figure(8.0, 3.6, margins=(0.9, 0.2, 0.35, 0.95))
     ax = fig.add_subplot()
     colour = _FOLLOWER_COLOURS[0]
     (line,) = ax.plot(result.time, shown, color=colour, lw=1.4)
@@ -917,7 +930,7 @@ def plot_formation_view(
     for r, e in zip(ref[ok & keep], tol[ok & keep], strict=True):
         key = (float(r[0]), float(r[1]), float(r[2]))
         slots.setdefault(key, float(e))
-    fig = _new_figure(6.4, 6.4)
+    fig = _new_figure(6.4, 6.4, margins=(0.8, 0.2, 0.4, 0.6))
     ax = fig.add_subplot()
     x, y = across[keep], along[keep]
     pts = np.column_stack([x, y])
