@@ -374,8 +374,13 @@ def test_error_is_on_a_log_axis_with_its_tolerance_and_a_floor() -> None:
 
 def test_formation_view_shows_the_follower_in_the_leaders_frame(demo: SimResult) -> None:
     fig = plots.plot_formation_view(demo, "follower", "leader")
-    ax = fig.axes[0]
-    assert ax.get_title() and "along track" in ax.get_ylabel()
+    ax, zoom = fig.axes
+    assert fig.get_suptitle() and "along track" in ax.get_ylabel()
+    # The zoom is centred on the last slot asked for.
+    d_last, p_last = demo["follower"].reference[-2, :2]
+    centre = (sum(zoom.get_xlim()) / 2, sum(zoom.get_ylim()) / 2)
+    want = (d_last * math.sin(math.radians(p_last)), d_last * math.cos(math.radians(p_last)))
+    np.testing.assert_allclose(centre, want, atol=1e-9)
     ref = demo["follower"].reference
     slots = {tuple(r) for r in ref[np.all(np.isfinite(ref), axis=1)]}
     marks = [ln for ln in ax.get_lines() if (ln.get_gid() or "").startswith("slot:")]

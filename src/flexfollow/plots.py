@@ -908,8 +908,9 @@ def plot_formation_view(
     triangle at the origin; each slot asked for during the run (D cos Φ at
     bearing Ψ) is a cross with its tolerance circle ε_f; the follower's
     path is coloured by time (light to dark), within ``window`` if given.
-    The axes are zoomed on the slots: the approach from far away is cut at
-    the frame (the track figure shows it).
+    Left: around the leader, zoomed on the slots (the approach from far
+    away is cut at the frame; the track figure shows it). Right: the last
+    slot asked for, ±5 ε_f (at least ±5 m), where the holding is seen.
     """
     from flexfollow import metrics
 
@@ -930,35 +931,49 @@ def plot_formation_view(
     for r, e in zip(ref[ok & keep], tol[ok & keep], strict=True):
         key = (float(r[0]), float(r[1]), float(r[2]))
         slots.setdefault(key, float(e))
-    fig = _new_figure(6.4, 6.4, margins=(0.8, 0.2, 0.4, 0.6))
-    ax = fig.add_subplot()
+    fig = _new_figure(12.0, 6.2, margins=(0.8, 0.2, 0.55, 0.6))
+    fig.subplots_adjust(wspace=0.22)
+    ax, zoom = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
     x, y = across[keep], along[keep]
     pts = np.column_stack([x, y])
-    if pts.shape[0] > 1:
-        segs = np.stack([pts[:-1], pts[1:]], axis=1)
-        lc = LineCollection(list(segs), cmap="Oranges", linewidths=1.3, zorder=3)
-        lc.set_array(np.linspace(0.25, 1.0, segs.shape[0]))
-        lc.set_clim(0.0, 1.0)
-        lc.set_gid("path")
-        ax.add_collection(lc, autolim=False)
-    (lead_mark,) = ax.plot(0.0, 0.0, ls="none", marker="^", ms=11, color=_LEADER_COLOURS[0])
-    lead_mark.set_gid("leader")
-    extent = 5.0
-    for n, ((d, psi, phi), e) in enumerate(slots.items()):
-        horiz = d * math.cos(math.radians(phi))
-        sx, sy = horiz * math.sin(math.radians(psi)), horiz * math.cos(math.radians(psi))
-        (mark,) = ax.plot(sx, sy, ls="none", marker="+", ms=12, mew=1.6, color="black", zorder=5)
-        mark.set_gid(f"slot:{n}")
-        circle = Circle((sx, sy), e, fill=False, ec="black", ls="--", lw=1.0, zorder=4)
-        circle.set_gid(f"tolerance:{n}")
-        ax.add_patch(circle)
-        extent = max(extent, abs(sx) + 4 * e, abs(sy) + 4 * e, 1.25 * horiz)
-    ax.set_xlim(-extent, extent)
-    ax.set_ylim(-extent, extent)
-    ax.set_aspect("equal")
-    ax.grid(True, color="0.9", lw=0.6)
-    ax.set_xlabel("across track, starboard + [m]")
+    final: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    for panel in (ax, zoom):
+        if pts.shape[0] > 1:
+            segs = np.stack([pts[:-1], pts[1:]], axis=1)
+            lc = LineCollection(list(segs), cmap="Oranges", linewidths=1.3, zorder=3)
+            lc.set_array(np.linspace(0.25, 1.0, segs.shape[0]))
+            lc.set_clim(0.0, 1.0)
+            lc.set_gid("path")
+            panel.add_collection(lc, autolim=False)
+        (lead_mark,) = panel.plot(0.0, 0.0, ls="none", marker="^", ms=11, color=_LEADER_COLOURS[0])
+        lead_mark.set_gid("leader")
+        extent = 5.0
+        for n, ((d, psi, phi), e) in enumerate(slots.items()):
+            horiz = d * math.cos(math.radians(phi))
+            sx, sy = horiz * math.sin(math.radians(psi)), horiz * math.cos(math.radians(psi))
+            (mark,) = panel.plot(
+                sx, sy, ls="none", marker="+", ms=12, mew=1.6, color="black", zorder=5
+            )
+            mark.set_gid(f"slot:{n}")
+            circle = Circle((sx, sy), e, fill=False, ec="black", ls="--", lw=1.0, zorder=4)
+            circle.set_gid(f"tolerance:{n}")
+            panel.add_patch(circle)
+            extent = max(extent, abs(sx) + 4 * e, abs(sy) + 4 * e, 1.25 * horiz)
+            final = (sx, sy, e)
+        if panel is ax:
+            panel.set_xlim(-extent, extent)
+            panel.set_ylim(-extent, extent)
+        panel.set_aspect("equal")
+        panel.grid(True, color="0.9", lw=0.6)
+        panel.set_xlabel("across track, starboard + [m]")
+    # The zoom: the last slot asked for, ±5 ε_f (at least ±5 m).
+    sx, sy, e = final
+    half = max(5.0 * e, 5.0)
+    zoom.set_xlim(sx - half, sx + half)
+    zoom.set_ylim(sy - half, sy + half)
     ax.set_ylabel("along track, ahead + [m]")
+    ax.set_title("around the leader", fontsize="medium")
+    zoom.set_title(f"at the slot (±{half:g} m)", fontsize="medium")
     ax.legend(
         handles=[
             Line2D([], [], ls="none", marker="^", ms=9, color=_LEADER_COLOURS[0], label=leader),
@@ -970,7 +985,7 @@ def plot_formation_view(
         fontsize="small",
         framealpha=0.85,
     )
-    ax.set_title(title or f"{follower} in {leader}'s frame")
+    fig.suptitle(title or f"{follower} in {leader}'s frame")
     return fig
 
 
