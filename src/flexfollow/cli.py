@@ -304,6 +304,8 @@ def run_scenario(
             sc, f"{sc.scenario.name} [{variant}]", output_rate_hz
         )
         results[variant] = result
+        if not err_console.is_terminal and wall > 1.0:
+            print(f"{sc.scenario.name} [{variant}]: writing outputs to {folder}", file=sys.stderr)
         logs.write_csv(result, folder / "timeseries.csv")
         if result.tows:
             logs.write_tow_csv(result, folder / "tow.csv")

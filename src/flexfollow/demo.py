@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"{'t [s]':>7} {'|l| [m]':>9} {'dist [m]':>9} {'bearing [°]':>12} {'speed [m/s]':>12} phase"
     )
-    step = round(60.0 / result.dt)
+    step = round(60.0 / result.sample_dt)
     for k in range(0, len(result.time) - 1, step):
         speed = float(np.hypot(*f.velocity[k, :2]))
         print(
