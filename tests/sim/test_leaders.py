@@ -618,3 +618,36 @@ def test_csv_whole_file_problems(tmp_path: Path, text: str, fragment: str) -> No
         RecordedTrack.from_csv(f)
     assert fragment in str(info.value)
     assert info.value.line is None
+
+
+def test_a_follower_of_fixes_minutes_apart_holds_its_slot_without_weaving() -> None:
+    from flexfollow import Follower, Formation, Gains, Limits, metrics
+    from flexfollow.sim.world import Body, World
+    from flexfollow.vehicles.usv import otter
+
+    rng = np.random.default_rng(7)
+    times = np.cumsum(np.r_[0.0, rng.uniform(120.0, 300.0, 12)])  # a fix every 2-5 min
+    course = np.cumsum(rng.normal(0.0, 0.5, times.size))
+    hops = (
+        np.column_stack([np.cos(course), np.sin(course)])
+        * 1.2
+        * np.r_[0.0, np.diff(times)][:, None]
+    )
+    track = RecordedTrack(times, np.cumsum(hops, axis=0))
+    follower = Follower(Formation(40.0, 270.0), Gains.paper(), Limits(2.5), planar=True)
+    result = World(
+        [
+            Body("ship", trajectory=track),
+            Body("usv", otter(0.5), follower, position=[0.0, -40.0, 0.0], speed=1.2, leader="ship"),
+        ]
+    ).run(float(times[-1]))
+    t, vs, vf = result.time, result["ship"].velocity, result["usv"].velocity
+    late = (t > 300.0) & (t < times[-1] - 1.0)
+    diff = np.degrees(np.arctan2(vf[:, 1], vf[:, 0]) - np.arctan2(vs[:, 1], vs[:, 0]))
+    diff = (diff + 180.0) % 360.0 - 180.0
+    # Told the leader's true motion, the follower steers parallel to it (the
+    # old replay, linear positions with separately interpolated velocities,
+    # gave 26° and a 10.5 m RMS error here).
+    assert np.max(np.abs(diff[late])) < 10.0
+    err = metrics.formation_error(result, "usv", window=(300.0, float(times[-1])))
+    assert err.rms is not None and err.rms < 3.0
