@@ -193,18 +193,19 @@ speed_mps = 2.0
             "t0 = time.perf_counter()\n"
             "cli.run_scenario(load(Path(sys.argv[1])), Path(sys.argv[2]))\n"
             "wall = time.perf_counter() - t0\n"
-            "peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024\n"
-            "print(f'{wall:.1f} {peak:.0f}')\n"
+            "use = resource.getrusage(resource.RUSAGE_SELF)\n"
+            "print(f'{wall:.1f} {use.ru_utime + use.ru_stime:.1f} {use.ru_maxrss / 1024:.0f}')\n"
         )
         out = folder / "out"
         res = subprocess.run(
             [sys.executable, "-c", code, str(folder / "long.toml"), str(out)],
             capture_output=True, text=True, check=True,
         )  # fmt: skip
-        wall, peak = (float(x) for x in res.stdout.split()[-2:])
+        wall, cpu, peak = (float(x) for x in res.stdout.split()[-3:])
         sizes = {p.name: p.stat().st_size / 1e6 for p in out.iterdir() if p.is_file()}
     print(f"{hours:g} h recorded track ({n} fixes, {hours * 18:.0f} km): flexfollow run "
-          f"{wall:.0f} s wall ({hours * 3600 / wall:.0f}x real time), peak memory "
+          f"{wall:.0f} s wall, {cpu:.0f} s CPU ({hours * 3600 / cpu:.0f}x real time per CPU "
+          f"second), peak memory "
           f"{peak:.0f} MB; CSV {sizes.get('timeseries.csv', 0):.0f} MB, "
           f"MCAP {sizes.get('run.mcap', 0):.0f} MB")  # fmt: skip
 

@@ -383,3 +383,15 @@ def test_msgdefs_match_humble(main: str, text: str, types: int) -> None:
     assert len(parsed) == types  # every dependency once, nothing else
     for name, fields in parsed.items():
         assert fields == HUMBLE[name], name
+
+
+def test_mcap_written_in_blocks_holds_the_same_messages(
+    result: SimResult, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def messages(path: Path) -> list[tuple[str, int, bytes]]:
+        with path.open("rb") as f:
+            return [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages()]
+
+    whole = messages(logs.write_mcap(result, tmp_path / "one.mcap", every_n=3))
+    monkeypatch.setattr(logs, "_MCAP_BLOCK", 7)
+    assert messages(logs.write_mcap(result, tmp_path / "blocks.mcap", every_n=3)) == whole

@@ -286,6 +286,9 @@ def _body_velocity_flu(velocity_ned: np.ndarray, heading: np.ndarray) -> np.ndar
     return np.stack([c * vn + s * ve, s * vn - c * ve, -vd], axis=1)
 
 
+_MCAP_BLOCK = 5_000
+"""Samples encoded at a time by :func:`write_mcap` (bounds its memory)."""
+
 _CDR_LE = b"\x00\x01\x00\x00"
 """CDR encapsulation header: plain CDR, little-endian (what ROS 2 writes)."""
 
@@ -369,8 +372,6 @@ def write_mcap(
     sec, nanosec = np.divmod(times_ns, 1_000_000_000)
     if sec.size and sec[-1] > np.iinfo(np.int32).max:
         raise ValueError(f"write_mcap: stamps beyond 2038 do not fit ROS 2 Time (sec {sec[-1]})")
-    # (topic, schema, per-sample bytes or None to skip) for every body and topic.
-    streams: list[tuple[str, int, bytes, int, np.ndarray]] = []
     with out.open("wb") as f:
         writer = McapWriter(f, chunk_size=4 * 1024 * 1024, compression=CompressionType.ZSTD)
         writer.start(profile="ros2", library=f"flexfollow/{__version__}")
@@ -392,18 +393,25 @@ def write_mcap(
                 "frame": "ENU",
             },
         )
-        for track in result.tracks:
-            for topic, schema, layout, values, ok in _body_streams(track, steps):
-                channel = writer.register_channel(topic, MessageEncoding.CDR, schemas[schema])
-                data = layout.encode(sec, nanosec, values)
-                streams.append((topic, channel, data, layout.size, ok))
-        # Interleave the bodies' messages in time order (readers prefer it).
+        # Encoded a block of samples at a time (memory stays bounded), the
+        # bodies' messages interleaved in time order (readers prefer it).
+        channels: dict[str, int] = {}
         add = writer.add_message
-        oks = [s[4].tolist() for s in streams]
-        for j, ns in enumerate(times_ns.tolist()):
-            for (_, channel, data, size, _), ok in zip(streams, oks, strict=True):
-                if ok[j]:
-                    add(channel, ns, data[j * size : (j + 1) * size], ns)
+        for a in range(0, steps.size, _MCAP_BLOCK):
+            b = min(a + _MCAP_BLOCK, steps.size)
+            streams: list[tuple[int, bytes, int, list[bool]]] = []
+            for track in result.tracks:
+                for topic, schema, layout, values, which in _body_streams(track, steps[a:b]):
+                    if topic not in channels:
+                        channels[topic] = writer.register_channel(
+                            topic, MessageEncoding.CDR, schemas[schema]
+                        )
+                    data = layout.encode(sec[a:b], nanosec[a:b], values)
+                    streams.append((channels[topic], data, layout.size, which.tolist()))
+            for j, ns in enumerate(times_ns[a:b].tolist()):
+                for channel, data, size, keep in streams:
+                    if keep[j]:
+                        add(channel, ns, data[j * size : (j + 1) * size], ns)
         writer.finish()  # type: ignore[no-untyped-call]
     return out
 

@@ -838,6 +838,9 @@ def plot_tow(
     return fig
 
 
+_MAX_PATH_POINTS = 20_000
+"""Most points of the time-coloured path of :func:`plot_formation_view`."""
+
 ERROR_FLOOR_M = 1e-3
 """Smallest formation error drawn on the log axis of :func:`plot_error` [m]:
 smaller values (numerical noise of an exact follower) are drawn at the floor."""
@@ -935,7 +938,8 @@ def plot_formation_view(
     fig.subplots_adjust(wspace=0.22)
     ax, zoom = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
     x, y = across[keep], along[keep]
-    pts = np.column_stack([x, y])
+    thin = max(1, x.size // _MAX_PATH_POINTS)  # drawing only: a long run's path, thinned
+    pts = np.column_stack([x[::thin], y[::thin]])
     final: tuple[float, float, float] = (0.0, 0.0, 1.0)
     for panel in (ax, zoom):
         if pts.shape[0] > 1:
