@@ -137,3 +137,14 @@ def test_output_every_bounds_the_samples_of_long_runs() -> None:
     every = output_every(0.05, twelve_hours, None)
     assert round(twelve_hours / 0.05) / every <= MAX_SAMPLES
     assert output_every(0.05, twelve_hours, 10.0) == 2  # an explicit rate is kept
+
+
+def test_validate_refuses_a_metrics_window_past_the_run(tmp_path: Path) -> None:
+    text = shipped_scenarios()["fig6_side_by_side.toml"].read_text()
+    bad = tmp_path / "late.toml"
+    bad.write_text(text + "\n[metrics]\nwindow_s = [0.0, 2000.0]\n")
+    res = runner.invoke(app, ["validate", str(bad)])
+    assert res.exit_code == 2 and "ends after the run" in res.output
+    good = tmp_path / "ok.toml"
+    good.write_text(text + "\n[metrics]\nwindow_s = [60.0, 1500.0]\n")
+    assert runner.invoke(app, ["validate", str(good)]).exit_code == 0

@@ -417,6 +417,12 @@ def validate(
     except ScenarioError as exc:
         err_console.print(f"[bold red]error:[/] {exc}")
         raise typer.Exit(code=2) from None
+    try:
+        for variant in sc.variant_names():
+            evaluation_window(sc.variant(variant), None)
+    except ValueError as exc:  # [metrics] window_s past the run: run would refuse it
+        err_console.print(f"[bold red]error:[/] {path}: {exc}")
+        raise typer.Exit(code=2) from None
     n = len(sc.variant_names())
     console.print(f"[green]ok[/] {path}: {sc.scenario.name}, {n} run{'s' if n > 1 else ''}")
 
