@@ -187,7 +187,7 @@ def test_non_utf8_toml_gives_the_line(tmp_path: Path) -> None:
 def test_a_failed_run_leaves_no_output_folder(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    def failing(scenario: object, out: Path, *, mcap: bool = True) -> None:
+    def failing(scenario: object, out: Path, **options: object) -> None:
         (out / "timeseries.csv").write_text("half")
         raise SimulationError("a state became non-finite")
 
@@ -202,7 +202,7 @@ def test_a_failed_run_leaves_no_output_folder(
 def test_a_run_replaces_the_output_folder_whole(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    def writing(scenario: object, out: Path, *, mcap: bool = True) -> None:
+    def writing(scenario: object, out: Path, **options: object) -> None:
         (out / "metrics.json").write_text("{}")
 
     monkeypatch.setattr(cli, "run_scenario", writing)

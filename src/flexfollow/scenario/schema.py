@@ -106,6 +106,22 @@ class ScenarioSection(Table):
     duration_s: PositiveDuration
     step_s: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0), _STEP] = 0.05
     seed: Annotated[int, Field(strict=True, ge=0, le=2**63 - 1)] = 0
+    start_utc: Text | None = None  # ISO 8601 instant of t = 0 (logs); see docs/outputs.md
+
+    @field_validator("start_utc")
+    @classmethod
+    def _iso_instant(cls, value: str | None) -> str | None:
+        if value is not None:
+            from datetime import datetime
+
+            try:
+                datetime.fromisoformat(value)
+            except ValueError:
+                raise ValueError(
+                    f"start_utc must be an ISO 8601 instant like 2024-05-01T12:00:00Z, "
+                    f"got {value!r}"
+                ) from None
+        return value
 
     @model_validator(mode="after")
     def _check(self) -> Self:
@@ -120,6 +136,25 @@ class ScenarioSection(Table):
                 ]
             )
         return self
+
+
+class MetricsConfig(Table):
+    """``[metrics]``: how a run is judged (docs/metrics.md).
+
+    ``window_s`` = [start, end] [s] is the evaluation window of every
+    follower's metrics (default: from t = 0 until the leader stops for good);
+    ``tolerance_m`` replaces the default formation tolerance max(1 m, 0.05 D).
+    """
+
+    window_s: tuple[Duration, Duration] | None = None
+    tolerance_m: Positive | None = None
+
+    @field_validator("window_s")
+    @classmethod
+    def _ordered(cls, value: tuple[float, float] | None) -> tuple[float, float] | None:
+        if value is not None and not value[0] < value[1]:
+            raise ValueError(f"window_s must be [start, end] with start < end, got {list(value)}")
+        return value
 
 
 class EnvironmentConfig(Table):
@@ -591,6 +626,7 @@ class Scenario(Table):
     vehicles: Annotated[tuple[VehicleConfig, ...], Field(min_length=1)]
     tows: tuple[TowConfig, ...] = ()
     variants: tuple[VariantConfig, ...] = ()
+    metrics: MetricsConfig | None = None
 
     _base_dir: Path = PrivateAttr(default_factory=Path.cwd)
     _source: Path | None = PrivateAttr(default=None)
