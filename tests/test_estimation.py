@@ -357,9 +357,13 @@ def test_a_very_accurate_feed_keeps_the_covariance_valid() -> None:
 def test_huge_numbers_are_outliers_or_refused_never_an_exception() -> None:
     """A 1e155 m jump used to raise OverflowError (``y ** 2``); so did predicting 1e103 s."""
     est = _converged(with_velocity=True)
-    assert est.add(LeaderMeasurement(31.0, [0.0, 0.0, 1e155])) is V.OUTLIER
-    assert est.add(LeaderMeasurement(31.0, [62.0, 0.0, 0.0], [0.0, 1e155, 0.0])) is V.OUTLIER
-    assert est.add(LeaderMeasurement(31.0, [-1.7e308, 1.7e308, 0.0])) is V.OUTLIER
+    # Beyond the physical range (1e9 m, 1e5 m/s per axis): refused as unusable numbers.
+    assert est.add(LeaderMeasurement(31.0, [0.0, 0.0, 1e155])) is V.NON_FINITE
+    assert est.add(LeaderMeasurement(31.0, [62.0, 0.0, 0.0], [0.0, 1e155, 0.0])) is V.NON_FINITE
+    assert est.add(LeaderMeasurement(31.0, [-1.7e308, 1.7e308, 0.0])) is V.NON_FINITE
+    # Within it, a jump no leader makes is an outlier.
+    assert est.add(LeaderMeasurement(31.0, [0.0, 0.0, 9e8])) is V.OUTLIER
+    assert est.add(LeaderMeasurement(31.0, [62.0, 0.0, 0.0], [0.0, 9e4, 0.0])) is V.OUTLIER
     far = _estimate(est, 1e103)
     assert far.position_std == math.inf  # honest: nothing is known that far ahead
     assert est.add(LeaderMeasurement(31.0, [62.0, 0.0, 0.0], [2.0, 0.0, 0.0])) is V.ACCEPTED

@@ -162,7 +162,7 @@ def test_closed_loop_converges_to_E_behind_a_constant_velocity_leader(
     max_bound: float,
 ) -> None:
     """Position-only reports at 1 Hz, a follower starting 100+ m from E."""
-    follower = Follower(formation, G, L, planar=planar)
+    follower = Follower(formation, G, L, planar=planar, profile="paper")
     leader = ConstantVelocity((0.0, 0.0, -10.0), leader_velocity)
     run = fly(follower, leader, [-80.0, 90.0, -20.0], 300.0, sigma_p=sigma, seed=4)
     assert run.norms(0.0)[0] > 100.0
@@ -194,7 +194,7 @@ def _phase(run: Run, t0: float, t1: float) -> list[int]:
 
 
 def test_status_goes_tracking_predicting_lost_and_recovers() -> None:
-    follower = Follower(Formation(20.0, 180.0), G, L, timeout=3.0, stale_after=1.0)
+    follower = Follower(Formation(20.0, 180.0), G, L, timeout=3.0, stale_after=1.0, profile="paper")
     run = _silence_run(follower, ConstantVelocity((0.0, 0.0, 0.0), (2.0, 0.0, 0.0)))
     last_stamp = 19.9  # newest report before the silence
     for i, t in enumerate(run.t):
@@ -220,7 +220,7 @@ def test_status_goes_tracking_predicting_lost_and_recovers() -> None:
 
 
 def test_custom_stale_after_and_timeout_are_used() -> None:
-    follower = Follower(Formation(10.0, 180.0), G, L, timeout=2.0, stale_after=0.5)
+    follower = Follower(Formation(10.0, 180.0), G, L, timeout=2.0, stale_after=0.5, profile="paper")
     own = VehicleState([-10.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     follower.update(0.0, own, LeaderMeasurement(0.0, [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]))
     got = {t: follower.update(t, own, None).status for t in (0.5, 0.6, 2.0, 2.1)}
@@ -229,14 +229,14 @@ def test_custom_stale_after_and_timeout_are_used() -> None:
 
 def test_no_leader_data_ever_is_lost_and_stops() -> None:
     for failsafe in Failsafe:
-        follower = Follower(Formation(10.0, 180.0), G, L, failsafe=failsafe)
+        follower = Follower(Formation(10.0, 180.0), G, L, failsafe=failsafe, profile="paper")
         cmd = follower.update(0.0, VehicleState([5.0, 5.0, 0.0], [1.0, 0.0, 0.0]), None)
         assert cmd.status is S.LOST and cmd.guidance is None
         np.testing.assert_array_equal(cmd.velocity, 0.0)  # nothing to hold or continue
 
 
 def test_failsafe_stop_commands_zero() -> None:
-    follower = Follower(Formation(20.0, 180.0), G, L, failsafe="stop")
+    follower = Follower(Formation(20.0, 180.0), G, L, failsafe="stop", profile="paper")
     run = _silence_run(follower, ConstantVelocity((0.0, 0.0, 0.0), (2.0, 0.0, 0.0)))
     lost = [i for i in _phase(run, 20.0, 30.0) if run.cmds[i].status is S.LOST]
     assert len(lost) == 70  # t = 23.0 (age 3.1 s) … 29.9
@@ -248,7 +248,7 @@ def test_failsafe_stop_commands_zero() -> None:
 
 
 def test_failsafe_hold_keeps_the_last_command() -> None:
-    follower = Follower(Formation(20.0, 180.0), G, L, failsafe=Failsafe.HOLD)
+    follower = Follower(Formation(20.0, 180.0), G, L, failsafe=Failsafe.HOLD, profile="paper")
     leader = Circle((0.0, 0.0, 0.0), 60.0, 2.0)  # turning: the held ν differs from v_l
     run = _silence_run(follower, leader)
     lost = [i for i in _phase(run, 20.0, 30.0) if run.cmds[i].status is S.LOST]
@@ -273,7 +273,9 @@ def test_failsafe_hold_keeps_the_last_command() -> None:
 def test_failsafe_continue_moves_at_the_leaders_last_velocity(
     planar: bool, leader_velocity: tuple[float, float, float], expected: tuple[float, ...]
 ) -> None:
-    follower = Follower(Formation(20.0, 180.0), G, L, failsafe="continue", planar=planar)
+    follower = Follower(
+        Formation(20.0, 180.0), G, L, failsafe="continue", planar=planar, profile="paper"
+    )
     run = _silence_run(follower, ConstantVelocity((0.0, 0.0, 0.0), leader_velocity))
     lost = [i for i in _phase(run, 20.0, 30.0) if run.cmds[i].status is S.LOST]
     assert len(lost) == 70
@@ -283,7 +285,7 @@ def test_failsafe_continue_moves_at_the_leaders_last_velocity(
 
 
 def test_recovery_from_lost_needs_only_data() -> None:
-    follower = Follower(Formation(10.0, 180.0), G, L)
+    follower = Follower(Formation(10.0, 180.0), G, L, profile="paper")
     own = VehicleState([-10.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     assert follower.update(0.0, own, LeaderMeasurement(0.0, [0.0] * 3)).status is S.TRACKING
     assert follower.update(10.0, own, None).status is S.LOST
@@ -300,8 +302,8 @@ def test_recovery_from_lost_needs_only_data() -> None:
 def test_out_of_order_and_duplicate_reports_are_ignored_and_counted() -> None:
     """A follower fed extra old and repeated reports commands exactly what a clean twin does."""
     leader = ConstantVelocity((0.0, 0.0, 0.0), (2.0, 1.0, 0.0))
-    clean = Follower(Formation(15.0, 135.0), G, L)
-    dirty = Follower(Formation(15.0, 135.0), G, L)
+    clean = Follower(Formation(15.0, 135.0), G, L, profile="paper")
+    dirty = Follower(Formation(15.0, 135.0), G, L, profile="paper")
     own = VehicleState([-30.0, -10.0, 0.0], [0.0, 0.0, 0.0])
     rng = np.random.default_rng(8)
     sent: list[LeaderMeasurement] = []
@@ -328,7 +330,7 @@ def test_out_of_order_and_duplicate_reports_are_ignored_and_counted() -> None:
 
 
 def test_reports_in_one_batch_out_of_stamp_order() -> None:
-    follower = Follower(Formation(10.0, 180.0), G, L)
+    follower = Follower(Formation(10.0, 180.0), G, L, profile="paper")
     own = VehicleState([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     batch = [LeaderMeasurement(1.0, [2.0, 0.0, 0.0]), LeaderMeasurement(0.5, [1.0, 0.0, 0.0])]
     follower.update(1.0, own, batch)
@@ -337,7 +339,7 @@ def test_reports_in_one_batch_out_of_stamp_order() -> None:
 
 
 def test_time_going_backwards_raises_naming_t() -> None:
-    follower = Follower(Formation(10.0, 180.0), G, L)
+    follower = Follower(Formation(10.0, 180.0), G, L, profile="paper")
     own = VehicleState([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     follower.update(5.0, own, None)
     follower.update(5.0, own, None)  # equal is fine
@@ -351,7 +353,7 @@ def test_time_going_backwards_raises_naming_t() -> None:
 
 def test_a_report_stamped_far_in_the_future_does_not_capture_the_follower() -> None:
     """One corrupt stamp (1e9 s ahead) must not make every genuine report 'out of order'."""
-    follower = Follower(Formation(10.0, 180.0), G, L)
+    follower = Follower(Formation(10.0, 180.0), G, L, profile="paper")
     own = VehicleState([-10.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     follower.update(0.0, own, LeaderMeasurement(0.0, [0.0] * 3, [1.0, 0.0, 0.0]))
     cmd = follower.update(0.1, own, LeaderMeasurement(1e9, [0.0] * 3, [1.0, 0.0, 0.0]))
@@ -363,11 +365,17 @@ def test_a_report_stamped_far_in_the_future_does_not_capture_the_follower() -> N
 
 
 def test_an_estimate_that_overflows_is_lost_not_an_exception() -> None:
-    follower = Follower(Formation(10.0, 180.0), G, L)
+    follower = Follower(Formation(10.0, 180.0), G, L, profile="paper")
     own = VehicleState([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    # A report beyond the physical range (1e9 m, 1e5 m/s) is refused: lost, not NaN.
     cmd = follower.update(0.0, own, LeaderMeasurement(0.0, [1e308, 0.0, 0.0], [1e308, 0.0, 0.0]))
-    assert cmd.status is S.TRACKING  # at the stamp itself nothing overflows
-    cmd = follower.update(2.0, own, None)  # 1e308 + 2 s · 1e308 m/s = inf
+    assert cmd.status is S.LOST
+    assert follower.estimator.counts[MeasurementVerdict.NON_FINITE] == 1
+    _finite_and_limited(cmd, L.u_max)
+    # In range, but the extrapolation leaves it: lost as well.
+    cmd = follower.update(1.0, own, LeaderMeasurement(1.0, [9.999e8, 0.0, 0.0], [9e4, 0.0, 0.0]))
+    assert cmd.status is S.TRACKING
+    cmd = follower.update(3.0, own, None)  # 9.999e8 + 2 s · 9e4 m/s > 1e9 m
     assert cmd.status is S.LOST
     _finite_and_limited(cmd, L.u_max)
 
@@ -376,7 +384,7 @@ def test_an_estimate_that_overflows_is_lost_not_an_exception() -> None:
 
 
 def test_speed_course_and_vertical_rate_agree_with_the_velocity() -> None:
-    follower = Follower(Formation(25.0, 45.0, -20.0), G, L, frame="velocity")
+    follower = Follower(Formation(25.0, 45.0, -20.0), G, L, frame="velocity", profile="paper")
     leader = Circle((0.0, 0.0, -30.0), 50.0, 2.0, clockwise=False)
     run = fly(follower, leader, [40.0, 40.0, 0.0], 120.0, report_every=2, sigma_v=0.1)
     courses = set()
@@ -397,7 +405,7 @@ def test_speed_course_and_vertical_rate_agree_with_the_velocity() -> None:
 
 
 def test_set_formation_moves_E() -> None:
-    follower = Follower(Formation(20.0, 180.0), G, L, planar=True)
+    follower = Follower(Formation(20.0, 180.0), G, L, planar=True, profile="paper")
     own = VehicleState([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     m = LeaderMeasurement(0.0, [0.0, 0.0, 0.0], [2.0, 0.0, 0.0])
     g = follower.update(0.0, own, m).guidance
@@ -415,7 +423,7 @@ def test_set_formation_moves_E() -> None:
 def test_set_formation_at_run_time_in_closed_loop() -> None:
     """In formation 20 m astern; at t = 10 s the reference becomes 30 m to starboard."""
     leader = ConstantVelocity((0.0, 0.0, 0.0), (2.0, 0.0, 0.0))
-    follower = Follower(Formation(20.0, 180.0), G, L, planar=True)
+    follower = Follower(Formation(20.0, 180.0), G, L, planar=True, profile="paper")
     own = VehicleState([-20.0, 0.0, 0.0], [2.0, 0.0, 0.0])
     for k in range(100):  # in formation, 10 Hz
         t = 0.1 * k
@@ -449,8 +457,10 @@ def test_set_formation_does_not_spike_the_feedforward() -> None:
     """
     leader = ConstantVelocity((0.0, 0.0, 0.0), (2.0, 0.0, 0.0))
     lim = Limits(u_max=10.0)  # no saturation, so a spike would show
-    paper = Follower(Formation(20.0, 180.0), G, lim, feedforward="leader")
-    equil = Follower(Formation(20.0, 180.0), G, lim, feedforward=Feedforward.EQUILIBRIUM)
+    paper = Follower(Formation(20.0, 180.0), G, lim, feedforward="leader", profile="paper")
+    equil = Follower(
+        Formation(20.0, 180.0), G, lim, feedforward=Feedforward.EQUILIBRIUM, profile="paper"
+    )
     p = np.array([-60.0, 20.0, 0.0])
     for k in range(200):
         t = 0.1 * k
@@ -480,7 +490,9 @@ def test_feedforward_equilibrium_removes_the_lag_outside_a_turn() -> None:
     leader = Circle((0.0, 0.0, 0.0), 100.0, 2.0, clockwise=True)
     lag = {}
     for ff in Feedforward:
-        follower = Follower(Formation(30.0, 270.0), G, L, planar=True, feedforward=ff)
+        follower = Follower(
+            Formation(30.0, 270.0), G, L, planar=True, feedforward=ff, profile="paper"
+        )
         run = fly(
             follower, leader, [0.0, 0.0, 0.0], 240.0, report_every=1, sigma_p=0.5, sigma_v=0.1
         )
@@ -558,6 +570,8 @@ def _episodes(
     st.booleans(),
     st.sampled_from(["course", "velocity"]),
     st.sampled_from([None, Repulsion(200.0), Repulsion(50.0, "bounded", 30.0)]),
+    st.sampled_from(["paper", "slot"]),
+    st.sampled_from([0.0, 5.0]),
 )
 def test_every_command_is_finite_and_within_u_max_whatever_it_is_fed(
     episode: list[tuple[float, VehicleState, LeaderMeasurement | list[LeaderMeasurement] | None]],
@@ -569,6 +583,8 @@ def test_every_command_is_finite_and_within_u_max_whatever_it_is_fed(
     planar: bool,
     frame: str,
     repulsion: Repulsion | None,
+    profile: str,
+    lead_time: float,
 ) -> None:
     follower = Follower(
         formation,
@@ -579,6 +595,8 @@ def test_every_command_is_finite_and_within_u_max_whatever_it_is_fed(
         planar=planar,
         frame=frame,
         repulsion=repulsion,
+        profile=profile,
+        lead_time=lead_time,
     )
     for t, own, leader in episode:
         cmd = follower.update(t, own, leader)

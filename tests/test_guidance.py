@@ -374,6 +374,7 @@ def test_stopped_leader_followers_converge_to_equilibrium() -> None:
 FIELDS = (
     "velocity", "equilibrium", "follow_point", "error", "lookahead", "direction", "speed",
     "direction_source", "phase", "leader_direction", "forward", "formation_vector", "avoidance",
+    "slot_velocity",
 )  # fmt: skip
 
 
@@ -403,10 +404,11 @@ def batch_inputs(draw: st.DrawFn) -> dict[str, object]:
 @given(
     data=batch_inputs(), formation=formations(), gains=gains(), limits=limits(),
     repulsion=repulsions(), planar=st.booleans(), frame=st.sampled_from(["course", "velocity"]),
-    ff=st.booleans(),
+    ff=st.booleans(), slot=st.booleans(), turn=st.none() | st.floats(-0.5, 0.5),
+    offset=st.booleans(),
 )  # fmt: skip
 def test_batched_call_equals_single_calls_row_by_row(
-    data, formation, gains, limits, repulsion, planar, frame, ff
+    data, formation, gains, limits, repulsion, planar, frame, ff, slot, turn, offset
 ) -> None:  # type: ignore[no-untyped-def]
     rf, rl, vl = data["rf"], data["rl"], data["vl"]
     n = rf.shape[0]
@@ -417,13 +419,16 @@ def test_batched_call_equals_single_calls_row_by_row(
         "frame": frame,
         "repulsion": repulsion,
         "neighbours": data["neighbours"],
+        "lookahead": "slot" if slot else "leader",
+        "turn_rate": turn,
     }
+    c = (rl - rf) * 0.1 if offset else None
     batch = guidance(
         rf, rl, vl, formation, gains, limits,
         leader_heading=None if heading is None else np.array(heading),
         last_direction=None if last_dir is None else np.array(last_dir),
         last_forward=None if last_fwd is None else np.array(last_fwd),
-        equilibrium_velocity=ve, **kw,
+        equilibrium_velocity=ve, integral_offset=c, **kw,
     )  # fmt: skip
     for i in range(n):
         one = guidance(
@@ -431,7 +436,8 @@ def test_batched_call_equals_single_calls_row_by_row(
             leader_heading=None if heading is None else heading[i],
             last_direction=None if last_dir is None else last_dir[i],
             last_forward=None if last_fwd is None else last_fwd[i],
-            equilibrium_velocity=None if ve is None else ve[i], **kw,
+            equilibrium_velocity=None if ve is None else ve[i],
+            integral_offset=None if c is None else c[i], **kw,
         )  # fmt: skip
         for name in FIELDS:
             np.testing.assert_allclose(

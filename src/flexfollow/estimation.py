@@ -29,6 +29,28 @@ A report older than the newest accepted one is ignored (out of order), one
 with the same stamp is a duplicate, one with a non-finite number is
 refused; each outcome is counted. After a gap longer than ``restart_gap``
 the filter restarts from the new report.
+
+Turn rate (docs/guidance-law.md §5, turn-rate estimate; beyond the paper). A
+second, decoupled filter tracks the leader's course χ and turn rate ω = χ̇
+(positive to starboard) with a constant-turn-rate model,
+
+    [χ, ω](t+τ) = [[1, τ], [0, 1]] [χ, ω](t),  Q = q_ω [[τ³/3, τ²/2], [τ²/2, τ]],
+
+measured by the course of each report's velocity (or of the fused velocity
+for position-only reports), σ_χ = σ_v / |v_xy|, innovation wrapped to
+(−π, π]. On a straight leg the course is constant and ω stays at zero; at
+the default q_ω it follows the onset of a turn within a few seconds. It is
+the coordinated-turn model's turn rate, run as its own 2-state filter so
+the position filter keeps its closed form. With ``turn_model`` the mean is
+also propagated along the arc (velocity rotated by ω τ), which removes the
+constant-velocity model's lag in turns; without it the position filter is
+exactly the constant-velocity filter above.
+
+Recorded tracks (``track_jumps``): a report whose position agrees with the
+prediction but whose velocity jumps (the corner of a piecewise-linear replay)
+is fused, its velocity trusted, rather than counted as an outlier; a
+position-only report after a gap longer than ``restart_gap`` restarts with
+the velocity of the chord from the last fix instead of zero.
 """
 
 from __future__ import annotations
@@ -42,6 +64,7 @@ from enum import StrEnum
 import numpy as np
 
 from flexfollow import _checks
+from flexfollow.geometry import MAX_COORDINATE, MAX_VELOCITY
 from flexfollow.state import LeaderMeasurement
 
 FloatArray = _checks.FloatArray
@@ -83,6 +106,17 @@ class EstimatorConfig:
         max_rejections: consecutive outliers before restarting from the data.
         restart_gap: τ [s] without data after which the next report restarts
             the filter (ArduPilot and PX4 call the leader lost after 3 s).
+        turn_rate_noise: q_ω [rad²/s³], white turn-acceleration density of
+            the turn-rate filter.
+        min_turn_speed: [m/s] below which the course is meaningless and the
+            turn-rate filter restarts at ω = 0.
+        max_turn_rate: |ω| limit [rad/s] (also limited to a_max / |v|).
+        turn_model: propagate the mean along the estimated arc; None = the
+            caller decides (a standalone estimator: False; a
+            :class:`~flexfollow.Follower`: its profile).
+        track_jumps: fuse velocity jumps whose position agrees and restart a
+            position-only track after a gap with the chord velocity; None as
+            for ``turn_model``.
     """
 
     process_noise: float = 0.5
@@ -93,9 +127,26 @@ class EstimatorConfig:
     max_acceleration: float = 5.0
     max_rejections: int = 5
     restart_gap: float = 3.0
+    turn_rate_noise: float = 2e-4
+    min_turn_speed: float = 0.5
+    max_turn_rate: float = 0.5
+    turn_model: bool | None = None
+    track_jumps: bool | None = None
 
     def __post_init__(self) -> None:
         c = _checks
+        for name in ("turn_rate_noise", "min_turn_speed"):
+            value = c.at_least(f"EstimatorConfig.{name}", getattr(self, name), 0.0)
+            object.__setattr__(self, name, value)
+        object.__setattr__(
+            self,
+            "max_turn_rate",
+            c.between("EstimatorConfig.max_turn_rate", self.max_turn_rate, 0.0, 10.0),
+        )
+        for name in ("turn_model", "track_jumps"):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, bool):
+                raise TypeError(f"EstimatorConfig.{name} must be a bool or None, got {value!r}")
         object.__setattr__(
             self,
             "process_noise",
@@ -134,6 +185,9 @@ class LeaderEstimate:
         position: (3,) NED [m]; velocity: (3,) NED [m/s].
         position_std, velocity_std: 1-σ per axis [m], [m/s].
         heading: the newest reported heading [rad], or None.
+        turn_rate: ω [rad/s], the leader's estimated turn rate about NED down
+            (positive to starboard); 0 when unknown.
+        turn_rate_std: 1-σ of ω [rad/s] (inf when unknown).
     """
 
     t: float
@@ -144,13 +198,18 @@ class LeaderEstimate:
     position_std: float
     velocity_std: float
     heading: float | None
+    turn_rate: float = 0.0
+    turn_rate_std: float = math.inf
 
 
 class LeaderEstimator:
-    """Constant-velocity Kalman filter over timestamped leader reports."""
+    """Constant-velocity Kalman filter over timestamped leader reports,
+    with a turn-rate filter on the course (module docs)."""
 
     def __init__(self, config: EstimatorConfig | None = None) -> None:
         self.config = config if config is not None else EstimatorConfig()
+        self._turn_model = bool(self.config.turn_model)
+        self._track_jumps = bool(self.config.track_jumps)
         self._counts: Counter[MeasurementVerdict] = Counter()
         self.reset()
 
@@ -162,6 +221,12 @@ class LeaderEstimator:
         self._P = (0.0, 0.0, 0.0)  # (P_pp, P_pv, P_vv), shared by the axes
         self._heading: float | None = None
         self._rejections = 0
+        self._reset_turn()
+
+    def _reset_turn(self) -> None:
+        self._chi: float | None = None  # course [rad]; None: the turn filter is not running
+        self._omega = 0.0
+        self._C = (0.0, 0.0, 0.0)  # (P_χχ, P_χω, P_ωω)
 
     @property
     def counts(self) -> Mapping[MeasurementVerdict, int]:
@@ -176,6 +241,11 @@ class LeaderEstimator:
     def stamp(self) -> float | None:
         """Stamp of the newest fused report, or None before the first."""
         return self._stamp
+
+    @property
+    def turn_rate(self) -> float:
+        """ω [rad/s] at the newest stamp (0 when unknown)."""
+        return self._omega
 
     def add(self, m: LeaderMeasurement) -> MeasurementVerdict:
         """Fuse one report; returns (and counts) what was done with it."""
@@ -210,8 +280,14 @@ class LeaderEstimator:
             rv = sv * sv
             mv = m.velocity.tolist()
             yv = [mv[i] - v[i] for i in range(3)]
+            jump = math.hypot(*yv)
             bound_v = cfg.gate_sigma * math.sqrt(pvv + rv) + cfg.max_acceleration * tau
-            outlier = outlier or math.hypot(*yv) > bound_v
+            if jump > bound_v and not outlier and self._track_jumps:
+                # The position agrees: a corner of the track, not a corrupt report.
+                # Widen the velocity prior so the reported velocity is believed.
+                pvv = max(pvv, jump * jump)
+            else:
+                outlier = outlier or jump > bound_v
         if outlier:
             self._rejections += 1
             if self._rejections > cfg.max_rejections:  # max_rejections rejected, then restart
@@ -243,6 +319,7 @@ class LeaderEstimator:
             return MeasurementVerdict.NON_FINITE  # overflow: keep the last good state
         self._rejections = 0
         self._p, self._v, self._P = new_p, new_v, new_P
+        self._update_turn(m, tau)
         self._stamp = m.stamp
         if m.heading is not None:
             self._heading = m.heading
@@ -251,10 +328,17 @@ class LeaderEstimator:
     def _start(self, m: LeaderMeasurement) -> None:
         cfg = self.config
         sp = m.position_std if m.position_std is not None else cfg.position_std
+        prev_p, prev_stamp = self._p, self._stamp
         self._p = m.position.tolist()
         if m.velocity is not None:
             sv = m.velocity_std if m.velocity_std is not None else cfg.velocity_std
             self._v = m.velocity.tolist()
+        elif self._track_jumps and prev_stamp is not None and m.stamp > prev_stamp:
+            # A sparse track: the chord from the last fix is the best velocity we have.
+            gap = m.stamp - prev_stamp
+            self._v = [(self._p[i] - prev_p[i]) / gap for i in range(3)]
+            sv = math.sqrt(2.0) * sp / gap + 0.5 * cfg.max_acceleration * gap
+            sv = min(sv, cfg.initial_velocity_std)
         else:
             sv = cfg.initial_velocity_std
             self._v = [0.0, 0.0, 0.0]
@@ -263,17 +347,74 @@ class LeaderEstimator:
         if m.heading is not None:  # a report without heading keeps the known one
             self._heading = m.heading
         self._rejections = 0
+        self._reset_turn()
+        self._update_turn(m, 0.0)
+
+    def _update_turn(self, m: LeaderMeasurement, tau: float) -> None:
+        """One step of the course / turn-rate filter (module docs)."""
+        cfg = self.config
+        if m.velocity is not None:
+            vn, ve, _ = m.velocity.tolist()
+            sv = m.velocity_std if m.velocity_std is not None else cfg.velocity_std
+        else:
+            vn, ve = self._v[0], self._v[1]
+            sv = math.sqrt(self._P[2])
+        speed = math.hypot(vn, ve)
+        if not speed >= max(cfg.min_turn_speed, 1e-6):
+            self._reset_turn()
+            return
+        chi_m = math.atan2(ve, vn)
+        r = (sv / speed) ** 2
+        if self._chi is None or not r < 1.0:  # (re)start; σ_χ ≥ 1 rad says nothing
+            if r < 1.0:
+                self._chi, self._omega = chi_m, 0.0
+                w0 = min(cfg.max_turn_rate, 0.1)
+                self._C = (r, 0.0, w0 * w0)
+            return
+        q = cfg.turn_rate_noise
+        cc, cw, ww = self._C
+        chi = self._chi + tau * self._omega
+        cc = cc + 2.0 * tau * cw + tau * tau * ww + q * tau * tau * tau / 3.0
+        cw = cw + tau * ww + q * tau * tau / 2.0
+        ww = ww + q * tau
+        y = math.remainder(chi_m - chi, 2.0 * math.pi)
+        s = cc + r
+        k1, k2 = cc / s, cw / s
+        chi += k1 * y
+        omega = self._omega + k2 * y
+        c_new = _psd(((1.0 - k1) * cc, (1.0 - k1) * cw, ww - k2 * cw))
+        w_max = min(cfg.max_turn_rate, cfg.max_acceleration / speed)
+        omega = min(max(omega, -w_max), w_max)
+        if not (math.isfinite(chi) and math.isfinite(omega)):
+            self._reset_turn()
+            return
+        self._chi, self._omega, self._C = math.remainder(chi, 2.0 * math.pi), omega, c_new
 
     def _predicted(self, tau: float) -> tuple[list[float], list[float], tuple[float, float, float]]:
-        """Mean and covariance propagated by τ ≥ 0 (F P Fᵀ + Q)."""
+        """Mean and covariance propagated by τ ≥ 0 (F P Fᵀ + Q); along the arc
+        of the estimated turn with ``turn_model``."""
         q = self.config.process_noise
         ppp, ppv, pvv = self._P
-        p = [self._p[i] + tau * self._v[i] for i in range(3)]
+        v0 = self._v
+        w = self._omega
+        if self._turn_model and w != 0.0 and tau > 0.0:
+            th = w * tau
+            c, s = math.cos(th), math.sin(th)
+            si, ci = s / w, (1.0 - c) / w  # ∫₀^τ cos(ωt) dt, ∫₀^τ sin(ωt) dt
+            p = [
+                self._p[0] + si * v0[0] - ci * v0[1],
+                self._p[1] + ci * v0[0] + si * v0[1],
+                self._p[2] + tau * v0[2],
+            ]
+            v = [c * v0[0] - s * v0[1], s * v0[0] + c * v0[1], v0[2]]
+        else:
+            p = [self._p[i] + tau * v0[i] for i in range(3)]
+            v = list(v0)
         # τ·τ·τ, not τ**3: a huge τ overflows to inf instead of raising OverflowError.
         n_pp = ppp + 2.0 * tau * ppv + tau * tau * pvv + q * tau * tau * tau / 3.0
         n_pv = ppv + tau * pvv + q * tau * tau / 2.0
         n_vv = pvv + q * tau
-        return p, list(self._v), _psd((n_pp, n_pv, n_vv))
+        return p, v, _psd((n_pp, n_pv, n_vv))
 
     def predict(self, t: float) -> LeaderEstimate | None:
         """The estimate extrapolated to time ``t`` (latency compensation).
@@ -289,6 +430,9 @@ class LeaderEstimator:
         p, v, (ppp, _, pvv) = self._predicted(max(tau, 0.0))
         if tau < 0.0:
             p = [self._p[i] + tau * self._v[i] for i in range(3)]
+        w_std = math.inf
+        if self._chi is not None:
+            w_std = math.sqrt(self._C[2] + self.config.turn_rate_noise * max(tau, 0.0))
         return LeaderEstimate(
             t=t,
             stamp=self._stamp,
@@ -298,11 +442,22 @@ class LeaderEstimator:
             position_std=math.sqrt(ppp),
             velocity_std=math.sqrt(pvv),
             heading=self._heading,
+            turn_rate=self._omega,
+            turn_rate_std=w_std,
         )
 
 
 def _variances_usable(m: LeaderMeasurement) -> bool:
-    """The report's σ² are normal numbers (a σ of 1e-200 or 1e200 would break the filter)."""
+    """The report's σ² are normal numbers (a σ of 1e-200 or 1e200 would break the
+    filter) and its numbers lie in the physical range (geometry.MAX_COORDINATE,
+    MAX_VELOCITY): a report at 1e308 m would overflow the law downstream."""
+    x, y, z = m.position.tolist()
+    if not (abs(x) <= MAX_COORDINATE and abs(y) <= MAX_COORDINATE and abs(z) <= MAX_COORDINATE):
+        return False
+    if m.velocity is not None:
+        x, y, z = m.velocity.tolist()
+        if not (abs(x) <= MAX_VELOCITY and abs(y) <= MAX_VELOCITY and abs(z) <= MAX_VELOCITY):
+            return False
     for std in (m.position_std, m.velocity_std):
         if std is not None and not 0.0 < std * std < math.inf:
             return False

@@ -10,15 +10,26 @@ Each :meth:`Follower.update` call
 4. while not lost, evaluates :func:`~flexfollow.guidance.guidance` with the
    last valid leader direction and frame axis, and for
    ``feedforward="equilibrium"`` with v_E = v_l + d𝐃/dt (docs/guidance-law.md
-   step 6, first-order filtered finite difference of 𝐃),
-5. while lost, applies the declared failsafe,
-6. checks the command is finite and within u_max before it leaves.
+   step 6, first-order filtered finite difference of 𝐃), for
+   ``feedforward="slot"`` with v_E = v_l + ω_l × 𝐃 (G9s), the look-ahead
+   along the leader or the slot (G7s) and the integral state c (G16),
+5. turns the set-point ahead by ω_l·T_lead (G17) and attaches the slot
+   acceleration ω_l × ν (G18),
+6. while lost, applies the declared failsafe,
+7. checks the command is finite and within u_max before it leaves.
+
+Profiles (docs/guidance-law.md §8): ``"paper"`` is the paper's law exactly;
+``"slot"`` (the default) switches on G7s, G9s, G16, G17 (when a lead time is
+given, e.g. by :meth:`Follower.for_vehicle`), G18 and the estimator's turn
+model. Each element is also a keyword of its own; None means "as the profile".
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -26,17 +37,29 @@ from numpy.typing import ArrayLike
 from flexfollow import _checks
 from flexfollow.controller import LeaderInput
 from flexfollow.estimation import EstimatorConfig, LeaderEstimator
-from flexfollow.guidance import DEFAULT_STOPPED_SPEED, DirectionSource, Guidance, guidance
+from flexfollow.geometry import MAX_COORDINATE, MAX_VELOCITY
+from flexfollow.guidance import (
+    DEFAULT_STOPPED_SPEED,
+    DirectionSource,
+    Guidance,
+    formation_tolerance,
+    guidance,
+)
 from flexfollow.parameters import (
     Feedforward,
     Formation,
     FrameKind,
     Gains,
+    IntegralAction,
     Limits,
+    LookAhead,
     Profile,
     Repulsion,
 )
 from flexfollow.state import Command, Failsafe, FollowerStatus, LeaderMeasurement, VehicleState
+
+if TYPE_CHECKING:
+    from flexfollow.vehicles.base import Vehicle
 
 FloatArray = _checks.FloatArray
 
@@ -50,7 +73,9 @@ class Follower:
         planar: surface vehicle (z ignored).
         frame: ``"course"`` or ``"velocity"`` leader frame.
         repulsion: collision-avoidance field (paper eq. 14), or None.
-        feedforward: ``"leader"`` (v_E = v_l, the paper) or ``"equilibrium"``.
+        feedforward: ``"leader"`` (v_E = v_l, the paper), ``"equilibrium"``
+            (v_l + filtered d𝐃/dt) or ``"slot"`` (v_l + ω_l × 𝐃); None: the
+            profile's (paper: leader, slot: slot).
         feedforward_time_constant: τ_f [s] of the first-order filter on d𝐃/dt.
         timeout: [s] without leader data after which the leader is lost
             (3 s, as ArduPilot FOLL_TIMEOUT and PX4 Follow-Target use).
@@ -61,7 +86,15 @@ class Follower:
         stopped_speed: v_lo [m/s].
         tolerance: ε_f [m] of the formation phase.
         profile: ``"paper"`` (the paper's law, bit for bit) or ``"slot"``
-            (the default profile, docs/guidance-law.md).
+            (the default profile, docs/guidance-law.md §8).
+        lookahead: ``"leader"`` (F = E + Δ t̂) or ``"slot"`` (F = E + Δ
+            unit(v_E)); None: the profile's.
+        integral: an :class:`IntegralAction`, True (its defaults) or False
+            (none); None: the profile's (slot: ``IntegralAction()``).
+        acceleration_feedforward: attach the slot acceleration ω_l × ν to the
+            command (G18); None: the profile's (slot: on).
+        lead_time: T_lead [s] ≥ 0 by which the set-point is turned ahead in a
+            turn (G17); :meth:`for_vehicle` takes it from the vehicle. None: 0.
     """
 
     def __init__(
@@ -73,7 +106,7 @@ class Follower:
         planar: bool = False,
         frame: FrameKind | str = FrameKind.COURSE,
         repulsion: Repulsion | None = None,
-        feedforward: Feedforward | str = Feedforward.LEADER,
+        feedforward: Feedforward | str | None = None,
         feedforward_time_constant: float = 1.0,
         timeout: float = 3.0,
         stale_after: float = 1.0,
@@ -81,9 +114,39 @@ class Follower:
         estimator: EstimatorConfig | None = None,
         stopped_speed: float = DEFAULT_STOPPED_SPEED,
         tolerance: float | None = None,
-        profile: Profile | str = Profile.PAPER,
+        profile: Profile | str = Profile.SLOT,
+        lookahead: LookAhead | str | None = None,
+        integral: IntegralAction | bool | None = None,
+        acceleration_feedforward: bool | None = None,
+        lead_time: float | None = None,
     ) -> None:
         self.profile = _checks.choice("Follower.profile", profile, Profile)
+        slot = self.profile is Profile.SLOT
+        if feedforward is None:
+            feedforward = Feedforward.SLOT if slot else Feedforward.LEADER
+        if lookahead is None:
+            lookahead = LookAhead.SLOT if slot else LookAhead.LEADER
+        self.lookahead = _checks.choice("Follower.lookahead", lookahead, LookAhead)
+        if integral is None:
+            integral = slot
+        if isinstance(integral, bool):
+            integral = IntegralAction() if integral else None
+        if not (integral is None or isinstance(integral, IntegralAction)):
+            raise TypeError(
+                f"Follower: integral must be an IntegralAction, a bool or None, got {integral!r}"
+            )
+        self.integral: IntegralAction | None = integral
+        if acceleration_feedforward is None:
+            acceleration_feedforward = slot
+        if not isinstance(acceleration_feedforward, bool):
+            raise TypeError(
+                "Follower: acceleration_feedforward must be a bool or None, "
+                f"got {acceleration_feedforward!r}"
+            )
+        self.acceleration_feedforward = acceleration_feedforward
+        self.lead_time = (
+            0.0 if lead_time is None else _checks.between("Follower.lead_time", lead_time, 0, 600)
+        )
         self.set_formation(formation)
         self.set_gains(gains)
         if not isinstance(limits, Limits):
@@ -109,9 +172,24 @@ class Follower:
         )
         if estimator is None:
             estimator = EstimatorConfig(restart_gap=self.timeout)
+        if not isinstance(estimator, EstimatorConfig):
+            raise TypeError(f"Follower: estimator must be an EstimatorConfig, got {estimator!r}")
+        if estimator.turn_model is None or estimator.track_jumps is None:
+            estimator = replace(
+                estimator,
+                turn_model=slot if estimator.turn_model is None else estimator.turn_model,
+                track_jumps=slot if estimator.track_jumps is None else estimator.track_jumps,
+            )
         self.estimator = LeaderEstimator(estimator)
+        self._uses_turn = (
+            self.feedforward is Feedforward.SLOT
+            or self.acceleration_feedforward
+            or self.lead_time > 0
+        )
         self.non_finite_commands = 0
         """How often the final check replaced a non-finite command (should stay 0)."""
+        self.out_of_range_states = 0
+        """How often the own state lay beyond the physical range (failsafe applied)."""
         self.reset()
 
     # -- run-time changes ---------------------------------------------------
@@ -121,11 +199,37 @@ class Follower:
             raise TypeError(f"formation must be a Formation, got {type(formation).__name__}")
         self.formation = formation
         self._prev_d: FloatArray | None = None
+        self._c = [0.0, 0.0, 0.0]  # the integral state (G16) restarts with each reference
+        self._prev_l: float | None = None
+        self._closing = 0.0
 
     def set_gains(self, gains: Gains) -> None:
         if not isinstance(gains, Gains):
             raise TypeError(f"gains must be a Gains, got {type(gains).__name__}")
         self.gains = gains
+        self._c = [0.0, 0.0, 0.0]
+
+    @classmethod
+    def for_vehicle(
+        cls,
+        formation: Formation,
+        limits: Limits,
+        vehicle: Vehicle,
+        *,
+        cruise_speed: float | None = None,
+        **kwargs: Any,
+    ) -> Follower:
+        """A follower with the gains, lead time and planarity of ``vehicle``
+        (:meth:`Gains.for_vehicle` and ``VehicleResponse.lead_time``).
+
+        ``cruise_speed`` is the leader's expected speed (default u_max/2);
+        any other keyword goes to the constructor and overrides these.
+        """
+        response = vehicle.response
+        gains = Gains.for_vehicle(response, cruise_speed, u_max=limits.u_max)
+        kwargs.setdefault("planar", vehicle.planar)
+        kwargs.setdefault("lead_time", response.lead_time)
+        return cls(formation, gains, limits, **kwargs)
 
     def reset(self) -> None:
         """Forget the leader and all memory (counters are kept)."""
@@ -138,6 +242,9 @@ class Follower:
         self._last_nu = np.zeros(3)
         self._last_course = 0.0
         self._last_leader_velocity: FloatArray | None = None
+        self._c = [0.0, 0.0, 0.0]
+        self._prev_l = None
+        self._closing = 0.0
 
     # -- the controller -----------------------------------------------------
     def update(
@@ -167,10 +274,22 @@ class Follower:
         self._last_t = t
         for m in _as_list(leader):
             self.estimator.add(m)
+        if not (
+            _in_range(own.position, MAX_COORDINATE) and _in_range(own.velocity, MAX_VELOCITY)
+        ):
+            # Own navigation beyond the physical range (geometry.MAX_COORDINATE): nothing
+            # sensible can be computed from it. Count it and apply the failsafe.
+            self.out_of_range_states += 1
+            self._prev_d = None
+            self._c = [0.0, 0.0, 0.0]
+            return self._emit(t, self._failsafe_velocity(), FollowerStatus.LOST, None)
 
         est = self.estimator.predict(t)
         if est is not None and (
-            est.age < -self.timeout or not (_finite3(est.position) and _finite3(est.velocity))
+            est.age < -self.timeout
+            or not (
+                _in_range(est.position, MAX_COORDINATE) and _in_range(est.velocity, MAX_VELOCITY)
+            )
         ):
             # A report stamped further ahead of our clock than the timeout is corrupt:
             # it would make every genuine report "out of order" until the clock caught up.
@@ -179,6 +298,7 @@ class Follower:
             est = None
         if est is None or est.age > self.timeout:
             self._prev_d = None
+            self._c = [0.0, 0.0, 0.0]
             return self._emit(t, self._failsafe_velocity(), FollowerStatus.LOST, None)
         status = (
             FollowerStatus.PREDICTING if est.age > self.stale_after else FollowerStatus.TRACKING
@@ -188,6 +308,8 @@ class Follower:
         v_e = None
         if self.feedforward is Feedforward.EQUILIBRIUM:
             v_e = est.velocity + self._d_dot
+        w = est.turn_rate if self._uses_turn else 0.0
+        integ = self.integral
         g = guidance(
             own.position,
             est.position,
@@ -205,14 +327,84 @@ class Follower:
             equilibrium_velocity=v_e,
             stopped_speed=self.stopped_speed,
             tolerance=self.tolerance,
+            lookahead=self.lookahead,
+            integral_offset=None if integ is None else self._c,
+            turn_rate=w if self.feedforward is Feedforward.SLOT else None,
         )
         if g.direction_source is DirectionSource.VELOCITY:
             self._last_dir = g.leader_direction
         self._last_fwd = g.forward
         self._update_d_dot(g.formation_vector, dt)
-        return self._emit(t, g.velocity, status, g)
+        nu = g.velocity
+        acc = None
+        if w != 0.0 and self.lead_time > 0.0:  # (G17): turn ahead by ω T_lead
+            nu = _rotate_horizontal(nu, w * self.lead_time)
+        if self.acceleration_feedforward:  # (G18): a = ω ẑ × ν
+            vx, vy, _ = nu.tolist()
+            acc = np.array([-w * vy, w * vx, 0.0])
+        if integ is not None:
+            self._update_integral(integ, g, dt, status)
+        return self._emit(t, nu, status, g, acceleration=acc)
 
     # -- internals ----------------------------------------------------------
+    def _update_integral(
+        self, integ: IntegralAction, g: Guidance, dt: float, status: FollowerStatus
+    ) -> None:
+        """ċ = l_⊥/(n K_⊥) + l_∥/(n K_∥) along unit(v_E), gated and bounded (G16).
+
+        Integrates only near E (|l| ≤ gate·Δ_E, floor 2 ε_f) and only while the
+        error is quasi-steady: while |l| shrinks faster than |l|/(2 K_⊥) by
+        itself (a transient after a reference change or a manoeuvre) the
+        integrator holds, so transients do not wind it up.
+        """
+        if dt <= 0.0 or status is not FollowerStatus.TRACKING:
+            self._prev_l = None
+            return  # frozen while predicting: no fresh data to integrate against
+        lx, ly, lz = g.error.tolist()
+        l_norm = math.sqrt(lx * lx + ly * ly + lz * lz)
+        prev, self._prev_l = self._prev_l, l_norm
+        gains = self.gains
+        delta_e = gains.k0 + gains.kl
+        vx, vy, vz = g.slot_velocity.tolist()
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        if speed < self.stopped_speed or delta_e <= 0.0:
+            return
+        k_loop = delta_e / speed  # K_⊥ (A1)
+        if prev is not None:  # closing rate of |l|, low-passed over K_⊥/4
+            alpha = dt / (0.25 * k_loop + dt)
+            self._closing += alpha * ((prev - l_norm) / dt - self._closing)
+        eps_f = formation_tolerance(self.formation) if self.tolerance is None else self.tolerance
+        if l_norm > max(integ.gate * delta_e, 2.0 * eps_f) or self._closing > 0.5 * l_norm / k_loop:
+            return
+        px, py, pz = vx / speed, vy / speed, vz / speed
+        l_par = lx * px + ly * py + lz * pz
+        qx, qy, qz = lx - l_par * px, ly - l_par * py, lz - l_par * pz
+        k_perp = integ.time_factor * k_loop
+        cx, cy, cz = self._c
+        cx, cy, cz = cx + dt * qx / k_perp, cy + dt * qy / k_perp, cz + dt * qz / k_perp
+        u = float(g.speed)
+        if (
+            integ.along_track
+            and gains.kp > 0.0
+            and self.limits.u_min < u < self.limits.u_max  # conditional integration
+        ):
+            k_par = integ.time_factor * gains.ks / (gains.kp * self.limits.u_max)
+            step = dt * l_par / k_par
+            cx, cy, cz = cx + step * px, cy + step * py, cz + step * pz
+        # Anti-windup: bound each part of c (re-projected on the current path direction).
+        c_par = cx * px + cy * py + cz * pz
+        bx, by, bz = cx - c_par * px, cy - c_par * py, cz - c_par * pz
+        b_norm = math.sqrt(bx * bx + by * by + bz * bz)
+        lim_perp = integ.limit * delta_e
+        if b_norm > lim_perp:
+            s = lim_perp / b_norm
+            bx, by, bz = bx * s, by * s, bz * s
+        lim_par = integ.limit * gains.ks if integ.along_track else 0.0
+        c_par = min(max(c_par, -lim_par), lim_par)
+        if self.planar:
+            bz = 0.0
+        self._c = [bx + c_par * px, by + c_par * py, bz + c_par * pz]
+
     def _update_d_dot(self, d_vec: FloatArray, dt: float) -> None:
         """First-order filtered d𝐃/dt (step 6, feedforward="equilibrium")."""
         if self.feedforward is not Feedforward.EQUILIBRIUM:
@@ -234,7 +426,13 @@ class Follower:
         return np.zeros(3)
 
     def _emit(
-        self, t: float, nu: FloatArray, status: FollowerStatus, g: Guidance | None
+        self,
+        t: float,
+        nu: FloatArray,
+        status: FollowerStatus,
+        g: Guidance | None,
+        *,
+        acceleration: FloatArray | None = None,
     ) -> Command:
         if not _finite3(nu):  # cannot happen for finite inputs; never pass it on
             self.non_finite_commands += 1
@@ -242,12 +440,32 @@ class Follower:
         norm = math.hypot(*nu.tolist())  # not sqrt(ν·ν): no overflow for a huge ν
         if norm > self.limits.u_max:
             nu = nu * (self.limits.u_max / norm)
+        if acceleration is not None and not _finite3(acceleration):
+            acceleration = None
         cmd = Command.from_velocity(
-            t, nu, status=status, guidance=g, fallback_course=self._last_course
+            t,
+            nu,
+            status=status,
+            guidance=g,
+            fallback_course=self._last_course,
+            acceleration=acceleration,
         )
         self._last_nu = cmd.velocity
         self._last_course = cmd.course
         return cmd
+
+
+def _rotate_horizontal(v: FloatArray, angle: float) -> FloatArray:
+    """v turned by ``angle`` [rad] about NED down (positive: clockwise from above)."""
+    x, y, z = v.tolist()
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([c * x - s * y, s * x + c * y, z])
+
+
+def _in_range(v: FloatArray, limit: float) -> bool:
+    """All three entries within ±limit (False for NaN)."""
+    x, y, z = v.tolist()
+    return abs(x) <= limit and abs(y) <= limit and abs(z) <= limit
 
 
 def _finite3(v: FloatArray) -> bool:

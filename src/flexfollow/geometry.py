@@ -20,6 +20,15 @@ FloatArray = _checks.FloatArray
 EPS = 1e-9
 """Norm below which a vector has no direction (docs/guidance-law.md, conventions)."""
 
+MAX_COORDINATE = 1e9
+"""|x| [m] per axis beyond which a position is refused: a local NED frame spans
+at most Earth's circumference (4e7 m); beyond 1e9 m a float keeps no digit
+of a metre's fraction, and the law's squares must stay finite."""
+
+MAX_VELOCITY = 1e5
+"""|v| [m/s] per axis beyond which a velocity is refused (far beyond any
+vehicle; the law's products must stay finite)."""
+
 NORTH = np.array([1.0, 0.0, 0.0])
 DOWN = np.array([0.0, 0.0, 1.0])
 

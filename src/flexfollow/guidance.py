@@ -25,8 +25,8 @@ from numpy.typing import ArrayLike
 
 from flexfollow import _checks
 from flexfollow.avoidance import repulsion_batch, repulsion_one
-from flexfollow.geometry import EPS, leader_frame, unit
-from flexfollow.parameters import Formation, FrameKind, Gains, Limits, Repulsion
+from flexfollow.geometry import EPS, MAX_COORDINATE, MAX_VELOCITY, leader_frame, unit
+from flexfollow.parameters import Formation, FrameKind, Gains, Limits, LookAhead, Repulsion
 
 FloatArray = _checks.FloatArray
 
@@ -81,6 +81,7 @@ class Guidance:
         forward: x̂, the formation frame's forward axis (step 1).
         formation_vector: 𝐃 [m] (step 2).
         avoidance: ν_oa [m/s] (step 8), zero without repulsion.
+        slot_velocity: v_E [m/s], the feed-forward velocity used in step 6.
     """
 
     velocity: Any
@@ -96,6 +97,7 @@ class Guidance:
     forward: Any
     formation_vector: Any
     avoidance: Any
+    slot_velocity: Any = None
 
 
 def formation_tolerance(formation: Formation) -> float:
@@ -121,6 +123,9 @@ def guidance(
     equilibrium_velocity: ArrayLike | None = None,
     stopped_speed: float = DEFAULT_STOPPED_SPEED,
     tolerance: float | None = None,
+    lookahead: LookAhead | str = LookAhead.LEADER,
+    integral_offset: ArrayLike | None = None,
+    turn_rate: ArrayLike | None = None,
 ) -> Guidance:
     """Evaluate the guidance law (docs/guidance-law.md steps 1-9).
 
@@ -143,6 +148,14 @@ def guidance(
             follower passes v_l + d𝐃/dt for ``feedforward="equilibrium"``).
         stopped_speed: v_lo [m/s] > 0.
         tolerance: ε_f [m] for the formation phase (default max(1, 0.05 D)).
+        lookahead: ``"leader"`` (F = E + Δ t̂, the paper) or ``"slot"``
+            (F = E + Δ unit(v_E), the slot's own direction of motion, G7s;
+            the same as ``"leader"`` when v_E = v_l).
+        integral_offset: c [m], (3,) or (N, 3): the cross-track integral
+            state; steps 5-6 use l + c instead of l (G16). None: 0.
+        turn_rate: ω_l [rad/s] about NED down (positive to starboard), scalar
+            or (N,): adds ω_l ẑ × 𝐃 to v_E (G9s, the slot's velocity in a
+            turn). None: nothing added.
 
     Returns:
         :class:`Guidance`.
@@ -166,12 +179,17 @@ def guidance(
         if tolerance is None
         else _checks.at_least("tolerance", tolerance, 0.0)
     )
-    batched = any(np.ndim(a) == 2 for a in (follower_position, leader_position, leader_velocity))
+    along_slot = _checks.choice("lookahead", lookahead, LookAhead) is LookAhead.SLOT
+    batched = any(
+        np.ndim(a) == 2
+        for a in (follower_position, leader_position, leader_velocity, integral_offset)
+        if a is not None
+    )
     if not batched:
         return _guidance_one(
-            _checks.vector3("follower_position", follower_position),
-            _checks.vector3("leader_position", leader_position),
-            _checks.vector3("leader_velocity", leader_velocity),
+            _in_range("follower_position", follower_position, MAX_COORDINATE),
+            _in_range("leader_position", leader_position, MAX_COORDINATE),
+            _in_range("leader_velocity", leader_velocity, MAX_VELOCITY),
             formation,
             gains,
             limits,
@@ -193,15 +211,22 @@ def guidance(
             equilibrium_velocity=(
                 None
                 if equilibrium_velocity is None
-                else _checks.vector3("equilibrium_velocity", equilibrium_velocity)
+                else _in_range("equilibrium_velocity", equilibrium_velocity, MAX_VELOCITY)
             ),
             v_lo=v_lo,
             eps_f=eps_f,
+            along_slot=along_slot,
+            integral_offset=(
+                None
+                if integral_offset is None
+                else _in_range("integral_offset", integral_offset, MAX_COORDINATE)
+            ),
+            turn_rate=None if turn_rate is None else _turn_rate(turn_rate),
         )
     return _guidance_batch(
-        _checks.vector("follower_position", follower_position, batch=True),
-        _checks.vector("leader_position", leader_position, batch=True),
-        _checks.vector("leader_velocity", leader_velocity, batch=True),
+        _batch_in_range("follower_position", follower_position, MAX_COORDINATE),
+        _batch_in_range("leader_position", leader_position, MAX_COORDINATE),
+        _batch_in_range("leader_velocity", leader_velocity, MAX_VELOCITY),
         formation,
         gains,
         limits,
@@ -215,10 +240,47 @@ def guidance(
         equilibrium_velocity=equilibrium_velocity,
         v_lo=v_lo,
         eps_f=eps_f,
+        along_slot=along_slot,
+        integral_offset=integral_offset,
+        turn_rate=turn_rate,
     )
 
 
 Vec = tuple[float, float, float]
+
+MAX_TURN_RATE = 100.0
+"""|ω| [rad/s] beyond which a turn rate is refused (16 turns a second)."""
+
+
+def _turn_rate(value: Any) -> float:
+    w = _checks.finite("turn_rate", value)
+    if abs(w) > MAX_TURN_RATE:
+        raise ValueError(
+            f"turn_rate must lie within ±{MAX_TURN_RATE:g} rad/s (no vehicle turns faster), "
+            f"got {value!r}"
+        )
+    return w
+
+
+def _in_range(where: str, value: ArrayLike, limit: float) -> Vec:
+    """A finite (3,) vector whose entries lie within ±``limit`` (see MAX_COORDINATE)."""
+    a, b, c = _checks.vector3(where, value)
+    if not (abs(a) <= limit and abs(b) <= limit and abs(c) <= limit):
+        raise ValueError(
+            f"{where} must lie within ±{limit:g} per axis (a physical range that keeps "
+            f"the law's arithmetic finite), got {[a, b, c]!r}"
+        )
+    return a, b, c
+
+
+def _batch_in_range(where: str, value: ArrayLike, limit: float) -> FloatArray:
+    arr = _checks.vector(where, value, batch=True)
+    if not np.all(np.abs(arr) <= limit):
+        raise ValueError(
+            f"{where} must lie within ±{limit:g} per axis (a physical range that keeps "
+            f"the law's arithmetic finite), got a maximum of {float(np.max(np.abs(arr))):g}"
+        )
+    return arr
 
 
 def _neighbour_list(neighbours: ArrayLike | Sequence[ArrayLike]) -> list[Vec]:
@@ -252,6 +314,9 @@ def _guidance_one(
     equilibrium_velocity: Vec | None,
     v_lo: float,
     eps_f: float,
+    along_slot: bool = False,
+    integral_offset: Vec | None = None,
+    turn_rate: float | None = None,
 ) -> Guidance:
     """Steps 1-9 for one follower, on Python floats."""
     sqrt = math.sqrt
@@ -330,23 +395,38 @@ def _guidance_one(
     if speed_l < v_lo:
         delta *= speed_l / v_lo
 
-    # Step 5: follow-point and direction.
-    wx, wy, wz = lx_ + delta * tx, ly_ + delta * ty, lz_ + delta * tz
-    w_norm = sqrt(wx * wx + wy * wy + wz * wz)
-    if w_norm >= EPS:
-        hx, hy_, hz = wx / w_norm, wy / w_norm, wz / w_norm
-    else:
-        hx, hy_, hz = tx, ty, tz
-
-    # Step 6: speed.
-    u_max = limits.u_max
+    # Step 6 input: the feed-forward velocity v_E (G9).
     if equilibrium_velocity is None:
         vex, vey, vez = vlx, vly, vlz
     else:
         vex, vey, vez = equilibrium_velocity
         if planar:
             vez = 0.0
-    e = lx_ * hx + ly_ * hy_ + lz_ * hz
+    if turn_rate is not None:  # (G9s): + ω ẑ × 𝐃
+        vex, vey = vex - turn_rate * fdy, vey + turn_rate * fdx
+
+    # Step 5: follow-point and direction (G7; G7s along the slot's path).
+    sx, sy, sz = tx, ty, tz
+    if along_slot:
+        ve_norm = sqrt(vex * vex + vey * vey + vez * vez)
+        if ve_norm >= v_lo and ve_norm >= EPS:
+            sx, sy, sz = vex / ve_norm, vey / ve_norm, vez / ve_norm
+    ax_, ay_, az_ = lx_, ly_, lz_
+    if integral_offset is not None:  # (G16): the integral shifts the aim
+        cx, cy, cz = integral_offset
+        if planar:
+            cz = 0.0
+        ax_, ay_, az_ = lx_ + cx, ly_ + cy, lz_ + cz
+    wx, wy, wz = ax_ + delta * sx, ay_ + delta * sy, az_ + delta * sz
+    w_norm = sqrt(wx * wx + wy * wy + wz * wz)
+    if w_norm >= EPS:
+        hx, hy_, hz = wx / w_norm, wy / w_norm, wz / w_norm
+    else:
+        hx, hy_, hz = sx, sy, sz
+
+    # Step 6: speed.
+    u_max = limits.u_max
+    e = ax_ * hx + ay_ * hy_ + az_ * hz
     u = vex * hx + vey * hy_ + vez * hz + gains.kp * u_max * e / sqrt(e * e + gains.ks * gains.ks)
     u = min(max(u, limits.u_min), u_max)
 
@@ -378,7 +458,7 @@ def _guidance_one(
     return Guidance(
         velocity=arr([nux, nuy, nuz]),
         equilibrium=arr([ex, ey, ez]),
-        follow_point=arr([ex + delta * tx, ey + delta * ty, ez + delta * tz]),
+        follow_point=arr([ex + delta * sx, ey + delta * sy, ez + delta * sz]),
         error=arr([lx_, ly_, lz_]),
         lookahead=delta,
         direction=arr([hx, hy_, hz]),
@@ -389,6 +469,7 @@ def _guidance_one(
         forward=arr([xx, xy, xz]),
         formation_vector=arr([fdx, fdy, fdz]),
         avoidance=arr([oax, oay, oaz]),
+        slot_velocity=arr([vex, vey, vez]),
     )
 
 
@@ -423,9 +504,20 @@ def _guidance_batch(
     equilibrium_velocity: ArrayLike | None,
     v_lo: float,
     eps_f: float,
+    along_slot: bool = False,
+    integral_offset: ArrayLike | None = None,
+    turn_rate: ArrayLike | None = None,
 ) -> Guidance:
     """Steps 1-9 for N followers at once, vectorised over rows."""
-    n = max(a.shape[0] if a.ndim == 2 else 1 for a in (rf, rl, vl))
+    offset = (
+        None
+        if integral_offset is None
+        else _batch_in_range("integral_offset", integral_offset, MAX_COORDINATE)
+    )
+    n = max(
+        a.shape[0] if a.ndim == 2 else 1
+        for a in (rf, rl, vl) + (() if offset is None else (offset,))
+    )
     rf = _rows("follower_position", rf, n)
     rl = _rows("leader_position", rl, n)
     vl = _rows("leader_velocity", vl, n)
@@ -439,7 +531,13 @@ def _guidance_batch(
     source = np.full(n, DirectionSource.DEFAULT, dtype=np.int8)
     t_hat = np.broadcast_to(np.array([1.0, 0.0, 0.0]), (n, 3)).copy()
     if leader_heading is not None:
-        h = np.broadcast_to(np.asarray(leader_heading, dtype=np.float64), (n,))
+        h = np.asarray(leader_heading, dtype=np.float64)
+        if h.shape not in ((), (1,), (n,)):
+            raise ValueError(
+                f"leader_heading must be a scalar or have shape ({n},) like the other "
+                f"inputs, got shape {h.shape}"
+            )
+        h = np.broadcast_to(h, (n,))
         if not np.all(np.isfinite(h)):
             raise ValueError(f"leader_heading must be finite, got {h.tolist()!r}")
         t_hat = np.stack([np.cos(h), np.sin(h), np.zeros(n)], axis=1)
@@ -488,19 +586,48 @@ def _guidance_batch(
         delta = np.full(n, k0)
     delta = np.where(speed_l >= v_lo, delta, delta * (speed_l / v_lo))
 
-    # Step 5.
-    w = err + delta[:, None] * t_hat
-    h_hat = unit(w, t_hat)
-
-    # Step 6.
-    u_max = limits.u_max
+    # Step 6 input.
     if equilibrium_velocity is None:
         v_e = vl
     else:
         v_e = _rows("equilibrium_velocity", equilibrium_velocity, n)
+        if not np.all(np.abs(v_e) <= MAX_VELOCITY):
+            _batch_in_range("equilibrium_velocity", v_e, MAX_VELOCITY)
         if planar:
             v_e = v_e * np.array([1.0, 1.0, 0.0])
-    e = _dot(err, h_hat)
+    if turn_rate is not None:
+        w_arr = np.asarray(turn_rate, dtype=np.float64)
+        if w_arr.shape not in ((), (1,), (n,)):
+            raise ValueError(
+                f"turn_rate must be a scalar or have shape ({n},) like the other inputs, "
+                f"got shape {w_arr.shape}"
+            )
+        if not np.all(np.isfinite(w_arr)) or not np.all(np.abs(w_arr) <= MAX_TURN_RATE):
+            raise ValueError(
+                f"turn_rate must be finite and within ±{MAX_TURN_RATE:g} rad/s, "
+                f"got {w_arr.tolist()!r}"
+            )
+        w_b = np.broadcast_to(w_arr, (n,))
+        v_e = v_e + np.stack([-w_b * d_vec[:, 1], w_b * d_vec[:, 0], np.zeros(n)], axis=1)
+
+    # Step 5.
+    p_hat = t_hat
+    if along_slot:
+        ve_norm = np.sqrt(_dot(v_e, v_e))
+        ok = (ve_norm >= v_lo) & (ve_norm >= EPS)
+        p_hat = np.where(ok[:, None], v_e / np.where(ok, ve_norm, 1.0)[:, None], t_hat)
+    aim = err
+    if offset is not None:
+        c = _rows("integral_offset", offset, n)
+        if planar:
+            c = c * np.array([1.0, 1.0, 0.0])
+        aim = err + c
+    w = aim + delta[:, None] * p_hat
+    h_hat = unit(w, p_hat)
+
+    # Step 6.
+    u_max = limits.u_max
+    e = _dot(aim, h_hat)
     u = _dot(v_e, h_hat) + gains.kp * u_max * e / np.sqrt(e * e + gains.ks * gains.ks)
     u = np.clip(u, limits.u_min, u_max)
 
@@ -542,7 +669,7 @@ def _guidance_batch(
     return Guidance(
         velocity=nu,
         equilibrium=eq,
-        follow_point=eq + delta[:, None] * t_hat,
+        follow_point=eq + delta[:, None] * p_hat,
         error=err,
         lookahead=delta,
         direction=h_hat,
@@ -553,4 +680,5 @@ def _guidance_batch(
         forward=x_hat,
         formation_vector=d_vec,
         avoidance=avoid,
+        slot_velocity=np.array(v_e, dtype=np.float64),
     )

@@ -41,7 +41,9 @@ def _straight_pair(
     wps = np.array([[0.0, 0.0, depth], [100_000.0, 0.0, depth]])
     route = WaypointRoute(wps if not leader_v.planar else wps[:, :2], speed, 20.0, 10.0)
     limits = Limits(min(follower_v.max_speed, 2.0 * speed), follower_v.min_speed)
-    follower = Follower(Formation(dist, 135.0), gains, limits, planar=follower_v.planar)
+    follower = Follower(
+        Formation(dist, 135.0), gains, limits, planar=follower_v.planar, profile="paper"
+    )
     start = np.array([-1.5 * dist, 0.8 * dist, depth])
     return World(
         [
@@ -96,7 +98,9 @@ def test_every_vehicle_type_takes_station_on_a_straight_leg(
 def test_follower_holds_station_in_a_cross_current() -> None:
     current = OceanCurrent(np.array([0.0, 0.3, 0.0]), seed=2)  # 0.3 m/s across the track
     route = WaypointRoute(np.array([[0.0, 0.0], [50_000.0, 0.0]]), 1.5, 25.0, 10.0)
-    follower = Follower(Formation(30.0, 270.0), Gains.paper(), Limits(3.0), planar=True)
+    follower = Follower(
+        Formation(30.0, 270.0), Gains.paper(), Limits(3.0), planar=True, profile="paper"
+    )
     world = World(
         [
             Body("leader", otter(), route, speed=1.5),
@@ -115,7 +119,9 @@ def test_follower_holds_station_in_a_cross_current() -> None:
 
 def test_lost_link_triggers_failsafe_and_the_follower_stops() -> None:
     route = WaypointRoute(np.array([[0.0, 0.0], [5000.0, 0.0]]), 1.5, 25.0, 10.0)
-    follower = Follower(Formation(30.0, 270.0), Gains.paper(), Limits(3.0), planar=True)
+    follower = Follower(
+        Formation(30.0, 270.0), Gains.paper(), Limits(3.0), planar=True, profile="paper"
+    )
     dead = LeaderLink(2.0, loss=1.0, seed=0)
     r = World(
         [
@@ -140,7 +146,9 @@ def test_lost_link_triggers_failsafe_and_the_follower_stops() -> None:
 
 def test_multirotor_follows_a_prescribed_trajectory_in_3d() -> None:
     leader = ConstantVelocity((0.0, 0.0, -20.0), (5.0, 0.0, -0.5))
-    follower = Follower(Formation(15.0, 90.0, 20.0), Gains(15.0, 10.0, 1.0, 10.0), Limits(10.0))
+    follower = Follower(
+        Formation(15.0, 90.0, 20.0), Gains(15.0, 10.0, 1.0, 10.0), Limits(10.0), profile="paper"
+    )
     r = World(
         [
             Body("leader", trajectory=leader),
@@ -221,7 +229,9 @@ def test_towing_pair_reports_tension_and_holds_formation() -> None:
 
     def pair(tows: list[Tow]) -> World:
         route = WaypointRoute(np.array([[0.0, 0.0], [3000.0, 0.0]]), 1.0, 25.0, 10.0)
-        f = Follower(Formation(20.0, 270.0), Gains.paper(), Limits(3.0), planar=True)
+        f = Follower(
+            Formation(20.0, 270.0), Gains.paper(), Limits(3.0), planar=True, profile="paper"
+        )
         return World(
             [
                 Body("leader", otter(), route, speed=1.0),
@@ -255,7 +265,9 @@ def test_formation_schedule_by_time_and_by_leader_leg() -> None:
     from flexfollow.sim.world import FormationChange
 
     route = WaypointRoute(np.array([[0.0, 0.0], [400.0, 0.0], [400.0, 4000.0]]), 1.5, 25.0, 15.0)
-    follower = Follower(Formation(30.0, 270.0), Gains.paper(), Limits(3.0), planar=True)
+    follower = Follower(
+        Formation(30.0, 270.0), Gains.paper(), Limits(3.0), planar=True, profile="paper"
+    )
     schedule = (
         FormationChange(Formation(50.0, 270.0), time=100.0),
         FormationChange(Formation(50.0, 180.0), leader_leg=1),

@@ -553,4 +553,12 @@ def remus100(
         max_speed=gains.max_speed,
         min_speed=gains.min_speed,
         source=SOURCE,
+        time_constant=REMUS100_RESPONSE[0],
+        course_time_constant=REMUS100_RESPONSE[1],
     )
+
+
+REMUS100_RESPONSE = (2.15, 32.5)
+"""(τ_u, τ_χ) [s] of the REMUS-100-like AUV behind its autopilot: 63 % of a speed
+step 1.25 → 1.875 m/s and of a 30° course step at 1.25 m/s
+(tests/vehicles/test_response.py). The heading loop is the slow one."""

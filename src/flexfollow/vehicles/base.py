@@ -110,8 +110,12 @@ class Vehicle:
             sensible ``Limits.u_max``.
         min_speed: the slowest speed [m/s] it can hold (AUVs cannot hover).
         source: where the parameter set comes from.
-        time_constant: τ [s], dominant time constant of the velocity response
-            behind its autopilot (see :attr:`response`).
+        time_constant: τ_u [s], time to 63 % of a speed step behind the
+            vehicle's autopilot (measured in tests/vehicles/test_response.py).
+        course_time_constant: τ_χ [s], time to 63 % of a 30° course step at
+            half the top speed; None = ``time_constant``.
+        accepts_acceleration: the autopilot adds ``Command.acceleration`` to
+            its velocity loop (PX4 OFFBOARD, ArduPilot GUIDED).
     """
 
     model: VehicleModel
@@ -123,6 +127,8 @@ class Vehicle:
     min_speed: float = 0.0
     source: str = ""
     time_constant: float = 1.0
+    course_time_constant: float | None = None
+    accepts_acceleration: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -148,6 +154,18 @@ class Vehicle:
             "time_constant",
             _checks.at_least("Vehicle.time_constant", self.time_constant, 0.0, strict=True),
         )
+        if self.course_time_constant is not None:
+            object.__setattr__(
+                self,
+                "course_time_constant",
+                _checks.at_least(
+                    "Vehicle.course_time_constant", self.course_time_constant, 0.0, strict=True
+                ),
+            )
+        if not isinstance(self.accepts_acceleration, bool):
+            raise TypeError(
+                f"Vehicle.accepts_acceleration must be a bool, got {self.accepts_acceleration!r}"
+            )
         if self.min_speed > self.max_speed:
             raise ValueError(
                 f"Vehicle.min_speed must be ≤ max_speed, got min_speed={self.min_speed!r} "
@@ -157,4 +175,10 @@ class Vehicle:
     @property
     def response(self) -> VehicleResponse:
         """The vehicle's response, for :meth:`flexfollow.Gains.for_vehicle`."""
-        return VehicleResponse(self.time_constant, self.command_delay, self.max_speed)
+        return VehicleResponse(
+            self.time_constant,
+            self.command_delay,
+            self.max_speed,
+            course_time_constant=self.course_time_constant,
+            accepts_acceleration=self.accepts_acceleration,
+        )

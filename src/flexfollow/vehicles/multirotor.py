@@ -37,6 +37,9 @@ limited to MPC_XY_VEL_MAX = 12, MPC_Z_VEL_MAX_UP = 3, MPC_Z_VEL_MAX_DN =
 1.5 m/s. Yaw follows the commanded course when the commanded horizontal
 speed exceeds 1 m/s and holds otherwise: r_c = MC_YAW_P (2.8) · wrap(ψ_sp − ψ)
 limited to MPC_YAWRAUTO_MAX = 45°/s — a first-order heading response.
+A ``Command.acceleration`` is added to a_c before the envelope, as PX4
+OFFBOARD adds a trajectory set-point's acceleration to the velocity PID's
+output (``_acc_sp`` is the feed-forward in ``_velocityControl``).
 
 Closed-loop response (measured by tests/vehicles/test_multirotor.py, 2 m/s
 step, small enough not to saturate): the velocity reaches 63 % after 0.62 s,
@@ -385,6 +388,13 @@ class MultirotorVelocityAutopilot:
         an = g.kp_xy * en + integ[0] - g.kd_xy * vdot[0]
         ae = g.kp_xy * ee + integ[1] - g.kd_xy * vdot[1]
         ad = g.kp_z * ed + integ[2] - g.kd_z * vdot[2]
+        acc = setpoint.acceleration
+        if acc is not None:
+            # PX4 OFFBOARD (PositionControl::_velocityControl): a trajectory set-point's
+            # acceleration is the feed-forward the velocity PID's output is added to.
+            fn, fe, fd = acc.tolist()
+            if math.isfinite(fn) and math.isfinite(fe) and math.isfinite(fd):
+                an, ae, ad = an + fn, ae + fe, ad + fd
         # Envelope.
         h = math.hypot(an, ae)
         amax = p.a_xy_max
@@ -425,4 +435,12 @@ def multirotor(
         max_speed=gains.max_xy_speed,
         min_speed=0.0,
         source=SOURCE,
+        time_constant=MULTIROTOR_TIME_CONSTANT,
+        accepts_acceleration=True,
     )
+
+
+MULTIROTOR_TIME_CONSTANT = 0.65
+"""τ [s] of the PX4-like velocity loop: 63 % of a 5 → 7.5 m/s speed step and of a
+30° turn of the velocity vector at 5 m/s (tests/vehicles/test_response.py); the
+design notes give τ_v ≈ 0.6 s for PX4's defaults."""

@@ -303,4 +303,12 @@ def simple_marine(
         max_speed=min(params.speed_max, gains.max_thrust / gains.speed_factor),
         min_speed=0.0,
         source=SOURCE,
+        time_constant=SIMPLE_MARINE_RESPONSE[0],
+        course_time_constant=SIMPLE_MARINE_RESPONSE[1],
     )
+
+
+SIMPLE_MARINE_RESPONSE = (0.85, 0.95)
+"""(τ_u, τ_χ) [s] of the uSimMarine-like vehicle behind its autopilot: 63 % of a
+speed step 2.5 → 3.75 m/s and of a 30° course step at 2.5 m/s
+(tests/vehicles/test_response.py)."""

@@ -1060,10 +1060,29 @@ keeps 80 N m of the 335 N m for acceleration at full rate) and ω_n is 0.5: a 90
 change takes about 30 s, close to what the actuator limit allows."""
 
 
+OTTER_RESPONSE = (1.4, 6.8)
+"""(τ_u, τ_χ) [s] of the Otter behind its autopilot: 63 % of a speed step
+1.5 → 2.25 m/s and of a 30° course step at 1.5 m/s (tests/vehicles/test_response.py)."""
+
+CYBERSHIP2_RESPONSE = (1.95, 13.65)
+"""(τ_u, τ_χ) [s] of CyberShip II: speed step 0.5 → 0.75 m/s, 30° course step at 0.5 m/s."""
+
+TELEMETRON_RESPONSE = (3.2, 16.25)
+"""(τ_u, τ_χ) [s] of the Telemetron stand-in: speed step 4.75 → 7.1 m/s, 30° course
+step at 4.75 m/s."""
+
+
 def _vehicle(
-    params: USVParams, gains: USVAutopilotGains, max_speed: float, source: str, delay: float
+    params: USVParams,
+    gains: USVAutopilotGains,
+    max_speed: float,
+    source: str,
+    delay: float,
+    response: tuple[float, float],
 ) -> Vehicle:
     return Vehicle(
+        time_constant=response[0],
+        course_time_constant=response[1],
         model=USVModel(params),
         make_autopilot=functools.partial(USVAutopilot, params, gains),
         command_delay=delay,
@@ -1084,6 +1103,7 @@ def otter(command_delay: float = 0.0) -> Vehicle:
         "vehicles/otter.py (Fossen 2021, Handbook of Marine Craft Hydrodynamics and Motion "
         "Control, 2nd ed., Wiley); speed loop and crab compensation added",
         command_delay,
+        OTTER_RESPONSE,
     )
 
 
@@ -1096,6 +1116,7 @@ def cybership2(command_delay: float = 0.0) -> Vehicle:
         "CyberShip II: Skjetne, Smogeli & Fossen (2004), Modeling, Identification and "
         "Control 25(1):3-27; actuation reduced to saturated generalized forces (assumed limits)",
         command_delay,
+        CYBERSHIP2_RESPONSE,
     )
 
 
@@ -1109,4 +1130,5 @@ def telemetron(command_delay: float = 0.0) -> Vehicle:
         "NTNU COLAV simulator (Tengesdal et al.), generalized surge force / yaw moment inputs, "
         "yaw moment limit chosen for r_max 15 deg/s",
         command_delay,
+        TELEMETRON_RESPONSE,
     )
