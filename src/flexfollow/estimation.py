@@ -30,7 +30,7 @@ with the same stamp is a duplicate, one with a non-finite number is
 refused; each outcome is counted. After a gap longer than ``restart_gap``
 the filter restarts from the new report.
 
-Turn rate (docs/guidance-law.md §5, turn-rate estimate; beyond the paper). A
+Turn rate (docs/guidance-law.md §8.1, G21; beyond the paper). A
 second, decoupled filter tracks the leader's course χ and turn rate ω = χ̇
 (positive to starboard) with a constant-turn-rate model,
 

@@ -55,6 +55,8 @@ from flexfollow.parameters import (
     LookAhead,
     Profile,
     Repulsion,
+    VehicleResponse,
+    loop_time_constant,
 )
 from flexfollow.state import Command, Failsafe, FollowerStatus, LeaderMeasurement, VehicleState
 
@@ -62,6 +64,11 @@ if TYPE_CHECKING:
     from flexfollow.vehicles.base import Vehicle
 
 FloatArray = _checks.FloatArray
+
+MAX_LEAD_ANGLE = 1.0
+"""|ω T_lead| [rad] limit of the lead (G17), 57°: the inverse of a lag τ demands
+ω τ, which a sharp turn makes absurd for a slow heading loop (the AUV,
+T_lead ≈ 33 s: 0.1 rad/s would ask for 190°)."""
 
 
 class Follower:
@@ -94,7 +101,11 @@ class Follower:
         acceleration_feedforward: attach the slot acceleration ω_l × ν to the
             command (G18); None: the profile's (slot: on).
         lead_time: T_lead [s] ≥ 0 by which the set-point is turned ahead in a
-            turn (G17); :meth:`for_vehicle` takes it from the vehicle. None: 0.
+            turn (G17). None: ``response.lead_time`` in the slot profile when a
+            response is given, else 0.
+        response: the vehicle's response (:meth:`for_vehicle` passes it). The
+            slot profile uses it for the lead time and, near a stopped leader,
+            to keep the closing loop slower than the course loop (G19).
     """
 
     def __init__(
@@ -119,6 +130,7 @@ class Follower:
         integral: IntegralAction | bool | None = None,
         acceleration_feedforward: bool | None = None,
         lead_time: float | None = None,
+        response: VehicleResponse | None = None,
     ) -> None:
         self.profile = _checks.choice("Follower.profile", profile, Profile)
         slot = self.profile is Profile.SLOT
@@ -144,9 +156,19 @@ class Follower:
                 f"got {acceleration_feedforward!r}"
             )
         self.acceleration_feedforward = acceleration_feedforward
-        self.lead_time = (
-            0.0 if lead_time is None else _checks.between("Follower.lead_time", lead_time, 0, 600)
-        )
+        if response is not None and not isinstance(response, VehicleResponse):
+            raise TypeError(f"Follower: response must be a VehicleResponse, got {response!r}")
+        self.response = response
+        if lead_time is None:
+            lead_time = response.lead_time if (slot and response is not None) else 0.0
+        self.lead_time = _checks.between("Follower.lead_time", lead_time, 0.0, 600.0)
+        # (G19) k_s near a stopped leader: the pursuit of E turns the follower at
+        # ~u/|l| = 1/K_∥, which must stay below its course bandwidth.
+        self._ks_stopped: float | None = None
+        if slot and response is not None:
+            self._ks_stopped = limits.u_max * loop_time_constant(
+                response.course_lag, response.command_delay
+            )
         self.set_formation(formation)
         self.set_gains(gains)
         if not isinstance(limits, Limits):
@@ -228,7 +250,7 @@ class Follower:
         response = vehicle.response
         gains = Gains.for_vehicle(response, cruise_speed, u_max=limits.u_max)
         kwargs.setdefault("planar", vehicle.planar)
-        kwargs.setdefault("lead_time", response.lead_time)
+        kwargs.setdefault("response", response)
         return cls(formation, gains, limits, **kwargs)
 
     def reset(self) -> None:
@@ -310,12 +332,19 @@ class Follower:
             v_e = est.velocity + self._d_dot
         w = est.turn_rate if self._uses_turn else 0.0
         integ = self.integral
+        gains = self.gains
+        if self._ks_stopped is not None and self._ks_stopped > gains.ks:
+            vx, vy, vz = est.velocity.tolist()
+            sl = math.sqrt(vx * vx + vy * vy + (0.0 if self.planar else vz * vz))
+            if sl < self.stopped_speed:  # (G19): blend towards k_s,stop as the leader stops
+                frac = 1.0 - sl / self.stopped_speed
+                gains = replace(gains, ks=gains.ks + frac * (self._ks_stopped - gains.ks))
         g = guidance(
             own.position,
             est.position,
             est.velocity,
             self.formation,
-            self.gains,
+            gains,
             self.limits,
             planar=self.planar,
             frame=self.frame,
@@ -337,8 +366,9 @@ class Follower:
         self._update_d_dot(g.formation_vector, dt)
         nu = g.velocity
         acc = None
-        if w != 0.0 and self.lead_time > 0.0:  # (G17): turn ahead by ω T_lead
-            nu = _rotate_horizontal(nu, w * self.lead_time)
+        if w != 0.0 and self.lead_time > 0.0:  # (G17): turn ahead by ω T_lead, bounded
+            angle = min(max(w * self.lead_time, -MAX_LEAD_ANGLE), MAX_LEAD_ANGLE)
+            nu = _rotate_horizontal(nu, angle)
         if self.acceleration_feedforward:  # (G18): a = ω ẑ × ν
             vx, vy, _ = nu.tolist()
             acc = np.array([-w * vy, w * vx, 0.0])

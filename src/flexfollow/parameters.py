@@ -166,7 +166,7 @@ class Gains:
         *,
         u_max: float | None = None,
     ) -> Gains:
-        """Gains from the vehicle's response (docs/guidance-law.md §8, gains from the vehicle).
+        """Gains from the vehicle's response (docs/guidance-law.md §8.6, G20).
 
         Near E the law is two first-order loops (A1): along track with time
         constant K_∥ = k_s/(k_p u_max), across track with K_⊥ = Δ_E/U. Each
@@ -285,7 +285,8 @@ class IntegralAction:
 
     Attributes:
         time_factor: n [-] ≥ 1: the integrator's time constant is n times the
-            loop's (T_i = n K; n = 4 makes each loop critically damped).
+            loop's (T_i = n K; the loop ẋ = −(x + c)/K, ċ = x/T_i has damping
+            ζ = √n / 2: n = 2 gives ζ = 0.71, n = 4 critical damping).
         along_track: integrate the along-track error too (not only the
             cross-track one, as integral LOS does).
         gate: integrate only while |l| ≤ gate · Δ_E (floor 2 ε_f) [-], > 0.
@@ -293,7 +294,7 @@ class IntegralAction:
             (anti-windup bound).
     """
 
-    time_factor: float = 4.0
+    time_factor: float = 2.0
     along_track: bool = True
     gate: float = 0.5
     limit: float = 0.9

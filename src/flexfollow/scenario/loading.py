@@ -148,6 +148,7 @@ def build_flexfollow(
         stale_after=follow.stale_after_s,
         failsafe=follow.failsafe,
         tolerance=follow.tolerance_m,
+        profile=getattr(follow, "profile", "paper"),  # the shipped paper scenarios: the paper's law
         estimator=EstimatorConfig(
             process_noise=est.process_noise_m2ps3,
             position_std=est.position_std_m,

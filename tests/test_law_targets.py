@@ -1,0 +1,116 @@
+"""The slot profile's targets (docs/guidance-law.md §8), each a measured run.
+
+* a kinematic follower (ideal velocity tracking, exact leader) in a steady
+  turn: steady error ≤ 0.1 m, at every side of the leader;
+* ``simple_marine`` (an autopilot that steers heading only) in a 0.6 m/s cross
+  current: steady offset ≤ 0.5 m;
+* the shipped ``moos_trail_turn`` scenario: steady offset ≤ 0.3 m, back within
+  6 m of the slot ≤ 30 s after the turn begins, separation ≥ 24 m (0.8 D);
+* the paper profile is unchanged: the same figures it always had.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+from flexfollow import Follower, Formation, Gains, LeaderMeasurement, Limits, VehicleState
+from flexfollow.cli import shipped_scenarios
+from flexfollow.metrics import error_norm
+from flexfollow.scenario import build_world, load
+from flexfollow.scenario import loading as scenario_loading
+from flexfollow.sim.disturbances import OceanCurrent
+from flexfollow.sim.leaders import WaypointRoute
+from flexfollow.sim.world import Body, World
+from flexfollow.vehicles.simple_marine import simple_marine
+
+
+def _kinematic_turn(profile: str, psi: float, **kw: Any) -> float:
+    """Max true slot error over the last 100 s of 600 s in a steady starboard turn."""
+    u, rho, d, dt = 3.0, 100.0, 20.0, 0.05
+    follower = Follower(Formation(d, psi), Gains.paper(), Limits(8.0), planar=True, profile=profile)
+    w = u / rho
+    rf = np.array([d * math.cos(math.radians(psi)), d * math.sin(math.radians(psi)), 0.0])
+    worst = 0.0
+    for k in range(int(600.0 / dt)):
+        t = k * dt
+        a = w * t
+        p = np.array([rho * math.sin(a), rho * (1.0 - math.cos(a)), 0.0])
+        v = np.array([u * math.cos(a), u * math.sin(a), 0.0])
+        cmd = follower.update(t, VehicleState(rf, np.zeros(3)), LeaderMeasurement(t, p, v))
+        if t > 500.0:
+            x, y = v / u, np.array([-v[1], v[0], 0.0]) / u
+            e = p + d * (math.cos(math.radians(psi)) * x + math.sin(math.radians(psi)) * y)
+            worst = max(worst, float(np.linalg.norm(e - rf)))
+        rf = rf + cmd.velocity * dt
+    return worst
+
+
+@pytest.mark.parametrize("psi", [270.0, 90.0, 180.0], ids=["outside", "inside", "astern"])
+def test_kinematic_follower_holds_its_slot_in_a_steady_turn(psi: float) -> None:
+    # Measured: 0.03 m at each bearing (the paper profile: 1.6, 2.0 and 12.0 m).
+    assert _kinematic_turn("slot", psi) <= 0.1
+    assert _kinematic_turn("paper", psi) > 1.0  # the paper's law does not: 1.6-12 m
+
+
+def test_heading_only_autopilot_in_cross_current_keeps_no_offset() -> None:
+    """simple_marine steers heading only; a 0.6 m/s current sets it across the track."""
+    u, u_max = 2.0, 4.0
+    follower_vehicle = simple_marine(0.5)
+    follower = Follower.for_vehicle(Formation(30.0, 240.0), Limits(u_max), follower_vehicle)
+    route = WaypointRoute(np.array([[0.0, 0.0], [10_000.0, 0.0]]), u, 25.0, 10.0)
+    world = World(
+        [
+            Body("leader", simple_marine(), route, speed=u),
+            Body("follower", follower_vehicle, follower, position=np.array([-30.0, -20.0, 0.0]),
+                 speed=u, leader="leader"),
+        ],
+        dt=0.05,
+        current=OceanCurrent(np.array([0.0, 0.6, 0.0]), seed=3),
+    )  # fmt: skip
+    r = world.run(400.0)
+    e = error_norm(r, "follower", leader="leader", horizontal=True)
+    steady = e[r.time > 300.0]
+    # Measured: 0.00 m (the paper's gains and profile: 17.75 m in the benchmark).
+    assert steady.max() <= 0.5
+
+
+def _moos_slot_world() -> tuple[World, float]:
+    """The shipped scenario, its follower on the slot profile with its vehicle's response."""
+    sc = load(shipped_scenarios()["moos_trail_turn.toml"])
+    original = scenario_loading.Follower
+    response = simple_marine(0.5).response
+
+    def slot_follower(*args: Any, **kw: Any) -> Follower:
+        kw.update(profile="slot", response=response)
+        return original(*args, **kw)
+
+    scenario_loading.Follower = slot_follower  # type: ignore[assignment,misc]
+    try:
+        world = build_world(sc)
+    finally:
+        scenario_loading.Follower = original  # type: ignore[misc]
+    return world, sc.scenario.duration_s
+
+
+def test_moos_trail_turn_targets() -> None:
+    world, duration = _moos_slot_world()
+    r = world.run(duration)
+    t = r.time
+    e = error_norm(r, "follower", leader="leader", horizontal=True)
+    lead, fol = r["leader"], r["follower"]
+    turn = float(t[np.flatnonzero(np.diff(lead.leg[:-1]) != 0)[0] + 1])
+    after = t >= turn
+    back = t[after & (e <= 6.0)]
+    # Back within 6 m of the slot: the first time after which it stays there.
+    outside = np.flatnonzero(after & (e > 6.0))
+    settle = 0.0 if outside.size == 0 else float(t[outside[-1] + 1]) - turn
+    sep = np.linalg.norm((fol.position - lead.position)[:, :2], axis=1)
+    steady = e[(t > turn + 100.0) & (t < t[-1] - 5.0)]
+    assert back.size > 0
+    assert settle <= 30.0, settle
+    assert sep.min() >= 24.0, sep.min()
+    assert np.sqrt(np.mean(steady**2)) <= 0.3

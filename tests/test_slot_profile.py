@@ -1,0 +1,314 @@
+"""The slot profile's elements one by one, the paper profile's invariance, and
+the physical ranges on the law's inputs (docs/guidance-law.md §8).
+
+Every random run is seeded; the bounds name the figure measured at writing.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from flexfollow import (
+    EstimatorConfig,
+    Follower,
+    Formation,
+    Gains,
+    LeaderEstimator,
+    LeaderMeasurement,
+    Limits,
+    MeasurementVerdict,
+    Repulsion,
+    VehicleState,
+    guidance,
+)
+from flexfollow.parameters import IntegralAction, LookAhead, VehicleResponse
+from flexfollow.state import Command
+from flexfollow.vehicles.multirotor import IRIS, PX4_GAINS, MultirotorVelocityAutopilot
+
+V = MeasurementVerdict
+F, G, L = Formation(20.0, 270.0), Gains.paper(), Limits(8.0)
+
+
+# -- the turn-rate estimate (G21) -------------------------------------------------
+
+
+def _circle(t: float, u: float = 3.0, rho: float = 100.0) -> tuple[np.ndarray, np.ndarray]:
+    a = u / rho * t
+    p = np.array([rho * math.sin(a), rho * (1.0 - math.cos(a)), 0.0])
+    return p, np.array([u * math.cos(a), u * math.sin(a), 0.0])
+
+
+def test_turn_rate_is_zero_on_a_straight_leg_and_tracks_a_turn() -> None:
+    rng = np.random.default_rng(5)
+    est = LeaderEstimator()
+    # 60 s straight at 3 m/s north with 0.05 m/s velocity noise (σ reported): quiet.
+    for k in range(1200):
+        t = 0.05 * k
+        v = np.array([3.0, 0.0, 0.0]) + rng.normal(0.0, 0.05, 3)
+        est.add(LeaderMeasurement(t, np.array([3.0 * t, 0.0, 0.0]), v, velocity_std=0.05))
+    e = est.predict(60.0)
+    assert e is not None and abs(e.turn_rate) < 2e-3  # measured 4e-4 rad/s
+    # Then a 0.03 rad/s starboard turn, exact data: within 10 % after 5 s.
+    est = LeaderEstimator()
+    errs = []
+    for k in range(1200):
+        t = 0.05 * k
+        p, v = _circle(t)
+        est.add(LeaderMeasurement(t, p, v))
+        if t >= 5.0:
+            errs.append(abs(est.turn_rate - 0.03))
+    assert max(errs) < 0.003  # measured 0.0011 rad/s at 5 s, then → 0
+
+
+def test_turn_model_predicts_along_the_arc() -> None:
+    plain, arc = LeaderEstimator(), LeaderEstimator(EstimatorConfig(turn_model=True))
+    for k in range(400):
+        t = 0.05 * k
+        p, v = _circle(t)
+        plain.add(LeaderMeasurement(t, p, v))
+        arc.add(LeaderMeasurement(t, p, v))
+    truth, _ = _circle(19.95 + 3.0)
+    e_plain, e_arc = plain.predict(22.95), arc.predict(22.95)
+    assert e_plain is not None and e_arc is not None
+    err_plain = float(np.linalg.norm(e_plain.position - truth))
+    err_arc = float(np.linalg.norm(e_arc.position - truth))
+    assert err_arc < 0.02 < 0.3 < err_plain  # measured 0.002 m and 0.40 m after 3 s
+
+
+# -- recorded tracks (track_jumps) ------------------------------------------------
+
+
+def test_a_track_corner_is_fused_not_fought() -> None:
+    """A piecewise-linear replay: the velocity turns 90° at a fix, the position agrees."""
+    cfg = dict(track_jumps=True)
+    est = LeaderEstimator(EstimatorConfig(**cfg))  # type: ignore[arg-type]
+    old = LeaderEstimator()
+    for e in (est, old):
+        for k in range(20):
+            t = 0.1 * k
+            e.add(LeaderMeasurement(t, [5.0 * t, 0.0, 0.0], [5.0, 0.0, 0.0]))
+    corner = [
+        LeaderMeasurement(2.0 + 0.1 * k, [10.0, 0.5 * k, 0.0], [0.0, 5.0, 0.0]) for k in range(8)
+    ]
+    new_verdicts = [est.add(m) for m in corner]
+    old_verdicts = [old.add(m) for m in corner]
+    assert all(v is V.ACCEPTED for v in new_verdicts)
+    assert V.OUTLIER in old_verdicts  # the constant-velocity gate fights the corner
+    e = est.predict(2.7)
+    assert e is not None and np.allclose(e.velocity, [0.0, 5.0, 0.0], atol=0.1)
+
+
+def test_sparse_position_fixes_restart_with_the_chord_velocity() -> None:
+    est = LeaderEstimator(EstimatorConfig(track_jumps=True))
+    assert est.add(LeaderMeasurement(0.0, [0.0, 0.0, 0.0])) is V.INITIALISED
+    assert est.add(LeaderMeasurement(120.0, [600.0, 0.0, 0.0])) is V.INITIALISED  # 2 min gap
+    e = est.predict(120.0)
+    assert e is not None and np.allclose(e.velocity, [5.0, 0.0, 0.0])
+    plain = LeaderEstimator()
+    plain.add(LeaderMeasurement(0.0, [0.0, 0.0, 0.0]))
+    plain.add(LeaderMeasurement(120.0, [600.0, 0.0, 0.0]))
+    e = plain.predict(120.0)
+    assert e is not None and np.allclose(e.velocity, 0.0)  # the old behaviour: no motion
+
+
+# -- look-ahead and feed-forward ------------------------------------------------
+
+
+def test_slot_lookahead_is_the_papers_when_the_leader_does_not_turn() -> None:
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        rf, rl = rng.uniform(-100, 100, 3), rng.uniform(-100, 100, 3)
+        vl = rng.normal(0.0, 3.0, 3)
+        a = guidance(rf, rl, vl, F, G, L)
+        b = guidance(rf, rl, vl, F, G, L, lookahead=LookAhead.SLOT, turn_rate=0.0)
+        np.testing.assert_array_equal(a.velocity, b.velocity)
+        np.testing.assert_array_equal(a.follow_point, b.follow_point)
+
+
+def test_at_the_slot_in_a_turn_the_command_is_the_slot_velocity() -> None:
+    p, v = _circle(0.0)
+    w = 0.03
+    g0 = guidance([0.0, 0.0, 0.0], p, v, F, G, L, planar=True)
+    e = g0.equilibrium
+    g = guidance(e, p, v, F, G, L, planar=True, lookahead="slot", turn_rate=w)
+    d = g.formation_vector
+    v_e = v + w * np.array([-d[1], d[0], 0.0])
+    np.testing.assert_allclose(g.slot_velocity, v_e, atol=1e-12)
+    np.testing.assert_allclose(g.velocity, v_e, atol=1e-12)
+
+
+def test_paper_profile_ignores_every_slot_element() -> None:
+    paper = Follower(F, G, L, planar=True, profile="paper")
+    assert paper.lookahead is LookAhead.LEADER and paper.integral is None
+    assert paper.lead_time == 0.0 and not paper.acceleration_feedforward
+    for k in range(400):
+        t = 0.05 * k
+        p, v = _circle(t)
+        cmd = paper.update(
+            t, VehicleState(p + np.array([0.0, -20.0, 0.0]), v), LeaderMeasurement(t, p, v)
+        )
+        assert cmd.acceleration is None
+
+
+def test_slot_profile_command_carries_the_turn_acceleration() -> None:
+    slot = Follower(F, G, L, planar=True)
+    cmd = None
+    for k in range(400):
+        t = 0.05 * k
+        p, v = _circle(t)
+        cmd = slot.update(
+            t, VehicleState(p + np.array([0.0, -20.0, 0.0]), v), LeaderMeasurement(t, p, v)
+        )
+    assert cmd is not None and cmd.acceleration is not None
+    w = 0.03
+    expected = w * np.array([-cmd.velocity[1], cmd.velocity[0], 0.0])
+    np.testing.assert_allclose(cmd.acceleration, expected, atol=2e-3)
+
+
+def test_lead_turns_the_set_point_ahead_in_a_turn_only() -> None:
+    resp = VehicleResponse(1.0, 0.5, 8.0, course_time_constant=4.0)
+    assert resp.lead_time == 4.5
+    led, plain = Follower(F, G, L, planar=True, response=resp), Follower(F, G, L, planar=True)
+    assert led.lead_time == 4.5 and plain.lead_time == 0.0
+    own = VehicleState(np.array([0.0, -20.0, 0.0]), np.array([3.0, 0.0, 0.0]))
+    for k in range(400):  # straight: no lead at all
+        t = 0.05 * k
+        m = LeaderMeasurement(t, np.array([3.0 * t, 0.0, 0.0]), np.array([3.0, 0.0, 0.0]))
+        a, b = led.update(t, own, m), plain.update(t, own, m)
+        np.testing.assert_array_equal(a.velocity, b.velocity)
+    led.reset()
+    plain.reset()
+    for k in range(1200):  # a steady 0.03 rad/s turn
+        t = 0.05 * k
+        p, v = _circle(t)
+        own = VehicleState(p + np.array([0.0, -20.0, 0.0]), v)
+        a, b = (
+            led.update(t, own, LeaderMeasurement(t, p, v)),
+            plain.update(t, own, LeaderMeasurement(t, p, v)),
+        )
+    turn = math.remainder(a.course - b.course, 2 * math.pi)
+    # ω̄ T_lead = 0.03 · 4.5 = 0.135 rad once ω̄ has settled.
+    assert turn == pytest.approx(0.135, abs=0.005)
+    assert np.linalg.norm(a.velocity) == pytest.approx(np.linalg.norm(b.velocity))
+
+
+# -- integral action (G16) ------------------------------------------------------
+
+
+def test_integral_removes_a_steady_velocity_disturbance_and_resets_on_a_new_reference() -> None:
+    """Kinematic follower that drifts at 0.5 m/s across a straight track."""
+    drift = np.array([0.0, 0.5, 0.0])
+
+    def run(follower: Follower, t_end: float) -> np.ndarray:
+        rf = np.array([0.0, -20.0, 0.0])
+        out = []
+        for k in range(int(t_end / 0.05)):
+            t = 0.05 * k
+            p, v = np.array([3.0 * t, 0.0, 0.0]), np.array([3.0, 0.0, 0.0])
+            cmd = follower.update(t, VehicleState(rf, v), LeaderMeasurement(t, p, v))
+            rf = rf + (cmd.velocity + drift) * 0.05
+            out.append(np.linalg.norm(cmd.guidance.error) if cmd.guidance else np.nan)
+        return np.array(out)
+
+    with_i = run(Follower(F, G, L, planar=True), 600.0)
+    without = run(Follower(F, G, L, planar=True, integral=False), 600.0)
+    # A3: l⊥ ≈ K⊥ w = (70 / 3) · 0.5 = 11.7 m without; measured 0.00 m with.
+    assert without[-200:].mean() > 8.0
+    assert with_i[-200:].max() < 0.05
+    f = Follower(F, G, L, planar=True, integral=IntegralAction(time_factor=2.0))
+    run(f, 600.0)
+    assert any(c != 0.0 for c in f._c)
+    f.set_formation(Formation(30.0, 270.0))
+    assert f._c == [0.0, 0.0, 0.0]
+
+
+def test_integral_action_refuses_bad_values_naming_the_field() -> None:
+    for field, value in (("time_factor", 0.5), ("gate", 0.0), ("limit", -1.0)):
+        with pytest.raises(ValueError, match=rf"IntegralAction\.{field}"):
+            IntegralAction(**{field: value})  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="integral"):
+        Follower(F, G, L, integral="yes")  # type: ignore[arg-type]
+
+
+# -- the PX4-like autopilot takes the acceleration (PX4 OFFBOARD) --------------------
+
+
+def test_multirotor_adds_the_acceleration_feed_forward() -> None:
+    state = VehicleState(np.zeros(3), np.array([5.0, 0.0, 0.0]))
+    v = np.array([5.0, 0.0, 0.0])
+    plain = MultirotorVelocityAutopilot(IRIS, PX4_GAINS).command(
+        0.0, 0.05, state, Command.from_velocity(0.0, v)
+    )
+    ff = MultirotorVelocityAutopilot(IRIS, PX4_GAINS).command(
+        0.0, 0.05, state, Command.from_velocity(0.0, v, acceleration=np.array([0.0, 1.5, 0.0]))
+    )
+    assert plain[1] == pytest.approx(0.0, abs=1e-12)
+    assert ff[1] == pytest.approx(1.5)
+
+
+# -- physical ranges (the library half of issue "validate means run") ------------------
+
+
+def test_tiny_ks_is_refused_with_the_reason() -> None:
+    with pytest.raises(ValueError, match=r"Gains\.ks must be ≥ 0\.001 m .*underflows"):
+        Gains(k0=1.0, kl=1.0, kp=1.0, ks=1e-200)
+    Gains(k0=1.0, kl=1.0, kp=1.0, ks=1e-3)  # the edge is accepted
+
+
+def test_tiny_repulsion_radius_is_refused_with_the_reason() -> None:
+    with pytest.raises(ValueError, match=r"Repulsion\.radius must be ≥ 0\.001 m"):
+        Repulsion(10.0, "bounded", 1e-200)
+    with pytest.raises(ValueError, match=r"Repulsion\.radius must be ≥ 0\.001 m"):
+        Repulsion(10.0, "paper", 1e-200)
+
+
+@pytest.mark.parametrize("build", [
+    lambda: Formation(1e308, 0.0),
+    lambda: Gains(1e308, 0.0, 1.0, 1.0),
+    lambda: Gains(1.0, 1.0, 1.0, 1e300),
+    lambda: Limits(1e300),
+])  # fmt: skip
+def test_absurd_sizes_are_refused(build) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(ValueError, match="must be ≤"):
+        build()
+
+
+def test_coordinates_near_the_float_limit_are_refused_not_nan() -> None:
+    for where, args in (
+        ("follower_position", ([1e308, 0, 0], [0, 0, 0], [1, 0, 0])),
+        ("leader_position", ([0, 0, 0], [-1e308, 0, 0], [1, 0, 0])),
+        ("leader_velocity", ([0, 0, 0], [0, 0, 0], [1e300, 0, 0])),
+    ):
+        with pytest.raises(ValueError, match=rf"{where} must lie within"):
+            guidance(*args, F, G, L)
+        batched = tuple(np.array([a, a]) for a in args)
+        with pytest.raises(ValueError, match=rf"{where} must lie within"):
+            guidance(*batched, F, G, L)
+    # The largest accepted coordinates give a finite command.
+    g = guidance([1e9, -1e9, 0.0], [-1e9, 1e9, 0.0], [1e5, 0.0, 0.0], F, G, L)
+    assert np.all(np.isfinite(g.velocity)) and np.linalg.norm(g.velocity) <= L.u_max + 1e-9
+
+
+def test_batched_leader_heading_of_the_wrong_length_names_the_field() -> None:
+    rf = np.zeros((3, 3))
+    rl = np.ones((3, 3))
+    with pytest.raises(ValueError, match=r"leader_heading must be a scalar or have shape \(3,\)"):
+        guidance(rf, rl, np.zeros((3, 3)), F, G, L, leader_heading=np.zeros(2))
+    with pytest.raises(ValueError, match=r"turn_rate must be a scalar or have shape \(3,\)"):
+        guidance(rf, rl, np.zeros((3, 3)), F, G, L, turn_rate=np.zeros(4))
+    guidance(rf, rl, np.zeros((3, 3)), F, G, L, leader_heading=np.zeros(3))  # the right length
+
+
+def test_the_follower_never_divides_by_a_tiny_ks() -> None:
+    """Formerly Gains(ks=1e-200) passed and Follower.update raised ZeroDivisionError."""
+    f = Follower(F, Gains(50.0, 20.0, 1.0, 1e-3), L, planar=True)
+    for k in range(50):
+        t = 0.05 * k
+        p, v = np.array([3.0 * t, 0.0, 0.0]), np.array([3.0, 0.0, 0.0])
+        cmd = f.update(
+            t, VehicleState(p + np.array([0.0, -20.0, 0.0]), v), LeaderMeasurement(t, p, v)
+        )
+        assert np.all(np.isfinite(cmd.velocity))
