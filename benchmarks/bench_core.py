@@ -27,17 +27,20 @@ def main() -> None:
     single = median_seconds(lambda: guidance(rf, rl, vl, formation, gains, limits), 20000)
     print(f"guidance() single call:        {single * 1e6:8.2f} µs   (target ≤ 20)")
 
-    follower = Follower(formation, gains, limits, planar=True)
     own = VehicleState(rf, np.zeros(3))
     state = {"t": 0.0}
+    for profile in ("paper", "slot"):
+        one = Follower(formation, gains, limits, planar=True, profile=profile)
 
-    def step() -> None:
-        state["t"] += 0.05
-        t = state["t"]
-        follower.update(t, own, LeaderMeasurement(t, rl + vl * t, vl))
+        def step_one(f: Follower = one) -> None:
+            state["t"] += 0.05
+            t = state["t"]
+            f.update(t, own, LeaderMeasurement(t, rl + vl * t, vl))
 
-    per_update = median_seconds(step, 20000)
-    print(f"Follower.update() with report:  {per_update * 1e6:8.2f} µs")
+        per_update = median_seconds(step_one, 20000)
+        print(f"Follower.update() with report, profile {profile:5s}: {per_update * 1e6:6.2f} µs")
+
+    follower = Follower(formation, gains, limits, planar=True)  # the default (slot) profile
 
     counter = {"k": 0}
 

@@ -42,16 +42,28 @@ def _circle(t: float, u: float = 3.0, rho: float = 100.0) -> tuple[np.ndarray, n
 
 
 def test_turn_rate_is_zero_on_a_straight_leg_and_tracks_a_turn() -> None:
+    # Exact data on a straight leg: exactly zero.
+    est = LeaderEstimator()
+    for k in range(400):
+        t = 0.05 * k
+        est.add(LeaderMeasurement(t, [3.0 * t, 0.0, 0.0], [3.0, 0.0, 0.0]))
+        assert est.turn_rate == 0.0
+    # Noisy velocity (σ 0.05 m/s reported, 20 Hz, 3 m/s): zero mean, within its own σ.
     rng = np.random.default_rng(5)
     est = LeaderEstimator()
-    # 60 s straight at 3 m/s north with 0.05 m/s velocity noise (σ reported): quiet.
-    for k in range(1200):
+    rates, stds = [], []
+    for k in range(2400):
         t = 0.05 * k
         v = np.array([3.0, 0.0, 0.0]) + rng.normal(0.0, 0.05, 3)
         est.add(LeaderMeasurement(t, np.array([3.0 * t, 0.0, 0.0]), v, velocity_std=0.05))
-    e = est.predict(60.0)
-    assert e is not None and abs(e.turn_rate) < 2e-3  # measured 4e-4 rad/s
-    # Then a 0.03 rad/s starboard turn, exact data: within 10 % after 5 s.
+        e = est.predict(t)
+        if t > 30.0 and e is not None:
+            rates.append(e.turn_rate)
+            stds.append(e.turn_rate_std)
+    rates_a = np.array(rates)
+    assert abs(rates_a.mean()) < 2e-3  # measured 1e-4 rad/s
+    assert rates_a.std() < 1.5 * np.mean(stds)  # consistent: measured 0.010 vs σ 0.012
+    # A 0.03 rad/s starboard turn, exact data: within 10 % after 5 s.
     est = LeaderEstimator()
     errs = []
     for k in range(1200):
@@ -60,7 +72,7 @@ def test_turn_rate_is_zero_on_a_straight_leg_and_tracks_a_turn() -> None:
         est.add(LeaderMeasurement(t, p, v))
         if t >= 5.0:
             errs.append(abs(est.turn_rate - 0.03))
-    assert max(errs) < 0.003  # measured 0.0011 rad/s at 5 s, then → 0
+    assert max(errs) < 0.003
 
 
 def test_turn_model_predicts_along_the_arc() -> None:

@@ -108,6 +108,8 @@ class EstimatorConfig:
             the filter (ArduPilot and PX4 call the leader lost after 3 s).
         turn_rate_noise: q_ω [rad²/s³], white turn-acceleration density of
             the turn-rate filter.
+        speed_rate_noise: q_s [m²/s⁵], white jerk density of the filter on
+            the horizontal speed and its rate (the along-track acceleration).
         min_turn_speed: [m/s] below which the course is meaningless and the
             turn-rate filter restarts at ω = 0.
         max_turn_rate: |ω| limit [rad/s] (also limited to a_max / |v|).
@@ -128,6 +130,7 @@ class EstimatorConfig:
     max_rejections: int = 5
     restart_gap: float = 3.0
     turn_rate_noise: float = 2e-4
+    speed_rate_noise: float = 0.05
     min_turn_speed: float = 0.5
     max_turn_rate: float = 0.5
     turn_model: bool | None = None
@@ -135,7 +138,7 @@ class EstimatorConfig:
 
     def __post_init__(self) -> None:
         c = _checks
-        for name in ("turn_rate_noise", "min_turn_speed"):
+        for name in ("turn_rate_noise", "speed_rate_noise", "min_turn_speed"):
             value = c.at_least(f"EstimatorConfig.{name}", getattr(self, name), 0.0)
             object.__setattr__(self, name, value)
         object.__setattr__(
@@ -188,6 +191,8 @@ class LeaderEstimate:
         turn_rate: ω [rad/s], the leader's estimated turn rate about NED down
             (positive to starboard); 0 when unknown.
         turn_rate_std: 1-σ of ω [rad/s] (inf when unknown).
+        speed_rate: ṡ [m/s²], the rate of the leader's horizontal speed (its
+            along-track acceleration); 0 when unknown.
     """
 
     t: float
@@ -200,6 +205,7 @@ class LeaderEstimate:
     heading: float | None
     turn_rate: float = 0.0
     turn_rate_std: float = math.inf
+    speed_rate: float = 0.0
 
 
 class LeaderEstimator:
@@ -227,6 +233,9 @@ class LeaderEstimator:
         self._chi: float | None = None  # course [rad]; None: the turn filter is not running
         self._omega = 0.0
         self._C = (0.0, 0.0, 0.0)  # (P_χχ, P_χω, P_ωω)
+        self._s: float | None = None  # horizontal speed [m/s]; None: not running
+        self._sdot = 0.0
+        self._Cs = (0.0, 0.0, 0.0)  # (P_ss, P_sṡ, P_ṡṡ)
 
     @property
     def counts(self) -> Mapping[MeasurementVerdict, int]:
@@ -360,8 +369,9 @@ class LeaderEstimator:
             vn, ve = self._v[0], self._v[1]
             sv = math.sqrt(self._P[2])
         speed = math.hypot(vn, ve)
+        self._update_speed(speed, sv * sv, tau)
         if not speed >= max(cfg.min_turn_speed, 1e-6):
-            self._reset_turn()
+            self._chi, self._omega, self._C = None, 0.0, (0.0, 0.0, 0.0)
             return
         chi_m = math.atan2(ve, vn)
         r = (sv / speed) ** 2
@@ -386,9 +396,30 @@ class LeaderEstimator:
         w_max = min(cfg.max_turn_rate, cfg.max_acceleration / speed)
         omega = min(max(omega, -w_max), w_max)
         if not (math.isfinite(chi) and math.isfinite(omega)):
-            self._reset_turn()
+            self._chi, self._omega, self._C = None, 0.0, (0.0, 0.0, 0.0)
             return
         self._chi, self._omega, self._C = math.remainder(chi, 2.0 * math.pi), omega, c_new
+
+    def _update_speed(self, speed: float, r: float, tau: float) -> None:
+        """One step of the filter on [s, ṡ] (the same model as the course filter)."""
+        cfg = self.config
+        if self._s is None or tau <= 0.0:
+            self._s, self._sdot = speed, 0.0
+            self._Cs = (r, 0.0, cfg.max_acceleration * cfg.max_acceleration)
+            return
+        q = cfg.speed_rate_noise
+        cc, cw, ww = self._Cs
+        s = self._s + tau * self._sdot
+        cc = cc + 2.0 * tau * cw + tau * tau * ww + q * tau * tau * tau / 3.0
+        cw = cw + tau * ww + q * tau * tau / 2.0
+        ww = ww + q * tau
+        y = speed - s
+        k1, k2 = cc / (cc + r), cw / (cc + r)
+        s, sdot = s + k1 * y, self._sdot + k2 * y
+        sdot = min(max(sdot, -cfg.max_acceleration), cfg.max_acceleration)
+        if math.isfinite(s) and math.isfinite(sdot):
+            self._s, self._sdot = s, sdot
+            self._Cs = _psd(((1.0 - k1) * cc, (1.0 - k1) * cw, ww - k2 * cw))
 
     def _predicted(self, tau: float) -> tuple[list[float], list[float], tuple[float, float, float]]:
         """Mean and covariance propagated by τ ≥ 0 (F P Fᵀ + Q); along the arc
@@ -444,6 +475,7 @@ class LeaderEstimator:
             heading=self._heading,
             turn_rate=self._omega,
             turn_rate_std=w_std,
+            speed_rate=self._sdot,
         )
 
 

@@ -165,7 +165,9 @@ class Follower:
         # (G19) k_s near a stopped leader: the pursuit of E turns the follower at
         # ~u/|l| = 1/K_∥, which must stay below its course bandwidth.
         self._ks_stopped: float | None = None
+        self._speed_lead = 0.0
         if slot and response is not None:
+            self._speed_lead = response.speed_lead_time
             self._ks_stopped = limits.u_max * loop_time_constant(
                 response.course_lag, response.command_delay
             )
@@ -369,9 +371,15 @@ class Follower:
         if w != 0.0 and self.lead_time > 0.0:  # (G17): turn ahead by ω T_lead, bounded
             angle = min(max(w * self.lead_time, -MAX_LEAD_ANGLE), MAX_LEAD_ANGLE)
             nu = _rotate_horizontal(nu, angle)
-        if self.acceleration_feedforward:  # (G18): a = ω ẑ × ν
+        sdot = est.speed_rate if self._uses_turn else 0.0
+        tx, ty, tz = g.leader_direction.tolist()
+        if sdot != 0.0 and self._speed_lead > 0.0 and est.velocity @ est.velocity > 0.0:
+            # (G17): lead a speed change by ṡ T_lead,u along the leader's direction
+            k = sdot * self._speed_lead
+            nu = nu + np.array([k * tx, k * ty, 0.0 if self.planar else k * tz])
+        if self.acceleration_feedforward:  # (G18): a = ω ẑ × ν + ṡ t̂
             vx, vy, _ = nu.tolist()
-            acc = np.array([-w * vy, w * vx, 0.0])
+            acc = np.array([-w * vy + sdot * tx, w * vx + sdot * ty, 0.0])
         if integ is not None:
             self._update_integral(integ, g, dt, status)
         return self._emit(t, nu, status, g, acceleration=acc)

@@ -277,6 +277,12 @@ class VehicleResponse:
         the delay, plus the course lag unless the autopilot takes the acceleration."""
         return self.command_delay + (0.0 if self.accepts_acceleration else self.course_lag)
 
+    @property
+    def speed_lead_time(self) -> float:
+        """T_lead,u [s] by which the follower leads a change of the leader's speed (G17):
+        the delay, plus the speed lag unless the autopilot takes the acceleration."""
+        return self.command_delay + (0.0 if self.accepts_acceleration else self.time_constant)
+
 
 @dataclass(frozen=True)
 class IntegralAction:
