@@ -103,6 +103,8 @@ class Follower:
         lead_time: T_lead [s] ≥ 0 by which the set-point is turned ahead in a
             turn (G17). None: ``response.lead_time`` in the slot profile when a
             response is given, else 0.
+        intercept: far from E, look ahead by the slot's travel until an
+            intercept at u_max (G22; with ``lookahead="slot"``); None: the profile's.
         response: the vehicle's response (:meth:`for_vehicle` passes it). The
             slot profile uses it for the lead time and, near a stopped leader,
             to keep the closing loop slower than the course loop (G19).
@@ -131,6 +133,7 @@ class Follower:
         acceleration_feedforward: bool | None = None,
         lead_time: float | None = None,
         response: VehicleResponse | None = None,
+        intercept: bool | None = None,
     ) -> None:
         self.profile = _checks.choice("Follower.profile", profile, Profile)
         slot = self.profile is Profile.SLOT
@@ -139,6 +142,11 @@ class Follower:
         if lookahead is None:
             lookahead = LookAhead.SLOT if slot else LookAhead.LEADER
         self.lookahead = _checks.choice("Follower.lookahead", lookahead, LookAhead)
+        if intercept is None:
+            intercept = False
+        if not isinstance(intercept, bool):
+            raise TypeError(f"Follower: intercept must be a bool or None, got {intercept!r}")
+        self.intercept = intercept
         if integral is None:
             integral = slot
         if isinstance(integral, bool):
@@ -298,9 +306,7 @@ class Follower:
         self._last_t = t
         for m in _as_list(leader):
             self.estimator.add(m)
-        if not (
-            _in_range(own.position, MAX_COORDINATE) and _in_range(own.velocity, MAX_VELOCITY)
-        ):
+        if not (_in_range(own.position, MAX_COORDINATE) and _in_range(own.velocity, MAX_VELOCITY)):
             # Own navigation beyond the physical range (geometry.MAX_COORDINATE): nothing
             # sensible can be computed from it. Count it and apply the failsafe.
             self.out_of_range_states += 1
@@ -361,6 +367,7 @@ class Follower:
             lookahead=self.lookahead,
             integral_offset=None if integ is None else self._c,
             turn_rate=w if self.feedforward is Feedforward.SLOT else None,
+            intercept=self.intercept,
         )
         if g.direction_source is DirectionSource.VELOCITY:
             self._last_dir = g.leader_direction

@@ -126,6 +126,7 @@ def guidance(
     lookahead: LookAhead | str = LookAhead.LEADER,
     integral_offset: ArrayLike | None = None,
     turn_rate: ArrayLike | None = None,
+    intercept: bool = False,
 ) -> Guidance:
     """Evaluate the guidance law (docs/guidance-law.md steps 1-9).
 
@@ -156,6 +157,9 @@ def guidance(
         turn_rate: ω_l [rad/s] about NED down (positive to starboard), scalar
             or (N,): adds ω_l ẑ × 𝐃 to v_E (G9s, the slot's velocity in a
             turn). None: nothing added.
+        intercept: with ``lookahead="slot"``, Δ is at least |v_E| T, T the
+            time to intercept E at u_max (G22): far from E the follower
+            steers a collision course to the moving slot instead of chasing it.
 
     Returns:
         :class:`Guidance`.
@@ -222,6 +226,7 @@ def guidance(
                 else _in_range("integral_offset", integral_offset, MAX_COORDINATE)
             ),
             turn_rate=None if turn_rate is None else _turn_rate(turn_rate),
+            intercept=bool(intercept) and along_slot,
         )
     return _guidance_batch(
         _batch_in_range("follower_position", follower_position, MAX_COORDINATE),
@@ -243,6 +248,7 @@ def guidance(
         along_slot=along_slot,
         integral_offset=integral_offset,
         turn_rate=turn_rate,
+        intercept=bool(intercept) and along_slot,
     )
 
 
@@ -317,6 +323,7 @@ def _guidance_one(
     along_slot: bool = False,
     integral_offset: Vec | None = None,
     turn_rate: float | None = None,
+    intercept: bool = False,
 ) -> Guidance:
     """Steps 1-9 for one follower, on Python floats."""
     sqrt = math.sqrt
@@ -411,6 +418,12 @@ def _guidance_one(
         ve_norm = sqrt(vex * vex + vey * vey + vez * vez)
         if ve_norm >= v_lo and ve_norm >= EPS:
             sx, sy, sz = vex / ve_norm, vey / ve_norm, vez / ve_norm
+            if intercept:  # (G22): |l + v_E T| = u_max T
+                u2, vv = limits.u_max * limits.u_max, ve_norm * ve_norm
+                if u2 > vv:
+                    lv = lx_ * vex + ly_ * vey + lz_ * vez
+                    t_int = (lv + sqrt(lv * lv + (u2 - vv) * l_norm * l_norm)) / (u2 - vv)
+                    delta = max(delta, ve_norm * t_int)
     ax_, ay_, az_ = lx_, ly_, lz_
     if integral_offset is not None:  # (G16): the integral shifts the aim
         cx, cy, cz = integral_offset
@@ -507,6 +520,7 @@ def _guidance_batch(
     along_slot: bool = False,
     integral_offset: ArrayLike | None = None,
     turn_rate: ArrayLike | None = None,
+    intercept: bool = False,
 ) -> Guidance:
     """Steps 1-9 for N followers at once, vectorised over rows."""
     offset = (
@@ -616,6 +630,13 @@ def _guidance_batch(
         ve_norm = np.sqrt(_dot(v_e, v_e))
         ok = (ve_norm >= v_lo) & (ve_norm >= EPS)
         p_hat = np.where(ok[:, None], v_e / np.where(ok, ve_norm, 1.0)[:, None], t_hat)
+        if intercept:
+            u2, vv = limits.u_max * limits.u_max, ve_norm * ve_norm
+            lv = _dot(err, v_e)
+            can = ok & (u2 > vv)
+            den = np.where(can, u2 - vv, 1.0)
+            t_int = (lv + np.sqrt(lv * lv + np.where(can, u2 - vv, 0.0) * l_norm * l_norm)) / den
+            delta = np.where(can, np.maximum(delta, ve_norm * t_int), delta)
     aim = err
     if offset is not None:
         c = _rows("integral_offset", offset, n)
