@@ -509,7 +509,7 @@ def _rotate_horizontal(v: FloatArray, angle: float) -> FloatArray:
 
 def _in_range(v: FloatArray, limit: float) -> bool:
     """All three entries within ±limit (False for NaN)."""
-    x, y, z = v.tolist()
+    x, y, z = (float(c) for c in v.tolist())
     return abs(x) <= limit and abs(y) <= limit and abs(z) <= limit
 
 
