@@ -234,12 +234,14 @@ class Follower:
         self._c = [0.0, 0.0, 0.0]  # the integral state (G16) restarts with each reference
         self._prev_l: float | None = None
         self._closing = 0.0
+        self._hold = math.inf
 
     def set_gains(self, gains: Gains) -> None:
         if not isinstance(gains, Gains):
             raise TypeError(f"gains must be a Gains, got {type(gains).__name__}")
         self.gains = gains
         self._c = [0.0, 0.0, 0.0]
+        self._hold = math.inf
 
     @classmethod
     def for_vehicle(
@@ -277,6 +279,7 @@ class Follower:
         self._c = [0.0, 0.0, 0.0]
         self._prev_l = None
         self._closing = 0.0
+        self._hold = math.inf
 
     # -- the controller -----------------------------------------------------
     def update(
@@ -397,10 +400,11 @@ class Follower:
     ) -> None:
         """ċ = l_⊥/(n K_⊥) + l_∥/(n K_∥) along unit(v_E), gated and bounded (G16).
 
-        Integrates only near E (|l| ≤ gate·Δ_E, floor 2 ε_f) and only while the
-        error is quasi-steady: while |l| shrinks faster than |l|/(2 K_⊥) by
-        itself (a transient after a reference change or a manoeuvre) the
-        integrator holds, so transients do not wind it up.
+        Integrates only near E (|l| ≤ gate·Δ_E, floor 2 ε_f), not during the
+        first K_⊥ after a reference change (or the start), and only while the
+        error is quasi-steady: while |l| shrinks or grows faster than |l|/(2 K_⊥)
+        (a transient after a manoeuvre) the integrator holds, so transients do
+        not wind it up.
         """
         if dt <= 0.0 or status is not FollowerStatus.TRACKING:
             self._prev_l = None
@@ -418,8 +422,16 @@ class Follower:
         if prev is not None:  # closing rate of |l|, low-passed over K_⊥/4
             alpha = dt / (0.25 * k_loop + dt)
             self._closing += alpha * ((prev - l_norm) / dt - self._closing)
+        if self._hold == math.inf:  # a new reference (or start): hold for K_⊥ first
+            self._hold = k_loop
+        self._hold -= dt
+        if self._hold > 0.0:
+            return
         eps_f = formation_tolerance(self.formation) if self.tolerance is None else self.tolerance
-        if l_norm > max(integ.gate * delta_e, 2.0 * eps_f) or self._closing > 0.5 * l_norm / k_loop:
+        if (
+            l_norm > max(integ.gate * delta_e, 2.0 * eps_f)
+            or abs(self._closing) > 0.5 * l_norm / k_loop
+        ):
             return
         px, py, pz = vx / speed, vy / speed, vz / speed
         l_par = lx * px + ly * py + lz * pz
