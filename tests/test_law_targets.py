@@ -52,7 +52,7 @@ def _kinematic_turn(profile: str, psi: float, **kw: Any) -> float:
 
 @pytest.mark.parametrize("psi", [270.0, 90.0, 180.0], ids=["outside", "inside", "astern"])
 def test_kinematic_follower_holds_its_slot_in_a_steady_turn(psi: float) -> None:
-    # Measured: 0.03 m at each bearing (the paper profile: 1.6, 2.0 and 12.0 m).
+    # Measured: 0.012-0.015 m (the paper profile: 1.6, 2.0 and 12.0 m).
     assert _kinematic_turn("slot", psi) <= 0.1
     assert _kinematic_turn("paper", psi) > 1.0  # the paper's law does not: 1.6-12 m
 
@@ -79,7 +79,7 @@ def _cross_current_offset(**kw: Any) -> float:
 
 def test_heading_only_autopilot_in_cross_current_keeps_no_offset() -> None:
     """simple_marine steers heading only; a 0.6 m/s current sets it across the track."""
-    # Measured: 1e-9 m with the integral action, 1.3 m without (the paper's gains and
+    # Measured: 1e-9 m with the integral action, 2.1 m without (the paper's gains and
     # profile: 17.75 m in the benchmark).
     assert _cross_current_offset() <= 0.5
     assert _cross_current_offset(integral=False) > 0.5
@@ -124,4 +124,4 @@ def test_moos_trail_turn_targets() -> None:
     # 0.8 D: tried, 33.4 s with 20.4 m separation). This bound guards the figure.
     assert settle <= 36.0, settle
     assert sep.min() >= 24.0, sep.min()  # measured 28.8 m
-    assert np.sqrt(np.mean(steady**2)) <= 0.3  # measured 2e-5 m
+    assert np.sqrt(np.mean(steady**2)) <= 0.3  # measured 4e-7 m
