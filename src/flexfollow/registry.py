@@ -50,7 +50,9 @@ from flexfollow.parameters import (
     Formation,
     FrameKind,
     Gains,
+    IntegralAction,
     Limits,
+    LookAhead,
     Profile,
     Repulsion,
 )
@@ -255,7 +257,7 @@ class Entry:
     integer: frozenset[str] = field(default_factory=frozenset)
     choices: dict[str, tuple[ParamValue, ...]] = field(default_factory=dict)
     params: dict[str, Param] = field(default_factory=dict)
-    vehicle_defaults: Callable[[Vehicle], dict[str, ParamValue]] | None = None
+    vehicle_defaults: Callable[[Vehicle, Limits | None], dict[str, ParamValue]] | None = None
 
     def problems(self, params: Mapping[str, Any]) -> list[tuple[str, str]]:
         """(parameter, why) for every unknown or invalid entry of ``params``."""
@@ -279,9 +281,10 @@ class Entry:
             raise ValueError(label + "; ".join(f"parameter {k!r} {why}" for k, why in bad))
         return {**self.defaults, **params}
 
-    def defaults_for(self, vehicle: Vehicle) -> dict[str, ParamValue]:
-        """Every default, the vehicle-derived ones (flexfollow's gains) included."""
-        extra = {} if self.vehicle_defaults is None else self.vehicle_defaults(vehicle)
+    def defaults_for(self, vehicle: Vehicle, limits: Limits | None = None) -> dict[str, ParamValue]:
+        """Every default, the vehicle-derived ones (flexfollow's gains, for the
+        follower's ``limits`` when given) included."""
+        extra = {} if self.vehicle_defaults is None else self.vehicle_defaults(vehicle, limits)
         return {**self.defaults, **extra}
 
     def make(
@@ -297,7 +300,7 @@ def entry(
     *,
     vehicles: frozenset[str] = ALL_VEHICLES,
     describes: str,
-    vehicle_defaults: Callable[[Vehicle], dict[str, ParamValue]] | None = None,
+    vehicle_defaults: Callable[[Vehicle, Limits | None], dict[str, ParamValue]] | None = None,
 ) -> Entry:
     """An :class:`Entry` whose defaults, space, integers and choices come from ``params``."""
     return Entry(
@@ -318,10 +321,13 @@ def entry(
 _GAINS = ("k0", "kl", "kp", "ks")
 
 
-def profile_gains(profile: Profile, vehicle: Vehicle) -> Gains:
+def profile_gains(profile: Profile, vehicle: Vehicle, limits: Limits | None = None) -> Gains:
     """The gains a profile uses when none are named: the paper's
-    (:meth:`Gains.paper`) or the vehicle's (:meth:`Gains.for_vehicle`)."""
-    return Gains.paper() if profile is Profile.PAPER else Gains.for_vehicle(vehicle.response)
+    (:meth:`Gains.paper`) or the vehicle's (:meth:`Gains.for_vehicle`, with the
+    follower's speed limit when known)."""
+    if profile is Profile.PAPER:
+        return Gains.paper()
+    return Gains.for_vehicle(vehicle.response, u_max=None if limits is None else limits.u_max)
 
 
 def follower(
@@ -340,13 +346,20 @@ def follower(
 
     Gains not named in ``params`` come from the profile
     (:func:`profile_gains`); every other parameter from :data:`CONTROLLERS`'
-    defaults. The scenario builder passes the structured parts (repulsion,
-    estimator) that have no flat form.
+    defaults. ``integral`` and ``integral_time_factor`` make the
+    :class:`~flexfollow.IntegralAction`; the rest are Follower keywords of the
+    same name. The vehicle's response goes to the follower (the slot profile's
+    lead time and stopped-leader gain; the paper profile ignores it). The
+    scenario builder passes the structured parts (repulsion, estimator) that
+    have no flat form.
     """
-    base = profile_gains(profile, vehicle)
+    base = profile_gains(profile, vehicle, limits)
     g = {k: float(params.get(k, getattr(base, k))) for k in _GAINS}
     # every other flat parameter is a Follower keyword of the same name
     options: dict[str, Any] = {k: v for k, v in params.items() if k not in _GAINS}
+    factor = options.pop("integral_time_factor", None)
+    if options.get("integral") is True and factor is not None:
+        options["integral"] = IntegralAction(time_factor=float(factor))
     timeout = float(options.get("timeout", _follower_default("timeout")))
     if estimator is None:
         estimator = EstimatorConfig(restart_gap=timeout)
@@ -359,6 +372,7 @@ def follower(
         tolerance=tolerance,
         estimator=estimator,
         profile=profile,
+        response=vehicle.response,
         **options,
     )
 
@@ -374,18 +388,25 @@ def _option(name: str, **kw: Any) -> Param:
     return Param(_follower_default(name), **kw)
 
 
-def _flexfollow_params() -> dict[str, Param]:
-    return {
+def _flexfollow_params(profile: Profile) -> dict[str, Param]:
+    """The parameters of one profile. The slot profile's own elements (each a
+    Follower keyword whose default depends on the profile) are tuned there; the
+    paper profile tunes only what the paper's law has."""
+    slot = profile is Profile.SLOT
+    out = {
         "k0": Param(None, (1.0, 100.0), low=0.0, high=1.0e5, unit="m", doc="look-ahead far from E"),
         "kl": Param(None, (0.0, 100.0), low=0.0, high=1.0e5, unit="m", doc="look-ahead near E"),
         "kp": Param(None, (0.2, 1.0), low=0.0, high=1.0, doc="closing speed / u_max"),
         "ks": Param(
             None, (2.0, 60.0), low=1.0e-3, high=1.0e5, unit="m", doc="closing-speed saturation"
         ),
-        "feedforward": _option(
-            "feedforward",
-            choices=tuple(f.value for f in Feedforward),
-            doc="v_E: the leader's velocity or the slot's (equilibrium)",
+        "feedforward": Param(
+            (Feedforward.SLOT if slot else Feedforward.LEADER).value,
+            choices=tuple(f.value for f in Feedforward)
+            if slot
+            else (Feedforward.LEADER.value, Feedforward.EQUILIBRIUM.value),
+            doc="v_E: the leader's velocity, the filtered d𝐃/dt one (equilibrium) or "
+            "v_l + ω×𝐃 (slot)",
         ),
         "feedforward_time_constant": _option(
             "feedforward_time_constant",
@@ -398,7 +419,8 @@ def _flexfollow_params() -> dict[str, Param]:
         "frame": _option(
             "frame",
             choices=tuple(f.value for f in FrameKind),
-            doc="leader frame from its course or its velocity",
+            tuned=False,
+            doc="leader frame from its course or its velocity (what the formation means)",
         ),
         "failsafe": _option(
             "failsafe",
@@ -409,7 +431,28 @@ def _flexfollow_params() -> dict[str, Param]:
         "timeout": _option("timeout", **_spec(_TIMEOUT)),
         "stale_after": _option("stale_after", **_spec(_STALE)),
     }
-    # A new option of the law is one line above, named as its Follower keyword.
+    if slot:
+        out |= {
+            "lookahead": Param(
+                LookAhead.SLOT.value,
+                choices=tuple(f.value for f in LookAhead),
+                doc="F ahead of E along the leader's motion or the slot's own",
+            ),
+            "integral": Param(True, choices=_FLAG, doc="cross-track integral action"),
+            "integral_time_factor": Param(
+                IntegralAction().time_factor,
+                (1.0, 8.0),
+                low=1.0,
+                high=1.0e6,
+                doc="integrator time constant / loop time constant",
+            ),
+            "acceleration_feedforward": Param(
+                True, choices=_FLAG, doc="the slot's acceleration in the Command"
+            ),
+            "intercept": Param(False, choices=_FLAG, doc="aim at the slot's intercept point"),
+        }
+    return out
+    # A new option of the law is one entry above, named as its Follower keyword.
 
 
 def _flexfollow_build(profile: Profile) -> Builder:
@@ -421,9 +464,9 @@ def _flexfollow_build(profile: Profile) -> Builder:
     return build
 
 
-def _gains_of(profile: Profile) -> Callable[[Vehicle], dict[str, ParamValue]]:
-    def gains(vehicle: Vehicle) -> dict[str, ParamValue]:
-        g = profile_gains(profile, vehicle)
+def _gains_of(profile: Profile) -> Callable[[Vehicle, Limits | None], dict[str, ParamValue]]:
+    def gains(vehicle: Vehicle, limits: Limits | None) -> dict[str, ParamValue]:
+        g = profile_gains(profile, vehicle, limits)
         return {k: float(getattr(g, k)) for k in _GAINS}
 
     return gains
@@ -587,14 +630,14 @@ _PP, _CB, _PX, _MO = (
 CONTROLLERS: dict[str, Entry] = {
     "flexfollow": entry(
         _flexfollow_build(Profile.SLOT),
-        _flexfollow_params(),
+        _flexfollow_params(Profile.SLOT),
         describes="the project's law, slot profile (docs/guidance-law.md); gains from the "
         "vehicle (Gains.for_vehicle) unless named",
         vehicle_defaults=_gains_of(Profile.SLOT),
     ),
     "flexfollow_paper": entry(
         _flexfollow_build(Profile.PAPER),
-        _flexfollow_params(),
+        _flexfollow_params(Profile.PAPER),
         describes="the paper's law exactly (docs/guidance-law.md), the paper's gains "
         "(Gains.paper) unless named",
         vehicle_defaults=_gains_of(Profile.PAPER),

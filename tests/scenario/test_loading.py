@@ -147,8 +147,8 @@ def test_the_follower_gets_the_file_s_parameters(write: Write) -> None:
     assert isinstance(follower, Follower)
     assert (follower.formation.distance, follower.formation.bearing_deg) == (30.0, 270.0)
     assert follower.formation.elevation_deg == 10.0
-    # the gains it names; the rest from the vehicle (the slot profile's default)
-    rest = Gains.for_vehicle(otter().response)
+    # the gains it names; the rest from the vehicle at its u_max (the slot profile's default)
+    rest = Gains.for_vehicle(otter().response, u_max=2.0)
     assert (follower.gains.k0, follower.gains.kl, follower.gains.kp) == (5.0, rest.kl, 0.5)
     assert follower.gains.ks == rest.ks and follower.profile is Profile.SLOT
     assert follower.limits.u_max == 2.0

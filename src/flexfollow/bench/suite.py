@@ -47,6 +47,7 @@ from flexfollow.bench.situations import (
     Situation,
     VehicleKind,
 )
+from flexfollow.parameters import Limits
 
 COLLISION_PENALTY = 5.0
 FAILURE_PENALTY = 10.0
@@ -81,7 +82,7 @@ def defaults_for(name: str, kind: VehicleKind) -> dict[str, Any]:
     """Controller ``name``'s defaults on the follower of ``kind``, the vehicle-derived
     ones (flexfollow's gains from :meth:`flexfollow.Gains.for_vehicle`) included."""
     p = PROFILES[kind]
-    return REGISTRY[name].defaults_for(p.factory(command_delay=p.delay))
+    return REGISTRY[name].defaults_for(p.factory(command_delay=p.delay), Limits(p.u_max, p.u_min))
 
 
 def tune_all(

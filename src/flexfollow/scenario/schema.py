@@ -318,7 +318,7 @@ class FollowConfig(Table):
     u_min_mps: Speed | None = None
     planar: Bool | None = None
     frame: Literal["course", "velocity"] = "course"
-    feedforward: Literal["leader", "equilibrium"] = "leader"
+    feedforward: Literal["leader", "equilibrium", "slot"] = "leader"
     feedforward_time_constant_s: Duration = 1.0
     failsafe: Literal["stop", "hold", "continue"] = "stop"
     timeout_s: PositiveDuration = defaults.TIMEOUT
