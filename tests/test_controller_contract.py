@@ -41,6 +41,7 @@ from flexfollow.baselines import (
     PX4FollowTargetParams,
 )
 from flexfollow.controller import Controller
+from flexfollow.safety import SafeController, SafetyConfig
 from flexfollow.sim.leaders import Lawnmower, Scripted, ScriptEntry, WaypointRoute
 
 Factory = Callable[[], Any]
@@ -179,6 +180,36 @@ CONTROLLERS = [
         ),
         U_MAX,
         id="follower-pure-pursuit-bounded-repulsion",
+    ),
+    *(
+        pytest.param(
+            lambda make=make, planar=planar: SafeController(
+                make(),
+                SafetyConfig(8.0, margin=1.0, delay=0.5, u_min=0.5),
+                Limits(3.0, 0.5),
+                planar=planar,
+            ),
+            U_MAX,
+            id=f"safe-{name}",
+        )
+        for name, make, planar in [
+            ("pure-pursuit", lambda: PurePursuit(Formation(20.0, 180.0), Limits(4.0)), False),
+            ("constant-bearing", lambda: ConstantBearing(Formation(20.0, 90.0), Limits(3.0)), True),
+            ("ardupilot", lambda: ArduPilotFollow(Formation(20.0, 180.0), Limits(4.0)), False),
+            ("px4", lambda: PX4FollowTarget(Formation(12.0, 270.0), Limits(2.5)), True),
+            ("moos", lambda: MoosTrail(Formation(30.0, 180.0), Limits(3.0)), True),
+        ]
+    ),
+    pytest.param(
+        lambda: Follower(
+            Formation(30.0, 270.0),
+            _G,
+            Limits(3.0, 0.5),
+            planar=True,
+            safety=SafetyConfig.for_formation(Formation(30.0, 270.0), Limits(3.0, 0.5)),
+        ),
+        U_MAX,
+        id="follower-planar-safety",
     ),
     pytest.param(
         lambda: WaypointRoute(

@@ -11,6 +11,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Protocol, TypeAlias, runtime_checkable
 
+from numpy.typing import ArrayLike
+
 from flexfollow.state import Command, LeaderMeasurement, VehicleState
 
 LeaderInput: TypeAlias = LeaderMeasurement | Sequence[LeaderMeasurement] | None
@@ -30,3 +32,26 @@ class Controller(Protocol):
     """
 
     def update(self, t: float, own: VehicleState, leader: LeaderInput) -> Command: ...
+
+
+@runtime_checkable
+class NeighbourAware(Protocol):
+    """A controller that also takes the positions of other vehicles to keep clear of.
+
+    The optional capability the simulator looks for (``accepts_neighbours``)
+    before it passes ``neighbours``: (M, 3) NED positions [m] of the bodies a
+    follower must avoid (other followers of its formation, for instance).
+    :class:`~flexfollow.Follower` and :class:`~flexfollow.safety.SafeController`
+    have it.
+    """
+
+    accepts_neighbours: bool
+
+    def update(
+        self,
+        t: float,
+        own: VehicleState,
+        leader: LeaderInput,
+        *,
+        neighbours: ArrayLike | Sequence[ArrayLike] = (),
+    ) -> Command: ...

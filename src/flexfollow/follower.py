@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike
 
 from flexfollow import _checks
 from flexfollow.controller import LeaderInput
-from flexfollow.estimation import EstimatorConfig, LeaderEstimator
+from flexfollow.estimation import EstimatorConfig, LeaderEstimate, LeaderEstimator
 from flexfollow.guidance import DEFAULT_STOPPED_SPEED, DirectionSource, Guidance, guidance
 from flexfollow.parameters import (
     Feedforward,
@@ -36,7 +36,15 @@ from flexfollow.parameters import (
     Profile,
     Repulsion,
 )
-from flexfollow.state import Command, Failsafe, FollowerStatus, LeaderMeasurement, VehicleState
+from flexfollow.safety import SafetyConfig, SafetyLayer
+from flexfollow.state import (
+    Command,
+    Failsafe,
+    FollowerStatus,
+    LeaderMeasurement,
+    SafetyAction,
+    VehicleState,
+)
 
 FloatArray = _checks.FloatArray
 
@@ -62,7 +70,11 @@ class Follower:
         tolerance: ε_f [m] of the formation phase.
         profile: ``"paper"`` (the paper's law, bit for bit) or ``"slot"``
             (the default profile, docs/guidance-law.md).
+        safety: the safety layer (keep-out filter and go-around,
+            docs/safety.md), or None for none.
     """
+
+    accepts_neighbours = True
 
     def __init__(
         self,
@@ -82,6 +94,7 @@ class Follower:
         stopped_speed: float = DEFAULT_STOPPED_SPEED,
         tolerance: float | None = None,
         profile: Profile | str = Profile.PAPER,
+        safety: SafetyConfig | None = None,
     ) -> None:
         self.profile = _checks.choice("Follower.profile", profile, Profile)
         self.set_formation(formation)
@@ -110,6 +123,10 @@ class Follower:
         if estimator is None:
             estimator = EstimatorConfig(restart_gap=self.timeout)
         self.estimator = LeaderEstimator(estimator)
+        if safety is not None and not isinstance(safety, SafetyConfig):
+            raise TypeError(f"Follower: safety must be a SafetyConfig, got {safety!r}")
+        self.safety = None if safety is None else SafetyLayer(safety, limits, planar=self.planar)
+        """The safety layer (its counters: ``filtered``, ``go_around``, ``infeasible``)."""
         self.non_finite_commands = 0
         """How often the final check replaced a non-finite command (should stay 0)."""
         self.reset()
@@ -138,6 +155,8 @@ class Follower:
         self._last_nu = np.zeros(3)
         self._last_course = 0.0
         self._last_leader_velocity: FloatArray | None = None
+        if self.safety is not None:
+            self.safety.reset()
 
     # -- the controller -----------------------------------------------------
     def update(
@@ -179,7 +198,8 @@ class Follower:
             est = None
         if est is None or est.age > self.timeout:
             self._prev_d = None
-            return self._emit(t, self._failsafe_velocity(), FollowerStatus.LOST, None)
+            nu, action = self._safe(t, own, self._failsafe_velocity(), None, neighbours)
+            return self._emit(t, nu, FollowerStatus.LOST, None, action)
         status = (
             FollowerStatus.PREDICTING if est.age > self.stale_after else FollowerStatus.TRACKING
         )
@@ -188,11 +208,14 @@ class Follower:
         v_e = None
         if self.feedforward is Feedforward.EQUILIBRIUM:
             v_e = est.velocity + self._d_dot
+        formation = self.formation
+        if self.safety is not None:  # go-around: the slot travels around the leader
+            formation = self.safety.shape(t, own.position, est.position, est.velocity, formation)
         g = guidance(
             own.position,
             est.position,
             est.velocity,
-            self.formation,
+            formation,
             self.gains,
             self.limits,
             planar=self.planar,
@@ -210,7 +233,8 @@ class Follower:
             self._last_dir = g.leader_direction
         self._last_fwd = g.forward
         self._update_d_dot(g.formation_vector, dt)
-        return self._emit(t, g.velocity, status, g)
+        nu, action = self._safe(t, own, g.velocity, est, neighbours)
+        return self._emit(t, nu, status, g, action)
 
     # -- internals ----------------------------------------------------------
     def _update_d_dot(self, d_vec: FloatArray, dt: float) -> None:
@@ -233,8 +257,30 @@ class Follower:
             return v
         return np.zeros(3)
 
+    def _safe(
+        self,
+        t: float,
+        own: VehicleState,
+        nu: FloatArray,
+        est: LeaderEstimate | None,
+        neighbours: ArrayLike | Sequence[ArrayLike],
+    ) -> tuple[FloatArray, SafetyAction]:
+        """The safety filter on ν (docs/safety.md); ν unchanged without a safety layer."""
+        if self.safety is None:
+            return nu, SafetyAction.NONE
+        if not _finite3(nu):
+            return nu, SafetyAction.NONE  # _emit replaces it and counts it
+        lp = None if est is None else est.position
+        lv = None if est is None else est.velocity
+        return self.safety.apply(t, own, nu, lp, lv, neighbours)
+
     def _emit(
-        self, t: float, nu: FloatArray, status: FollowerStatus, g: Guidance | None
+        self,
+        t: float,
+        nu: FloatArray,
+        status: FollowerStatus,
+        g: Guidance | None,
+        safety: SafetyAction = SafetyAction.NONE,
     ) -> Command:
         if not _finite3(nu):  # cannot happen for finite inputs; never pass it on
             self.non_finite_commands += 1
@@ -243,7 +289,7 @@ class Follower:
         if norm > self.limits.u_max:
             nu = nu * (self.limits.u_max / norm)
         cmd = Command.from_velocity(
-            t, nu, status=status, guidance=g, fallback_course=self._last_course
+            t, nu, status=status, guidance=g, fallback_course=self._last_course, safety=safety
         )
         self._last_nu = cmd.velocity
         self._last_course = cmd.course

@@ -31,8 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexfollow import _checks
-from flexfollow.controller import Controller
-from flexfollow.follower import Follower
+from flexfollow.controller import Controller, NeighbourAware
 from flexfollow.parameters import Formation
 from flexfollow.sim.disturbances import GnssNoise, OceanCurrent, Wind
 from flexfollow.sim.integrate import CommandDelay, rk4_step
@@ -477,7 +476,7 @@ class World:
                     else:
                         ls = true_states[li]
                         msgs = [LeaderMeasurement(t, ls.position, ls.velocity, heading=ls.heading)]
-                if avoid_idx[i] and isinstance(b.controller, Follower):
+                if avoid_idx[i] and isinstance(b.controller, NeighbourAware):
                     nbs = np.array([true_states[j].position for j in avoid_idx[i]])
                     c = b.controller.update(t, own, msgs, neighbours=nbs)
                 else:

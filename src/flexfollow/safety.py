@@ -1,0 +1,969 @@
+"""The safety layer: a keep-out radius every controller can wear (docs/safety.md).
+
+Three pieces, usable on their own:
+
+* :class:`SafetyFilter` — a control-barrier-function (CBF) projection of the
+  velocity set-point ν. For every obstacle o (the leader, each neighbour) the
+  barrier h_o = |p̃_o| − R_eff,o ≥ 0 on the relative position p̃_o = r_f − r_o
+  *predicted over the set-point delay and the velocity response* must decay no
+  faster than ḣ ≥ −α h (Ames et al. 2017, "Control barrier function based
+  quadratic programs"). For a kinematic follower ṙ_f = ν this is the linear
+  constraint n̂_o·ν ≥ n̂_o·v_o − α h_o (n̂_o = p̃_o/|p̃_o|), so the safe set-point
+  is the Euclidean projection of ν onto the intersection of these half-spaces
+  and the speed ball |ν| ≤ u_max: a closed form for one obstacle
+  (:func:`project_one`), an exact enumeration of the KKT active sets for several
+  (:func:`project`). Vehicles that cannot stop (u_min > 0) execute any small ν
+  as u_min along its course; for them the admissible set is the ball minus the
+  disk |ν_xy| < u_min (not convex, it does not contain 0), and the projection
+  is completed on the circle |ν_xy| = u_min (:func:`project_min_speed`). Their
+  turn-rate limit enlarges the keep-out by the advance of a turn away from
+  the obstacle.
+* :class:`GoAround` — a reference shaper for flexfollow: when the straight
+  path from the follower to its slot would pass within the go-around radius of
+  the leader or cross the leader's bow, the formation bearing travels around
+  the leader on an arc (through the stern) along an acceleration-limited
+  profile, as PX4's Follow-Target moves its orbit angle, so the filter never
+  has to stop the follower in front of the leader.
+* :class:`SafeController` — wraps any :class:`~flexfollow.controller.Controller`
+  (the baselines): its own small leader estimate, the velocity filter (no
+  go-around: a baseline's reference is its own), ``Command.safety`` and
+  counters.
+
+:class:`SafetyLayer` bundles filter, go-around and the set-point pipeline the
+delay prediction needs; :class:`~flexfollow.Follower` and
+:class:`SafeController` both use it. Numpy only (the core's rule).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from itertools import combinations
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from flexfollow import _checks
+from flexfollow.controller import Controller, LeaderInput, NeighbourAware
+from flexfollow.parameters import Formation, Limits, VehicleResponse
+from flexfollow.state import Command, LeaderMeasurement, SafetyAction, VehicleState
+
+FloatArray = _checks.FloatArray
+
+_TWO_PI = 2.0 * math.pi
+_TOL = 1e-9
+"""Feasibility tolerance of the projections [m/s]."""
+
+__all__ = [
+    "GoAround",
+    "LeaderTrack",
+    "SafeController",
+    "SafetyConfig",
+    "SafetyFilter",
+    "SafetyLayer",
+    "project",
+    "project_min_speed",
+    "project_one",
+]
+
+
+# --------------------------------------------------------------------------- config
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Parameters of the safety layer (docs/safety.md, "parameters").
+
+    Attributes:
+        radius: R_s [m], > 0: the keep-out radius around the leader and each
+            neighbour; the true separation is meant never to fall below it.
+        margin: [m], ≥ 0: added to R_s in the barrier, for measurement noise
+            and the error of the constant-velocity obstacle prediction.
+        decay: α [1/s], > 0: the barrier may shrink no faster than ḣ = −α h
+            (larger: the follower may approach the keep-out faster).
+        delay: τ_d [s], ≥ 0: the set-point transport delay; the relative
+            position is predicted over it (from the set-points already sent).
+        time_constant: τ [s], ≥ 0: the velocity response's time constant; the
+            prediction continues over it at the predicted velocity.
+        u_min: [m/s], ≥ 0: the slowest horizontal speed the vehicle holds
+            (AUVs cannot stop): set-points are projected onto |ν_xy| ≥ u_min.
+        turn_rate: [rad/s], > 0, or None: the vehicle's largest turn rate; with
+            it the keep-out grows by the advance ρ(1 − sin β) of a turn away
+            from the obstacle (ρ = speed/turn_rate, β the angle between the
+            own velocity and the line of sight). None: turns are fast.
+        horizontal: measure the keep-out in the horizontal plane only (a
+            vertical cylinder): robust to vertical navigation noise, but a
+            follower could not then pass above or below the leader.
+        go_around: shape flexfollow's reference around the leader (GoAround).
+        clearance: [m], ≥ 0: the go-around starts when the straight path to the
+            slot passes within R_s + margin + clearance of the leader.
+        bow_length: [m], ≥ 0: length of the leader's bow line ahead of it that
+            a path to the slot must not cross (0: no bow check).
+        arc_speed: fraction in (0, 1] of the tangential speed the follower can
+            spare, √(u_max² − |v_l|²), used as the arc's top speed.
+        arc_acceleration: [m/s²], > 0: tangential acceleration of the arc.
+        leader_timeout: [s], > 0: SafeController forgets a leader whose
+            newest report is older than this.
+    """
+
+    radius: float
+    margin: float = 0.0
+    decay: float = 1.0
+    delay: float = 0.0
+    time_constant: float = 0.0
+    u_min: float = 0.0
+    turn_rate: float | None = None
+    horizontal: bool = False
+    go_around: bool = True
+    clearance: float = 0.0
+    bow_length: float = 0.0
+    arc_speed: float = 0.8
+    arc_acceleration: float = 0.2
+    leader_timeout: float = 3.0
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(self, "radius", _checks.at_least("SafetyConfig.radius", self.radius, 0.0, strict=True))
+        s(self, "margin", _checks.at_least("SafetyConfig.margin", self.margin, 0.0))
+        s(self, "decay", _checks.at_least("SafetyConfig.decay", self.decay, 0.0, strict=True))
+        s(self, "delay", _checks.at_least("SafetyConfig.delay", self.delay, 0.0))
+        s(
+            self,
+            "time_constant",
+            _checks.at_least("SafetyConfig.time_constant", self.time_constant, 0.0),
+        )
+        s(self, "u_min", _checks.at_least("SafetyConfig.u_min", self.u_min, 0.0))
+        if self.turn_rate is not None:
+            s(
+                self,
+                "turn_rate",
+                _checks.at_least("SafetyConfig.turn_rate", self.turn_rate, 0.0, strict=True),
+            )
+        for name in ("horizontal", "go_around"):
+            if not isinstance(getattr(self, name), bool):
+                raise TypeError(f"SafetyConfig.{name} must be a bool, got {getattr(self, name)!r}")
+        s(self, "clearance", _checks.at_least("SafetyConfig.clearance", self.clearance, 0.0))
+        s(self, "bow_length", _checks.at_least("SafetyConfig.bow_length", self.bow_length, 0.0))
+        arc = _checks.between("SafetyConfig.arc_speed", self.arc_speed, 0.0, 1.0)
+        if arc == 0.0:
+            raise ValueError(f"SafetyConfig.arc_speed must be > 0, got {self.arc_speed!r}")
+        s(self, "arc_speed", arc)
+        s(
+            self,
+            "arc_acceleration",
+            _checks.at_least(
+                "SafetyConfig.arc_acceleration", self.arc_acceleration, 0.0, strict=True
+            ),
+        )
+        s(
+            self,
+            "leader_timeout",
+            _checks.at_least("SafetyConfig.leader_timeout", self.leader_timeout, 0.0, strict=True),
+        )
+
+    @property
+    def horizon(self) -> float:
+        """T_h = τ_d + τ [s]: how far ahead the relative position is predicted."""
+        return self.delay + self.time_constant
+
+    @property
+    def go_around_radius(self) -> float:
+        """R_go = R_s + margin + clearance [m]."""
+        return self.radius + self.margin + self.clearance
+
+    @classmethod
+    def for_formation(
+        cls,
+        formation: Formation,
+        limits: Limits,
+        response: VehicleResponse | None = None,
+        *,
+        turn_rate: float | None = None,
+    ) -> SafetyConfig:
+        """Defaults scaled to the formation and the vehicle (docs/safety.md, "defaults").
+
+        R_s = max(0.4 D, 1 m): below the slot by 0.6 D, so the barrier never acts
+        in formation, and above the GNSS error and hull size for D ≥ 20 m;
+        margin = max(0.5 m, 0.05 D); clearance = 0.15 D (R_go = 0.6 D, below the
+        0.71 D at which the chord of a 90° swing of the slot passes the leader);
+        bow line = 0.9 D (swings of less than ±25° across the bow take the chord);
+        α = 1/(2 T_h) within [0.05, 1] 1/s with T_h = τ_d + τ
+        (a delayed loop with α T_h ≤ 1/2 does not overshoot the barrier);
+        u_min from ``limits``; a vertical-cylinder keep-out when the slot's
+        horizontal distance D cos Φ is at least 2 R_s.
+        """
+        if not isinstance(formation, Formation):
+            raise TypeError(f"formation must be a Formation, got {type(formation).__name__}")
+        if not isinstance(limits, Limits):
+            raise TypeError(f"limits must be a Limits, got {type(limits).__name__}")
+        if response is not None and not isinstance(response, VehicleResponse):
+            raise TypeError(f"response must be a VehicleResponse, got {response!r}")
+        d = formation.distance
+        radius = max(0.4 * d, 1.0)
+        delay = 0.0 if response is None else response.command_delay
+        tau = 0.0 if response is None else response.time_constant
+        horizon = delay + tau
+        decay = 1.0 if horizon <= 0.0 else min(1.0, max(0.05, 0.5 / horizon))
+        horizontal = d * math.cos(formation.elevation) >= 2.0 * radius
+        return cls(
+            radius=radius,
+            margin=max(0.5, 0.05 * d),
+            decay=decay,
+            delay=delay,
+            time_constant=tau,
+            u_min=limits.u_min,
+            turn_rate=turn_rate,
+            horizontal=horizontal,
+            clearance=0.15 * d,
+            bow_length=0.9 * d,
+        )
+
+
+# --------------------------------------------------------------------------- projections
+
+
+def project_one(
+    nu: ArrayLike, normal: ArrayLike, bound: float, u_max: float
+) -> tuple[FloatArray, bool]:
+    """Closed-form projection of ν onto {x : n̂·x ≥ b, |x| ≤ u_max} (docs/safety.md eq. P1).
+
+    With n̂ a unit vector: if n̂·ν ≥ b, the half-space projection is ν itself,
+    else ν + (b − n̂·ν) n̂. If that is inside the ball it is the answer;
+    otherwise the optimum lies on the sphere: the radial point u_max ν/|ν| if
+    it satisfies the half-space, else the point of the sphere on the plane
+    n̂·x = b nearest ν: x = b n̂ + √(u_max² − b²) unit(ν − (n̂·ν) n̂).
+    The set is empty when b > u_max; the answer is then u_max n̂ (the least
+    violation) and ``feasible`` is False.
+
+    Returns:
+        (x, feasible).
+    """
+    x = np.asarray(nu, dtype=np.float64)
+    n = np.asarray(normal, dtype=np.float64)
+    b = float(bound)
+    if b > u_max:
+        return u_max * n, False
+    s = float(n @ x)
+    y = x if s >= b else x + (b - s) * n
+    if float(y @ y) <= u_max * u_max:
+        return y.copy(), True
+    nx = math.sqrt(float(x @ x))
+    if nx > 0.0:
+        radial = x * (u_max / nx)
+        if float(n @ radial) >= b - _TOL:
+            return radial, True
+    t = x - s * n
+    nt = math.sqrt(float(t @ t))
+    if nt < 1e-12:  # ν parallel to n̂: any tangent direction is as near
+        t = _any_perpendicular(n)
+        nt = 1.0
+    return b * n + math.sqrt(max(u_max * u_max - b * b, 0.0)) * (t / nt), True
+
+
+def project(
+    nu: ArrayLike, normals: ArrayLike, bounds: ArrayLike, u_max: float
+) -> tuple[FloatArray, bool]:
+    """Exact projection of ν onto {x : A x ≥ b, |x| ≤ u_max} in 2 or 3 dimensions.
+
+    The problem min ½|x − ν|² s.t. a_iᵀx ≥ b_i, |x| ≤ u_max is a convex QP with
+    a unique minimiser. Its KKT point has an active set S (|S| ≤ dim) of
+    half-spaces with the ball either inactive — then x is the projection of ν
+    onto the affine set {a_iᵀx = b_i, i ∈ S} — or active — then x is the point of
+    that affine set on the sphere nearest ν (the KKT multiplier of the ball is
+    ≥ 0). Enumerating every S gives a finite list of candidates containing the
+    minimiser; the feasible candidate nearest ν is it (docs/safety.md,
+    "several constraints"). For the leader plus a few neighbours (M ≤ 6) that
+    is at most a few dozen 3×3 solves.
+
+    If the set is empty (an obstacle closing faster than u_max, or
+    neighbours on every side) every bound is lowered by the same amount s, the
+    smallest that makes the set non-empty (bisection to 1e-6 m/s), and the
+    projection onto the relaxed set is returned with ``feasible`` False.
+
+    Args:
+        nu: (d,) the nominal set-point.
+        normals: (M, d) unit constraint normals a_i.
+        bounds: (M,) bounds b_i [m/s].
+        u_max: radius of the speed ball [m/s], > 0.
+
+    Returns:
+        (x, feasible).
+    """
+    x0 = np.asarray(nu, dtype=np.float64)
+    a = np.asarray(normals, dtype=np.float64).reshape(-1, x0.size)
+    b = np.asarray(bounds, dtype=np.float64).reshape(-1)
+    if a.shape[0] == 0:
+        return _ball(x0, u_max), True
+    best = _enumerate(x0, a, b, u_max)
+    if best is not None:
+        return best, True
+    lo, hi = 0.0, float(np.max(b)) + u_max + 1.0  # at hi, x = 0 is feasible
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if _enumerate(np.zeros_like(x0), a, b - mid, u_max) is None:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-6:
+            break
+    out = _enumerate(x0, a, b - hi, u_max)
+    assert out is not None  # hi is feasible by construction
+    return out, False
+
+
+def project_min_speed(
+    nu: ArrayLike, normals: ArrayLike, bounds: ArrayLike, u_max: float, u_min: float
+) -> tuple[FloatArray, bool]:
+    """Projection onto {x ∈ ℝ² : A x ≥ b, u_min ≤ |x| ≤ u_max} (docs/safety.md eq. P3).
+
+    The set is the convex set C = {A x ≥ b, |x| ≤ u_max} minus the open disk
+    |x| < u_min. If the projection q of ν onto C has |q| ≥ u_min it is the
+    answer. Otherwise a minimiser lies on the circle |x| = u_min (the segment
+    from q to any point of the set crosses the circle inside C), so it is the
+    radial point u_min ν/|ν| if it lies in C, else the nearest end point of the
+    arcs the half-planes cut from the circle. An empty arc set (the obstacle
+    leaves no direction at speed u_min) gives the convex answer pushed out to
+    the circle, with ``feasible`` False.
+    """
+    x0 = np.asarray(nu, dtype=np.float64)
+    a = np.asarray(normals, dtype=np.float64).reshape(-1, 2)
+    b = np.asarray(bounds, dtype=np.float64).reshape(-1)
+    q, ok = project(x0, a, b, u_max)
+    nq = math.hypot(float(q[0]), float(q[1]))
+    if nq >= u_min - _TOL or u_min <= 0.0:
+        return q, ok
+    cands: list[FloatArray] = []
+    n0 = math.hypot(float(x0[0]), float(x0[1]))
+    if n0 > 1e-12:
+        cands.append(x0 * (u_min / n0))
+    for ai, bi in zip(a, b, strict=True):
+        # a·x = b on the circle |x| = u_min: x = b a + ±√(u_min² − b²) a⊥.
+        if abs(bi) <= u_min:
+            h = math.sqrt(u_min * u_min - bi * bi)
+            perp = np.array([-ai[1], ai[0]])
+            cands.append(bi * ai + h * perp)
+            cands.append(bi * ai - h * perp)
+    feas = [c for c in cands if bool(np.all(a @ c >= b - 1e-7))]
+    if not feas:
+        direction = q if nq > 1e-12 else (x0 if n0 > 1e-12 else np.array([1.0, 0.0]))
+        return direction * (u_min / math.hypot(float(direction[0]), float(direction[1]))), False
+    best = min(feas, key=lambda c: float((c - x0) @ (c - x0)))
+    return best, ok
+
+
+def _ball(x: FloatArray, r: float) -> FloatArray:
+    n = math.sqrt(float(x @ x))
+    return x * (r / n) if n > r else x.copy()
+
+
+def _any_perpendicular(n: FloatArray) -> FloatArray:
+    if n.size == 2:
+        return np.array([-n[1], n[0]])
+    e = np.zeros(3)
+    e[int(np.argmin(np.abs(n)))] = 1.0
+    p = e - float(n @ e) * n
+    out: FloatArray = p / math.sqrt(float(p @ p))
+    return out
+
+
+def _enumerate(x0: FloatArray, a: FloatArray, b: FloatArray, r: float) -> FloatArray | None:
+    """The feasible KKT candidate nearest x0, or None when the set is empty."""
+    dim = x0.size
+    m = a.shape[0]
+    best: FloatArray | None = None
+    best_d = math.inf
+
+    def consider(c: FloatArray) -> None:
+        nonlocal best, best_d
+        if float(c @ c) > r * r * (1.0 + 1e-12) + 1e-12:
+            return
+        if m and bool(np.any(a @ c < b - 1e-9 * (1.0 + abs(r)))):
+            return
+        d = float((c - x0) @ (c - x0))
+        if d < best_d:
+            best, best_d = c, d
+
+    consider(_ball(x0, r))  # S = ∅ (ball inactive or radial)
+    for k in range(1, min(m, dim) + 1):
+        for s in combinations(range(m), k):
+            a_s = a[list(s)]
+            b_s = b[list(s)]
+            gram = a_s @ a_s.T
+            if abs(float(np.linalg.det(gram))) < 1e-12:
+                continue  # parallel constraints: covered by a smaller set
+            lam = np.linalg.solve(gram, b_s - a_s @ x0)
+            p = x0 + a_s.T @ lam  # projection onto the affine set
+            consider(p)
+            if k < dim:
+                # Nearest point of {a_s x = b_s} ∩ sphere: c0 (nearest to 0) + radial offset.
+                c0 = a_s.T @ np.linalg.solve(gram, b_s)
+                rest = r * r - float(c0 @ c0)
+                if rest < 0.0:
+                    continue
+                off = p - c0
+                no = math.sqrt(float(off @ off))
+                if dim - k == 1:
+                    if no < 1e-12:
+                        off = _null_direction(a_s, dim)
+                        no = 1.0
+                    u = off / no
+                    consider(c0 + math.sqrt(rest) * u)
+                    consider(c0 - math.sqrt(rest) * u)
+                else:
+                    u = off / no if no >= 1e-12 else _null_direction(a_s, dim)
+                    consider(c0 + math.sqrt(rest) * u)
+    return best
+
+
+def _null_direction(a_s: FloatArray, dim: int) -> FloatArray:
+    """A unit vector orthogonal to the rows of ``a_s``."""
+    _, _, vt = np.linalg.svd(np.vstack([a_s, np.zeros((1, dim))]))
+    out: FloatArray = vt[-1]
+    return out
+
+
+# --------------------------------------------------------------------------- filter
+
+
+class SafetyFilter:
+    """The velocity safety filter: ν ↦ the nearest ν that keeps every barrier (module doc).
+
+    Args:
+        config: the safety parameters.
+        limits: u_max bounds the filtered ν; ``config.u_min`` (not
+            ``limits.u_min``) sets the non-stopping constraint.
+        planar: surface vehicle (ν_z = 0).
+
+    Counters: ``calls``, ``filtered`` (ν changed), ``infeasible`` (the
+    constraints had to be relaxed: the keep-out cannot be guaranteed).
+    """
+
+    def __init__(self, config: SafetyConfig, limits: Limits, *, planar: bool = False) -> None:
+        if not isinstance(config, SafetyConfig):
+            raise TypeError(f"SafetyFilter: config must be a SafetyConfig, got {config!r}")
+        if not isinstance(limits, Limits):
+            raise TypeError(f"SafetyFilter: limits must be a Limits, got {limits!r}")
+        self.config = config
+        self.limits = limits
+        self.planar = bool(planar)
+        self.calls = 0
+        self.filtered = 0
+        self.infeasible = 0
+
+    def constraints(
+        self,
+        own_position: FloatArray,
+        own_velocity: FloatArray,
+        obstacles: FloatArray,
+        obstacle_velocities: FloatArray,
+        predicted: tuple[FloatArray, FloatArray] | None = None,
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The barrier constraints n̂_o·ν ≥ b_o (docs/safety.md eq. B2).
+
+        p̃_o = r̂_f + v̂_f τ − (r_o + v_o (τ_d + τ)) with (r̂_f, v̂_f) the own state
+        predicted to t + τ_d (``predicted``, or r_f + v_f τ_d and v_f);
+        h_o = |p̃_o| − (R_s + margin + d_turn); b_o = n̂_o·v_o − α h_o.
+
+        Returns:
+            (normals (M, 3), bounds (M,), h (M,)).
+        """
+        c = self.config
+        if predicted is None:
+            r_hat = own_position + own_velocity * c.delay
+            v_hat = own_velocity
+        else:
+            r_hat, v_hat = predicted
+        p = (r_hat + v_hat * c.time_constant) - (obstacles + obstacle_velocities * c.horizon)
+        if c.horizontal:
+            p = p * np.array([1.0, 1.0, 0.0])
+        dist = np.sqrt(np.einsum("ij,ij->i", p, p))
+        now = own_position - obstacles  # fallback direction: the present line of sight
+        if c.horizontal:
+            now = now * np.array([1.0, 1.0, 0.0])
+        small = dist < 1e-6
+        if np.any(small):
+            p = np.where(small[:, None], now, p)
+            p[np.sqrt(np.einsum("ij,ij->i", p, p)) < 1e-9] = (1.0, 0.0, 0.0)
+        n = p / np.sqrt(np.einsum("ij,ij->i", p, p))[:, None]
+        reach = np.full(dist.shape, c.radius + c.margin)
+        if c.turn_rate is not None and c.u_min > 0.0:
+            # Advance of the turn away from the obstacle (docs/safety.md eq. B3).
+            vh = own_velocity * np.array([1.0, 1.0, 0.0])
+            speed = math.sqrt(float(vh @ vh))
+            rho = max(speed, c.u_min) / c.turn_rate
+            if speed > 1e-9:
+                cos_b = -(n @ vh) / speed
+                sin_b = np.sqrt(np.clip(1.0 - cos_b * cos_b, 0.0, 1.0))
+                reach = reach + np.where(cos_b > 0.0, rho * (1.0 - sin_b), 0.0)
+        h = dist - reach
+        bounds = np.einsum("ij,ij->i", n, obstacle_velocities) - c.decay * h
+        return n, bounds, h
+
+    def filter(
+        self,
+        own_position: ArrayLike,
+        own_velocity: ArrayLike,
+        nu: ArrayLike,
+        obstacles: ArrayLike,
+        obstacle_velocities: ArrayLike | None = None,
+        *,
+        predicted: tuple[FloatArray, FloatArray] | None = None,
+    ) -> tuple[FloatArray, SafetyAction]:
+        """The safe set-point and whether the filter changed it.
+
+        Args:
+            own_position, own_velocity: (3,) the follower now [m, m/s].
+            nu: (3,) the nominal set-point [m/s].
+            obstacles: (M, 3) positions of the leader and neighbours [m].
+            obstacle_velocities: (M, 3) their velocities [m/s] (None: at rest).
+            predicted: the own (position, velocity) at t + τ_d predicted from the
+                set-points already sent (:meth:`SafetyLayer.predict`), or None
+                for a constant-velocity prediction.
+
+        Returns:
+            (ν_safe (3,), SafetyAction.FILTERED or NONE).
+        """
+        self.calls += 1
+        r = np.asarray(own_position, dtype=np.float64)
+        v = np.asarray(own_velocity, dtype=np.float64)
+        x = np.asarray(nu, dtype=np.float64).copy()
+        obs = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
+        vel = (
+            np.zeros_like(obs)
+            if obstacle_velocities is None
+            else np.asarray(obstacle_velocities, dtype=np.float64).reshape(-1, 3)
+        )
+        if self.planar:
+            x[2] = 0.0
+        u_max = self.limits.u_max
+        norm0 = math.hypot(*x.tolist())
+        if norm0 > u_max:  # the speed limit is not a safety action
+            x *= u_max / norm0
+        if obs.shape[0] == 0:
+            return x, SafetyAction.NONE
+        n, bounds, _ = self.constraints(r, v, obs, vel, predicted)
+        u_min = self.config.u_min
+        speed_h = math.hypot(float(x[0]), float(x[1]))
+        if bool(np.all(n @ x >= bounds)) and (u_min <= 0.0 or speed_h >= u_min):
+            return x, SafetyAction.NONE
+        two_d = self.planar or self.config.horizontal
+        if two_d:
+            # Constraints on ν_xy; ν_z (0 when planar) keeps its value and its share of u_max.
+            vz = float(x[2])
+            r_xy = math.sqrt(max(u_max * u_max - vz * vz, 0.0))
+            a2 = n[:, :2]
+            norms = np.sqrt(np.einsum("ij,ij->i", a2, a2))
+            keep = norms > 1e-9
+            a2 = a2[keep] / norms[keep][:, None]
+            b2 = (bounds[keep] - n[keep, 2] * vz) / norms[keep]
+            if u_min > 0.0 and r_xy >= u_min:
+                y, ok = project_min_speed(x[:2], a2, b2, r_xy, u_min)
+            else:
+                y, ok = project(x[:2], a2, b2, r_xy)
+            out = np.array([y[0], y[1], vz])
+        else:
+            out, ok = project(x, n, bounds, u_max)
+            if u_min > 0.0 and math.hypot(float(out[0]), float(out[1])) < u_min:
+                vz = float(out[2])
+                r_xy = math.sqrt(max(u_max * u_max - vz * vz, 0.0))
+                a2 = n[:, :2]
+                b2 = bounds - n[:, 2] * vz
+                norms = np.sqrt(np.einsum("ij,ij->i", a2, a2))
+                keep = norms > 1e-9
+                if r_xy >= u_min:
+                    y, ok2 = project_min_speed(
+                        x[:2], a2[keep] / norms[keep][:, None], b2[keep] / norms[keep], r_xy, u_min
+                    )
+                    ok = ok and ok2
+                    out = np.array([y[0], y[1], vz])
+        if not ok:
+            self.infeasible += 1
+        norm = math.hypot(*out.tolist())
+        if norm > u_max:
+            out = out * (u_max / norm)
+        if float(np.max(np.abs(out - x))) <= 1e-12:
+            return x, SafetyAction.NONE
+        self.filtered += 1
+        return out, SafetyAction.FILTERED
+
+
+# --------------------------------------------------------------------------- go-around
+
+
+class GoAround:
+    """Reference shaper: the slot travels around the leader instead of across it.
+
+    Each step (docs/safety.md, "go-around"), in the leader's horizontal course
+    frame: if the straight segment from the follower's relative position q to
+    the target slot 𝐃(D, Ψ, Φ) passes within R_go of the leader, or crosses the
+    bow line (the first ``bow_length`` metres ahead of the leader), the
+    effective bearing ψ starts at the follower's own bearing and moves to Ψ
+    the way that does not pass the bow (through the stern), at distance
+    max(D cos Φ, R_go), with |ψ̇| ≤ V_t/R_arc, |ψ̈| ≤ A_t/R_arc and a time-optimal
+    braking profile (ψ̇ ≤ √(2 |ψ̈|max |Ψ − ψ|)). V_t = arc_speed · √(u_max² −
+    |v_l|²) is the tangential speed the follower can spare beside the leader.
+    The manoeuvre ends when ψ reaches Ψ; until then the shaped formation
+    replaces the reference. ``activations`` counts manoeuvres.
+    """
+
+    def __init__(self, config: SafetyConfig, limits: Limits) -> None:
+        self.config = config
+        self.limits = limits
+        self.activations = 0
+        self.reset()
+
+    def reset(self) -> None:
+        self.active = False
+        self._psi = 0.0
+        self._rate = 0.0
+        self._course: float | None = None
+        self._t: float | None = None
+
+    def _leader_course(self, v: FloatArray) -> float | None:
+        vx, vy = float(v[0]), float(v[1])
+        if math.hypot(vx, vy) >= 0.3:  # the law's stopped-leader speed v_lo
+            self._course = math.atan2(vy, vx)
+        return self._course
+
+    def crosses(self, q: FloatArray, slot: FloatArray) -> bool:
+        """Whether the segment q → slot (leader frame, x ahead, y starboard) is unsafe."""
+        c = self.config
+        r_go = c.go_around_radius
+        d = slot - q
+        dd = float(d @ d)
+        s = 0.0 if dd < 1e-12 else min(1.0, max(0.0, -float(q @ d) / dd))
+        closest = q + s * d
+        if math.hypot(float(closest[0]), float(closest[1])) < r_go:
+            return True
+        if c.bow_length > 0.0:
+            tol = 0.05 * max(abs(float(slot[1])), abs(float(q[1])), 1.0)
+            if float(q[1]) * float(slot[1]) < 0.0 and min(abs(q[1]), abs(slot[1])) > tol:
+                u = float(q[1]) / float(q[1] - slot[1])  # where y = 0
+                x_cross = float(q[0] + u * d[0])
+                if 0.0 <= x_cross <= c.bow_length:
+                    return True
+        return False
+
+    def shape(
+        self,
+        t: float,
+        own_position: FloatArray,
+        leader_position: FloatArray,
+        leader_velocity: FloatArray,
+        formation: Formation,
+    ) -> Formation:
+        """The formation to steer to at ``t``: ``formation`` itself, or the arc's."""
+        dt = 0.0 if self._t is None else max(0.0, t - self._t)
+        self._t = t
+        course = self._leader_course(leader_velocity)
+        if course is None or not self.config.go_around:
+            self.active = False
+            return formation
+        rel = own_position - leader_position
+        cc, sc = math.cos(course), math.sin(course)
+        q = np.array([cc * rel[0] + sc * rel[1], -sc * rel[0] + cc * rel[1]])
+        dh = formation.distance * math.cos(formation.elevation)
+        target = formation.bearing % _TWO_PI
+        slot = dh * np.array([math.cos(target), math.sin(target)])
+        if not self.active:
+            if not self.crosses(q, slot):
+                return formation
+            self.active = True
+            self.activations += 1
+            self._psi = math.atan2(float(q[1]), float(q[0])) % _TWO_PI
+            self._rate = 0.0
+        # Remaining angle the way that avoids the bow (bearing 0).
+        cw = (target - self._psi) % _TWO_PI  # clockwise angle ψ → Ψ
+        remaining = cw if self._psi + cw < _TWO_PI else cw - _TWO_PI
+        radius = max(dh, self.config.go_around_radius)
+        vl2 = float(leader_velocity[0]) ** 2 + float(leader_velocity[1]) ** 2
+        spare = math.sqrt(max(self.limits.u_max**2 - vl2, (0.2 * self.limits.u_max) ** 2))
+        w_max = self.config.arc_speed * spare / radius
+        acc = self.config.arc_acceleration / radius
+        desired = math.copysign(min(w_max, math.sqrt(2.0 * acc * abs(remaining))), remaining)
+        if abs(remaining) <= 1e-3:
+            self.active = False
+            return formation
+        step = acc * dt
+        self._rate += min(step, max(-step, desired - self._rate))
+        move = self._rate * dt
+        if move * remaining > 0.0 and abs(move) > abs(remaining):
+            move = remaining
+        self._psi = (self._psi + move) % _TWO_PI
+        dist = radius / max(math.cos(formation.elevation), 1e-9) if dh > 0.0 else radius
+        return Formation(dist, math.degrees(self._psi), formation.elevation_deg)
+
+
+# --------------------------------------------------------------------------- layer
+
+
+class SafetyLayer:
+    """Filter + go-around + set-point pipeline: what a follower carries to be safe.
+
+    :meth:`shape` (before the law) and :meth:`apply` (on the law's ν) are the
+    two calls; :meth:`predict` gives the own state at t + τ_d from the
+    set-points sent in the last τ_d through a first-order lag of time constant
+    τ (exact for a kinematic vehicle, τ = 0).
+
+    Counters: ``filtered`` and ``go_around`` (steps with that action),
+    ``infeasible`` (steps where the keep-out could not be guaranteed).
+    """
+
+    def __init__(self, config: SafetyConfig, limits: Limits, *, planar: bool = False) -> None:
+        self.config = config
+        self.filter = SafetyFilter(config, limits, planar=planar)
+        self.go_around_shaper = GoAround(config, limits)
+        self.filtered = 0
+        self.go_around = 0
+        self.reset()
+
+    @property
+    def infeasible(self) -> int:
+        return self.filter.infeasible
+
+    def reset(self) -> None:
+        self.go_around_shaper.reset()
+        self._sent: deque[tuple[float, FloatArray]] = deque()
+        self._nb_prev: tuple[float, FloatArray] | None = None
+
+    def shape(
+        self,
+        t: float,
+        own_position: FloatArray,
+        leader_position: FloatArray | None,
+        leader_velocity: FloatArray | None,
+        formation: Formation,
+    ) -> Formation:
+        if leader_position is None or leader_velocity is None:
+            self.go_around_shaper.reset()
+            return formation
+        return self.go_around_shaper.shape(
+            t, own_position, leader_position, leader_velocity, formation
+        )
+
+    def predict(
+        self, t: float, position: FloatArray, velocity: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """(r̂, v̂) at t + τ_d: the sent set-points replayed through the lag."""
+        c = self.config
+        td, tau = c.delay, c.time_constant
+        r, v = position.copy(), velocity.copy()
+        if td <= 0.0:
+            return r, v
+        start = t
+        sent = self._sent
+        # set-point j (sent at t_j) acts over [t_j + τ_d, t_{j+1} + τ_d]
+        for j, (tj, nu) in enumerate(sent):
+            t_next = sent[j + 1][0] if j + 1 < len(sent) else t
+            lo = max(tj + td, start)
+            hi = min(t_next + td, t + td)
+            if hi <= lo:
+                continue
+            if lo > start:  # before the oldest known set-point acts: hold the velocity
+                r += v * (lo - start)
+            dur = hi - lo
+            if tau > 0.0:
+                e = math.exp(-dur / tau)
+                r += nu * dur + (v - nu) * tau * (1.0 - e)
+                v = nu + (v - nu) * e
+            else:
+                r += nu * dur
+                v = nu.copy()
+            start = hi
+        if start < t + td:
+            r += v * (t + td - start)
+        return r, v
+
+    def _record(self, t: float, nu: FloatArray) -> None:
+        sent = self._sent
+        sent.append((t, nu.copy()))
+        horizon = t - self.config.delay - 1e-9
+        while len(sent) > 1 and sent[1][0] <= horizon:
+            sent.popleft()
+
+    def _neighbour_velocities(self, t: float, nbs: FloatArray) -> FloatArray:
+        prev = self._nb_prev
+        self._nb_prev = (t, nbs.copy())
+        if prev is None or prev[1].shape != nbs.shape or t <= prev[0]:
+            return np.zeros_like(nbs)
+        out: FloatArray = (nbs - prev[1]) / (t - prev[0])
+        return out
+
+    def apply(
+        self,
+        t: float,
+        own: VehicleState,
+        nu: FloatArray,
+        leader_position: FloatArray | None,
+        leader_velocity: FloatArray | None,
+        neighbours: ArrayLike | Sequence[ArrayLike] = (),
+    ) -> tuple[FloatArray, SafetyAction]:
+        """Filter ν against the leader and the neighbours; record it for the prediction."""
+        nbs = np.asarray(neighbours, dtype=np.float64).reshape(-1, 3)
+        pos_list: list[FloatArray] = []
+        vel_list: list[FloatArray] = []
+        if leader_position is not None:
+            pos_list.append(np.asarray(leader_position, dtype=np.float64))
+            vel_list.append(
+                np.zeros(3)
+                if leader_velocity is None
+                else np.asarray(leader_velocity, dtype=np.float64)
+            )
+        if nbs.shape[0]:
+            ok = np.all(np.isfinite(nbs), axis=1)
+            nbs_v = self._neighbour_velocities(t, nbs)
+            pos_list.extend(nbs[ok])
+            vel_list.extend(nbs_v[ok])
+        nu = np.asarray(nu, dtype=np.float64)
+        if pos_list:
+            predicted = self.predict(t, own.position, own.velocity)
+            out, action = self.filter.filter(
+                own.position, own.velocity, nu, np.array(pos_list), np.array(vel_list),
+                predicted=predicted,
+            )  # fmt: skip
+        else:
+            out, action = nu.copy(), SafetyAction.NONE
+        self._record(t, out)
+        if action is SafetyAction.FILTERED:
+            self.filtered += 1
+        if self.go_around_shaper.active:
+            self.go_around += 1
+            action = SafetyAction.GO_AROUND
+        return out, action
+
+
+# --------------------------------------------------------------------------- wrapper
+
+
+class LeaderTrack:
+    """The wrapper's own leader estimate: the newest valid report, extrapolated.
+
+    Reports with a non-finite number, an older stamp than the newest, or a
+    stamp more than ``timeout`` ahead of the clock are ignored. A report
+    without velocity takes the finite difference of the last two positions.
+    """
+
+    def __init__(self, timeout: float) -> None:
+        self.timeout = timeout
+        self.reset()
+
+    def reset(self) -> None:
+        self._stamp: float | None = None
+        self._pos = np.zeros(3)
+        self._vel = np.zeros(3)
+
+    def add(self, t: float, m: LeaderMeasurement) -> None:
+        if not m.is_finite() or m.stamp > t + self.timeout:
+            return
+        if self._stamp is not None and m.stamp <= self._stamp:
+            return
+        if m.velocity is not None:
+            vel = np.asarray(m.velocity, dtype=np.float64)
+        elif self._stamp is not None:
+            vel = (m.position - self._pos) / (m.stamp - self._stamp)
+        else:
+            vel = np.zeros(3)
+        self._stamp, self._pos, self._vel = m.stamp, m.position.copy(), vel
+
+    def state(self, t: float) -> tuple[FloatArray, FloatArray] | None:
+        """(position, velocity) at ``t``, or None when unknown or older than the timeout."""
+        if self._stamp is None or t - self._stamp > self.timeout:
+            return None
+        return self._pos + self._vel * (t - self._stamp), self._vel
+
+
+class SafeController:
+    """Any controller with the safety filter on its set-points (docs/safety.md, "wrapper").
+
+    The wrapped controller computes its command as before; the wrapper keeps
+    its own leader estimate (:class:`LeaderTrack`: it does not look inside the
+    controller), projects the command's ν with :class:`SafetyFilter` against
+    the leader and the neighbours it is given, and returns the command with
+    ``safety`` set (the acceleration feed-forward is dropped when ν was
+    changed: it belongs to the unfiltered ν). No go-around: the reference is
+    the wrapped controller's own business.
+
+    Args:
+        controller: the controller to wrap.
+        config: safety parameters (``go_around`` is ignored).
+        limits: the speed limits the filtered ν respects.
+        planar: surface vehicle.
+
+    Attributes ``filtered``, ``infeasible`` count steps.
+    """
+
+    accepts_neighbours = True
+
+    def __init__(
+        self, controller: Controller, config: SafetyConfig, limits: Limits, *, planar: bool = False
+    ) -> None:
+        if not isinstance(controller, Controller):
+            raise TypeError(f"SafeController: controller must be a Controller, got {controller!r}")
+        if not isinstance(config, SafetyConfig):
+            raise TypeError(f"SafeController: config must be a SafetyConfig, got {config!r}")
+        if not isinstance(limits, Limits):
+            raise TypeError(f"SafeController: limits must be a Limits, got {limits!r}")
+        self.controller = controller
+        self.config = replace(config, go_around=False)
+        self.limits = limits
+        self.planar = bool(planar)
+        self.layer = SafetyLayer(self.config, limits, planar=self.planar)
+        self.leader = LeaderTrack(config.leader_timeout)
+
+    @property
+    def filtered(self) -> int:
+        return self.layer.filtered
+
+    @property
+    def infeasible(self) -> int:
+        return self.layer.infeasible
+
+    @property
+    def formation(self) -> Any:
+        """The wrapped controller's formation reference (None if it has none)."""
+        return getattr(self.controller, "formation", None)
+
+    def set_formation(self, formation: Formation) -> None:
+        """Pass a reference change to the wrapped controller."""
+        setter = getattr(self.controller, "set_formation", None)
+        if setter is None:
+            raise TypeError(f"{type(self.controller).__name__} has no set_formation")
+        setter(formation)
+
+    def update(
+        self,
+        t: float,
+        own: VehicleState,
+        leader: LeaderInput,
+        *,
+        neighbours: ArrayLike | Sequence[ArrayLike] = (),
+    ) -> Command:
+        if isinstance(self.controller, NeighbourAware):
+            cmd = self.controller.update(t, own, leader, neighbours=neighbours)
+        else:
+            cmd = self.controller.update(t, own, leader)
+        items: Sequence[LeaderMeasurement]
+        if leader is None:
+            items = ()
+        elif isinstance(leader, LeaderMeasurement):
+            items = (leader,)
+        else:
+            items = [m for m in leader if isinstance(m, LeaderMeasurement)]
+        for m in items:
+            self.leader.add(float(t), m)
+        est = self.leader.state(float(t))
+        lp, lv = (None, None) if est is None else est
+        nu = cmd.velocity
+        if not np.all(np.isfinite(nu)):
+            nu = np.zeros(3)
+        out, action = self.layer.apply(float(t), own, nu, lp, lv, neighbours)
+        if action is SafetyAction.NONE and np.array_equal(out, cmd.velocity):
+            return cmd
+        acc = cmd.acceleration if action is SafetyAction.NONE else None
+        return Command.from_velocity(
+            cmd.t, out, status=cmd.status, guidance=cmd.guidance,
+            fallback_course=cmd.course, acceleration=acc, safety=action,
+        )  # fmt: skip

@@ -1,0 +1,473 @@
+"""The safety layer (flexfollow.safety, docs/safety.md).
+
+* the projections: closed form against hand-derived answers and a dense grid,
+  the several-constraint solve and the non-stopping (annulus) solve against
+  sampled optima;
+* the configuration's validation and defaults;
+* a seeded property test: a kinematic follower (ṙ = ν after a set-point
+  delay) driven by a reckless controller that swaps its slot across the
+  leader, wrapped in the safety layer, never enters R_s under random leader
+  manoeuvres, delays and report noise — while the same controller unwrapped
+  does;
+* follower–follower keep-out;
+* on the vehicle models, benchmark situations with wrapped baselines and
+  flexfollow + safety: no collision (the full table: benchmarks/safety_separation.py).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+import pytest
+
+from flexfollow import (
+    Command,
+    Follower,
+    Formation,
+    Gains,
+    LeaderMeasurement,
+    Limits,
+    SafetyAction,
+    VehicleResponse,
+    VehicleState,
+)
+from flexfollow.controller import Controller, LeaderInput, NeighbourAware
+from flexfollow.safety import (
+    GoAround,
+    SafeController,
+    SafetyConfig,
+    SafetyFilter,
+    SafetyLayer,
+    project,
+    project_min_speed,
+    project_one,
+)
+
+# ----------------------------------------------------------------- projections
+
+
+def test_project_one_hand_derived_cases() -> None:
+    n = np.array([1.0, 0.0])
+    # inside the ball: the half-space projection ν + (b − n·ν) n
+    x, ok = project_one([-2.0, 0.5], n, 1.0, 3.0)
+    assert ok and np.allclose(x, [1.0, 0.5])
+    # already feasible: unchanged
+    x, ok = project_one([2.0, -1.0], n, 1.0, 3.0)
+    assert ok and np.allclose(x, [2.0, -1.0])
+    # too fast but feasible direction: radial scaling
+    x, ok = project_one([5.0, 5.0], n, 1.0, 3.0)
+    assert ok and np.allclose(x, [3.0 / math.sqrt(2.0), 3.0 / math.sqrt(2.0)])
+    # both bind: the point of the line x = 1 on the circle of radius 3, on ν's side
+    x, ok = project_one([-1.0, 5.0], n, 1.0, 3.0)
+    assert ok and np.allclose(x, [1.0, math.sqrt(8.0)])
+    # empty set (b > u_max): the least violation, flagged
+    x, ok = project_one([0.0, 0.0], n, 4.0, 3.0)
+    assert not ok and np.allclose(x, [3.0, 0.0])
+
+
+def _grid_2d(u_max: float, n: int = 801) -> np.ndarray:
+    g = np.linspace(-u_max, u_max, n)
+    xx, yy = np.meshgrid(g, g)
+    pts = np.stack([xx.ravel(), yy.ravel()], axis=1)
+    return pts[np.einsum("ij,ij->i", pts, pts) <= u_max * u_max]
+
+
+def test_project_one_matches_a_dense_grid() -> None:
+    rng = np.random.default_rng(1)
+    grid = _grid_2d(2.0)
+    h = 4.0 / 800
+    for _ in range(60):
+        nu = rng.uniform(-4.0, 4.0, 2)
+        ang = rng.uniform(0.0, 2.0 * math.pi)
+        n = np.array([math.cos(ang), math.sin(ang)])
+        b = float(rng.uniform(-2.0, 1.9))
+        x, ok = project_one(nu, n, b, 2.0)
+        assert ok
+        assert float(n @ x) >= b - 1e-9 and float(x @ x) <= 4.0 + 1e-9
+        feas = grid[grid @ n >= b]
+        best = float(np.min(np.linalg.norm(feas - nu, axis=1)))
+        dist = float(np.linalg.norm(x - nu))
+        assert dist <= best + 1e-12  # nothing on the grid is nearer
+        assert best <= dist + 4.0 * h  # and the grid optimum is as near, within its spacing
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_project_several_constraints_is_the_optimum(dim: int) -> None:
+    rng = np.random.default_rng(10 + dim)
+    samples = rng.normal(size=(60_000 if dim == 3 else 30_000, dim))
+    samples *= (
+        rng.uniform(0.0, 1.0, len(samples)) ** (1.0 / dim) / np.linalg.norm(samples, axis=1)
+    )[:, None]
+    checked = 0
+    for _ in range(40):
+        u_max = float(rng.uniform(1.0, 4.0))
+        m = int(rng.integers(2, 6))
+        a = rng.normal(size=(m, dim))
+        a /= np.linalg.norm(a, axis=1)[:, None]
+        b = rng.uniform(-1.0, 0.6, m) * u_max
+        nu = rng.uniform(-2.0, 2.0, dim) * u_max
+        x, ok = project(nu, a, b, u_max)
+        pts = samples * u_max
+        feas = pts[np.all(pts @ a.T >= b, axis=1)]
+        if not ok:
+            assert feas.shape[0] == 0  # claimed empty: no sample is feasible
+            continue
+        assert np.all(a @ x >= b - 1e-7) and float(x @ x) <= u_max * u_max * (1 + 1e-9)
+        if feas.shape[0]:
+            best = float(np.min(np.linalg.norm(feas - nu, axis=1)))
+            assert float(np.linalg.norm(x - nu)) <= best + 1e-9
+        # local optimality: small feasible moves do not get nearer
+        for _k in range(200):
+            y = x + rng.normal(scale=1e-3 * u_max, size=dim)
+            if np.all(a @ y >= b) and float(y @ y) <= u_max * u_max:
+                assert float(np.linalg.norm(y - nu)) >= float(np.linalg.norm(x - nu)) - 1e-12
+        checked += 1
+    assert checked >= 20
+
+
+def test_project_agrees_with_the_closed_form_for_one_constraint() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        dim = int(rng.integers(2, 4))
+        n = rng.normal(size=dim)
+        n /= np.linalg.norm(n)
+        b = float(rng.uniform(-2.0, 1.9))
+        nu = rng.uniform(-5.0, 5.0, dim)
+        x1, ok1 = project_one(nu, n, b, 2.0)
+        x2, ok2 = project(nu, n[None, :], np.array([b]), 2.0)
+        assert ok1 and ok2
+        assert np.allclose(x1, x2, atol=1e-9)
+
+
+def test_project_relaxes_an_empty_set_uniformly() -> None:
+    # Two obstacles demand opposite motion faster than possible: |x| ≤ 1, x ≥ 0.8, −x ≥ 0.8.
+    a = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    x, ok = project([0.3, 0.2], a, np.array([0.8, 0.8]), 1.0)
+    assert not ok
+    assert abs(x[0]) < 1e-5  # the relaxed set is the line x = 0 (s = 0.8)
+    assert abs(x[1] - 0.2) < 1e-5
+
+
+def test_project_min_speed_is_the_nearest_point_of_the_annulus_set() -> None:
+    rng = np.random.default_rng(5)
+    grid = _grid_2d(2.5, 1001)
+    spacing = 5.0 / 1000
+    checked = 0
+    for _ in range(80):
+        u_min = float(rng.uniform(0.3, 1.0))
+        m = int(rng.integers(1, 3))
+        ang = rng.uniform(0.0, 2.0 * math.pi, m)
+        a = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        b = rng.uniform(-1.5, 1.0, m)
+        nu = rng.uniform(-1.0, 1.0, 2) * 0.5 * u_min  # inside the disk: the hard case
+        x, ok = project_min_speed(nu, a, b, 2.5, u_min)
+        r = np.linalg.norm(grid, axis=1)
+        feas = grid[np.all(grid @ a.T >= b, axis=1) & (r >= u_min)]
+        if not ok:
+            continue
+        assert np.all(a @ x >= b - 1e-7)
+        assert u_min - 1e-9 <= float(np.linalg.norm(x)) <= 2.5 + 1e-9
+        best = float(np.min(np.linalg.norm(feas - nu, axis=1)))
+        dist = float(np.linalg.norm(x - nu))
+        assert dist <= best + 1e-9
+        assert best <= dist + 4.0 * spacing
+        checked += 1
+    assert checked >= 40
+
+
+# ----------------------------------------------------------------- configuration
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("radius", 0.0),
+        ("radius", math.nan),
+        ("margin", -1.0),
+        ("decay", 0.0),
+        ("delay", -0.1),
+        ("time_constant", -1.0),
+        ("u_min", -0.5),
+        ("turn_rate", 0.0),
+        ("clearance", -1.0),
+        ("bow_length", -2.0),
+        ("arc_speed", 0.0),
+        ("arc_speed", 1.5),
+        ("arc_acceleration", 0.0),
+        ("leader_timeout", 0.0),
+    ],
+)
+def test_config_rejects_bad_values_naming_the_field(field: str, value: float) -> None:
+    with pytest.raises(ValueError, match=rf"SafetyConfig\.{field}"):
+        SafetyConfig(**{"radius": 5.0, field: value})
+
+
+def test_config_rejects_non_bool_switches() -> None:
+    with pytest.raises(TypeError, match=r"SafetyConfig\.go_around"):
+        SafetyConfig(5.0, go_around=1)  # type: ignore[arg-type]
+
+
+def test_for_formation_defaults() -> None:
+    cfg = SafetyConfig.for_formation(
+        Formation(30.0, 240.0), Limits(3.0, 0.5), VehicleResponse(1.0, 0.5, 3.0)
+    )
+    assert cfg.radius == pytest.approx(12.0)
+    assert cfg.margin == pytest.approx(1.5)
+    assert cfg.go_around_radius == pytest.approx(18.0) and cfg.go_around_radius < 30.0
+    assert cfg.delay == 0.5 and cfg.time_constant == 1.0
+    assert cfg.decay == pytest.approx(1.0 / 3.0)
+    assert cfg.u_min == 0.5
+    assert cfg.horizontal
+    # a follower stacked above its leader keeps a spherical keep-out, with the floor
+    above = SafetyConfig.for_formation(Formation(0.0, 0.0, 90.0), Limits(3.0))
+    assert above.radius == 1.0 and not above.horizontal
+
+
+# ----------------------------------------------------------------- filter details
+
+
+def test_filter_leaves_a_safe_command_alone_and_counts_what_it_changes() -> None:
+    f = SafetyFilter(SafetyConfig(5.0, decay=1.0), Limits(3.0), planar=True)
+    own = np.array([0.0, 0.0, 0.0])
+    leader = np.array([[20.0, 0.0, 0.0]])
+    nu = np.array([1.0, 2.0, 0.0])
+    out, act = f.filter(own, np.zeros(3), nu, leader)
+    assert act is SafetyAction.NONE and np.array_equal(out, nu)
+    # 6 m off a 5 m keep-out, heading at it at 3 m/s: closing may be at most α h = 1 m/s
+    out, act = f.filter(np.array([14.0, 0.0, 0.0]), np.zeros(3), np.array([3.0, 0.0, 0.0]), leader)
+    assert act is SafetyAction.FILTERED
+    assert out[0] == pytest.approx(1.0)
+    assert (f.calls, f.filtered, f.infeasible) == (2, 1, 0)
+
+
+def test_filter_respects_the_minimum_speed_of_a_vehicle_that_cannot_stop() -> None:
+    cfg = SafetyConfig(5.0, decay=0.5, u_min=1.0)
+    f = SafetyFilter(cfg, Limits(2.5, 1.0), planar=True)
+    # Leader 8 m ahead, still; nominal: full speed at it. Without u_min the answer would
+    # be to slow to 1.5 m/s... with a 3 m/s decay of 0.5·3 = 1.5; ask for a harder case:
+    out, act = f.filter(
+        np.array([-6.0, 0.0, 0.0]), np.zeros(3), np.array([0.2, 0.0, 0.0]), np.zeros((1, 3))
+    )
+    assert act is SafetyAction.FILTERED
+    assert math.hypot(out[0], out[1]) >= 1.0 - 1e-9  # it keeps moving...
+    assert out[0] <= 0.5 * (6.0 - 5.0) + 1e-9  # ...without closing faster than α h
+
+
+def test_turn_limit_enlarges_the_keep_out_ahead_only() -> None:
+    cfg = SafetyConfig(5.0, u_min=1.0, turn_rate=0.1)
+    f = SafetyFilter(cfg, Limits(2.0, 1.0), planar=True)
+    obs = np.array([[20.0, 0.0, 0.0]])
+    own = np.zeros(3)
+    _, _, h_ahead = f.constraints(own, np.array([1.0, 0.0, 0.0]), obs, np.zeros((1, 3)))
+    _, _, h_abeam = f.constraints(own, np.array([0.0, 1.0, 0.0]), obs, np.zeros((1, 3)))
+    assert h_abeam[0] == pytest.approx(15.0, abs=0.1)
+    assert h_ahead[0] == pytest.approx(15.0 - 10.0, abs=1e-6)  # ρ = 1/0.1 = 10 m
+
+
+def test_prediction_replays_the_sent_setpoints_exactly_for_a_kinematic_vehicle() -> None:
+    layer = SafetyLayer(SafetyConfig(1.0, delay=0.3), Limits(5.0), planar=True)
+    own = VehicleState([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    far = None  # no obstacle: apply records the set-points only
+    for k, v in enumerate([1.0, 2.0, 3.0]):
+        layer.apply(0.1 * k, own, np.array([v, 0.0, 0.0]), far, far)
+    r, v = layer.predict(0.3, np.zeros(3), np.zeros(3))
+    # at t = 0.3 the set-points of 0.0, 0.1, 0.2 act over [0.3, 0.6]: 0.1·(1 + 2 + 3)
+    assert r[0] == pytest.approx(0.6)
+    assert v[0] == pytest.approx(3.0)
+
+
+# ----------------------------------------------------------------- go-around
+
+
+def _leader_frame_position(d: float, bearing_deg: float) -> np.ndarray:
+    b = math.radians(bearing_deg)
+    return np.array([d * math.cos(b), d * math.sin(b), 0.0])
+
+
+def test_go_around_travels_through_the_stern_and_ends_on_the_target() -> None:
+    cfg = SafetyConfig.for_formation(Formation(30.0, 90.0), Limits(3.0))
+    ga = GoAround(cfg, Limits(3.0))
+    target = Formation(30.0, 300.0)
+    # the leader at the origin heading north at 1.5 m/s; the follower on its old slot (90°)
+    leader_v = np.array([1.5, 0.0, 0.0])
+    own = _leader_frame_position(30.0, 90.0)
+    bearings = []
+    t = 0.0
+    for _k in range(5000):
+        f = ga.shape(t, own, np.zeros(3), leader_v, target)
+        bearings.append(f.bearing_deg % 360.0)
+        own = _leader_frame_position(f.distance, f.bearing_deg)  # an ideal follower, relative
+        t += 0.1
+        if not ga.active and _k > 0:
+            break
+    assert ga.activations == 1
+    assert not ga.active
+    assert bearings[-1] == pytest.approx(300.0)
+    assert max(bearings) <= 300.0 + 1e-6 and min(bearings) >= 90.0 - 1e-6  # never past the bow
+    assert any(170.0 < b < 190.0 for b in bearings)  # through the stern
+    steps = np.abs(np.diff(np.unwrap(np.radians(bearings))))
+    assert float(np.max(steps)) <= cfg.arc_speed * 3.0 / 30.0 * 0.1 + 1e-9  # rate limited
+
+
+def test_go_around_leaves_a_safe_path_alone() -> None:
+    cfg = SafetyConfig.for_formation(Formation(30.0, 240.0), Limits(3.0))
+    ga = GoAround(cfg, Limits(3.0))
+    target = Formation(30.0, 240.0)
+    own = _leader_frame_position(60.0, 200.0)  # behind, on its way to the slot
+    for k in range(20):
+        assert ga.shape(0.1 * k, own, np.zeros(3), np.array([1.5, 0.0, 0.0]), target) is target
+    assert ga.activations == 0
+
+
+# ----------------------------------------------------------------- property test
+
+
+class Reckless:
+    """Straight at its slot at full speed (cuts through the leader), slot swapped by a schedule."""
+
+    def __init__(self, distance: float, u_max: float) -> None:
+        self.formation = Formation(distance, 90.0)
+        self.u_max = u_max
+        self.limits = Limits(u_max)
+        self._last: LeaderMeasurement | None = None
+
+    def set_formation(self, formation: Formation) -> None:
+        self.formation = formation
+
+    def update(self, t: float, own: VehicleState, leader: LeaderInput) -> Command:
+        if isinstance(leader, LeaderMeasurement):
+            self._last = leader
+        elif leader:
+            self._last = list(leader)[-1]
+        if self._last is None or self._last.velocity is None:
+            return Command.from_velocity(t, np.zeros(3))
+        v = self._last.velocity
+        course = math.atan2(v[1], v[0])
+        b = course + self.formation.bearing
+        slot = self._last.position + self.formation.distance * np.array(
+            [math.cos(b), math.sin(b), 0.0]
+        )
+        e = slot - own.position
+        e[2] = 0.0
+        d = float(np.linalg.norm(e))
+        speed = min(self.u_max, d)  # full speed until 1 s out
+        return Command.from_velocity(t, e / max(d, 1e-9) * speed)
+
+
+def _episode(seed: int, wrap: str) -> tuple[float, float]:
+    """One random run; returns (min separation [m], R_s [m])."""
+    rng = np.random.default_rng(seed)
+    dt = 0.1
+    delay_steps = int(rng.integers(0, 6))
+    u_max = 3.0
+    dist = float(rng.uniform(15.0, 40.0))
+    radius = 0.4 * dist
+    noise = float(rng.uniform(0.0, 0.3))
+    cfg = SafetyConfig(
+        radius=radius,
+        margin=1.0,
+        decay=float(rng.uniform(0.2, 1.0)),
+        delay=delay_steps * dt,
+        clearance=0.15 * dist,
+        bow_length=0.9 * dist,
+    )
+    lim = Limits(u_max)
+    ctrl: Controller
+    if wrap == "none":
+        ctrl = Reckless(dist, u_max)
+    elif wrap == "wrapper":
+        ctrl = SafeController(Reckless(dist, u_max), cfg, lim, planar=True)
+    else:  # flexfollow with pure-pursuit-like short gains, with its safety layer
+        ctrl = Follower(
+            Formation(dist, 90.0), Gains(1.0, 1.0, 1.0, 5.0), lim, planar=True, safety=cfg
+        )
+    lp = np.zeros(3)
+    heading = 0.0
+    speed = float(rng.uniform(0.0, 0.5 * u_max))
+    rate = 0.0
+    own_p = lp + np.array([0.0, dist, 0.0])
+    pipe: deque[np.ndarray] = deque([np.zeros(3)] * delay_steps)
+    t = 0.0
+    min_sep = math.inf
+    next_swap = float(rng.uniform(10.0, 40.0))
+    for _ in range(int(150.0 / dt)):
+        if t >= next_swap:  # reckless reference change, usually across the leader
+            ctrl_f = ctrl.formation  # type: ignore[attr-defined]
+            new_b = (ctrl_f.bearing_deg + float(rng.uniform(120.0, 240.0))) % 360.0
+            ctrl.set_formation(Formation(dist, new_b))  # type: ignore[attr-defined]
+            next_swap = t + float(rng.uniform(10.0, 40.0))
+        if rng.random() < 0.02:  # random manoeuvres: turn rate and speed changes
+            rate = float(rng.uniform(-0.15, 0.15))
+        if rng.random() < 0.01:
+            speed = float(rng.uniform(0.0, 0.5 * u_max))
+        lv = speed * np.array([math.cos(heading), math.sin(heading), 0.0])
+        report = LeaderMeasurement(
+            t,
+            lp + np.clip(rng.normal(0.0, noise, 3), -3 * noise, 3 * noise) * [1, 1, 0],
+            lv + np.clip(rng.normal(0.0, 0.1 * noise, 3), -0.3 * noise, 0.3 * noise) * [1, 1, 0],
+        )
+        own_v = pipe[0] if pipe else np.zeros(3)
+        cmd = ctrl.update(t, VehicleState(own_p.copy(), own_v.copy()), report)
+        assert math.hypot(*cmd.velocity) <= u_max * (1 + 1e-12)
+        pipe.append(cmd.velocity.copy())
+        applied = pipe.popleft()
+        own_p = own_p + applied * dt
+        heading += rate * dt
+        lp = lp + lv * dt
+        t += dt
+        min_sep = min(min_sep, float(np.linalg.norm((own_p - lp)[:2])))
+    return min_sep, radius
+
+
+def test_reckless_controller_enters_the_keep_out_without_the_layer() -> None:
+    """The property test below can fail: without the layer, the same runs go inside R_s."""
+    inside = sum(s < r for s, r in (_episode(seed, "none") for seed in range(8)))
+    assert inside >= 4
+
+
+@pytest.mark.parametrize("wrap", ["wrapper", "follower"])
+def test_kinematic_follower_never_enters_the_keep_out(wrap: str) -> None:
+    worst = math.inf
+    for seed in range(16):
+        sep, radius = _episode(seed, wrap)
+        worst = min(worst, sep - radius)
+        assert sep >= radius, (seed, sep, radius)
+    assert worst < 5.0  # the filter was really tested near its boundary
+
+
+# ----------------------------------------------------------------- follower-follower
+
+
+def test_followers_keep_out_of_each_other() -> None:
+    """Two wrapped reckless followers swap sides through each other; neighbours keep them apart."""
+    dt = 0.1
+    lim = Limits(3.0)
+    cfg = SafetyConfig(radius=6.0, margin=1.0, decay=0.5, delay=0.2)
+    a = SafeController(Reckless(20.0, 3.0), cfg, lim, planar=True)
+    b = SafeController(Reckless(20.0, 3.0), cfg, lim, planar=True)
+    assert isinstance(a, NeighbourAware)
+    a.controller.set_formation(Formation(20.0, 90.0))  # type: ignore[attr-defined]
+    b.controller.set_formation(Formation(20.0, 180.0))  # type: ignore[attr-defined]
+    pa, pb = np.array([0.0, 20.0, 0.0]), np.array([-20.0, 0.0, 0.0])
+    pipes = [deque([np.zeros(3)] * 2), deque([np.zeros(3)] * 2)]
+    lp = np.zeros(3)
+    lv = np.array([1.0, 0.0, 0.0])
+    min_ab = math.inf
+    for k in range(1500):
+        t = k * dt
+        if k == 100:  # swap: each one's new slot is the other's old one
+            a.set_formation(Formation(20.0, 180.0))
+            b.set_formation(Formation(20.0, 90.0))
+        rep = LeaderMeasurement(t, lp.copy(), lv.copy())
+        ca = a.update(t, VehicleState(pa.copy(), pipes[0][0]), rep, neighbours=[pb])
+        cb = b.update(t, VehicleState(pb.copy(), pipes[1][0]), rep, neighbours=[pa])
+        pipes[0].append(ca.velocity)
+        pipes[1].append(cb.velocity)
+        pa = pa + pipes[0].popleft() * dt
+        pb = pb + pipes[1].popleft() * dt
+        lp = lp + lv * dt
+        min_ab = min(min_ab, float(np.linalg.norm(pa - pb)))
+    assert a.filtered > 0 and b.filtered > 0
+    assert min_ab >= 6.0
