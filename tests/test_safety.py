@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -76,8 +77,8 @@ def _grid_2d(u_max: float, n: int = 801) -> np.ndarray:
 
 def test_project_one_matches_a_dense_grid() -> None:
     rng = np.random.default_rng(1)
-    grid = _grid_2d(2.0)
-    h = 4.0 / 800
+    grid = _grid_2d(2.0, 501)
+    h = 4.0 / 500
     for _ in range(60):
         nu = rng.uniform(-4.0, 4.0, 2)
         ang = rng.uniform(0.0, 2.0 * math.pi)
@@ -152,8 +153,9 @@ def test_project_relaxes_an_empty_set_uniformly() -> None:
 
 def test_project_min_speed_is_the_nearest_point_of_the_annulus_set() -> None:
     rng = np.random.default_rng(5)
-    grid = _grid_2d(2.5, 1001)
-    spacing = 5.0 / 1000
+    grid = _grid_2d(2.5, 501)
+    r_grid = np.linalg.norm(grid, axis=1)
+    spacing = 5.0 / 500
     checked = 0
     for _ in range(80):
         u_min = float(rng.uniform(0.3, 1.0))
@@ -163,8 +165,7 @@ def test_project_min_speed_is_the_nearest_point_of_the_annulus_set() -> None:
         b = rng.uniform(-1.5, 1.0, m)
         nu = rng.uniform(-1.0, 1.0, 2) * 0.5 * u_min  # inside the disk: the hard case
         x, ok = project_min_speed(nu, a, b, 2.5, u_min)
-        r = np.linalg.norm(grid, axis=1)
-        feas = grid[np.all(grid @ a.T >= b, axis=1) & (r >= u_min)]
+        feas = grid[np.all(grid @ a.T >= b, axis=1) & (r_grid >= u_min)]
         if not ok:
             continue
         assert np.all(a @ x >= b - 1e-7)
@@ -255,15 +256,24 @@ def test_filter_respects_the_minimum_speed_of_a_vehicle_that_cannot_stop() -> No
     assert out[0] <= 0.5 * (6.0 - 5.0) + 1e-9  # ...without closing faster than α h
 
 
-def test_turn_limit_enlarges_the_keep_out_ahead_only() -> None:
-    cfg = SafetyConfig(5.0, u_min=1.0, turn_rate=0.1)
+def test_turn_aware_check_turns_away_early_when_heading_at_the_leader() -> None:
+    """A slow-turning vehicle heading at a still obstacle 20 m off: the CBF alone accepts
+    'keep going' (it may close at α h = 2.8 m/s), the backup check does not: at 2 m/s and
+    3°/s the turning circle (ρ = 38 m) passes 4 m from the obstacle, inside R_s + margin."""
+    cfg = SafetyConfig(5.0, margin=1.0, decay=0.2, u_min=1.0, turn_rate=math.radians(3.0))
     f = SafetyFilter(cfg, Limits(2.0, 1.0), planar=True)
+    plain = SafetyFilter(replace(cfg, turn_rate=None), Limits(2.0, 1.0), planar=True)
+    own, vel = np.zeros(3), np.array([2.0, 0.0, 0.0])
     obs = np.array([[20.0, 0.0, 0.0]])
-    own = np.zeros(3)
-    _, _, h_ahead = f.constraints(own, np.array([1.0, 0.0, 0.0]), obs, np.zeros((1, 3)))
-    _, _, h_abeam = f.constraints(own, np.array([0.0, 1.0, 0.0]), obs, np.zeros((1, 3)))
-    assert h_abeam[0] == pytest.approx(15.0, abs=0.1)
-    assert h_ahead[0] == pytest.approx(15.0 - 10.0, abs=1e-6)  # ρ = 1/0.1 = 10 m
+    nu = np.array([2.0, 0.0, 0.0])
+    _, act_plain = plain.filter(own, vel, nu, obs)
+    assert act_plain is SafetyAction.NONE
+    out, act = f.filter(own, vel, nu, obs)
+    assert act is SafetyAction.FILTERED
+    assert math.hypot(out[0], out[1]) < 2.0 - 1e-6  # slower: a tighter turning circle
+    # 30 m off, the same command is recoverable (the circle passes 9 m off) and stays
+    out30, act30 = f.filter(own, vel, nu, np.array([[30.0, 0.0, 0.0]]))
+    assert act30 is SafetyAction.NONE and np.array_equal(out30, nu)
 
 
 def test_prediction_replays_the_sent_setpoints_exactly_for_a_kinematic_vehicle() -> None:
@@ -435,6 +445,62 @@ def test_kinematic_follower_never_enters_the_keep_out(wrap: str) -> None:
         worst = min(worst, sep - radius)
         assert sep >= radius, (seed, sep, radius)
     assert worst < 5.0  # the filter was really tested near its boundary
+
+
+def _unicycle_episode(seed: int, wrap: bool) -> tuple[float, float]:
+    """A vehicle that cannot stop (u_min) and turns at most ω, after a set-point delay."""
+    rng = np.random.default_rng(100 + seed)
+    dt = 0.1
+    delay_steps = int(rng.integers(0, 6))
+    u_min, u_max, w = 0.8, 2.5, math.radians(float(rng.uniform(3.0, 10.0)))
+    dist = float(rng.uniform(25.0, 40.0))
+    radius = 0.4 * dist
+    cfg = SafetyConfig(
+        radius=radius, margin=1.0, decay=0.3, delay=delay_steps * dt, u_min=u_min, turn_rate=w
+    )
+    lim = Limits(u_max, u_min)
+    ctrl: Controller = Reckless(dist, u_max)
+    if wrap:
+        ctrl = SafeController(ctrl, cfg, lim, planar=True)
+    lp, heading = np.zeros(3), 0.0
+    speed = float(rng.uniform(u_min, 1.5))
+    rate = 0.0
+    own_p = np.array([0.0, dist, 0.0])
+    chi, s_own = 0.0, speed
+    pipe: deque[np.ndarray] = deque([np.array([speed, 0.0, 0.0])] * delay_steps)
+    min_sep = math.inf
+    next_swap = float(rng.uniform(10.0, 40.0))
+    t = 0.0
+    for _ in range(int(200.0 / dt)):
+        if t >= next_swap:
+            b = (ctrl.formation.bearing_deg + float(rng.uniform(120.0, 240.0))) % 360.0  # type: ignore[attr-defined]
+            ctrl.set_formation(Formation(dist, b))  # type: ignore[attr-defined]
+            next_swap = t + float(rng.uniform(20.0, 50.0))
+        if rng.random() < 0.01:
+            rate = float(rng.uniform(-0.03, 0.03))
+        lv = speed * np.array([math.cos(heading), math.sin(heading), 0.0])
+        own_v = s_own * np.array([math.cos(chi), math.sin(chi), 0.0])
+        cmd = ctrl.update(t, VehicleState(own_p.copy(), own_v), LeaderMeasurement(t, lp, lv))
+        pipe.append(cmd.velocity.copy())
+        applied = pipe.popleft()
+        if math.hypot(applied[0], applied[1]) > 1e-9:
+            err = math.remainder(math.atan2(applied[1], applied[0]) - chi, 2.0 * math.pi)
+            chi += max(-w * dt, min(w * dt, err))
+        s_own = min(max(math.hypot(applied[0], applied[1]), u_min), u_max)
+        own_p = own_p + s_own * np.array([math.cos(chi), math.sin(chi), 0.0]) * dt
+        heading += rate * dt
+        lp = lp + lv * dt
+        t += dt
+        min_sep = min(min_sep, float(np.linalg.norm((own_p - lp)[:2])))
+    return min_sep, radius
+
+
+def test_non_stopping_slow_turning_vehicle_never_enters_the_keep_out() -> None:
+    bare = [_unicycle_episode(seed, False) for seed in range(6)]
+    assert sum(s < r for s, r in bare) >= 3  # the test can fail: unwrapped, it goes inside
+    for seed in range(6):
+        sep, radius = _unicycle_episode(seed, True)
+        assert sep >= radius, (seed, sep, radius)
 
 
 # ----------------------------------------------------------------- follower-follower

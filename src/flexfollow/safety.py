@@ -182,12 +182,16 @@ class SafetyConfig:
         response: VehicleResponse | None = None,
         *,
         turn_rate: float | None = None,
+        position_noise: float = 0.0,
     ) -> SafetyConfig:
         """Defaults scaled to the formation and the vehicle (docs/safety.md, "defaults").
 
         R_s = max(0.4 D, 1 m): below the slot by 0.6 D, so the barrier never acts
         in formation, and above the GNSS error and hull size for D ≥ 20 m;
-        margin = max(0.5 m, 0.05 D); clearance = 0.15 D (R_go = 0.6 D, below the
+        margin = max(0.5 m, 0.05 D) + 3√2 σ, σ = ``position_noise`` the 1-σ
+        horizontal error per axis of each end's position (both ends noisy: the
+        relative error per axis has σ√2, and 3σ√2 covers 99 % of its horizontal
+        magnitude, a Rayleigh variable); clearance = 0.15 D (R_go = 0.6 D, below the
         0.71 D at which the chord of a 90° swing of the slot passes the leader);
         bow line = 0.9 D (swings of less than ±25° across the bow take the chord);
         α = 1/(2 T_h) within [0.05, 1] 1/s with T_h = τ_d + τ
@@ -202,6 +206,7 @@ class SafetyConfig:
         if response is not None and not isinstance(response, VehicleResponse):
             raise TypeError(f"response must be a VehicleResponse, got {response!r}")
         d = formation.distance
+        sigma = _checks.at_least("SafetyConfig.for_formation: position_noise", position_noise, 0.0)
         radius = max(0.4 * d, 1.0)
         delay = 0.0 if response is None else response.command_delay
         tau = 0.0 if response is None else response.time_constant
@@ -210,7 +215,7 @@ class SafetyConfig:
         horizontal = d * math.cos(formation.elevation) >= 2.0 * radius
         return cls(
             radius=radius,
-            margin=max(0.5, 0.05 * d),
+            margin=max(0.5, 0.05 * d) + 3.0 * math.sqrt(2.0) * sigma,
             decay=decay,
             delay=delay,
             time_constant=tau,
@@ -441,6 +446,10 @@ class SafetyFilter:
     constraints had to be relaxed: the keep-out cannot be guaranteed).
     """
 
+    HOLD = 1.0
+    """[s] how long a set-point is held before the backup manoeuvre in the
+    turn-rate check (a few control steps)."""
+
     def __init__(self, config: SafetyConfig, limits: Limits, *, planar: bool = False) -> None:
         if not isinstance(config, SafetyConfig):
             raise TypeError(f"SafetyFilter: config must be a SafetyConfig, got {config!r}")
@@ -488,17 +497,7 @@ class SafetyFilter:
             p = np.where(small[:, None], now, p)
             p[np.sqrt(np.einsum("ij,ij->i", p, p)) < 1e-9] = (1.0, 0.0, 0.0)
         n = p / np.sqrt(np.einsum("ij,ij->i", p, p))[:, None]
-        reach = np.full(dist.shape, c.radius + c.margin)
-        if c.turn_rate is not None and c.u_min > 0.0:
-            # Advance of the turn away from the obstacle (docs/safety.md eq. B3).
-            vh = own_velocity * np.array([1.0, 1.0, 0.0])
-            speed = math.sqrt(float(vh @ vh))
-            rho = max(speed, c.u_min) / c.turn_rate
-            if speed > 1e-9:
-                cos_b = -(n @ vh) / speed
-                sin_b = np.sqrt(np.clip(1.0 - cos_b * cos_b, 0.0, 1.0))
-                reach = reach + np.where(cos_b > 0.0, rho * (1.0 - sin_b), 0.0)
-        h = dist - reach
+        h = dist - (c.radius + c.margin)
         bounds = np.einsum("ij,ij->i", n, obstacle_velocities) - c.decay * h
         return n, bounds, h
 
@@ -548,7 +547,15 @@ class SafetyFilter:
         u_min = self.config.u_min
         speed_h = math.hypot(float(x[0]), float(x[1]))
         if bool(np.all(n @ x >= bounds)) and (u_min <= 0.0 or speed_h >= u_min):
-            return x, SafetyAction.NONE
+            if self.config.turn_rate is None:
+                return x, SafetyAction.NONE
+            out, ok = self._turning(x, x, r, v, obs, vel, predicted)
+            if not ok:
+                self.infeasible += 1
+            if float(np.max(np.abs(out - x))) <= 1e-12:
+                return x, SafetyAction.NONE
+            self.filtered += 1
+            return out, SafetyAction.FILTERED
         two_d = self.planar or self.config.horizontal
         if two_d:
             # Constraints on ν_xy; ν_z (0 when planar) keeps its value and its share of u_max.
@@ -579,6 +586,9 @@ class SafetyFilter:
                     )
                     ok = ok and ok2
                     out = np.array([y[0], y[1], vz])
+        if self.config.turn_rate is not None:
+            out, ok_turn = self._turning(x, out, r, v, obs, vel, predicted)
+            ok = ok and ok_turn
         if not ok:
             self.infeasible += 1
         norm = math.hypot(*out.tolist())
@@ -588,6 +598,116 @@ class SafetyFilter:
             return x, SafetyAction.NONE
         self.filtered += 1
         return out, SafetyAction.FILTERED
+
+    def _turning(
+        self,
+        nominal: FloatArray,
+        out: FloatArray,
+        own_position: FloatArray,
+        own_velocity: FloatArray,
+        obstacles: FloatArray,
+        obstacle_velocities: FloatArray,
+        predicted: tuple[FloatArray, FloatArray] | None,
+    ) -> tuple[FloatArray, bool]:
+        """Backup check for a vehicle with a turn-rate limit (docs/safety.md, eq. T1-T2).
+
+        The vehicle turns towards a set-point's course at the turn rate ω while
+        its speed settles with τ. A set-point is *recoverable* when, held for
+        ``HOLD`` seconds after the delay and then followed by the backup
+        manoeuvre — turn at ω towards the direction away from the nearest
+        obstacle and run at full speed, for π/ω + 3τ + 5 s — the predicted
+        relative trajectory (obstacles at constant velocity) keeps every barrier
+        h ≥ min(0, h now). ``out`` (the projection) is kept if recoverable;
+        otherwise the recoverable set-point nearest the nominal among the
+        nominal, the backup itself and 36 courses × {u_min, nominal speed,
+        u_max}; if none is, the one with the largest worst margin, flagged
+        infeasible. Horizontal plane; ν_z is kept.
+        """
+        c = self.config
+        assert c.turn_rate is not None
+        w = c.turn_rate
+        tau = c.time_constant
+        vz = float(out[2])
+        u_top = math.sqrt(max(self.limits.u_max**2 - vz * vz, 0.0))
+        if predicted is None:
+            r_hat = own_position + own_velocity * c.delay
+            v_hat = own_velocity
+        else:
+            r_hat, v_hat = predicted
+        p0 = (r_hat - (obstacles + obstacle_velocities * c.delay))[:, :2]  # (M, 2) at t + τ_d
+        vo = obstacle_velocities[:, :2]
+        reach = c.radius + c.margin
+        h_now = np.sqrt(np.einsum("md,md->m", p0, p0)) - reach
+        s0 = math.hypot(float(v_hat[0]), float(v_hat[1]))
+        chi0 = (
+            math.atan2(float(v_hat[1]), float(v_hat[0]))
+            if s0 > 1e-6
+            else math.atan2(float(out[1]), float(out[0]))
+        )
+        near = int(np.argmin(h_now))
+        away = p0[near] / max(float(np.hypot(*p0[near])), 1e-9)
+        s_nom = min(max(math.hypot(float(nominal[0]), float(nominal[1])), c.u_min), u_top)
+        speeds = np.unique(np.array([c.u_min, s_nom, u_top]))
+        courses = np.arange(36) * (_TWO_PI / 36.0)
+        grid = speeds[:, None, None] * np.stack([np.cos(courses), np.sin(courses)], axis=1)
+
+        def margins(cand: FloatArray) -> FloatArray:
+            """Worst barrier margin along each candidate's hold + backup trajectory."""
+            spd = np.hypot(cand[:, 0], cand[:, 1])
+            chi_c = np.where(spd > 1e-9, np.arctan2(cand[:, 1], cand[:, 0]), chi0)
+            # Time grid: HOLD of the candidate, then the backup.
+            backup = math.pi / w + 3.0 * tau + 5.0
+            total = self.HOLD + backup
+            n_t = 120
+            step = total / n_t
+            t = (np.arange(n_t) + 1.0) * step
+            mid = t - 0.5 * step
+            hold = mid <= self.HOLD
+            d1 = np.remainder(chi_c - chi0 + math.pi, _TWO_PI) - math.pi
+            head1 = chi0 + np.sign(d1)[:, None] * np.minimum(w * mid[None, :], np.abs(d1)[:, None])
+            lag1 = np.exp(-mid / tau) if tau > 0.0 else np.zeros(n_t)
+            sp1 = spd[:, None] + (s0 - spd[:, None]) * lag1[None, :]
+            n_hold = int(np.count_nonzero(hold))
+            vel1 = sp1[..., None] * np.stack([np.cos(head1), np.sin(head1)], axis=-1)
+            disp_hold = step * vel1[:, :n_hold].sum(axis=1)  # (K, 2)
+            chi_h = head1[:, n_hold - 1] if n_hold else np.full(cand.shape[0], chi0)
+            s_h = sp1[:, n_hold - 1] if n_hold else np.full(cand.shape[0], s0)
+            rel_h = p0[None, near] + disp_hold - vo[near] * (n_hold * step)  # nearest, after HOLD
+            chi_away = np.arctan2(rel_h[:, 1], rel_h[:, 0])
+            d2 = np.remainder(chi_away - chi_h + math.pi, _TWO_PI) - math.pi
+            tb = np.maximum(mid - n_hold * step, 0.0)
+            head2 = chi_h[:, None] + np.sign(d2)[:, None] * np.minimum(
+                w * tb[None, :], np.abs(d2)[:, None]
+            )
+            lag2 = np.exp(-tb / tau) if tau > 0.0 else (tb <= 0.0).astype(np.float64)
+            sp2 = u_top + (s_h[:, None] - u_top) * lag2[None, :]
+            head = np.where(hold[None, :], head1, head2)
+            speed_t = np.where(hold[None, :], sp1, sp2)
+            disp = np.cumsum(
+                step * speed_t[..., None] * np.stack([np.cos(head), np.sin(head)], axis=-1), axis=1
+            )  # (K, N, 2)
+            rel = (
+                p0[None, :, None, :]
+                + disp[:, None, :, :]
+                - vo[None, :, None, :] * t[None, None, :, None]
+            )  # (K, M, N, 2)
+            h = np.sqrt(np.einsum("kmnd,kmnd->kmn", rel, rel)) - reach
+            floor = np.minimum(0.0, h_now)[None, :, None]
+            worst: FloatArray = (h - floor).min(axis=(1, 2))  # (K,)
+            return worst
+
+        first = out[:2][None, :]
+        if float(margins(first)[0]) >= 0.0:
+            return out, True
+        cand = np.vstack([nominal[:2], u_top * away, grid.reshape(-1, 2)])  # (K, 2)
+        worst = margins(cand)
+        safe = worst >= 0.0
+        if bool(np.any(safe)):
+            gap = np.einsum("kd,kd->k", cand - nominal[:2], cand - nominal[:2])
+            k = int(np.argmin(np.where(safe, gap, np.inf)))
+            return np.array([cand[k, 0], cand[k, 1], vz]), True
+        k = int(np.argmax(worst))
+        return np.array([cand[k, 0], cand[k, 1], vz]), False
 
 
 # --------------------------------------------------------------------------- go-around
@@ -765,7 +885,9 @@ class SafetyLayer:
             if lo > start:  # before the oldest known set-point acts: hold the velocity
                 r += v * (lo - start)
             dur = hi - lo
-            if tau > 0.0:
+            if c.turn_rate is not None:
+                r, v = self._turn_segment(r, v, nu, dur)
+            elif tau > 0.0:
                 e = math.exp(-dur / tau)
                 r += nu * dur + (v - nu) * tau * (1.0 - e)
                 v = nu + (v - nu) * e
@@ -776,6 +898,32 @@ class SafetyLayer:
         if start < t + td:
             r += v * (t + td - start)
         return r, v
+
+    def _turn_segment(
+        self, r: FloatArray, v: FloatArray, nu: FloatArray, dur: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """A set-point acting for ``dur`` on a vehicle that turns at most ω: the course
+        turns towards ν's at ω, the horizontal speed (at least u_min) settles with τ,
+        the vertical rate is taken at once (0.1 s sub-steps)."""
+        c = self.config
+        assert c.turn_rate is not None
+        w, tau = c.turn_rate, c.time_constant
+        s_c = max(math.hypot(float(nu[0]), float(nu[1])), c.u_min)
+        chi_c = math.atan2(float(nu[1]), float(nu[0])) if s_c > 1e-9 else None
+        spd = math.hypot(float(v[0]), float(v[1]))
+        chi = math.atan2(float(v[1]), float(v[0])) if spd > 1e-9 else (chi_c or 0.0)
+        n = max(1, math.ceil(dur / 0.1))
+        h = dur / n
+        x, y = float(r[0]), float(r[1])
+        for _ in range(n):
+            if chi_c is not None:
+                chi += max(-w * h, min(w * h, math.remainder(chi_c - chi, _TWO_PI)))
+            spd = s_c + (spd - s_c) * (math.exp(-h / tau) if tau > 0.0 else 0.0)
+            x += spd * math.cos(chi) * h
+            y += spd * math.sin(chi) * h
+        z = float(r[2]) + float(nu[2]) * dur
+        vel = np.array([spd * math.cos(chi), spd * math.sin(chi), float(nu[2])])
+        return np.array([x, y, z]), vel
 
     def _record(self, t: float, nu: FloatArray) -> None:
         sent = self._sent
