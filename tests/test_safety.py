@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -537,3 +538,63 @@ def test_followers_keep_out_of_each_other() -> None:
         min_ab = min(min_ab, float(np.linalg.norm(pa - pb)))
     assert a.filtered > 0 and b.filtered > 0
     assert min_ab >= 6.0
+
+
+# ----------------------------------------------------------------- vehicle models
+
+
+def _vehicle_factory(name: str) -> Any:
+    """flexfollow (vehicle gains) with its layer, or a registry baseline wrapped."""
+    from flexfollow.bench.controllers import make_factory
+    from flexfollow.vehicles.auv import AUVModel
+
+    def safety(f: Formation, lim: Limits, vehicle: Any) -> SafetyConfig:
+        turn = math.radians(2.5) if isinstance(vehicle.model, AUVModel) else None
+        return SafetyConfig.for_formation(f, lim, vehicle.response, turn_rate=turn)
+
+    if name == "flexfollow":
+
+        def build_ff(f: Formation, lim: Limits, vehicle: Any) -> Controller:
+            return Follower(
+                f,
+                Gains.for_vehicle(vehicle.response),
+                lim,
+                planar=vehicle.planar,
+                safety=safety(f, lim, vehicle),
+            )
+
+        return build_ff
+    base = make_factory(name, {})
+
+    def build(f: Formation, lim: Limits, vehicle: Any) -> Controller:
+        return SafeController(
+            base(f, lim, vehicle), safety(f, lim, vehicle), lim, planar=vehicle.planar
+        )
+
+    return build
+
+
+@pytest.mark.parametrize(
+    ("situation", "kind", "name"),
+    [
+        *(
+            ("reckless_bearing", kind, "flexfollow")
+            for kind in ("otter", "remus100", "multirotor", "simple_marine")
+        ),
+        ("reckless_bearing", "otter", "pure_pursuit"),  # bare: 0.94 m
+        ("gnss_noise", "remus100", "flexfollow"),
+    ],
+)
+def test_no_collision_on_the_vehicle_models(situation: str, kind: str, name: str) -> None:
+    """The benchmark's quick runs, wearing the layer: never below the collision radius."""
+    from flexfollow.bench.situations import Situation, VehicleKind, build_case
+
+    case = build_case(Situation(situation), VehicleKind(kind), _vehicle_factory(name), quick=True)
+    body = case.world.bodies[1]
+    assert body.vehicle is not None
+    result = case.world.run(case.duration)
+    rel = result["follower"].position - result["leader"].position
+    if body.vehicle.planar:
+        rel = rel[:, :2]
+    sep = float(np.min(np.linalg.norm(rel, axis=1)))
+    assert sep >= case.collision_radius, sep

@@ -27,6 +27,7 @@ from flexfollow.parameters import (
     RepulsionKind,
     VehicleResponse,
 )
+from flexfollow.safety import SafeController, SafetyConfig
 from flexfollow.state import (
     Command,
     Failsafe,
@@ -61,7 +62,9 @@ __all__ = [
     "Profile",
     "Repulsion",
     "RepulsionKind",
+    "SafeController",
     "SafetyAction",
+    "SafetyConfig",
     "VehicleResponse",
     "VehicleState",
     "__version__",
