@@ -874,7 +874,9 @@ class SafetyLayer:
         if td <= 0.0:
             return r, v
         start = t
-        sent = self._sent
+        sent = list(self._sent)
+        rx, ry, rz = (float(a) for a in r)
+        vx, vy, vz = (float(a) for a in v)
         # set-point j (sent at t_j) acts over [t_j + τ_d, t_{j+1} + τ_d]
         for j, (tj, nu) in enumerate(sent):
             t_next = sent[j + 1][0] if j + 1 < len(sent) else t
@@ -883,21 +885,29 @@ class SafetyLayer:
             if hi <= lo:
                 continue
             if lo > start:  # before the oldest known set-point acts: hold the velocity
-                r += v * (lo - start)
+                gap = lo - start
+                rx, ry, rz = rx + vx * gap, ry + vy * gap, rz + vz * gap
             dur = hi - lo
+            nx, ny, nz = (float(a) for a in nu)
             if c.turn_rate is not None:
-                r, v = self._turn_segment(r, v, nu, dur)
+                rr, vv = self._turn_segment(np.array([rx, ry, rz]), np.array([vx, vy, vz]), nu, dur)
+                rx, ry, rz = (float(a) for a in rr)
+                vx, vy, vz = (float(a) for a in vv)
             elif tau > 0.0:
                 e = math.exp(-dur / tau)
-                r += nu * dur + (v - nu) * tau * (1.0 - e)
-                v = nu + (v - nu) * e
+                k = tau * (1.0 - e)
+                rx += nx * dur + (vx - nx) * k
+                ry += ny * dur + (vy - ny) * k
+                rz += nz * dur + (vz - nz) * k
+                vx, vy, vz = nx + (vx - nx) * e, ny + (vy - ny) * e, nz + (vz - nz) * e
             else:
-                r += nu * dur
-                v = nu.copy()
+                rx, ry, rz = rx + nx * dur, ry + ny * dur, rz + nz * dur
+                vx, vy, vz = nx, ny, nz
             start = hi
         if start < t + td:
-            r += v * (t + td - start)
-        return r, v
+            gap = t + td - start
+            rx, ry, rz = rx + vx * gap, ry + vy * gap, rz + vz * gap
+        return np.array([rx, ry, rz]), np.array([vx, vy, vz])
 
     def _turn_segment(
         self, r: FloatArray, v: FloatArray, nu: FloatArray, dur: float
@@ -951,6 +961,8 @@ class SafetyLayer:
     ) -> tuple[FloatArray, SafetyAction]:
         """Filter ν against the leader and the neighbours; record it for the prediction."""
         nbs = np.asarray(neighbours, dtype=np.float64).reshape(-1, 3)
+        if leader_position is None:
+            self.go_around_shaper.reset()  # no leader, no arc around it
         pos_list: list[FloatArray] = []
         vel_list: list[FloatArray] = []
         if leader_position is not None:
