@@ -41,8 +41,10 @@ from flexfollow.vehicles.auv import AUVModel
 from flexfollow.vehicles.base import Vehicle
 
 SITUATIONS = (Situation.RECKLESS_BEARING, Situation.SHARP_TURN, Situation.GNSS_NOISE)
-AUV_TURN_RATE_DEG = 2.5
-"""[deg/s] the AUV's effective turn rate (see turn_rate_of)."""
+AUV_TURN_RATE_DEG = 5.0
+"""[deg/s] the AUV's heading-rate limit (see turn_limits_of)."""
+AUV_TURN_DELAY = 10.0
+"""[s] the AUV's turn delay (see turn_limits_of)."""
 GNSS_SIGMA = 1.5
 """[m] 1-σ horizontal GNSS error per axis of both vehicles in the gnss_noise situation."""
 
@@ -51,21 +53,34 @@ def safety_for(
     formation: Formation, limits: Limits, vehicle: Vehicle, noise: float = 0.0
 ) -> SafetyConfig:
     """The safety layer's defaults for this formation, vehicle and GNSS error (1-σ, m)."""
+    rate, radius, delay = turn_limits_of(vehicle)
     return SafetyConfig.for_formation(
-        formation, limits, vehicle.response, turn_rate=turn_rate_of(vehicle), position_noise=noise
+        formation,
+        limits,
+        vehicle.response,
+        turn_rate=rate,
+        turn_radius=radius,
+        turn_delay=delay,
+        position_noise=noise,
     )
 
 
-def turn_rate_of(vehicle: Vehicle) -> float | None:
-    """The effective turn rate [rad/s] of a vehicle whose heading is slow, else None.
+def turn_limits_of(vehicle: Vehicle) -> tuple[float | None, float | None, float]:
+    """(turn rate [rad/s], turning radius [m], turn delay [s]) of a slow turner.
 
-    The REMUS-like AUV's heading reference model is rate-limited at 5°/s but
-    takes 53 s to 90 % of a 50° step: 2.5°/s is taken as its effective rate.
-    The surface vessels and the multirotor turn within seconds.
+    The REMUS-like AUV: its heading reference model is rate-limited at 5°/s and
+    third order with ω_d = 0.1 rad/s (10 % of a heading step after 1.1/ω_d ≈ 11 s:
+    10 s of turn delay), and its rudder (±15°, Nomoto K ∝ speed) turns it at
+    most speed/ρ with ρ = u_ref/(K δ_max) = 2.5/(0.25 · 0.262) ≈ 38 m at every
+    speed. The surface vessels and the multirotor turn within seconds: (None,
+    None, 0).
     """
-    if isinstance(vehicle.model, AUVModel):
-        return math.radians(AUV_TURN_RATE_DEG)
-    return None
+    model = vehicle.model
+    if isinstance(model, AUVModel):
+        p = model.params
+        radius = p.u_ref / (p.nomoto_k * p.rudder_max)
+        return math.radians(AUV_TURN_RATE_DEG), radius, AUV_TURN_DELAY
+    return None, None, 0.0
 
 
 def factory(name: str, safe: bool, noise: float = 0.0) -> ControllerFactory:

@@ -193,6 +193,8 @@ def test_project_min_speed_is_the_nearest_point_of_the_annulus_set() -> None:
         ("time_constant", -1.0),
         ("u_min", -0.5),
         ("turn_rate", 0.0),
+        ("turn_radius", -3.0),
+        ("turn_delay", -1.0),
         ("clearance", -1.0),
         ("bow_length", -2.0),
         ("arc_speed", 0.0),
@@ -549,8 +551,17 @@ def _vehicle_factory(name: str) -> Any:
     from flexfollow.vehicles.auv import AUVModel
 
     def safety(f: Formation, lim: Limits, vehicle: Any) -> SafetyConfig:
-        turn = math.radians(2.5) if isinstance(vehicle.model, AUVModel) else None
-        return SafetyConfig.for_formation(f, lim, vehicle.response, turn_rate=turn)
+        if isinstance(vehicle.model, AUVModel):  # rate-limited reference, rudder-limited circle
+            p = vehicle.model.params
+            return SafetyConfig.for_formation(
+                f,
+                lim,
+                vehicle.response,
+                turn_rate=math.radians(5.0),
+                turn_radius=p.u_ref / (p.nomoto_k * p.rudder_max),
+                turn_delay=10.0,
+            )
+        return SafetyConfig.for_formation(f, lim, vehicle.response)
 
     if name == "flexfollow":
 
@@ -598,3 +609,11 @@ def test_no_collision_on_the_vehicle_models(situation: str, kind: str, name: str
         rel = rel[:, :2]
     sep = float(np.min(np.linalg.norm(rel, axis=1)))
     assert sep >= case.collision_radius, sep
+
+
+def test_turn_rate_is_the_smaller_of_the_rate_and_the_circle_limit() -> None:
+    cfg = SafetyConfig(5.0, turn_rate=0.1, turn_radius=20.0)
+    assert cfg.rate_at(1.0) == pytest.approx(0.05)  # the circle binds at low speed
+    assert cfg.rate_at(3.0) == pytest.approx(0.1)  # the rate limit at high speed
+    assert SafetyConfig(5.0, turn_radius=20.0).rate_at(2.0) == pytest.approx(0.1)
+    assert SafetyConfig(5.0).rate_at(2.0) == math.inf and not SafetyConfig(5.0).turn_limited

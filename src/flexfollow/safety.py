@@ -91,9 +91,13 @@ class SafetyConfig:
         u_min: [m/s], ≥ 0: the slowest horizontal speed the vehicle holds
             (AUVs cannot stop): set-points are projected onto |ν_xy| ≥ u_min.
         turn_rate: [rad/s], > 0, or None: the vehicle's largest turn rate; with
-            it the keep-out grows by the advance ρ(1 − sin β) of a turn away
-            from the obstacle (ρ = speed/turn_rate, β the angle between the
-            own velocity and the line of sight). None: turns are fast.
+            it the delay prediction and the backup check (docs/safety.md §4)
+            model the turn. None: turns are fast.
+        turn_radius: [m], > 0, or None: the smallest turning circle (a
+            rudder-limited hull turns at most speed/turn_radius, so slowing
+            down does not tighten its turn). Either limit alone, or both.
+        turn_delay: [s], ≥ 0: how long the course holds after a new course is
+            asked for before the turn begins (a heading reference filter).
         horizontal: measure the keep-out in the horizontal plane only (a
             vertical cylinder): robust to vertical navigation noise, but a
             follower could not then pass above or below the leader.
@@ -116,6 +120,8 @@ class SafetyConfig:
     time_constant: float = 0.0
     u_min: float = 0.0
     turn_rate: float | None = None
+    turn_radius: float | None = None
+    turn_delay: float = 0.0
     horizontal: bool = False
     go_around: bool = True
     clearance: float = 0.0
@@ -142,6 +148,13 @@ class SafetyConfig:
                 "turn_rate",
                 _checks.at_least("SafetyConfig.turn_rate", self.turn_rate, 0.0, strict=True),
             )
+        if self.turn_radius is not None:
+            s(
+                self,
+                "turn_radius",
+                _checks.at_least("SafetyConfig.turn_radius", self.turn_radius, 0.0, strict=True),
+            )
+        s(self, "turn_delay", _checks.at_least("SafetyConfig.turn_delay", self.turn_delay, 0.0))
         for name in ("horizontal", "go_around"):
             if not isinstance(getattr(self, name), bool):
                 raise TypeError(f"SafetyConfig.{name} must be a bool, got {getattr(self, name)!r}")
@@ -165,6 +178,18 @@ class SafetyConfig:
         )
 
     @property
+    def turn_limited(self) -> bool:
+        """Whether a turn-rate or turn-radius limit is given (the backup check runs)."""
+        return self.turn_rate is not None or self.turn_radius is not None
+
+    def rate_at(self, speed: float) -> float:
+        """The largest turn rate [rad/s] at ``speed``: min(turn_rate, speed/turn_radius)."""
+        w = math.inf if self.turn_rate is None else self.turn_rate
+        if self.turn_radius is not None:
+            w = min(w, max(speed, 1e-3) / self.turn_radius)
+        return w
+
+    @property
     def horizon(self) -> float:
         """T_h = τ_d + τ [s]: how far ahead the relative position is predicted."""
         return self.delay + self.time_constant
@@ -182,6 +207,8 @@ class SafetyConfig:
         response: VehicleResponse | None = None,
         *,
         turn_rate: float | None = None,
+        turn_radius: float | None = None,
+        turn_delay: float = 0.0,
         position_noise: float = 0.0,
     ) -> SafetyConfig:
         """Defaults scaled to the formation and the vehicle (docs/safety.md, "defaults").
@@ -221,6 +248,8 @@ class SafetyConfig:
             time_constant=tau,
             u_min=limits.u_min,
             turn_rate=turn_rate,
+            turn_radius=turn_radius,
+            turn_delay=turn_delay,
             horizontal=horizontal,
             clearance=0.15 * d,
             bow_length=0.9 * d,
@@ -547,7 +576,7 @@ class SafetyFilter:
         u_min = self.config.u_min
         speed_h = math.hypot(float(x[0]), float(x[1]))
         if bool(np.all(n @ x >= bounds)) and (u_min <= 0.0 or speed_h >= u_min):
-            if self.config.turn_rate is None:
+            if not self.config.turn_limited:
                 return x, SafetyAction.NONE
             out, ok = self._turning(x, x, r, v, obs, vel, predicted)
             if not ok:
@@ -586,7 +615,7 @@ class SafetyFilter:
                     )
                     ok = ok and ok2
                     out = np.array([y[0], y[1], vz])
-        if self.config.turn_rate is not None:
+        if self.config.turn_limited:
             out, ok_turn = self._turning(x, out, r, v, obs, vel, predicted)
             ok = ok and ok_turn
         if not ok:
@@ -611,21 +640,19 @@ class SafetyFilter:
     ) -> tuple[FloatArray, bool]:
         """Backup check for a vehicle with a turn-rate limit (docs/safety.md, eq. T1-T2).
 
-        The vehicle turns towards a set-point's course at the turn rate ω while
-        its speed settles with τ. A set-point is *recoverable* when, held for
-        ``HOLD`` seconds after the delay and then followed by the backup
-        manoeuvre — turn at ω towards the direction away from the nearest
-        obstacle and run at full speed, for π/ω + 3τ + 5 s — the predicted
-        relative trajectory (obstacles at constant velocity) keeps every barrier
-        h ≥ min(0, h now). ``out`` (the projection) is kept if recoverable;
-        otherwise the recoverable set-point nearest the nominal among the
-        nominal, the backup itself and 36 courses × {u_min, nominal speed,
-        u_max}; if none is, the one with the largest worst margin, flagged
+        The vehicle turns towards a set-point's course at its largest turn rate ω(speed) =
+        min(turn_rate, speed/turn_radius) while its speed settles with τ. A set-point is
+        *recoverable* when, held for ``HOLD`` seconds after the delay and then followed by
+        the backup manoeuvre — turn at ω towards the direction away from the nearest
+        obstacle and run at full speed, for π/ω + 3τ + 5 s — the predicted relative
+        trajectory (obstacles at constant velocity) keeps every barrier h ≥ min(0, h now).
+        ``out`` (the projection) is kept if recoverable; otherwise the recoverable set-point
+        nearest the nominal among the nominal, the backup itself and 36 courses × {u_min,
+        nominal speed, u_max}; if none is, the one with the largest worst margin, flagged
         infeasible. Horizontal plane; ν_z is kept.
         """
         c = self.config
-        assert c.turn_rate is not None
-        w = c.turn_rate
+        w_b = c.rate_at(math.sqrt(max(self.limits.u_max**2 - float(out[2]) ** 2, 0.0)))
         tau = c.time_constant
         vz = float(out[2])
         u_top = math.sqrt(max(self.limits.u_max**2 - vz * vz, 0.0))
@@ -656,7 +683,11 @@ class SafetyFilter:
             spd = np.hypot(cand[:, 0], cand[:, 1])
             chi_c = np.where(spd > 1e-9, np.arctan2(cand[:, 1], cand[:, 0]), chi0)
             # Time grid: HOLD of the candidate, then the backup.
-            backup = math.pi / w + 3.0 * tau + 5.0
+            w1 = np.full(spd.shape, math.inf if c.turn_rate is None else c.turn_rate)
+            if c.turn_radius is not None:  # each candidate's turn rate at its speed
+                w1 = np.minimum(w1, np.maximum(spd, 1e-3) / c.turn_radius)
+            t_d = c.turn_delay
+            backup = math.pi / w_b + 3.0 * tau + t_d + 5.0
             total = self.HOLD + backup
             n_t = 120
             step = total / n_t
@@ -664,7 +695,9 @@ class SafetyFilter:
             mid = t - 0.5 * step
             hold = mid <= self.HOLD
             d1 = np.remainder(chi_c - chi0 + math.pi, _TWO_PI) - math.pi
-            head1 = chi0 + np.sign(d1)[:, None] * np.minimum(w * mid[None, :], np.abs(d1)[:, None])
+            head1 = chi0 + np.sign(d1)[:, None] * np.minimum(
+                w1[:, None] * np.maximum(mid - t_d, 0.0)[None, :], np.abs(d1)[:, None]
+            )
             lag1 = np.exp(-mid / tau) if tau > 0.0 else np.zeros(n_t)
             sp1 = spd[:, None] + (s0 - spd[:, None]) * lag1[None, :]
             n_hold = int(np.count_nonzero(hold))
@@ -677,7 +710,7 @@ class SafetyFilter:
             d2 = np.remainder(chi_away - chi_h + math.pi, _TWO_PI) - math.pi
             tb = np.maximum(mid - n_hold * step, 0.0)
             head2 = chi_h[:, None] + np.sign(d2)[:, None] * np.minimum(
-                w * tb[None, :], np.abs(d2)[:, None]
+                w_b * np.maximum(tb - t_d, 0.0)[None, :], np.abs(d2)[:, None]
             )
             lag2 = np.exp(-tb / tau) if tau > 0.0 else (tb <= 0.0).astype(np.float64)
             sp2 = u_top + (s_h[:, None] - u_top) * lag2[None, :]
@@ -889,7 +922,7 @@ class SafetyLayer:
                 rx, ry, rz = rx + vx * gap, ry + vy * gap, rz + vz * gap
             dur = hi - lo
             nx, ny, nz = (float(a) for a in nu)
-            if c.turn_rate is not None:
+            if c.turn_limited:
                 rr, vv = self._turn_segment(np.array([rx, ry, rz]), np.array([vx, vy, vz]), nu, dur)
                 rx, ry, rz = (float(a) for a in rr)
                 vx, vy, vz = (float(a) for a in vv)
@@ -916,8 +949,7 @@ class SafetyLayer:
         turns towards ν's at ω, the horizontal speed (at least u_min) settles with τ,
         the vertical rate is taken at once (0.1 s sub-steps)."""
         c = self.config
-        assert c.turn_rate is not None
-        w, tau = c.turn_rate, c.time_constant
+        tau = c.time_constant
         s_c = max(math.hypot(float(nu[0]), float(nu[1])), c.u_min)
         chi_c = math.atan2(float(nu[1]), float(nu[0])) if s_c > 1e-9 else None
         spd = math.hypot(float(v[0]), float(v[1]))
@@ -927,7 +959,8 @@ class SafetyLayer:
         x, y = float(r[0]), float(r[1])
         for _ in range(n):
             if chi_c is not None:
-                chi += max(-w * h, min(w * h, math.remainder(chi_c - chi, _TWO_PI)))
+                w = c.rate_at(spd) * h
+                chi += max(-w, min(w, math.remainder(chi_c - chi, _TWO_PI)))
             spd = s_c + (spd - s_c) * (math.exp(-h / tau) if tau > 0.0 else 0.0)
             x += spd * math.cos(chi) * h
             y += spd * math.sin(chi) * h
