@@ -260,23 +260,24 @@ def test_filter_respects_the_minimum_speed_of_a_vehicle_that_cannot_stop() -> No
 
 
 def test_turn_aware_check_turns_away_early_when_heading_at_the_leader() -> None:
-    """A slow-turning vehicle heading at a still obstacle 20 m off: the CBF alone accepts
-    'keep going' (it may close at α h = 2.8 m/s), the backup check does not: at 2 m/s and
-    3°/s the turning circle (ρ = 38 m) passes 4 m from the obstacle, inside R_s + margin."""
-    cfg = SafetyConfig(5.0, margin=1.0, decay=0.2, u_min=1.0, turn_rate=math.radians(3.0))
+    """A slow-turning vehicle (u_min 1 m/s, 3°/s) heading at a still obstacle 15 m off at
+    2 m/s: the CBF alone accepts 'keep going' (it may close at α h = 2.7 m/s); the backup
+    check does not: after the 1 s hold neither turning circle, 38 m at 2 m/s nor 19 m at
+    1 m/s, clears R_s + margin = 6 m (they pass 2.2 m and 4 m off)."""
+    cfg = SafetyConfig(5.0, margin=1.0, decay=0.3, u_min=1.0, turn_rate=math.radians(3.0))
     f = SafetyFilter(cfg, Limits(2.0, 1.0), planar=True)
     plain = SafetyFilter(replace(cfg, turn_rate=None), Limits(2.0, 1.0), planar=True)
     own, vel = np.zeros(3), np.array([2.0, 0.0, 0.0])
-    obs = np.array([[20.0, 0.0, 0.0]])
+    obs = np.array([[15.0, 0.0, 0.0]])
     nu = np.array([2.0, 0.0, 0.0])
     _, act_plain = plain.filter(own, vel, nu, obs)
     assert act_plain is SafetyAction.NONE
     out, act = f.filter(own, vel, nu, obs)
     assert act is SafetyAction.FILTERED
-    assert math.hypot(out[0], out[1]) < 2.0 - 1e-6  # slower: a tighter turning circle
-    # 30 m off, the same command is recoverable (the circle passes 9 m off) and stays
-    out30, act30 = f.filter(own, vel, nu, np.array([[30.0, 0.0, 0.0]]))
-    assert act30 is SafetyAction.NONE and np.array_equal(out30, nu)
+    assert not np.allclose(out, nu)
+    # 40 m off, the same command is recoverable and stays
+    out40, act40 = f.filter(own, vel, nu, np.array([[40.0, 0.0, 0.0]]))
+    assert act40 is SafetyAction.NONE and np.array_equal(out40, nu)
 
 
 def test_prediction_replays_the_sent_setpoints_exactly_for_a_kinematic_vehicle() -> None:

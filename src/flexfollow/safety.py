@@ -652,7 +652,6 @@ class SafetyFilter:
         infeasible. Horizontal plane; ν_z is kept.
         """
         c = self.config
-        w_b = c.rate_at(math.sqrt(max(self.limits.u_max**2 - float(out[2]) ** 2, 0.0)))
         tau = c.time_constant
         vz = float(out[2])
         u_top = math.sqrt(max(self.limits.u_max**2 - vz * vz, 0.0))
@@ -678,8 +677,9 @@ class SafetyFilter:
         courses = np.arange(36) * (_TWO_PI / 36.0)
         grid = speeds[:, None, None] * np.stack([np.cos(courses), np.sin(courses)], axis=1)
 
-        def margins(cand: FloatArray) -> FloatArray:
+        def margins(cand: FloatArray, u_b: float) -> FloatArray:
             """Worst barrier margin along each candidate's hold + backup trajectory."""
+            w_b = c.rate_at(u_b)
             spd = np.hypot(cand[:, 0], cand[:, 1])
             chi_c = np.where(spd > 1e-9, np.arctan2(cand[:, 1], cand[:, 0]), chi0)
             # Time grid: HOLD of the candidate, then the backup.
@@ -687,7 +687,7 @@ class SafetyFilter:
             if c.turn_radius is not None:  # each candidate's turn rate at its speed
                 w1 = np.minimum(w1, np.maximum(spd, 1e-3) / c.turn_radius)
             t_d = c.turn_delay
-            backup = math.pi / w_b + 3.0 * tau + t_d + 5.0
+            backup = min(math.pi / w_b, 120.0) + 3.0 * tau + t_d + 5.0
             total = self.HOLD + backup
             n_t = 120
             step = total / n_t
@@ -713,7 +713,7 @@ class SafetyFilter:
                 w_b * np.maximum(tb - t_d, 0.0)[None, :], np.abs(d2)[:, None]
             )
             lag2 = np.exp(-tb / tau) if tau > 0.0 else (tb <= 0.0).astype(np.float64)
-            sp2 = u_top + (s_h[:, None] - u_top) * lag2[None, :]
+            sp2 = u_b + (s_h[:, None] - u_b) * lag2[None, :]
             head = np.where(hold[None, :], head1, head2)
             speed_t = np.where(hold[None, :], sp1, sp2)
             disp = np.cumsum(
@@ -730,10 +730,16 @@ class SafetyFilter:
             return worst
 
         first = out[:2][None, :]
-        if float(margins(first)[0]) >= 0.0:
+
+        def best_backup(cand: FloatArray) -> FloatArray:
+            # recoverable if the backup at full speed or at the slowest speed is
+            out: FloatArray = np.maximum(margins(cand, u_top), margins(cand, c.u_min))
+            return out
+
+        if float(best_backup(first)[0]) >= 0.0:
             return out, True
         cand = np.vstack([nominal[:2], u_top * away, grid.reshape(-1, 2)])  # (K, 2)
-        worst = margins(cand)
+        worst = best_backup(cand)
         safe = worst >= 0.0
         if bool(np.any(safe)):
             gap = np.einsum("kd,kd->k", cand - nominal[:2], cand - nominal[:2])
