@@ -15,9 +15,9 @@ Three pieces, usable on their own:
   (:func:`project`). Vehicles that cannot stop (u_min > 0) execute any small ν
   as u_min along its course; for them the admissible set is the ball minus the
   disk |ν_xy| < u_min (not convex, it does not contain 0), and the projection
-  is completed on the circle |ν_xy| = u_min (:func:`project_min_speed`). Their
-  turn-rate limit enlarges the keep-out by the advance of a turn away from
-  the obstacle.
+  is completed on the circle |ν_xy| = u_min (:func:`project_min_speed`). For
+  slow turners (a turn-rate, turning-circle or turn-delay limit) a backup
+  check keeps only set-points from which a turn away is still possible.
 * :class:`GoAround` — a reference shaper for flexfollow: when the straight
   path from the follower to its slot would pass within the go-around radius of
   the leader or cross the leader's bow, the formation bearing travels around
@@ -503,7 +503,7 @@ class SafetyFilter:
 
         p̃_o = r̂_f + v̂_f τ − (r_o + v_o (τ_d + τ)) with (r̂_f, v̂_f) the own state
         predicted to t + τ_d (``predicted``, or r_f + v_f τ_d and v_f);
-        h_o = |p̃_o| − (R_s + margin + d_turn); b_o = n̂_o·v_o − α h_o.
+        h_o = |p̃_o| − (R_s + margin); b_o = n̂_o·v_o − α h_o.
 
         Returns:
             (normals (M, 3), bounds (M,), h (M,)).
