@@ -618,3 +618,13 @@ def test_turn_rate_is_the_smaller_of_the_rate_and_the_circle_limit() -> None:
     assert cfg.rate_at(3.0) == pytest.approx(0.1)  # the rate limit at high speed
     assert SafetyConfig(5.0, turn_radius=20.0).rate_at(2.0) == pytest.approx(0.1)
     assert SafetyConfig(5.0).rate_at(2.0) == math.inf and not SafetyConfig(5.0).turn_limited
+
+
+def test_the_neighbour_capability_is_what_the_simulator_checks() -> None:
+    """World hands ``avoid`` positions to NeighbourAware controllers only."""
+    from flexfollow.baselines import PurePursuit
+
+    base = PurePursuit(Formation(20.0, 180.0), Limits(3.0))
+    assert not isinstance(base, NeighbourAware)
+    assert isinstance(SafeController(base, SafetyConfig(5.0), Limits(3.0)), NeighbourAware)
+    assert isinstance(Follower(Formation(20.0, 180.0), Gains.paper(), Limits(3.0)), NeighbourAware)
