@@ -183,7 +183,9 @@ def test_slot_profile_command_carries_the_turn_acceleration() -> None:
 def test_lead_turns_the_set_point_ahead_in_a_turn_only() -> None:
     resp = VehicleResponse(1.0, 0.5, 8.0, course_time_constant=4.0)
     assert resp.lead_time == 4.5
-    led, plain = Follower(F, G, L, planar=True, response=resp), Follower(F, G, L, planar=True)
+    # the lead alone: without the safety layer, whose defaults also follow the response
+    led = Follower(F, G, L, planar=True, response=resp, safety=False)
+    plain = Follower(F, G, L, planar=True, safety=False)
     assert led.lead_time == 4.5 and plain.lead_time == 0.0
     own = VehicleState(np.array([0.0, -20.0, 0.0]), np.array([3.0, 0.0, 0.0]))
     for k in range(400):  # straight: no lead at all

@@ -36,7 +36,7 @@ from numpy.typing import ArrayLike
 
 from flexfollow import _checks, defaults
 from flexfollow.controller import LeaderInput
-from flexfollow.estimation import EstimatorConfig, LeaderEstimator
+from flexfollow.estimation import EstimatorConfig, LeaderEstimate, LeaderEstimator
 from flexfollow.geometry import MAX_COORDINATE, MAX_VELOCITY
 from flexfollow.guidance import (
     DEFAULT_STOPPED_SPEED,
@@ -58,7 +58,15 @@ from flexfollow.parameters import (
     VehicleResponse,
     loop_time_constant,
 )
-from flexfollow.state import Command, Failsafe, FollowerStatus, LeaderMeasurement, VehicleState
+from flexfollow.safety import SafetyConfig, SafetyLayer
+from flexfollow.state import (
+    Command,
+    Failsafe,
+    FollowerStatus,
+    LeaderMeasurement,
+    SafetyAction,
+    VehicleState,
+)
 
 if TYPE_CHECKING:
     from flexfollow.vehicles.base import Vehicle
@@ -108,7 +116,13 @@ class Follower:
         response: the vehicle's response (:meth:`for_vehicle` passes it). The
             slot profile uses it for the lead time and, near a stopped leader,
             to keep the closing loop slower than the course loop (G19).
+        safety: the safety layer (keep-out filter and go-around,
+            docs/safety.md): a :class:`~flexfollow.safety.SafetyConfig`, False
+            for none, or None for the profile's (slot:
+            ``SafetyConfig.for_formation(formation, limits, response)``; paper: none).
     """
+
+    accepts_neighbours = True
 
     def __init__(
         self,
@@ -134,6 +148,7 @@ class Follower:
         lead_time: float | None = None,
         response: VehicleResponse | None = None,
         intercept: bool | None = None,
+        safety: SafetyConfig | bool | None = None,
     ) -> None:
         self.profile = _checks.choice("Follower.profile", profile, Profile)
         slot = self.profile is Profile.SLOT
@@ -218,6 +233,16 @@ class Follower:
             or self.acceleration_feedforward
             or self.lead_time > 0
         )
+        if safety is None:
+            safety = slot
+        if safety is True:
+            safety = SafetyConfig.for_formation(formation, limits, response)
+        if safety is not False and not isinstance(safety, SafetyConfig):
+            raise TypeError(
+                f"Follower: safety must be a SafetyConfig, a bool or None, got {safety!r}"
+            )
+        self.safety = None if safety is False else SafetyLayer(safety, limits, planar=self.planar)
+        """The safety layer (its counters: ``filtered``, ``go_around``, ``infeasible``)."""
         self.non_finite_commands = 0
         """How often the final check replaced a non-finite command (should stay 0)."""
         self.out_of_range_states = 0
@@ -280,6 +305,8 @@ class Follower:
         self._prev_l = None
         self._closing = 0.0
         self._hold = math.inf
+        if self.safety is not None:
+            self.safety.reset()
 
     # -- the controller -----------------------------------------------------
     def update(
@@ -332,7 +359,8 @@ class Follower:
         if est is None or est.age > self.timeout:
             self._prev_d = None
             self._c = [0.0, 0.0, 0.0]
-            return self._emit(t, self._failsafe_velocity(), FollowerStatus.LOST, None)
+            nu, action = self._safe(t, own, self._failsafe_velocity(), None, neighbours)
+            return self._emit(t, nu, FollowerStatus.LOST, None, safety=action)
         status = (
             FollowerStatus.PREDICTING if est.age > self.stale_after else FollowerStatus.TRACKING
         )
@@ -350,11 +378,14 @@ class Follower:
             if sl < self.stopped_speed:  # (G19): blend towards k_s,stop as the leader stops
                 frac = 1.0 - sl / self.stopped_speed
                 gains = replace(gains, ks=gains.ks + frac * (self._ks_stopped - gains.ks))
+        formation = self.formation
+        if self.safety is not None:  # go-around: the slot travels around the leader
+            formation = self.safety.shape(t, own.position, est.position, est.velocity, formation)
         g = guidance(
             own.position,
             est.position,
             est.velocity,
-            self.formation,
+            formation,
             gains,
             self.limits,
             planar=self.planar,
@@ -392,7 +423,10 @@ class Follower:
             acc = np.array([-w * vy + sdot * tx, w * vx + sdot * ty, 0.0])
         if integ is not None:
             self._update_integral(integ, g, dt, status)
-        return self._emit(t, nu, status, g, acceleration=acc)
+        nu, action = self._safe(t, own, nu, est, neighbours)
+        if action is not SafetyAction.NONE:
+            acc = None  # the slot's acceleration no longer describes the filtered demand
+        return self._emit(t, nu, status, g, acceleration=acc, safety=action)
 
     # -- internals ----------------------------------------------------------
     def _update_integral(
@@ -482,6 +516,23 @@ class Follower:
             return v
         return np.zeros(3)
 
+    def _safe(
+        self,
+        t: float,
+        own: VehicleState,
+        nu: FloatArray,
+        est: LeaderEstimate | None,
+        neighbours: ArrayLike | Sequence[ArrayLike],
+    ) -> tuple[FloatArray, SafetyAction]:
+        """The safety filter on ν (docs/safety.md); ν unchanged without a safety layer."""
+        if self.safety is None:
+            return nu, SafetyAction.NONE
+        if not _finite3(nu):
+            return nu, SafetyAction.NONE  # _emit replaces it and counts it
+        lp = None if est is None else est.position
+        lv = None if est is None else est.velocity
+        return self.safety.apply(t, own, nu, lp, lv, neighbours)
+
     def _emit(
         self,
         t: float,
@@ -490,6 +541,7 @@ class Follower:
         g: Guidance | None,
         *,
         acceleration: FloatArray | None = None,
+        safety: SafetyAction = SafetyAction.NONE,
     ) -> Command:
         if not _finite3(nu):  # cannot happen for finite inputs; never pass it on
             self.non_finite_commands += 1
@@ -506,6 +558,7 @@ class Follower:
             guidance=g,
             fallback_course=self._last_course,
             acceleration=acceleration,
+            safety=safety,
         )
         self._last_nu = cmd.velocity
         self._last_course = cmd.course

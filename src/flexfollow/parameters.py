@@ -224,6 +224,11 @@ class VehicleResponse:
         accepts_acceleration: the autopilot adds ``Command.acceleration`` to
             its velocity loop (PX4 OFFBOARD, ArduPilot GUIDED), so only the
             delay needs a lead.
+        turn_rate: [rad/s] > 0, the heading-rate limit of a slow turner that
+            cannot stop (the AUV), or None for a vehicle that turns within
+            seconds; the safety layer's backup check uses it (docs/safety.md).
+        turn_radius: [m] > 0, its smallest turning radius at any speed, or None.
+        turn_delay: [s] ≥ 0, how long its heading takes to start moving.
     """
 
     time_constant: float
@@ -231,6 +236,9 @@ class VehicleResponse:
     max_speed: float
     course_time_constant: float | None = None
     accepts_acceleration: bool = False
+    turn_rate: float | None = None
+    turn_radius: float | None = None
+    turn_delay: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -264,6 +272,19 @@ class VehicleResponse:
                 "VehicleResponse.accepts_acceleration must be a bool, "
                 f"got {self.accepts_acceleration!r}"
             )
+        for name in ("turn_rate", "turn_radius"):
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(
+                    self,
+                    name,
+                    _checks.at_least(f"VehicleResponse.{name}", value, 0.0, strict=True),
+                )
+        object.__setattr__(
+            self,
+            "turn_delay",
+            _checks.at_least("VehicleResponse.turn_delay", self.turn_delay, 0.0),
+        )
 
     @property
     def course_lag(self) -> float:

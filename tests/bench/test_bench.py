@@ -220,7 +220,7 @@ def test_quick_run_end_to_end_on_a_tiny_subset(monkeypatch: pytest.MonkeyPatch, 
     assert bench["vehicles"] == ["otter", "multirotor"]
     labels = {o["label"] for o in bench["outcomes"]}
     assert labels == {"flexfollow", "flexfollow@tuned", "ardupilot_classic",
-                      "ardupilot_classic@tuned"}  # fmt: skip
+                      "ardupilot_classic@tuned", "ardupilot_classic+safe"}  # fmt: skip
     assert all(o["error"] is None for o in bench["outcomes"])
     assert {p for p, _, _ in calls} == {"tuning", "evaluation"}
     assert calls[-1][1] == calls[-1][2]

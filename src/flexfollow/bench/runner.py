@@ -34,8 +34,12 @@ import numpy as np
 
 from flexfollow.bench.controllers import REGISTRY, make_factory
 from flexfollow.bench.situations import Situation, VehicleKind, build_case
+from flexfollow.controller import Controller
 from flexfollow.metrics import error_norm
+from flexfollow.parameters import Formation, Limits
+from flexfollow.safety import SafeController, SafetyConfig
 from flexfollow.sim.world import SimResult
+from flexfollow.vehicles.base import Vehicle
 
 FloatArray = np.ndarray
 Value = float | int | str | bool
@@ -44,13 +48,22 @@ Wrapper = Callable[..., Any]
 """``wrap(controller, formation, limits, vehicle) -> Controller``: a layer
 put around a built controller (e.g. a safety filter); see :data:`WRAPPERS`."""
 
-WRAPPERS: dict[str, Wrapper] = {}
+
+def _safe(controller: Controller, formation: Formation, limits: Limits, vehicle: Vehicle) -> Any:
+    """The safety layer flexfollow's default profile wears, around a baseline
+    (:class:`flexfollow.safety.SafeController`, the defaults of
+    :meth:`~flexfollow.safety.SafetyConfig.for_formation` for this vehicle)."""
+    config = SafetyConfig.for_formation(formation, limits, vehicle.response)
+    return SafeController(controller, config, limits, planar=vehicle.planar)
+
+
+WRAPPERS: dict[str, Wrapper] = {"safe": _safe}
 """Controller wrappers by suffix: a spec with ``wrapper="safe"`` runs
 ``WRAPPERS["safe"](controller, formation, limits, vehicle)`` and its rows are
-labelled ``<name>+safe``. Empty until a wrapper is registered; the suite
-then adds rows per baseline and wrapper (:data:`flexfollow.bench.suite.WRAPPED_CONFIGS`).
-Register a wrapper here, at import time: a spec carries only the wrapper's
-name, and each worker process looks it up in its own copy of this mapping."""
+labelled ``<name>+safe``; the suite adds rows per baseline and wrapper
+(:data:`flexfollow.bench.suite.WRAPPED_CONFIGS`). Register a wrapper here, at
+import time: a spec carries only the wrapper's name, and each worker process
+looks it up in its own copy of this mapping."""
 
 
 @dataclass(frozen=True)

@@ -35,8 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexfollow import _checks
-from flexfollow.controller import Controller
-from flexfollow.follower import Follower
+from flexfollow.controller import Controller, NeighbourAware
 from flexfollow.parameters import Formation
 from flexfollow.sim.disturbances import GnssNoise, OceanCurrent, Wind
 from flexfollow.sim.integrate import CommandDelay, rk4_step
@@ -660,7 +659,7 @@ class _Run:
         msgs: list[LeaderMeasurement] | None,
     ) -> Command:
         """The controller's command; repulsion neighbours handed out here only."""
-        if self.avoid_idx[i] and isinstance(controller, Follower):
+        if self.avoid_idx[i] and isinstance(controller, NeighbourAware):
             nbs = np.array([self.true_states[n].position for n in self.avoid_idx[i]])
             return controller.update(t, own, msgs, neighbours=nbs)
         return controller.update(t, own, msgs)

@@ -555,8 +555,18 @@ def remus100(
         source=SOURCE,
         time_constant=REMUS100_RESPONSE[0],
         course_time_constant=REMUS100_RESPONSE[1],
+        # A slow turner that cannot stop (docs/safety.md): the heading reference
+        # model's rate limit; the rudder's smallest circle ρ = u_ref/(K δ_max)
+        # (Nomoto K ∝ speed, so ρ holds at every speed, ≈ 38 m); ≈ 10 s before a
+        # heading step moves (10 % after 1.1/ω_d of the third-order reference).
+        turn_rate=math.radians(gains.ref_rate_max_deg),
+        turn_radius=params.u_ref / (params.nomoto_k * params.rudder_max),
+        turn_delay=REMUS100_TURN_DELAY,
     )
 
+
+REMUS100_TURN_DELAY = 10.0
+"""[s] before the REMUS-like AUV's heading answers a step (the safety layer's turn delay)."""
 
 REMUS100_RESPONSE = (2.15, 32.5)
 """(τ_u, τ_χ) [s] of the REMUS-100-like AUV behind its autopilot: 63 % of a speed

@@ -116,6 +116,9 @@ class Vehicle:
             half the top speed; None = ``time_constant``.
         accepts_acceleration: the autopilot adds ``Command.acceleration`` to
             its velocity loop (PX4 OFFBOARD, ArduPilot GUIDED).
+        turn_rate, turn_radius, turn_delay: a slow turner's limits
+            (:class:`~flexfollow.parameters.VehicleResponse`); None/None/0 for
+            vehicles that turn within seconds.
     """
 
     model: VehicleModel
@@ -129,6 +132,9 @@ class Vehicle:
     time_constant: float = 1.0
     course_time_constant: float | None = None
     accepts_acceleration: bool = False
+    turn_rate: float | None = None
+    turn_radius: float | None = None
+    turn_delay: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -181,4 +187,7 @@ class Vehicle:
             self.max_speed,
             course_time_constant=self.course_time_constant,
             accepts_acceleration=self.accepts_acceleration,
+            turn_rate=self.turn_rate,
+            turn_radius=self.turn_radius,
+            turn_delay=self.turn_delay,
         )
