@@ -1,4 +1,4 @@
-"""The paper's claims (shared design note paper-claims.md, C1-C6), each run from
+"""The paper's claims (C1-C6, listed in docs/paper-reproduction.md), each run from
 its shipped scenario file and asserted as a measured property.
 
 docs/paper-reproduction.md reports the same numbers with their figures

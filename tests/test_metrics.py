@@ -265,7 +265,8 @@ def test_bearing_error_wraps_around_north(reference: float, actual: float, error
     r = _pair(t, 30.0, actual, _reference(t, 30.0, reference))
     np.testing.assert_allclose(bearing_error_series(r, "follower"), error, atol=1e-9)
     assert bearing_error(r, "follower").max_abs == pytest.approx(abs(error))
-    assert wrap_deg(180.0) == -180.0 and wrap_deg(-190.0) == 170.0
+    # the one interval, (−180, 180]: half a turn reads +180 (flexfollow.angles)
+    assert wrap_deg(180.0) == 180.0 and wrap_deg(-180.0) == 180.0 and wrap_deg(-190.0) == 170.0
 
 
 def test_course_alignment_wraps_and_skips_standstill() -> None:

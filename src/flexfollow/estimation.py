@@ -63,7 +63,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from flexfollow import _checks
+from flexfollow import _checks, defaults
 from flexfollow.geometry import MAX_COORDINATE, MAX_VELOCITY
 from flexfollow.state import LeaderMeasurement
 
@@ -128,7 +128,7 @@ class EstimatorConfig:
     gate_sigma: float = 5.0
     max_acceleration: float = 5.0
     max_rejections: int = 5
-    restart_gap: float = 3.0
+    restart_gap: float = defaults.TIMEOUT
     turn_rate_noise: float = 2e-4
     speed_rate_noise: float = 0.05
     min_turn_speed: float = 0.5

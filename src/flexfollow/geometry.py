@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from flexfollow import _checks
+from flexfollow import _checks, angles
 from flexfollow.parameters import FrameKind
 
 FloatArray = _checks.FloatArray
@@ -161,8 +161,5 @@ def enu_yaw_to_heading(yaw: float) -> float:
 
 
 def wrap_pi(angle: float) -> float:
-    """Wrap an angle to (−π, π]."""
-    a = math.fmod(angle + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
+    """Wrap an angle to (−π, π] (:func:`flexfollow.angles.wrap_pi`, the one primitive)."""
+    return angles.wrap_pi(angle)

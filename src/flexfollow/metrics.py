@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from flexfollow import _checks
+from flexfollow import _checks, angles
 from flexfollow.guidance import Phase
 from flexfollow.sim.world import SimResult, VehicleTrack, relative_bearing
 
@@ -343,8 +343,8 @@ class FollowerMetrics(_ToDict):
 
 
 def wrap_deg(angle: Any) -> Any:
-    """Wrap degrees to [−180, 180): ``((a + 180) mod 360) − 180`` (scalar or array)."""
-    return np.mod(np.asarray(angle, dtype=np.float64) + 180.0, 360.0) - 180.0
+    """Wrap degrees to (−180, 180] (:func:`flexfollow.angles.wrap_deg`, scalar or array)."""
+    return angles.wrap_deg(angle)
 
 
 def _leader_name(result: SimResult, follower: str, leader: str | None) -> str:

@@ -36,7 +36,7 @@ class Profile(StrEnum):
     """Which version of the law a :class:`~flexfollow.Follower` runs."""
 
     PAPER = "paper"
-    """The paper's law exactly (shared design page steps 1-9), with ``Gains.paper()``."""
+    """The paper's law exactly (docs/guidance-law.md steps 1-9), with ``Gains.paper()``."""
     SLOT = "slot"
     """The default: the paper's law plus slot-velocity feed-forward, look-ahead
     along the slot's path, gains from the vehicle, acceleration feed-forward,

@@ -44,6 +44,7 @@ from matplotlib.patches import Circle, Patch
 from matplotlib.ticker import FuncFormatter, MaxNLocator
 
 from flexfollow._checks import FloatArray
+from flexfollow.angles import wrap_deg
 from flexfollow.guidance import Phase
 from flexfollow.sim.world import SimResult, distance, relative_bearing
 
@@ -389,7 +390,7 @@ def _ffill(values: FloatArray) -> FloatArray:
 
 
 def _wrap180(deg: FloatArray) -> FloatArray:
-    out: FloatArray = np.mod(deg + 180.0, 360.0) - 180.0
+    out: FloatArray = wrap_deg(deg)  # (−180, 180], the one primitive
     return out
 
 

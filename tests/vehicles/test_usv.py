@@ -1,6 +1,6 @@
 """USV 3-DOF model, actuators and autopilot: reference responses and invariants.
 
-Reference numbers come from /work/shared/design/vehicle-models.md (Otter:
+Reference numbers come from docs/vehicle-models.md (Otter:
 steady speed ≈ τ_X/74, top ≈ 3 m/s; CyberShip II: ≈ 1.0 m/s at ≈ 8 N;
 Telemetron: U_max 10 m/s, r_max 15°/s). They are written out here, not read
 from the parameter sets, so a wrong parameter fails a test.

@@ -206,7 +206,7 @@ def _intensity_from_std(std: float, time_constant: float, where: str) -> float:
 
 
 class OceanCurrent(_MeanPlusWalk):
-    """Water velocity: ``mean`` plus a slow Gauss-Markov walk (design notes,
+    """Water velocity: ``mean`` plus a slow Gauss-Markov walk (docs/vehicle-models.md,
     "Disturbances and sensing").
 
     Args:
@@ -325,8 +325,8 @@ class GnssNoise:
             over minutes), advanced exactly between successive call times.
 
     Presets: :meth:`rtk` (2 cm / 4 cm, fixed RTK) and :meth:`standard`
-    (1.5 m / 3 m, an autonomous single-frequency receiver); the design notes
-    give σ ≈ 0.5-2 m and RTK 0.02 m.
+    (1.5 m / 3 m, an autonomous single-frequency receiver); docs/vehicle-models.md
+    gives σ ≈ 0.5-2 m and RTK 0.02 m.
 
     Realisations depend on the sequence of call times (one draw per call),
     which the caller makes deterministic — a :class:`~flexfollow.sim.links.LeaderLink`

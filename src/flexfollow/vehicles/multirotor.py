@@ -443,4 +443,4 @@ def multirotor(
 MULTIROTOR_TIME_CONSTANT = 0.65
 """τ [s] of the PX4-like velocity loop: 63 % of a 5 → 7.5 m/s speed step and of a
 30° turn of the velocity vector at 5 m/s (tests/vehicles/test_response.py); the
-design notes give τ_v ≈ 0.6 s for PX4's defaults."""
+equivalent first-order response of PX4's defaults is τ_v ≈ 0.6 s (docs/vehicle-models.md)."""

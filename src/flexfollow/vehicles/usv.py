@@ -71,6 +71,7 @@ from enum import StrEnum
 import numpy as np
 
 from flexfollow import _checks
+from flexfollow.angles import wrap_pi
 from flexfollow.state import Command, VehicleState
 from flexfollow.vehicles.base import Environment, Vehicle
 
@@ -99,9 +100,8 @@ __all__ = [
 ]
 
 
-def _wrap_pi(a: float) -> float:
-    """Angle wrapped to [−π, π)."""
-    return (a + _PI) % _TAU - _PI
+_wrap_pi = wrap_pi
+"""Angles wrapped to (−π, π] (:func:`flexfollow.angles.wrap_pi`, the one primitive)."""
 
 
 class Actuation(StrEnum):
