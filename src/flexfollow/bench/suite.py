@@ -34,6 +34,7 @@ import numpy as np
 
 from flexfollow.bench import stats, tune
 from flexfollow.bench.controllers import REGISTRY
+from flexfollow.bench.oracle import ratio as oracle_ratio
 from flexfollow.bench.runner import METRICS, WRAPPERS, Outcome, Progress, Spec, Workers
 from flexfollow.bench.situations import (
     DT,
@@ -264,8 +265,9 @@ def oracle(version: str = SUITE_VERSION) -> dict[str, dict[str, float]] | None:
     f = resources.files("flexfollow.bench") / f"oracle_v{version}.json"
     if not f.is_file():
         return None
-    data: dict[str, dict[str, float]] = json.loads(f.read_text())
-    return data
+    data: dict[str, Any] = json.loads(f.read_text())
+    columns: dict[str, dict[str, float]] = data.get("columns", data)  # as the oracle stores it
+    return columns
 
 
 def _interval(values: list[float]) -> dict[str, Any] | None:
@@ -303,7 +305,9 @@ def cells(bench: dict[str, Any]) -> list[dict[str, Any]]:
         rms = rec["rms_error"]
         ref = None if lim is None else lim.get(f"{vehicle}/{sit}", {}).get("rms")
         rec["oracle_rms"] = ref
-        rec["oracle_ratio"] = (rms["mean"] / ref) if (rms and ref) else None
+        # a ratio to a limit of ~0 means nothing: below the oracle's floor, read the
+        # difference (oracle.ratio)
+        rec["oracle_ratio"] = oracle_ratio(rms["mean"], ref) if (rms and ref is not None) else None
         out.append(rec)
     return out
 
