@@ -155,23 +155,11 @@ class Vehicle:
             "actuator_delay",
             _checks.at_least("Vehicle.actuator_delay", self.actuator_delay, 0.0),
         )
-        object.__setattr__(
-            self,
-            "time_constant",
-            _checks.at_least("Vehicle.time_constant", self.time_constant, 0.0, strict=True),
-        )
-        if self.course_time_constant is not None:
-            object.__setattr__(
-                self,
-                "course_time_constant",
-                _checks.at_least(
-                    "Vehicle.course_time_constant", self.course_time_constant, 0.0, strict=True
-                ),
-            )
-        if not isinstance(self.accepts_acceleration, bool):
-            raise TypeError(
-                f"Vehicle.accepts_acceleration must be a bool, got {self.accepts_acceleration!r}"
-            )
+        # The response fields are validated once, by VehicleResponse (its errors name them).
+        r = self.response
+        for name in ("time_constant", "course_time_constant", "turn_rate", "turn_radius"):
+            object.__setattr__(self, name, getattr(r, name))
+        object.__setattr__(self, "turn_delay", r.turn_delay)
         if self.min_speed > self.max_speed:
             raise ValueError(
                 f"Vehicle.min_speed must be ≤ max_speed, got min_speed={self.min_speed!r} "
