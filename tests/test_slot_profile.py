@@ -326,3 +326,60 @@ def test_the_follower_never_divides_by_a_tiny_ks() -> None:
             t, VehicleState(p + np.array([0.0, -20.0, 0.0]), v), LeaderMeasurement(t, p, v)
         )
         assert np.all(np.isfinite(cmd.velocity))
+
+
+# -- stopped-leader hysteresis (G23) ------------------------------------------------
+
+
+def _abrupt_stop(follower: Follower) -> list[Command]:
+    """A leader at 5 m/s north stops at t = 10 s; its reported velocity then
+    overshoots to 0.4 m/s *south* for 1 s (a filter's ringing), reads 0 until
+    t = 15 s, and reverses from 5 m/s north to 0.4 south in one report at 20 s."""
+    cmds = []
+    for k in range(600):
+        t = 0.05 * k
+        if t < 10.0:
+            p, v = np.array([5.0 * t, 0.0, 0.0]), np.array([5.0, 0.0, 0.0])
+        elif t < 15.0:
+            p = np.array([50.0, 0.0, 0.0])
+            v = np.array([-0.4, 0.0, 0.0]) if t < 11.0 else np.zeros(3)
+        else:
+            p = np.array([50.0 + 5.0 * (t - 15.0) if t < 20.0 else 75.0, 0.0, 0.0])
+            v = np.array([5.0 if t < 20.0 else -0.4, 0.0, 0.0])
+        own = VehicleState(p + np.array([0.0, -20.0, 0.0]), np.zeros(3))
+        cmds.append(follower.update(t, own, LeaderMeasurement(t, p, v)))
+    return cmds
+
+
+def test_a_stopped_leader_keeps_its_course_through_a_velocity_overshoot() -> None:
+    slot = Follower(F, G, L, planar=True, safety=False)
+    assert slot.restart_speed == 2.0 * slot.stopped_speed
+    dirs = [c.guidance.leader_direction for c in _abrupt_stop(slot) if c.guidance is not None]
+    # the course stays north throughout: the overshoot (0.4 < v_hi = 0.6 m/s) is ignored
+    assert min(float(d[0]) for d in dirs) > 0.99
+    # without the hysteresis (the paper's rule, v_hi = v_lo) the formation swings round
+    plain = Follower(F, G, L, planar=True, safety=False, restart_speed=slot.stopped_speed)
+    flipped = [c.guidance.leader_direction for c in _abrupt_stop(plain) if c.guidance is not None]
+    assert min(float(d[0]) for d in flipped) < -0.9
+
+
+def test_a_restarting_leader_is_followed_once_above_the_restart_speed() -> None:
+    slot = Follower(F, G, L, planar=True, safety=False)
+    own = VehicleState(np.array([0.0, -20.0, 0.0]), np.zeros(3))
+    for k in range(200):  # moving north, then stopped
+        t = 0.05 * k
+        v = np.array([5.0, 0.0, 0.0]) if t < 5.0 else np.zeros(3)
+        slot.update(t, own, LeaderMeasurement(t, np.zeros(3), v))
+    cmd = None
+    for k in range(200, 400):  # restarts east at 1 m/s (> v_hi): the course follows
+        t = 0.05 * k
+        cmd = slot.update(t, own, LeaderMeasurement(t, np.zeros(3), np.array([0.0, 1.0, 0.0])))
+    assert cmd is not None and cmd.guidance is not None
+    assert float(cmd.guidance.leader_direction[1]) > 0.99
+
+
+def test_restart_speed_below_the_stopped_speed_is_refused() -> None:
+    with pytest.raises(ValueError, match="restart_speed"):
+        Follower(F, G, L, restart_speed=0.1)
+    paper = Follower(F, G, L, profile="paper")
+    assert paper.restart_speed == paper.stopped_speed

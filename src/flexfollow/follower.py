@@ -99,6 +99,11 @@ class Follower:
         estimator: tuning of the leader filter (its restart gap defaults to
             ``timeout``).
         stopped_speed: v_lo [m/s].
+        restart_speed: v_hi [m/s] ≥ v_lo: once the leader's estimated speed
+            has fallen below v_lo, its last course is held until the speed
+            exceeds v_hi (G23), so the estimator's overshoot when a leader
+            stops abruptly cannot swing the formation round. None: the
+            profile's (slot: 2 v_lo; paper: v_lo, no hysteresis).
         tolerance: ε_f [m] of the formation phase.
         profile: ``"paper"`` (the paper's law, bit for bit) or ``"slot"``
             (the default profile, docs/guidance-law.md §8).
@@ -140,6 +145,7 @@ class Follower:
         failsafe: Failsafe | str = Failsafe.STOP,
         estimator: EstimatorConfig | None = None,
         stopped_speed: float = DEFAULT_STOPPED_SPEED,
+        restart_speed: float | None = None,
         tolerance: float | None = None,
         profile: Profile | str = Profile.SLOT,
         lookahead: LookAhead | str | None = None,
@@ -213,6 +219,11 @@ class Follower:
         self.failsafe = _checks.choice("Follower.failsafe", failsafe, Failsafe)
         self.stopped_speed = _checks.at_least(
             "Follower.stopped_speed", stopped_speed, 0.0, strict=True
+        )
+        if restart_speed is None:
+            restart_speed = 2.0 * self.stopped_speed if slot else self.stopped_speed
+        self.restart_speed = _checks.between(
+            "Follower.restart_speed", restart_speed, self.stopped_speed, MAX_VELOCITY
         )
         self.tolerance = (
             None if tolerance is None else _checks.at_least("Follower.tolerance", tolerance, 0.0)
@@ -296,6 +307,7 @@ class Follower:
         self._last_t: float | None = None
         self._last_dir: FloatArray | None = None
         self._last_fwd: FloatArray | None = None
+        self._leader_stopped = False
         self._prev_d = None
         self._d_dot = np.zeros(3)
         self._last_nu = np.zeros(3)
@@ -378,9 +390,12 @@ class Follower:
             if sl < self.stopped_speed:  # (G19): blend towards k_s,stop as the leader stops
                 frac = 1.0 - sl / self.stopped_speed
                 gains = replace(gains, ks=gains.ks + frac * (self._ks_stopped - gains.ks))
+        hold = self._hold_direction(est.velocity)
         formation = self.formation
         if self.safety is not None:  # go-around: the slot travels around the leader
-            formation = self.safety.shape(t, own.position, est.position, est.velocity, formation)
+            formation = self.safety.shape(
+                t, own.position, est.position, est.velocity, formation, hold_course=hold
+            )
         g = guidance(
             own.position,
             est.position,
@@ -402,6 +417,7 @@ class Follower:
             integral_offset=None if integ is None else self._c,
             turn_rate=w if self.feedforward is Feedforward.SLOT else None,
             intercept=self.intercept,
+            hold_direction=hold,
         )
         if g.direction_source is DirectionSource.VELOCITY:
             self._last_dir = g.leader_direction
@@ -429,6 +445,28 @@ class Follower:
         return self._emit(t, nu, status, g, acceleration=acc, safety=action)
 
     # -- internals ----------------------------------------------------------
+    def _hold_direction(self, velocity: FloatArray) -> bool:
+        """(G23) Stopped-leader hysteresis: True while the last course is held.
+
+        The leader counts as stopped once its estimated speed falls below v_lo,
+        or below v_hi (``restart_speed``) while moving against the last course
+        (a reversal in one report); it counts as moving again only above v_hi.
+        Between the two, t̂ keeps the last course. With v_hi = v_lo (paper)
+        never True.
+        """
+        last = self._last_dir
+        if self.restart_speed <= self.stopped_speed or last is None:
+            return False
+        vx, vy, vz = velocity.tolist()
+        if self.planar:
+            vz = 0.0
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        lx, ly, lz = last.tolist()
+        backwards = vx * lx + vy * ly + vz * lz < 0.0
+        limit = self.restart_speed if (self._leader_stopped or backwards) else self.stopped_speed
+        self._leader_stopped = speed < limit
+        return self._leader_stopped
+
     def _update_integral(
         self, integ: IntegralAction, g: Guidance, dt: float, status: FollowerStatus
     ) -> None:

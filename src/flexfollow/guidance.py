@@ -127,6 +127,7 @@ def guidance(
     integral_offset: ArrayLike | None = None,
     turn_rate: ArrayLike | None = None,
     intercept: bool = False,
+    hold_direction: bool = False,
 ) -> Guidance:
     """Evaluate the guidance law (docs/guidance-law.md steps 1-9).
 
@@ -160,6 +161,10 @@ def guidance(
         intercept: with ``lookahead="slot"``, Δ is at least |v_E| T, T the
             time to intercept E at u_max (G22): far from E the follower
             steers a collision course to the moving slot instead of chasing it.
+        hold_direction: treat the leader as stopped for t̂ and the look-ahead
+            direction whatever its speed (the stateful follower's restart
+            hysteresis, G23): t̂ comes from ``last_direction`` (or the heading).
+            Δ is still scaled by |v_l|/v_lo below v_lo.
 
     Returns:
         :class:`Guidance`.
@@ -227,6 +232,7 @@ def guidance(
             ),
             turn_rate=None if turn_rate is None else _turn_rate(turn_rate),
             intercept=bool(intercept) and along_slot,
+            hold_direction=bool(hold_direction),
         )
     return _guidance_batch(
         _batch_in_range("follower_position", follower_position, MAX_COORDINATE),
@@ -249,6 +255,7 @@ def guidance(
         integral_offset=integral_offset,
         turn_rate=turn_rate,
         intercept=bool(intercept) and along_slot,
+        hold_direction=bool(hold_direction),
     )
 
 
@@ -324,6 +331,7 @@ def _guidance_one(
     integral_offset: Vec | None = None,
     turn_rate: float | None = None,
     intercept: bool = False,
+    hold_direction: bool = False,
 ) -> Guidance:
     """Steps 1-9 for one follower, on Python floats."""
     sqrt = math.sqrt
@@ -338,7 +346,7 @@ def _guidance_one(
     speed_l = sqrt(vlx * vlx + vly * vly + vlz * vlz)
     tx = ty = tz = 0.0
     source = DirectionSource.DEFAULT
-    if speed_l >= v_lo and speed_l >= EPS:
+    if speed_l >= v_lo and speed_l >= EPS and not hold_direction:
         tx, ty, tz = vlx / speed_l, vly / speed_l, vlz / speed_l
         source = DirectionSource.VELOCITY
     else:
@@ -414,7 +422,7 @@ def _guidance_one(
 
     # Step 5: follow-point and direction (G7; G7s along the slot's path).
     sx, sy, sz = tx, ty, tz
-    if along_slot:
+    if along_slot and not hold_direction:
         ve_norm = sqrt(vex * vex + vey * vey + vez * vez)
         if ve_norm >= v_lo and ve_norm >= EPS:
             sx, sy, sz = vex / ve_norm, vey / ve_norm, vez / ve_norm
@@ -521,6 +529,7 @@ def _guidance_batch(
     integral_offset: ArrayLike | None = None,
     turn_rate: ArrayLike | None = None,
     intercept: bool = False,
+    hold_direction: bool = False,
 ) -> Guidance:
     """Steps 1-9 for N followers at once, vectorised over rows."""
     offset = (
@@ -541,7 +550,7 @@ def _guidance_batch(
 
     # Step 1.
     speed_l = np.sqrt(_dot(vl, vl))
-    moving = (speed_l >= v_lo) & (speed_l >= EPS)
+    moving = (speed_l >= v_lo) & (speed_l >= EPS) & (not hold_direction)
     source = np.full(n, DirectionSource.DEFAULT, dtype=np.int8)
     t_hat = np.broadcast_to(np.array([1.0, 0.0, 0.0]), (n, 3)).copy()
     if leader_heading is not None:
@@ -626,7 +635,7 @@ def _guidance_batch(
 
     # Step 5.
     p_hat = t_hat
-    if along_slot:
+    if along_slot and not hold_direction:
         ve_norm = np.sqrt(_dot(v_e, v_e))
         ok = (ve_norm >= v_lo) & (ve_norm >= EPS)
         p_hat = np.where(ok[:, None], v_e / np.where(ok, ve_norm, 1.0)[:, None], t_hat)

@@ -786,9 +786,9 @@ class GoAround:
         self._course: float | None = None
         self._t: float | None = None
 
-    def _leader_course(self, v: FloatArray) -> float | None:
+    def _leader_course(self, v: FloatArray, hold: bool = False) -> float | None:
         vx, vy = float(v[0]), float(v[1])
-        if math.hypot(vx, vy) >= 0.3:  # the law's stopped-leader speed v_lo
+        if not hold and math.hypot(vx, vy) >= 0.3:  # the law's stopped-leader speed v_lo
             self._course = math.atan2(vy, vx)
         return self._course
 
@@ -818,11 +818,17 @@ class GoAround:
         leader_position: FloatArray,
         leader_velocity: FloatArray,
         formation: Formation,
+        *,
+        hold_course: bool = False,
     ) -> Formation:
-        """The formation to steer to at ``t``: ``formation`` itself, or the arc's."""
+        """The formation to steer to at ``t``: ``formation`` itself, or the arc's.
+
+        ``hold_course``: keep the leader's last course whatever its velocity
+        (the follower's stopped-leader hysteresis, docs/guidance-law.md G23).
+        """
         dt = 0.0 if self._t is None else max(0.0, t - self._t)
         self._t = t
-        course = self._leader_course(leader_velocity)
+        course = self._leader_course(leader_velocity, hold_course)
         if course is None or not self.config.go_around:
             self.active = False
             return formation
@@ -900,12 +906,14 @@ class SafetyLayer:
         leader_position: FloatArray | None,
         leader_velocity: FloatArray | None,
         formation: Formation,
+        *,
+        hold_course: bool = False,
     ) -> Formation:
         if leader_position is None or leader_velocity is None:
             self.go_around_shaper.reset()
             return formation
         return self.go_around_shaper.shape(
-            t, own_position, leader_position, leader_velocity, formation
+            t, own_position, leader_position, leader_velocity, formation, hold_course=hold_course
         )
 
     def predict(
