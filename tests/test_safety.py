@@ -197,9 +197,6 @@ def test_project_min_speed_is_the_nearest_point_of_the_annulus_set() -> None:
         ("turn_delay", -1.0),
         ("clearance", -1.0),
         ("bow_length", -2.0),
-        ("arc_speed", 0.0),
-        ("arc_speed", 1.5),
-        ("arc_acceleration", 0.0),
         ("leader_timeout", 0.0),
     ],
 )
@@ -219,7 +216,12 @@ def test_for_formation_defaults() -> None:
     )
     assert cfg.radius == pytest.approx(12.0)
     assert cfg.margin == pytest.approx(1.5)
-    assert cfg.go_around_radius == pytest.approx(18.0) and cfg.go_around_radius < 30.0
+    assert cfg.go_around_radius == pytest.approx(15.0) and cfg.go_around_radius < 30.0
+    assert cfg.bow_length == 0.0
+    slow = SafetyConfig.for_formation(
+        Formation(30.0, 240.0), Limits(3.0, 0.5), VehicleResponse(1.0, 0.5, 3.0), turn_rate=0.1
+    )
+    assert slow.go_around_radius == pytest.approx(18.0)  # room for a slow turner's circle
     assert cfg.delay == 0.5 and cfg.time_constant == 1.0
     assert cfg.decay == pytest.approx(1.0 / 3.0)
     assert cfg.u_min == 0.5
@@ -300,29 +302,64 @@ def _leader_frame_position(d: float, bearing_deg: float) -> np.ndarray:
     return np.array([d * math.cos(b), d * math.sin(b), 0.0])
 
 
-def test_go_around_travels_through_the_stern_and_ends_on_the_target() -> None:
-    cfg = SafetyConfig.for_formation(Formation(30.0, 90.0), Limits(3.0))
-    ga = GoAround(cfg, Limits(3.0))
-    target = Formation(30.0, 300.0)
-    # the leader at the origin heading north at 1.5 m/s; the follower on its old slot (90°)
+def _pursue_via(ga: GoAround, own: np.ndarray, target: Formation, speed: float = 2.0):
+    """An ideal relative follower (leader at the origin heading north at 1.5 m/s)
+    that moves at ``speed`` towards whatever the shaper asks for; returns the
+    relative positions until the manoeuvre ends."""
     leader_v = np.array([1.5, 0.0, 0.0])
-    own = _leader_frame_position(30.0, 90.0)
-    bearings = []
-    t = 0.0
-    for _k in range(5000):
-        f = ga.shape(t, own, np.zeros(3), leader_v, target)
-        bearings.append(f.bearing_deg % 360.0)
-        own = _leader_frame_position(f.distance, f.bearing_deg)  # an ideal follower, relative
-        t += 0.1
-        if not ga.active and _k > 0:
+    path = [own.copy()]
+    for k in range(5000):
+        f = ga.shape(0.1 * k, own, np.zeros(3), leader_v, target)
+        goal = _leader_frame_position(f.distance, f.bearing_deg)
+        step = goal - own
+        n = float(np.linalg.norm(step))
+        own = goal.copy() if n <= 0.1 * speed else own + step * (0.1 * speed / n)
+        path.append(own.copy())
+        if not ga.active and k > 0:
             break
-    assert ga.activations == 1
-    assert not ga.active
-    assert bearings[-1] == pytest.approx(300.0)
-    assert max(bearings) <= 300.0 + 1e-6 and min(bearings) >= 90.0 - 1e-6  # never past the bow
+    return np.array(path)
+
+
+def test_go_around_with_a_bow_line_travels_through_the_stern() -> None:
+    base = SafetyConfig.for_formation(Formation(30.0, 90.0), Limits(3.0))
+    cfg = replace(base, bow_length=27.0)
+    ga = GoAround(cfg, Limits(3.0))
+    path = _pursue_via(ga, _leader_frame_position(30.0, 90.0), Formation(30.0, 300.0))
+    assert ga.activations == 1 and not ga.active
+    bearings = np.degrees(np.arctan2(path[:, 1], path[:, 0])) % 360.0
+    assert min(bearings) >= 90.0 - 1e-6  # never across the bow (bearing 0)
     assert any(170.0 < b < 190.0 for b in bearings)  # through the stern
-    steps = np.abs(np.diff(np.unwrap(np.radians(bearings))))
-    assert float(np.max(steps)) <= cfg.arc_speed * 3.0 / 30.0 * 0.1 + 1e-9  # rate limited
+    radii = np.hypot(path[:, 0], path[:, 1])
+    assert float(radii.min()) > cfg.radius + cfg.margin  # the chords stay outside
+
+
+def test_go_around_takes_the_faster_side_and_stays_outside_the_barrier() -> None:
+    cfg = SafetyConfig.for_formation(Formation(30.0, 90.0), Limits(3.0))
+    assert cfg.bow_length == 0.0
+    ga = GoAround(cfg, Limits(3.0))
+    q, slot = _leader_frame_position(30.0, 90.0)[:2], _leader_frame_position(30.0, 300.0)[:2]
+    r_v = GoAround.VIA_FACTOR * cfg.go_around_radius
+    cw = GoAround.route_time(q, slot, 1.0, r_v, 1.5, 3.0)
+    ccw = GoAround.route_time(q, slot, -1.0, r_v, 1.5, 3.0)
+    assert ccw < cw  # 150° round the bow beats 210° round the stern here
+    path = _pursue_via(ga, _leader_frame_position(30.0, 90.0), Formation(30.0, 300.0))
+    assert ga.activations == 1 and not ga.active
+    bearings = np.degrees(np.arctan2(path[:, 1], path[:, 0])) % 360.0
+    assert not any(120.0 < b < 240.0 for b in bearings)  # it did not go round the stern
+    radii = np.hypot(path[:, 0], path[:, 1])
+    assert float(radii.min()) > cfg.radius + cfg.margin
+    # the straight path from where it ended is clear
+    assert not ga.crosses(path[-1][:2], slot)
+
+
+def test_route_time_matches_the_tangent_arc_tangent_length() -> None:
+    # leader at rest: time = length / u_max; q and the slot opposite at ρ, circle r
+    rho, r, u = 30.0, 18.0, 2.0
+    length = 2.0 * math.sqrt(rho**2 - r**2) + r * (math.pi - 2.0 * math.acos(r / rho))
+    t = GoAround.route_time(np.array([0.0, rho]), np.array([0.0, -rho]), 1.0, r, 0.0, u)
+    # the arc is flown in 8 chords: a little shorter than the arc
+    assert t == pytest.approx(length / u, rel=5e-3)
+    assert t < length / u
 
 
 def test_go_around_leaves_a_safe_path_alone() -> None:

@@ -227,8 +227,10 @@ def test_integral_removes_a_steady_velocity_disturbance_and_resets_on_a_new_refe
             out.append(np.linalg.norm(cmd.guidance.error) if cmd.guidance else np.nan)
         return np.array(out)
 
-    with_i = run(Follower(F, G, L, planar=True), 600.0)
-    without = run(Follower(F, G, L, planar=True, integral=False), 600.0)
+    # the integral alone: without it the drift pushes the follower to 8.3 m from
+    # the leader, inside R_go, where the safety layer's go-around would take over
+    with_i = run(Follower(F, G, L, planar=True, safety=False), 600.0)
+    without = run(Follower(F, G, L, planar=True, integral=False, safety=False), 600.0)
     # A3: l⊥ ≈ K⊥ w = (70 / 3) · 0.5 = 11.7 m without; measured 0.00 m with.
     assert without[-200:].mean() > 8.0
     assert with_i[-200:].max() < 0.05

@@ -106,9 +106,6 @@ class SafetyConfig:
             slot passes within R_s + margin + clearance of the leader.
         bow_length: [m], ≥ 0: length of the leader's bow line ahead of it that
             a path to the slot must not cross (0: no bow check).
-        arc_speed: fraction in (0, 1] of the tangential speed the follower can
-            spare, √(u_max² − |v_l|²), used as the arc's top speed.
-        arc_acceleration: [m/s²], > 0: tangential acceleration of the arc.
         leader_timeout: [s], > 0: SafeController forgets a leader whose
             newest report is older than this.
     """
@@ -126,8 +123,6 @@ class SafetyConfig:
     go_around: bool = True
     clearance: float = 0.0
     bow_length: float = 0.0
-    arc_speed: float = 0.8
-    arc_acceleration: float = 0.2
     leader_timeout: float = 3.0
 
     def __post_init__(self) -> None:
@@ -160,17 +155,6 @@ class SafetyConfig:
                 raise TypeError(f"SafetyConfig.{name} must be a bool, got {getattr(self, name)!r}")
         s(self, "clearance", _checks.at_least("SafetyConfig.clearance", self.clearance, 0.0))
         s(self, "bow_length", _checks.at_least("SafetyConfig.bow_length", self.bow_length, 0.0))
-        arc = _checks.between("SafetyConfig.arc_speed", self.arc_speed, 0.0, 1.0)
-        if arc == 0.0:
-            raise ValueError(f"SafetyConfig.arc_speed must be > 0, got {self.arc_speed!r}")
-        s(self, "arc_speed", arc)
-        s(
-            self,
-            "arc_acceleration",
-            _checks.at_least(
-                "SafetyConfig.arc_acceleration", self.arc_acceleration, 0.0, strict=True
-            ),
-        )
         s(
             self,
             "leader_timeout",
@@ -218,9 +202,10 @@ class SafetyConfig:
         margin = max(0.5 m, 0.05 D) + 3√2 σ, σ = ``position_noise`` the 1-σ
         horizontal error per axis of each end's position (both ends noisy: the
         relative error per axis has σ√2, and 3σ√2 covers 99 % of its horizontal
-        magnitude, a Rayleigh variable); clearance = 0.15 D (R_go = 0.6 D, below the
-        0.71 D at which the chord of a 90° swing of the slot passes the leader);
-        bow line = 0.9 D (swings of less than ±25° across the bow take the chord);
+        magnitude, a Rayleigh variable); clearance = 0.05 D (R_go = 0.5 D: the
+        go-around's via circle hugs the barrier, so its detour is short), 0.15 D
+        for a slow turner (R_go = 0.6 D: room for its turning circle); no bow
+        line (the go-around takes the faster side, docs/safety.md §5);
         α = 1/(2 T_h) within [0.05, 1] 1/s with T_h = τ_d + τ
         (a delayed loop with α T_h ≤ 1/2 does not overshoot the barrier);
         u_min from ``limits``; a vertical-cylinder keep-out when the slot's
@@ -256,8 +241,7 @@ class SafetyConfig:
             turn_radius=turn_radius,
             turn_delay=turn_delay,
             horizontal=horizontal,
-            clearance=0.15 * d,
-            bow_length=0.9 * d,
+            clearance=(0.15 if (turn_rate is not None or turn_radius is not None) else 0.05) * d,
         )
 
 
@@ -758,20 +742,28 @@ class SafetyFilter:
 
 
 class GoAround:
-    """Reference shaper: the slot travels around the leader instead of across it.
+    """Reference shaper: the slot is reached round the keep-out, not through it.
 
     Each step (docs/safety.md, "go-around"), in the leader's horizontal course
-    frame: if the straight segment from the follower's relative position q to
-    the target slot 𝐃(D, Ψ, Φ) passes within R_go of the leader, or crosses the
-    bow line (the first ``bow_length`` metres ahead of the leader), the
-    effective bearing ψ starts at the follower's own bearing and moves to Ψ
-    the way that does not pass the bow (through the stern), at distance
-    max(D cos Φ, R_go), with |ψ̇| ≤ V_t/R_arc, |ψ̈| ≤ A_t/R_arc and a time-optimal
-    braking profile (ψ̇ ≤ √(2 |ψ̈|max |Ψ − ψ|)). V_t = arc_speed · √(u_max² −
-    |v_l|²) is the tangential speed the follower can spare beside the leader.
-    The manoeuvre ends when ψ reaches Ψ; until then the shaped formation
-    replaces the reference. ``activations`` counts manoeuvres.
+    frame (x ahead, y starboard): if the straight segment from the follower's
+    relative position q to the target slot 𝐃(D, Ψ, Φ) passes within R_go of
+    the leader (or, with ``bow_length`` > 0, crosses the bow line: the first
+    ``bow_length`` metres ahead of the leader), the reference becomes a via
+    point V on the circle of radius R_v = 1.05 R_go: where the tangent from q
+    to the barrier circle (radius R_s + margin) meets it, never past Ψ, so the
+    straight run to V stays outside the barrier. Steering at V, the follower
+    runs along the tangent, round the circle in chords and off along the next
+    tangent: about the shortest path round the keep-out. The side is the
+    one a follower of speed u_max beside a leader at v_l covers sooner
+    (:meth:`route_time`), or the stern when a bow line is set; it is kept to
+    the end of the manoeuvre, which ends as soon as the straight segment
+    q → 𝐃 is safe. Until then the shaped formation replaces the reference.
+    ``activations`` counts manoeuvres.
     """
+
+    VIA_FACTOR = 1.05
+    """R_v / R_go: the via circle lies just outside the trigger radius, so the
+    path along it does not re-trigger once the chord is clear."""
 
     def __init__(self, config: SafetyConfig, limits: Limits) -> None:
         self.config = config
@@ -781,10 +773,9 @@ class GoAround:
 
     def reset(self) -> None:
         self.active = False
-        self._psi = 0.0
-        self._rate = 0.0
+        self._sense = 1.0
+        self._left = 0.0
         self._course: float | None = None
-        self._t: float | None = None
 
     def _leader_course(self, v: FloatArray, hold: bool = False) -> float | None:
         vx, vy = float(v[0]), float(v[1])
@@ -811,6 +802,48 @@ class GoAround:
                     return True
         return False
 
+    @staticmethod
+    def route_time(
+        q: FloatArray, slot: FloatArray, sense: float, radius: float, speed: float, u_max: float
+    ) -> float:
+        """Time [s] for a follower of top speed ``u_max`` beside a leader moving
+        at ``speed`` along x to go from q to ``slot`` (leader frame) round the
+        circle of ``radius`` in ``sense`` (+1: bearing increasing): tangent, arc
+        (in 8 chords), tangent, each at the largest relative speed along it,
+        −(d·v_l) + √((d·v_l)² + u_max² − |v_l|²), floored at 0.1 u_max."""
+        floor = 0.1 * u_max
+        spare = u_max * u_max - speed * speed
+
+        def leg(a: FloatArray, b: FloatArray) -> float:
+            d = b - a
+            n = math.hypot(float(d[0]), float(d[1]))
+            if n < 1e-9:
+                return 0.0
+            dv = speed * float(d[0]) / n
+            rate = -dv + math.sqrt(max(dv * dv + spare, 0.0))
+            return n / max(rate, floor)
+
+        def polar(p: FloatArray) -> tuple[float, float]:
+            return math.hypot(float(p[0]), float(p[1])), math.atan2(float(p[1]), float(p[0]))
+
+        rho_q, psi_q = polar(q)
+        rho_s, psi_s = polar(slot)
+        a = psi_q + sense * math.acos(min(1.0, radius / max(rho_q, 1e-9)))
+        b = psi_s - sense * math.acos(min(1.0, radius / max(rho_s, 1e-9)))
+        arc = ((b - a) * sense) % _TWO_PI
+        pts = [q] + [
+            radius * np.array([math.cos(a + sense * arc * k / 8), math.sin(a + sense * arc * k / 8)])
+            for k in range(9)
+        ] + [slot]
+        return sum(leg(pts[i], pts[i + 1]) for i in range(len(pts) - 1))
+
+    @staticmethod
+    def stern_sense(psi_from: float, psi_to: float) -> float:
+        """+1 (clockwise, bearing increasing) or −1: the way from ``psi_from`` to
+        ``psi_to`` [rad] that passes the stern (bearing π), not the bow (0)."""
+        a, b = psi_from % _TWO_PI, psi_to % _TWO_PI
+        return 1.0 if a <= b else -1.0
+
     def shape(
         self,
         t: float,
@@ -821,13 +854,11 @@ class GoAround:
         *,
         hold_course: bool = False,
     ) -> Formation:
-        """The formation to steer to at ``t``: ``formation`` itself, or the arc's.
+        """The formation to steer to at ``t``: ``formation`` itself, or the via point's.
 
         ``hold_course``: keep the leader's last course whatever its velocity
         (the follower's stopped-leader hysteresis, docs/guidance-law.md G23).
         """
-        dt = 0.0 if self._t is None else max(0.0, t - self._t)
-        self._t = t
         course = self._leader_course(leader_velocity, hold_course)
         if course is None or not self.config.go_around:
             self.active = False
@@ -838,33 +869,37 @@ class GoAround:
         dh = formation.distance * math.cos(formation.elevation)
         target = formation.bearing % _TWO_PI
         slot = dh * np.array([math.cos(target), math.sin(target)])
-        if not self.active:
-            if not self.crosses(q, slot):
-                return formation
-            self.active = True
-            self.activations += 1
-            self._psi = math.atan2(float(q[1]), float(q[0])) % _TWO_PI
-            self._rate = 0.0
-        # Remaining angle the way that avoids the bow (bearing 0).
-        cw = (target - self._psi) % _TWO_PI  # clockwise angle ψ → Ψ
-        remaining = cw if self._psi + cw < _TWO_PI else cw - _TWO_PI
-        radius = max(dh, self.config.go_around_radius)
-        vl2 = float(leader_velocity[0]) ** 2 + float(leader_velocity[1]) ** 2
-        spare = math.sqrt(max(self.limits.u_max**2 - vl2, (0.2 * self.limits.u_max) ** 2))
-        w_max = self.config.arc_speed * spare / radius
-        acc = self.config.arc_acceleration / radius
-        desired = math.copysign(min(w_max, math.sqrt(2.0 * acc * abs(remaining))), remaining)
-        if abs(remaining) <= 1e-3:
+        if not self.crosses(q, slot):
             self.active = False
             return formation
-        step = acc * dt
-        self._rate += min(step, max(-step, desired - self._rate))
-        move = self._rate * dt
-        if move * remaining > 0.0 and abs(move) > abs(remaining):
-            move = remaining
-        self._psi = (self._psi + move) % _TWO_PI
-        dist = radius / max(math.cos(formation.elevation), 1e-9) if dh > 0.0 else radius
-        return Formation(dist, math.degrees(self._psi), formation.elevation_deg)
+        psi_q = math.atan2(float(q[1]), float(q[0])) % _TWO_PI
+        r_v = self.VIA_FACTOR * self.config.go_around_radius
+        if not self.active:
+            self.active = True
+            self.activations += 1
+            if self.config.bow_length > 0.0:
+                self._sense = self.stern_sense(psi_q, target)
+            else:
+                speed = math.hypot(float(leader_velocity[0]), float(leader_velocity[1]))
+                u = self.limits.u_max
+                cw, ccw = (self.route_time(q, slot, k, r_v, speed, u) for k in (1.0, -1.0))
+                self._sense = 1.0 if cw <= ccw else -1.0
+            self._left = ((target - psi_q) * self._sense) % _TWO_PI
+        sense = self._sense
+        rho = math.hypot(float(q[0]), float(q[1]))
+        inner = self.config.radius + self.config.margin
+        # V: where the tangent from q to the barrier circle (R_s + margin) meets
+        # the via circle, so the straight run q -> V never enters the barrier
+        tangent = math.acos(min(1.0, inner / rho)) if rho > 0.0 else 0.0
+        tangent += math.acos(min(1.0, inner / r_v))
+        remaining = ((target - psi_q) * sense) % _TWO_PI  # to go, in the travel sense
+        if remaining > self._left + 0.5 * math.pi:  # wrapped: the follower is past Ψ
+            remaining = 0.0
+        self._left = remaining
+        advance = min(tangent, remaining)
+        psi_v = (psi_q + sense * advance) % _TWO_PI
+        dist = r_v / max(math.cos(formation.elevation), 1e-9) if dh > 0.0 else r_v
+        return Formation(dist, math.degrees(psi_v), formation.elevation_deg)
 
 
 # --------------------------------------------------------------------------- layer
