@@ -438,7 +438,11 @@ class Follower:
             vx, vy, _ = nu.tolist()
             acc = np.array([-w * vy + sdot * tx, w * vx + sdot * ty, 0.0])
         if integ is not None:
-            self._update_integral(integ, g, dt, status)
+            if formation is not self.formation:  # a go-around: l is to the via point
+                self._prev_l = None
+                self._hold = math.inf  # afterwards, hold as after a reference change
+            else:
+                self._update_integral(integ, g, dt, status)
         nu, action = self._safe(t, own, nu, est, neighbours)
         if action is not SafetyAction.NONE:
             acc = None  # the slot's acceleration no longer describes the filtered demand

@@ -203,9 +203,10 @@ class SafetyConfig:
         horizontal error per axis of each end's position (both ends noisy: the
         relative error per axis has σ√2, and 3σ√2 covers 99 % of its horizontal
         magnitude, a Rayleigh variable); clearance = 0.05 D (R_go = 0.5 D: the
-        go-around's via circle hugs the barrier, so its detour is short), 0.15 D
-        for a slow turner (R_go = 0.6 D: room for its turning circle); no bow
-        line (the go-around takes the faster side, docs/safety.md §5);
+        go-around's via circle hugs the barrier, so its detour is short; 0.6 D
+        made the AUV, whose error while assembling reaches 0.5 D, go around in
+        straight running); no bow line (the go-around takes the faster side,
+        docs/safety.md §5);
         α = 1/(2 T_h) within [0.05, 1] 1/s with T_h = τ_d + τ
         (a delayed loop with α T_h ≤ 1/2 does not overshoot the barrier);
         u_min from ``limits``; a vertical-cylinder keep-out when the slot's
@@ -241,7 +242,7 @@ class SafetyConfig:
             turn_radius=turn_radius,
             turn_delay=turn_delay,
             horizontal=horizontal,
-            clearance=(0.15 if (turn_rate is not None or turn_radius is not None) else 0.05) * d,
+            clearance=0.05 * d,
         )
 
 
@@ -749,11 +750,12 @@ class GoAround:
     relative position q to the target slot 𝐃(D, Ψ, Φ) passes within R_go of
     the leader (or, with ``bow_length`` > 0, crosses the bow line: the first
     ``bow_length`` metres ahead of the leader), the reference becomes a via
-    point V on the circle of radius R_v = 1.05 R_go: where the tangent from q
-    to the barrier circle (radius R_s + margin) meets it, never past Ψ, so the
-    straight run to V stays outside the barrier. Steering at V, the follower
-    runs along the tangent, round the circle in chords and off along the next
-    tangent: about the shortest path round the keep-out. The side is the
+    point V on the circle of radius R_v = 1.05 R_go: the tangent point from q,
+    advanced along the circle by β = min(π/2, 2 acos((R_s + margin)/R_v)) (the
+    largest angle whose chord of the via circle clears the barrier) and never
+    past Ψ. Steering at V, the follower runs along the tangent, round the
+    circle in chords and off along the next tangent: about the shortest path
+    round the keep-out (the filter trims any corner it cuts). The side is the
     one a follower of speed u_max beside a leader at v_l covers sooner
     (:meth:`route_time`), or the stern when a bow line is set; it is kept to
     the end of the manoeuvre, which ends as soon as the straight segment
@@ -831,10 +833,15 @@ class GoAround:
         a = psi_q + sense * math.acos(min(1.0, radius / max(rho_q, 1e-9)))
         b = psi_s - sense * math.acos(min(1.0, radius / max(rho_s, 1e-9)))
         arc = ((b - a) * sense) % _TWO_PI
-        pts = [q] + [
-            radius * np.array([math.cos(a + sense * arc * k / 8), math.sin(a + sense * arc * k / 8)])
-            for k in range(9)
-        ] + [slot]
+        pts = (
+            [q]
+            + [
+                radius
+                * np.array([math.cos(a + sense * arc * k / 8), math.sin(a + sense * arc * k / 8)])
+                for k in range(9)
+            ]
+            + [slot]
+        )
         return sum(leg(pts[i], pts[i + 1]) for i in range(len(pts) - 1))
 
     @staticmethod
@@ -888,18 +895,18 @@ class GoAround:
         sense = self._sense
         rho = math.hypot(float(q[0]), float(q[1]))
         inner = self.config.radius + self.config.margin
-        # V: where the tangent from q to the barrier circle (R_s + margin) meets
-        # the via circle, so the straight run q -> V never enters the barrier
-        tangent = math.acos(min(1.0, inner / rho)) if rho > 0.0 else 0.0
-        tangent += math.acos(min(1.0, inner / r_v))
+        # V: the tangent point from q on the via circle, advanced by β, the
+        # largest angle whose chord of the via circle clears R_s + margin
+        tangent = math.acos(min(1.0, r_v / rho)) if rho > 0.0 else 0.0
+        tangent += min(0.5 * math.pi, 2.0 * math.acos(min(1.0, inner / r_v)))
         remaining = ((target - psi_q) * sense) % _TWO_PI  # to go, in the travel sense
         if remaining > self._left + 0.5 * math.pi:  # wrapped: the follower is past Ψ
             remaining = 0.0
         self._left = remaining
         advance = min(tangent, remaining)
         psi_v = (psi_q + sense * advance) % _TWO_PI
-        dist = r_v / max(math.cos(formation.elevation), 1e-9) if dh > 0.0 else r_v
-        return Formation(dist, math.degrees(psi_v), formation.elevation_deg)
+        z = formation.distance * math.sin(formation.elevation)  # the slot's height, kept
+        return Formation(math.hypot(r_v, z), math.degrees(psi_v), math.degrees(math.atan2(z, r_v)))
 
 
 # --------------------------------------------------------------------------- layer
