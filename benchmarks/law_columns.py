@@ -1,35 +1,51 @@
-"""The law against the v1 benchmark's best baselines, column by column.
+"""The law against the benchmark's baselines, column by column, over the evaluation seeds.
 
 Builds :class:`flexfollow.Follower` directly (a profile, gains from
 ``vehicle.response`` via :meth:`Follower.for_vehicle`, no per-column tuning),
-runs every v1 situation through :func:`flexfollow.bench.situations.build_case`
-and scores it with :func:`flexfollow.bench.runner.run_spec`, the code the
-benchmark itself uses. The baselines' numbers are read from
-``docs/benchmark.json`` (suite v1, seed 0): the best RMS error of any
-baseline configuration (defaults or tuned) that did not collide.
+runs every situation of the suite on every evaluation seed
+(:data:`flexfollow.bench.situations.EVALUATION_SEEDS`) through the benchmark's
+own code (:func:`flexfollow.bench.runner.run_spec`), and compares its mean RMS
+error per column with the mean of every baseline configuration in
+``docs/benchmark.json`` (defaults, tuned, or wearing the safety filter).
+
+Two counts:
+
+* **against the best non-colliding baseline** (the issue's target): the best
+  mean RMS of any baseline configuration none of whose runs in that column
+  collided (separation below the profile's collision radius);
+* **against the best baseline that respects the keep-out**: the same, among
+  configurations whose minimum separation in that column stayed at or above
+  flexfollow's keep-out radius R_s = 0.4 D (what flexfollow itself is held to).
+
+A column counts when the law's mean RMS is at most 5 % above the best (or
+within 5 mm of it) and none of its runs collided.
 
 Run::
 
     nice -n 10 .venv/bin/python benchmarks/law_columns.py            # default profile
     nice -n 10 .venv/bin/python benchmarks/law_columns.py --profile paper --paper-gains
-    .venv/bin/python benchmarks/law_columns.py --kw '{"integral": false}'
+    .venv/bin/python benchmarks/law_columns.py --kw '{"integral": false}' --markdown
 
-A column counts as won when the law's RMS error is at most 5 % above the best
-baseline's (or within 5 mm of it) and it did not collide.
+About 4 minutes on 2 idle cores (220 runs).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import statistics
 import sys
+from collections import defaultdict
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from flexfollow import Follower, Formation, Gains, Limits
 from flexfollow.bench import runner
-from flexfollow.bench.situations import Situation, VehicleKind
+from flexfollow.bench.runner import Outcome
+from flexfollow.bench.situations import EVALUATION_SEEDS, PROFILES, Situation, VehicleKind
 from flexfollow.controller import Controller
 from flexfollow.vehicles.base import Vehicle
 
@@ -57,17 +73,45 @@ _registry_factory = runner.make_factory
 runner.make_factory = _make_factory  # type: ignore[assignment]
 
 
-def best_baselines(path: Path) -> dict[tuple[str, str], tuple[float, str]]:
-    """(vehicle, situation) → (best RMS, label) over the non-flexfollow rows."""
+@dataclass(frozen=True)
+class Best:
+    """The best baseline configuration of one column."""
+
+    rms: float
+    label: str
+
+
+def best_baselines(
+    path: Path, keep_out: dict[str, float] | None = None
+) -> dict[tuple[str, str], Best]:
+    """(vehicle, situation) → the best mean RMS over the non-flexfollow
+    configurations with no collision in that column (and, with ``keep_out``
+    per vehicle, whose minimum separation stayed at or above it)."""
     data = json.loads(path.read_text())
-    best: dict[tuple[str, str], tuple[float, str]] = {}
+    runs: dict[tuple[str, str, str], list[float]] = defaultdict(list)
+    bad: set[tuple[str, str, str]] = set()
     for o in data["outcomes"]:
-        if o["label"].startswith("flexfollow") or o["collided"] or o["rms_error"] is None:
+        if o["label"].startswith("flexfollow"):
             continue
-        key = (o["vehicle"], o["situation"])
-        if key not in best or o["rms_error"] < best[key][0]:
-            best[key] = (o["rms_error"], o["label"])
+        key = (o["vehicle"], o["situation"], o["label"])
+        if o["rms_error"] is None or o["collided"]:
+            bad.add(key)
+            continue
+        if keep_out is not None and o["min_separation"] < keep_out[o["vehicle"]]:
+            bad.add(key)
+        runs[key].append(o["rms_error"])
+    best: dict[tuple[str, str], Best] = {}
+    for (v, s, label), xs in runs.items():
+        if (v, s, label) in bad:
+            continue
+        m = statistics.fmean(xs)
+        if (v, s) not in best or m < best[(v, s)].rms:
+            best[(v, s)] = Best(m, label)
     return best
+
+
+def _wins(rms: float, collided: bool, best: Best | None) -> bool:
+    return best is None or (not collided and rms <= 1.05 * best.rms + 0.005)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,6 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--processes", type=int, default=2)
     ap.add_argument("--vehicles", default=",".join(v.value for v in VehicleKind))
     ap.add_argument("--situations", default=",".join(s.value for s in Situation))
+    ap.add_argument("--seeds", default=",".join(str(s) for s in EVALUATION_SEEDS))
+    ap.add_argument("--markdown", action="store_true", help="print the table as markdown")
     ap.add_argument("--json", type=Path, default=None, help="write the outcomes here")
     args = ap.parse_args(argv)
     _OPTIONS.clear()
@@ -87,30 +133,69 @@ def main(argv: list[str] | None = None) -> int:
         _OPTIONS["paper_gains"] = True
     kinds = [VehicleKind(v) for v in args.vehicles.split(",")]
     sits = [Situation(s) for s in args.situations.split(",")]
-    specs = [runner.Spec(NAME, (), s, k, 0, False, NAME) for k in kinds for s in sits]
+    seeds = [int(x) for x in args.seeds.split(",")]
+    specs = [
+        runner.Spec(NAME, (), s, k, seed, False, NAME)
+        for k in kinds
+        for s in sits
+        for seed in seeds
+    ]
     outcomes = runner.run_many(specs, processes=args.processes)
-    best = best_baselines(ROOT / "docs" / "benchmark.json")
-    wins = collisions = 0
-    print(f"options: {_OPTIONS}")
-    print(
-        f"{'vehicle':14s} {'situation':17s} {'law':>7s} {'best':>7s}"
-        "  min_sep  verdict  best baseline"
-    )
+    bench = ROOT / "docs" / "benchmark.json"
+    keep_out = {k.value: 0.4 * PROFILES[k].distance for k in VehicleKind}
+    best = best_baselines(bench)
+    best_safe = best_baselines(bench, keep_out)
+    per: dict[tuple[str, str], list[Outcome]] = defaultdict(list)
     for o in outcomes:
-        b, label = best[(o.vehicle, o.situation)]
-        rms = o.rms_error
-        ok = rms is not None and not o.collided and rms <= 1.05 * b + 0.005
-        wins += ok
-        collisions += o.collided
-        verdict = "win" if ok else ("COLLIDE" if o.collided else "lose")
-        shown = "  err " if rms is None else f"{rms:7.2f}"
-        sep = float("nan") if o.min_separation is None else o.min_separation
+        per[(o.vehicle, o.situation)].append(o)
+    print(f"options: {_OPTIONS}; seeds {seeds}")
+    if args.markdown:
         print(
-            f"{o.vehicle:14s} {o.situation:17s} {shown} {b:7.2f}  {sep:7.2f}  {verdict:7s}  {label}"
+            "| vehicle | situation | flexfollow RMS [m] | best baseline [m] | best baseline "
+            "| best respecting R_s [m] | min separation [m] | verdict |"
         )
-        if o.error:
-            print(f"    error: {o.error}")
-    print(f"tally: {wins} of {len(outcomes)} columns best or within 5 %, {collisions} collisions")
+        print("|---|---|---|---|---|---|---|---|")
+    else:
+        print(
+            f"{'vehicle':14s} {'situation':17s} {'law':>7s} {'best':>7s} {'best R_s':>8s}"
+            "  min_sep  verdict  best baseline"
+        )
+    tally = tally_safe = collisions = 0
+    sep_min = math.inf
+    for (v, s), runs in per.items():
+        errs = [o.rms_error for o in runs if o.rms_error is not None]
+        rms = statistics.fmean(errs) if len(errs) == len(runs) else math.nan
+        collided = any(o.collided for o in runs)
+        sep = min(o.min_separation for o in runs if o.min_separation is not None)
+        sep_min = min(sep_min, sep)
+        b, bs = best.get((v, s)), best_safe.get((v, s))
+        ok, ok_safe = _wins(rms, collided, b), _wins(rms, collided, bs)
+        tally += ok
+        tally_safe += ok_safe
+        collisions += sum(o.collided for o in runs)
+        verdict = "COLLIDE" if collided else "win" if ok else "win (R_s)" if ok_safe else "lose"
+        b_rms = math.nan if b is None else b.rms
+        bs_rms = math.nan if bs is None else bs.rms
+        label = "-" if b is None else b.label
+        if args.markdown:
+            print(
+                f"| {v} | {s} | {rms:.2f} | {b_rms:.2f} | {label} | {bs_rms:.2f} | {sep:.2f} "
+                f"| {verdict} |"
+            )
+        else:
+            print(
+                f"{v:14s} {s:17s} {rms:7.2f} {b_rms:7.2f} {bs_rms:8.2f}  {sep:7.2f}  "
+                f"{verdict:9s} {label}"
+            )
+        for o in runs:
+            if o.error:
+                print(f"    error ({v} {s} seed {o.seed}): {o.error}")
+    n = len(per)
+    print(
+        f"tally: {tally} of {n} columns best or within 5 % of the best non-colliding "
+        f"baseline; {tally_safe} of {n} against baselines that respect R_s = 0.4 D; "
+        f"{collisions} collisions in {len(outcomes)} runs; minimum separation {sep_min:.2f} m"
+    )
     if args.json is not None:
         args.json.write_text(json.dumps([o.to_dict() for o in outcomes], indent=1))
     return 0

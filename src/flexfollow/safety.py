@@ -793,7 +793,9 @@ class GoAround:
         dd = float(d @ d)
         s = 0.0 if dd < 1e-12 else min(1.0, max(0.0, -float(q @ d) / dd))
         closest = q + s * d
-        if math.hypot(float(closest[0]), float(closest[1])) < r_go:
+        # s = 0: the straight path leads away from the leader from the start (a
+        # follower pushed inside R_go on its own side): nothing to go round
+        if s > 0.0 and math.hypot(float(closest[0]), float(closest[1])) < r_go:
             return True
         if c.bow_length > 0.0:
             tol = 0.05 * max(abs(float(slot[1])), abs(float(q[1])), 1.0)
