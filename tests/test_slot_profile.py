@@ -385,3 +385,33 @@ def test_restart_speed_below_the_stopped_speed_is_refused() -> None:
         Follower(F, G, L, restart_speed=0.1)
     paper = Follower(F, G, L, profile="paper")
     assert paper.restart_speed == paper.stopped_speed
+
+
+def test_a_stopped_leader_that_reports_its_heading_is_held_by_it() -> None:
+    slot = Follower(F, G, L, planar=True, safety=False)
+    own = VehicleState(np.array([0.0, -20.0, 0.0]), np.zeros(3))
+    cmd = None
+    for k in range(400):  # north at 5 m/s, stops at t = 10 s; heading reported 10°
+        t = 0.05 * k
+        v = np.array([5.0, 0.0, 0.0]) if t < 10.0 else np.zeros(3)
+        m = LeaderMeasurement(t, np.zeros(3), v, heading=math.radians(10.0))
+        cmd = slot.update(t, own, m)
+    assert cmd is not None and cmd.guidance is not None
+    d = cmd.guidance.leader_direction
+    assert math.degrees(math.atan2(float(d[1]), float(d[0]))) == pytest.approx(10.0)
+
+
+def test_held_lookahead_counts_only_motion_along_the_held_course() -> None:
+    # held t̂ north, the leader creeping 0.2 m/s south: no look-ahead when pursuing
+    args = (np.array([-25.0, -20.0, 0.0]), np.zeros(3), np.array([-0.2, 0.0, 0.0]), F, G, L)
+    kw = {"last_direction": [1.0, 0.0, 0.0], "hold_direction": True}
+    g = guidance(*args, **kw)
+    assert g.lookahead == 0.0
+    assert float(g.leader_direction[0]) == 1.0
+    # a follower that steers its heading keeps Δ |v_l| / v_lo (its bow stays along t̂)
+    nominal = G.k0 + G.kl * math.exp(-((25.0 / G.kl) ** 2))  # (G5) at |l| = 25 m
+    keep = guidance(*args, **kw, hold_pursuit=False)
+    assert keep.lookahead == pytest.approx(nominal * 0.2 / 0.3, rel=1e-9)
+    # creeping forward along t̂ at half v_lo: half the look-ahead either way
+    fwd = guidance(args[0], args[1], np.array([0.15, 0.0, 0.0]), F, G, L, **kw)
+    assert fwd.lookahead == pytest.approx(0.5 * nominal, rel=1e-9)

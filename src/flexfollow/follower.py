@@ -194,6 +194,9 @@ class Follower:
         # (G19) k_s near a stopped leader: the pursuit of E turns the follower at
         # ~u/|l| = 1/K_∥, which must stay below its course bandwidth.
         self._ks_stopped: float | None = None
+        # (G23) a vehicle that steers its heading keeps its bow along the held
+        # course while the leader is stopped; one that moves any way pursues E
+        self._hold_pursuit = response is None or response.course_time_constant is None
         self._speed_lead = 0.0
         if slot and response is not None:
             self._speed_lead = response.speed_lead_time
@@ -408,16 +411,18 @@ class Follower:
             repulsion=self.repulsion,
             leader_heading=est.heading,
             neighbours=neighbours,
-            last_direction=self._last_dir,
+            last_direction=self._held_direction(hold, est.heading),
             last_forward=self._last_fwd,
             equilibrium_velocity=v_e,
             stopped_speed=self.stopped_speed,
             tolerance=self.tolerance,
             lookahead=self.lookahead,
-            integral_offset=None if integ is None else self._c,
+            # a stopped leader (G23): the offset learnt at speed does not apply
+            integral_offset=None if (integ is None or hold) else self._c,
             turn_rate=w if self.feedforward is Feedforward.SLOT else None,
             intercept=self.intercept,
             hold_direction=hold,
+            hold_pursuit=self._hold_pursuit,
         )
         if g.direction_source is DirectionSource.VELOCITY:
             self._last_dir = g.leader_direction
@@ -449,6 +454,14 @@ class Follower:
         return self._emit(t, nu, status, g, acceleration=acc, safety=action)
 
     # -- internals ----------------------------------------------------------
+    def _held_direction(self, hold: bool, heading: float | None) -> FloatArray | None:
+        """t̂ for a stopped leader (G23): its reported heading while the course is
+        held, when it reports one (as ArduPilot's FOLLOW rotates its offset by the
+        lead's heading); else the last course."""
+        if hold and heading is not None:
+            return np.array([math.cos(heading), math.sin(heading), 0.0])
+        return self._last_dir
+
     def _hold_direction(self, velocity: FloatArray) -> bool:
         """(G23) Stopped-leader hysteresis: True while the last course is held.
 

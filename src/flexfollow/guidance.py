@@ -128,6 +128,7 @@ def guidance(
     turn_rate: ArrayLike | None = None,
     intercept: bool = False,
     hold_direction: bool = False,
+    hold_pursuit: bool = True,
 ) -> Guidance:
     """Evaluate the guidance law (docs/guidance-law.md steps 1-9).
 
@@ -164,7 +165,11 @@ def guidance(
         hold_direction: treat the leader as stopped for t̂ and the look-ahead
             direction whatever its speed (the stateful follower's restart
             hysteresis, G23): t̂ comes from ``last_direction`` (or the heading).
-            Δ is still scaled by |v_l|/v_lo below v_lo.
+        hold_pursuit: with ``hold_direction``, scale Δ by clamp(v_l·t̂ / v_lo,
+            0, 1) instead of |v_l|/v_lo: a leader creeping backwards gets no
+            look-ahead ahead of it and the follower pursues E (vehicles that
+            can move any way); False keeps |v_l|/v_lo, so a follower that
+            steers its heading keeps its bow along t̂ while it waits.
 
     Returns:
         :class:`Guidance`.
@@ -233,6 +238,7 @@ def guidance(
             turn_rate=None if turn_rate is None else _turn_rate(turn_rate),
             intercept=bool(intercept) and along_slot,
             hold_direction=bool(hold_direction),
+            hold_pursuit=bool(hold_pursuit),
         )
     return _guidance_batch(
         _batch_in_range("follower_position", follower_position, MAX_COORDINATE),
@@ -256,6 +262,7 @@ def guidance(
         turn_rate=turn_rate,
         intercept=bool(intercept) and along_slot,
         hold_direction=bool(hold_direction),
+        hold_pursuit=bool(hold_pursuit),
     )
 
 
@@ -332,6 +339,7 @@ def _guidance_one(
     turn_rate: float | None = None,
     intercept: bool = False,
     hold_direction: bool = False,
+    hold_pursuit: bool = True,
 ) -> Guidance:
     """Steps 1-9 for one follower, on Python floats."""
     sqrt = math.sqrt
@@ -407,7 +415,10 @@ def _guidance_one(
         ratio = l_norm / kl  # inf for subnormal k_l, where the term is 0 anyway
         if ratio < 40.0:  # exp(-1600) underflows to 0; skip the overflowing square
             delta += kl * math.exp(-ratio * ratio)
-    if speed_l < v_lo:
+    if hold_direction and hold_pursuit:  # (G23): only the motion along the held t̂
+        along = vlx * tx + vly * ty + vlz * tz
+        delta *= min(max(along / v_lo, 0.0), 1.0)
+    elif speed_l < v_lo:
         delta *= speed_l / v_lo
 
     # Step 6 input: the feed-forward velocity v_E (G9).
@@ -530,6 +541,7 @@ def _guidance_batch(
     turn_rate: ArrayLike | None = None,
     intercept: bool = False,
     hold_direction: bool = False,
+    hold_pursuit: bool = True,
 ) -> Guidance:
     """Steps 1-9 for N followers at once, vectorised over rows."""
     offset = (
@@ -607,7 +619,10 @@ def _guidance_batch(
         delta = k0 + kl * np.exp(-ratio * ratio)
     else:
         delta = np.full(n, k0)
-    delta = np.where(speed_l >= v_lo, delta, delta * (speed_l / v_lo))
+    if hold_direction and hold_pursuit:  # (G23): only the motion along the held t̂
+        delta = delta * np.clip(_dot(vl, t_hat) / v_lo, 0.0, 1.0)
+    else:
+        delta = np.where(speed_l >= v_lo, delta, delta * (speed_l / v_lo))
 
     # Step 6 input.
     if equilibrium_velocity is None:
