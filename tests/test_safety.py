@@ -659,3 +659,16 @@ def test_the_neighbour_capability_is_what_the_simulator_checks() -> None:
     assert not isinstance(base, NeighbourAware)
     assert isinstance(SafeController(base, SafetyConfig(5.0), Limits(3.0)), NeighbourAware)
     assert isinstance(Follower(Formation(20.0, 180.0), Gains.paper(), Limits(3.0)), NeighbourAware)
+
+
+def test_go_around_reach_moves_the_aim_out_along_the_same_ray() -> None:
+    cfg = SafetyConfig.for_formation(Formation(30.0, 90.0), Limits(3.0))
+    own, target = _leader_frame_position(30.0, 90.0), Formation(30.0, 300.0)
+    v_l = np.array([1.5, 0.0, 0.0])
+    near = GoAround(cfg, Limits(3.0)).shape(0.0, own, np.zeros(3), v_l, target)
+    far = GoAround(cfg, Limits(3.0)).shape(0.0, own, np.zeros(3), v_l, target, reach=80.0)
+    a = _leader_frame_position(near.distance, near.bearing_deg)[:2] - own[:2]
+    b = _leader_frame_position(far.distance, far.bearing_deg)[:2] - own[:2]
+    assert np.linalg.norm(b) == pytest.approx(80.0)
+    assert float(a @ b) / (np.linalg.norm(a) * np.linalg.norm(b)) == pytest.approx(1.0)
+    assert np.linalg.norm(a) < 80.0

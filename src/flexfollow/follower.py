@@ -79,6 +79,14 @@ MAX_LEAD_ANGLE = 1.0
 T_lead ≈ 33 s: 0.1 rad/s would ask for 190°)."""
 
 
+def _reach(gains: Gains, formation: Formation) -> float:
+    """How far out a go-around aims (:meth:`flexfollow.safety.GoAround.shape`):
+    the law's look-ahead Δ_E = k_0 + k_l, so the way round the leader and not
+    the look-ahead sets the direction, but at most 2 D (a longer ray runs a slow
+    turner far out of the formation: the AUV on the MOOS-like turn, 19 -> 48 m)."""
+    return min(gains.k0 + gains.kl, 2.0 * formation.distance)
+
+
 class Follower:
     """The paper's follower as a controller: ``update(t, own, leader) -> Command``.
 
@@ -397,7 +405,13 @@ class Follower:
         formation = self.formation
         if self.safety is not None:  # go-around: the slot travels around the leader
             formation = self.safety.shape(
-                t, own.position, est.position, est.velocity, formation, hold_course=hold
+                t,
+                own.position,
+                est.position,
+                est.velocity,
+                formation,
+                hold_course=hold,
+                reach=_reach(self.gains, self.formation),
             )
         g = guidance(
             own.position,

@@ -862,11 +862,16 @@ class GoAround:
         formation: Formation,
         *,
         hold_course: bool = False,
+        reach: float = 0.0,
     ) -> Formation:
         """The formation to steer to at ``t``: ``formation`` itself, or the via point's.
 
         ``hold_course``: keep the leader's last course whatever its velocity
         (the follower's stopped-leader hysteresis, docs/guidance-law.md G23).
+        ``reach`` [m]: the aim lies at least this far from the follower, along
+        the ray towards V (every point of it beyond V is farther from the
+        leader), so a law whose look-ahead is longer than the way to V still
+        steers along the ray; the Follower passes its Δ_E = k_0 + k_l.
         """
         course = self._leader_course(leader_velocity, hold_course)
         if course is None or not self.config.go_around:
@@ -907,8 +912,19 @@ class GoAround:
         self._left = remaining
         advance = min(tangent, remaining)
         psi_v = (psi_q + sense * advance) % _TWO_PI
+        via = r_v * np.array([math.cos(psi_v), math.sin(psi_v)])
+        if reach > 0.0:  # aim along the ray q -> V, at least ``reach`` out
+            run = via - q
+            n = math.hypot(float(run[0]), float(run[1]))
+            if 0.0 < n < reach:
+                via = q + run * (reach / n)
+        h = math.hypot(float(via[0]), float(via[1]))
         z = formation.distance * math.sin(formation.elevation)  # the slot's height, kept
-        return Formation(math.hypot(r_v, z), math.degrees(psi_v), math.degrees(math.atan2(z, r_v)))
+        return Formation(
+            math.hypot(h, z),
+            math.degrees(math.atan2(float(via[1]), float(via[0]))),
+            math.degrees(math.atan2(z, h)),
+        )
 
 
 # --------------------------------------------------------------------------- layer
@@ -952,12 +968,19 @@ class SafetyLayer:
         formation: Formation,
         *,
         hold_course: bool = False,
+        reach: float = 0.0,
     ) -> Formation:
         if leader_position is None or leader_velocity is None:
             self.go_around_shaper.reset()
             return formation
         return self.go_around_shaper.shape(
-            t, own_position, leader_position, leader_velocity, formation, hold_course=hold_course
+            t,
+            own_position,
+            leader_position,
+            leader_velocity,
+            formation,
+            hold_course=hold_course,
+            reach=reach,
         )
 
     def predict(
