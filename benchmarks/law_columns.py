@@ -18,7 +18,8 @@ Two counts:
   flexfollow's keep-out radius R_s = 0.4 D (what flexfollow itself is held to).
 
 A column counts when the law's mean RMS is at most 5 % above the best (or
-within 5 mm of it) and none of its runs collided.
+within 5 mm of it) and none of its runs collided. The baselines' means are
+over the seeds ``docs/benchmark.json`` holds (0-4), whatever ``--seeds`` says.
 
 Run::
 
@@ -111,7 +112,9 @@ def best_baselines(
 
 
 def _wins(rms: float, collided: bool, best: Best | None) -> bool:
-    return best is None or (not collided and rms <= 1.05 * best.rms + 0.005)
+    if collided or math.isnan(rms):
+        return False
+    return best is None or rms <= 1.05 * best.rms + 0.005
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -334,9 +334,9 @@ def test_go_around_takes_the_faster_side_and_stays_outside_the_keep_out() -> Non
     cfg = SafetyConfig.for_formation(Formation(30.0, 90.0), Limits(3.0))
     assert cfg.bow_length == 0.0
     q, slot = _leader_frame_position(30.0, 90.0)[:2], _leader_frame_position(30.0, 300.0)[:2]
-    r_v = GoAround.VIA_FACTOR * cfg.go_around_radius
-    cw = GoAround.route_time(q, slot, 1.0, r_v, 1.5, 3.0)
-    ccw = GoAround.route_time(q, slot, -1.0, r_v, 1.5, 3.0)
+    r_go = GoAround.VIA_FACTOR * cfg.go_around_radius
+    cw = GoAround.route_time(q, slot, 1.0, r_go, 1.5, 3.0)
+    ccw = GoAround.route_time(q, slot, -1.0, r_go, 1.5, 3.0)
     assert ccw < cw  # 150° round the bow beats 210° round the stern here
     path, f = _swap_sides(cfg)
     assert f.safety is not None and f.safety.go_around_shaper.activations >= 1
@@ -672,3 +672,37 @@ def test_go_around_reach_moves_the_aim_out_along_the_same_ray() -> None:
     assert np.linalg.norm(b) == pytest.approx(80.0)
     assert float(a @ b) / (np.linalg.norm(a) * np.linalg.norm(b)) == pytest.approx(1.0)
     assert np.linalg.norm(a) < 80.0
+    # the via point itself lies on the via circle
+    r_v = GoAround.VIA_FACTOR * cfg.go_around_radius
+    assert near.distance == pytest.approx(r_v)
+
+
+def test_a_new_reference_during_a_go_around_starts_it_afresh_and_it_ends() -> None:
+    cfg = SafetyConfig.for_formation(Formation(30.0, 90.0), Limits(3.0))
+    f = Follower(
+        Formation(30.0, 300.0), Gains(5.0, 5.0, 1.0, 5.0), Limits(3.0), planar=True, safety=cfg
+    )
+    v_l = np.array([1.5, 0.0, 0.0])
+    own = _leader_frame_position(30.0, 90.0)
+    assert f.safety is not None
+    for k in range(2000):
+        t = 0.1 * k
+        if k == 60:  # mid-manoeuvre: a slot on the other side again
+            assert f.safety.go_around_shaper.active
+            f.set_formation(Formation(30.0, 200.0))
+        p_l = v_l * t
+        cmd = f.update(t, VehicleState(own, v_l), LeaderMeasurement(t, p_l, v_l))
+        own = own + cmd.velocity * 0.1
+    rel = own - v_l * 199.9
+    np.testing.assert_allclose(rel[:2], _leader_frame_position(30.0, 200.0)[:2], atol=0.5)
+    assert not f.safety.go_around_shaper.active
+
+
+def test_no_go_around_for_a_slot_inside_the_go_around_radius() -> None:
+    cfg = SafetyConfig.for_formation(Formation(30.0, 90.0), Limits(3.0))
+    ga = GoAround(cfg, Limits(3.0))
+    # 85° elevation: the slot's horizontal distance 2.6 m is inside R_go = 15 m
+    target = Formation(30.0, 270.0, 85.0)
+    own = _leader_frame_position(30.0, 90.0)
+    assert ga.shape(0.0, own, np.zeros(3), np.array([1.5, 0.0, 0.0]), target) is target
+    assert ga.activations == 0

@@ -336,7 +336,8 @@ def test_the_follower_never_divides_by_a_tiny_ks() -> None:
 def _abrupt_stop(follower: Follower) -> list[Command]:
     """A leader at 5 m/s north stops at t = 10 s; its reported velocity then
     overshoots to 0.4 m/s *south* for 1 s (a filter's ringing), reads 0 until
-    t = 15 s, and reverses from 5 m/s north to 0.4 south in one report at 20 s."""
+    t = 15 s, and reverses from 5 m/s north to 0.4 south in one report at 20 s,
+    for 2 s (shorter than the creep release), then reads 0."""
     cmds = []
     for k in range(600):
         t = 0.05 * k
@@ -347,7 +348,7 @@ def _abrupt_stop(follower: Follower) -> list[Command]:
             v = np.array([-0.4, 0.0, 0.0]) if t < 11.0 else np.zeros(3)
         else:
             p = np.array([50.0 + 5.0 * (t - 15.0) if t < 20.0 else 75.0, 0.0, 0.0])
-            v = np.array([5.0 if t < 20.0 else -0.4, 0.0, 0.0])
+            v = np.array([5.0 if t < 20.0 else (-0.4 if t < 22.0 else 0.0), 0.0, 0.0])
         own = VehicleState(p + np.array([0.0, -20.0, 0.0]), np.zeros(3))
         cmds.append(follower.update(t, own, LeaderMeasurement(t, p, v)))
     return cmds
@@ -378,6 +379,26 @@ def test_a_restarting_leader_is_followed_once_above_the_restart_speed() -> None:
         cmd = slot.update(t, own, LeaderMeasurement(t, np.zeros(3), np.array([0.0, 1.0, 0.0])))
     assert cmd is not None and cmd.guidance is not None
     assert float(cmd.guidance.leader_direction[1]) > 0.99
+
+
+def test_a_leader_that_sets_off_slowly_is_followed_after_the_creep_release() -> None:
+    from flexfollow.follower import CREEP_RELEASE
+
+    slot = Follower(F, G, L, planar=True, safety=False)
+    own = VehicleState(np.array([0.0, -20.0, 0.0]), np.zeros(3))
+    for k in range(200):  # north, then stopped
+        t = 0.05 * k
+        v = np.array([5.0, 0.0, 0.0]) if t < 5.0 else np.zeros(3)
+        slot.update(t, own, LeaderMeasurement(t, np.zeros(3), v))
+    east = []
+    for k in range(200, 600):  # sets off east at 0.4 m/s (between v_lo and v_hi)
+        t = 0.05 * k
+        p = np.array([0.0, 0.4 * (t - 10.0), 0.0])
+        cmd = slot.update(t, own, LeaderMeasurement(t, p, np.array([0.0, 0.4, 0.0])))
+        assert cmd.guidance is not None
+        east.append((t - 10.0, float(cmd.guidance.leader_direction[1])))
+    assert all(d < 0.1 for s, d in east if s < CREEP_RELEASE - 0.1)  # still held north
+    assert all(d > 0.99 for s, d in east if s > CREEP_RELEASE + 0.1)  # then followed
 
 
 def test_restart_speed_below_the_stopped_speed_is_refused() -> None:

@@ -79,10 +79,15 @@ MAX_LEAD_ANGLE = 1.0
 T_lead ≈ 33 s: 0.1 rad/s would ask for 190°)."""
 
 
+CREEP_RELEASE = 5.0
+"""[s] a held leader (G23) that keeps above v_lo this long counts as moving
+again, even below v_hi: the estimator's ringing after a stop lasts 1-2 s."""
+
+
 def _reach(gains: Gains, formation: Formation) -> float:
     """How far out a go-around aims (:meth:`flexfollow.safety.GoAround.shape`):
     the law's look-ahead Δ_E = k_0 + k_l, so the way round the leader and not
-    the look-ahead sets the direction, but at most 2 D (a longer ray runs a slow
+    the look-ahead sets the direction, but at most 2 D (a longer aim runs a slow
     turner far out of the formation: the AUV on the MOOS-like turn, 19 -> 48 m)."""
     return min(gains.k0 + gains.kl, 2.0 * formation.distance)
 
@@ -319,6 +324,7 @@ class Follower:
         self._last_dir: FloatArray | None = None
         self._last_fwd: FloatArray | None = None
         self._leader_stopped = False
+        self._creep = 0.0
         self._prev_d = None
         self._d_dot = np.zeros(3)
         self._last_nu = np.zeros(3)
@@ -401,9 +407,10 @@ class Follower:
             if sl < self.stopped_speed:  # (G19): blend towards k_s,stop as the leader stops
                 frac = 1.0 - sl / self.stopped_speed
                 gains = replace(gains, ks=gains.ks + frac * (self._ks_stopped - gains.ks))
-        hold = self._hold_direction(est.velocity)
+        hold = self._hold_direction(est.velocity, dt)
+        held = self._held_direction(hold, est.heading)
         formation = self.formation
-        if self.safety is not None:  # go-around: the slot travels around the leader
+        if self.safety is not None:  # go-around: the aim goes round the keep-out
             formation = self.safety.shape(
                 t,
                 own.position,
@@ -411,6 +418,11 @@ class Follower:
                 est.velocity,
                 formation,
                 hold_course=hold,
+                course=(
+                    math.atan2(float(held[1]), float(held[0]))
+                    if (hold and held is not None)
+                    else None
+                ),
                 reach=_reach(self.gains, self.formation),
             )
         g = guidance(
@@ -425,7 +437,7 @@ class Follower:
             repulsion=self.repulsion,
             leader_heading=est.heading,
             neighbours=neighbours,
-            last_direction=self._held_direction(hold, est.heading),
+            last_direction=held,
             last_forward=self._last_fwd,
             equilibrium_velocity=v_e,
             stopped_speed=self.stopped_speed,
@@ -457,9 +469,11 @@ class Follower:
             vx, vy, _ = nu.tolist()
             acc = np.array([-w * vy + sdot * tx, w * vx + sdot * ty, 0.0])
         if integ is not None:
-            if formation is not self.formation:  # a go-around: l is to the via point
+            if formation is not self.formation:  # a go-around: l is to the aim
                 self._prev_l = None
                 self._hold = math.inf  # afterwards, hold as after a reference change
+            elif hold:  # a stopped leader (G23): the offset learnt at speed is frozen
+                self._prev_l = None
             else:
                 self._update_integral(integ, g, dt, status)
         nu, action = self._safe(t, own, nu, est, neighbours)
@@ -476,14 +490,14 @@ class Follower:
             return np.array([math.cos(heading), math.sin(heading), 0.0])
         return self._last_dir
 
-    def _hold_direction(self, velocity: FloatArray) -> bool:
+    def _hold_direction(self, velocity: FloatArray, dt: float) -> bool:
         """(G23) Stopped-leader hysteresis: True while the last course is held.
 
         The leader counts as stopped once its estimated speed falls below v_lo,
         or below v_hi (``restart_speed``) while moving against the last course
-        (a reversal in one report); it counts as moving again only above v_hi.
-        Between the two, t̂ keeps the last course. With v_hi = v_lo (paper)
-        never True.
+        (a reversal in one report); it counts as moving again above v_hi, or
+        after it has kept above v_lo for :data:`CREEP_RELEASE` seconds (a leader
+        that sets off slowly). With v_hi = v_lo (paper) never True.
         """
         last = self._last_dir
         if self.restart_speed <= self.stopped_speed or last is None:
@@ -494,8 +508,13 @@ class Follower:
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         lx, ly, lz = last.tolist()
         backwards = vx * lx + vy * ly + vz * lz < 0.0
-        limit = self.restart_speed if (self._leader_stopped or backwards) else self.stopped_speed
-        self._leader_stopped = speed < limit
+        if self._leader_stopped:
+            self._creep = self._creep + dt if speed >= self.stopped_speed else 0.0
+            self._leader_stopped = speed < self.restart_speed and self._creep < CREEP_RELEASE
+        else:
+            self._creep = 0.0
+            limit = self.restart_speed if backwards else self.stopped_speed
+            self._leader_stopped = speed < limit
         return self._leader_stopped
 
     def _update_integral(

@@ -19,11 +19,11 @@ Three pieces, usable on their own:
   slow turners (a turn-rate, turning-circle or turn-delay limit) a backup
   check keeps only set-points from which a turn away is still possible.
 * :class:`GoAround` — a reference shaper for flexfollow: when the straight
-  path from the follower to its slot would pass within the go-around radius of
-  the leader or cross the leader's bow, the formation bearing travels around
-  the leader on an arc (through the stern) along an acceleration-limited
-  profile, as PX4's Follow-Target moves its orbit angle, so the filter never
-  has to stop the follower in front of the leader.
+  path from the follower to its slot would pass within the go-around radius
+  R_go of the leader (or, optionally, cross the leader's bow), the reference
+  becomes an aim along the tangent from the follower to the circle R_go, on
+  the side it covers sooner, until the straight path is clear again, so the
+  filter never has to stop the follower in front of the leader.
 * :class:`SafeController` — wraps any :class:`~flexfollow.controller.Controller`
   (the baselines): its own small leader estimate, the velocity filter (no
   go-around: a baseline's reference is its own), ``Command.safety`` and
@@ -48,6 +48,7 @@ from numpy.typing import ArrayLike
 
 from flexfollow import _checks
 from flexfollow.controller import Controller, LeaderInput, NeighbourAware
+from flexfollow.guidance import DEFAULT_STOPPED_SPEED
 from flexfollow.parameters import Formation, Limits, VehicleResponse
 from flexfollow.state import Command, LeaderMeasurement, SafetyAction, VehicleState
 
@@ -747,25 +748,25 @@ class GoAround:
 
     Each step (docs/safety.md, "go-around"), in the leader's horizontal course
     frame (x ahead, y starboard): if the straight segment from the follower's
-    relative position q to the target slot 𝐃(D, Ψ, Φ) passes within R_go of
-    the leader (or, with ``bow_length`` > 0, crosses the bow line: the first
-    ``bow_length`` metres ahead of the leader), the reference becomes a via
-    point V on the circle of radius R_v = 1.05 R_go: the tangent point from q,
-    advanced along the circle by β = min(π/2, 2 acos((R_s + margin)/R_v)) (the
-    largest angle whose chord of the via circle clears the barrier) and never
-    past Ψ. Steering at V, the follower runs along the tangent, round the
-    circle in chords and off along the next tangent: about the shortest path
-    round the keep-out (the filter trims any corner it cuts). The side is the
-    one a follower of speed u_max beside a leader at v_l covers sooner
-    (:meth:`route_time`), or the stern when a bow line is set; it is kept to
-    the end of the manoeuvre, which ends as soon as the straight segment
-    q → 𝐃 is safe. Until then the shaped formation replaces the reference.
-    ``activations`` counts manoeuvres.
+    relative position q to the target slot 𝐃(D, Ψ, Φ) comes closer to the
+    leader than q and passes within R_go of it (or, with ``bow_length`` > 0,
+    crosses the bow line: the first ``bow_length`` metres ahead of the leader),
+    the reference becomes an aim towards a via point V on the circle of radius
+    R_v = 1.05 R_go: the tangent point from q advanced along the circle by
+    β = min(π/2, 2 acos((R_s + margin)/R_v)), never past Ψ, and moved out
+    along the ray q → V to at least ``reach`` from q. The straight run to V
+    cuts inside the via circle (at most to R_v cos β from a point on it, less
+    from farther out); the velocity filter keeps the follower outside
+    R_s + margin. The side is the one a follower of speed u_max beside a
+    leader at v_l covers sooner (:meth:`route_time`), or the stern when a bow
+    line is set; it is kept until the straight segment q → 𝐃 is safe, which
+    ends the manoeuvre, or the reference changes, which starts it afresh. A
+    slot whose horizontal distance D cos Φ is inside R_v is not gone round (the
+    filter alone guards it). ``activations`` counts manoeuvres.
     """
 
     VIA_FACTOR = 1.05
-    """R_v / R_go: the via circle lies just outside the trigger radius, so the
-    path along it does not re-trigger once the chord is clear."""
+    """R_v / R_go: the via circle lies just outside the trigger radius."""
 
     def __init__(self, config: SafetyConfig, limits: Limits) -> None:
         self.config = config
@@ -777,12 +778,14 @@ class GoAround:
         self.active = False
         self._sense = 1.0
         self._left = 0.0
+        self._target: tuple[float, float, float] | None = None
         self._course: float | None = None
 
-    def _leader_course(self, v: FloatArray, hold: bool = False) -> float | None:
-        vx, vy = float(v[0]), float(v[1])
-        if not hold and math.hypot(vx, vy) >= 0.3:  # the law's stopped-leader speed v_lo
-            self._course = math.atan2(vy, vx)
+    def _leader_course(self, v: FloatArray, hold: bool, course: float | None) -> float | None:
+        if course is not None:
+            self._course = course
+        elif not hold and math.hypot(float(v[0]), float(v[1])) >= DEFAULT_STOPPED_SPEED:
+            self._course = math.atan2(float(v[1]), float(v[0]))
         return self._course
 
     def crosses(self, q: FloatArray, slot: FloatArray) -> bool:
@@ -835,15 +838,8 @@ class GoAround:
         a = psi_q + sense * math.acos(min(1.0, radius / max(rho_q, 1e-9)))
         b = psi_s - sense * math.acos(min(1.0, radius / max(rho_s, 1e-9)))
         arc = ((b - a) * sense) % _TWO_PI
-        pts = (
-            [q]
-            + [
-                radius
-                * np.array([math.cos(a + sense * arc * k / 8), math.sin(a + sense * arc * k / 8)])
-                for k in range(9)
-            ]
-            + [slot]
-        )
+        angles = [a + sense * arc * k / 8 for k in range(9)]
+        pts = [q] + [radius * np.array([math.cos(x), math.sin(x)]) for x in angles] + [slot]
         return sum(leg(pts[i], pts[i + 1]) for i in range(len(pts) - 1))
 
     @staticmethod
@@ -852,6 +848,27 @@ class GoAround:
         ``psi_to`` [rad] that passes the stern (bearing π), not the bow (0)."""
         a, b = psi_from % _TWO_PI, psi_to % _TWO_PI
         return 1.0 if a <= b else -1.0
+
+    def aim(self, q: FloatArray, sense: float, left: float, reach: float = 0.0) -> FloatArray:
+        """The aim (leader frame, horizontal) for the follower at q going round in
+        ``sense`` with ``left`` [rad] of bearing still to go: the via point V on
+        the circle R_v = 1.05 R_go, the tangent point from q advanced by
+        β = min(π/2, 2 acos((R_s + margin)/R_v)) and never past the slot's
+        bearing; moved out along the ray q → V to at least ``reach`` from q."""
+        c = self.config
+        r_v = self.VIA_FACTOR * c.go_around_radius
+        rho = math.hypot(float(q[0]), float(q[1]))
+        psi_q = math.atan2(float(q[1]), float(q[0]))
+        inner = c.radius + c.margin
+        advance = math.acos(min(1.0, r_v / rho)) if rho > 0.0 else 0.0
+        advance += min(0.5 * math.pi, 2.0 * math.acos(min(1.0, inner / r_v)))
+        psi_v = psi_q + sense * min(advance, left)
+        via: FloatArray = r_v * np.array([math.cos(psi_v), math.sin(psi_v)])
+        run = via - q
+        n = math.hypot(float(run[0]), float(run[1]))
+        if reach > 0.0 and 0.1 * r_v < n < reach:  # aim out along the ray q -> V
+            via = q + run * (reach / n)
+        return via
 
     def shape(
         self,
@@ -862,35 +879,42 @@ class GoAround:
         formation: Formation,
         *,
         hold_course: bool = False,
+        course: float | None = None,
         reach: float = 0.0,
     ) -> Formation:
-        """The formation to steer to at ``t``: ``formation`` itself, or the via point's.
+        """The formation to steer to at ``t``: ``formation`` itself, or the aim's.
 
-        ``hold_course``: keep the leader's last course whatever its velocity
-        (the follower's stopped-leader hysteresis, docs/guidance-law.md G23).
-        ``reach`` [m]: the aim lies at least this far from the follower, along
-        the ray towards V (every point of it beyond V is farther from the
-        leader), so a law whose look-ahead is longer than the way to V still
-        steers along the ray; the Follower passes its Δ_E = k_0 + k_l.
+        ``course`` [rad]: the leader's course as the caller's law uses it (a
+        held heading, docs/guidance-law.md G23); None: from ``leader_velocity``
+        above 0.3 m/s, else the last one (``hold_course``: always the last).
+        ``reach`` [m]: the aim lies at least this far from the follower along
+        the tangent, so a law whose look-ahead is longer than the way to the
+        tangent point still steers along it; the Follower passes its
+        Δ_E = k_0 + k_l, at most 2 D.
         """
-        course = self._leader_course(leader_velocity, hold_course)
+        course = self._leader_course(leader_velocity, hold_course, course)
         if course is None or not self.config.go_around:
             self.active = False
             return formation
+        key = (formation.distance, formation.bearing, formation.elevation)
+        if self.active and key != self._target:
+            self.active = False  # a new reference: decide afresh
         rel = own_position - leader_position
         cc, sc = math.cos(course), math.sin(course)
         q = np.array([cc * rel[0] + sc * rel[1], -sc * rel[0] + cc * rel[1]])
         dh = formation.distance * math.cos(formation.elevation)
+        r_go = self.config.go_around_radius
         target = formation.bearing % _TWO_PI
         slot = dh * np.array([math.cos(target), math.sin(target)])
-        if not self.crosses(q, slot):
+        r_v = self.VIA_FACTOR * r_go
+        if dh <= r_v or not self.crosses(q, slot):
             self.active = False
             return formation
         psi_q = math.atan2(float(q[1]), float(q[0])) % _TWO_PI
-        r_v = self.VIA_FACTOR * self.config.go_around_radius
         if not self.active:
             self.active = True
             self.activations += 1
+            self._target = key
             if self.config.bow_length > 0.0:
                 self._sense = self.stern_sense(psi_q, target)
             else:
@@ -899,30 +923,16 @@ class GoAround:
                 cw, ccw = (self.route_time(q, slot, k, r_v, speed, u) for k in (1.0, -1.0))
                 self._sense = 1.0 if cw <= ccw else -1.0
             self._left = ((target - psi_q) * self._sense) % _TWO_PI
-        sense = self._sense
-        rho = math.hypot(float(q[0]), float(q[1]))
-        inner = self.config.radius + self.config.margin
-        # V: the tangent point from q on the via circle, advanced by β, the
-        # largest angle whose chord of the via circle clears R_s + margin
-        tangent = math.acos(min(1.0, r_v / rho)) if rho > 0.0 else 0.0
-        tangent += min(0.5 * math.pi, 2.0 * math.acos(min(1.0, inner / r_v)))
-        remaining = ((target - psi_q) * sense) % _TWO_PI  # to go, in the travel sense
-        if remaining > self._left + 0.5 * math.pi:  # wrapped: the follower is past Ψ
-            remaining = 0.0
-        self._left = remaining
-        advance = min(tangent, remaining)
-        psi_v = (psi_q + sense * advance) % _TWO_PI
-        via = r_v * np.array([math.cos(psi_v), math.sin(psi_v)])
-        if reach > 0.0:  # aim along the ray q -> V, at least ``reach`` out
-            run = via - q
-            n = math.hypot(float(run[0]), float(run[1]))
-            if 0.0 < n < reach:
-                via = q + run * (reach / n)
-        h = math.hypot(float(via[0]), float(via[1]))
+        left = ((target - psi_q) * self._sense) % _TWO_PI  # to go, in the travel sense
+        if left > self._left + 0.5 * math.pi:  # wrapped: the follower is past Ψ
+            left = 0.0
+        self._left = left
+        a = self.aim(q, self._sense, left, reach)
+        h = math.hypot(float(a[0]), float(a[1]))
         z = formation.distance * math.sin(formation.elevation)  # the slot's height, kept
         return Formation(
             math.hypot(h, z),
-            math.degrees(math.atan2(float(via[1]), float(via[0]))),
+            math.degrees(math.atan2(float(a[1]), float(a[0]))),
             math.degrees(math.atan2(z, h)),
         )
 
@@ -968,6 +978,7 @@ class SafetyLayer:
         formation: Formation,
         *,
         hold_course: bool = False,
+        course: float | None = None,
         reach: float = 0.0,
     ) -> Formation:
         if leader_position is None or leader_velocity is None:
@@ -980,6 +991,7 @@ class SafetyLayer:
             leader_velocity,
             formation,
             hold_course=hold_course,
+            course=course,
             reach=reach,
         )
 
