@@ -16,7 +16,7 @@ window bare / safe (the price of safety). Ends with the overall minimum per
 controller.
 
 Run:  nice -n 10 .venv/bin/python benchmarks/safety_separation.py [--quick] [--processes 2]
-      (full length ≈ 10 min on 2 free cores; --quick halves the runs after assembly)
+      (full length ≈ 1 min on 2 free cores; --quick halves the runs after assembly)
 """
 
 from __future__ import annotations
