@@ -417,7 +417,7 @@ class Follower:
                 est.position,
                 est.velocity,
                 formation,
-                hold_course=hold,
+                # while a stopped leader is held (G23) the law's frame, else its own
                 course=(
                     math.atan2(float(held[1]), float(held[0]))
                     if (hold and held is not None)

@@ -781,10 +781,10 @@ class GoAround:
         self._target: tuple[float, float, float] | None = None
         self._course: float | None = None
 
-    def _leader_course(self, v: FloatArray, hold: bool, course: float | None) -> float | None:
+    def _leader_course(self, v: FloatArray, course: float | None) -> float | None:
         if course is not None:
             self._course = course
-        elif not hold and math.hypot(float(v[0]), float(v[1])) >= DEFAULT_STOPPED_SPEED:
+        elif math.hypot(float(v[0]), float(v[1])) >= DEFAULT_STOPPED_SPEED:
             self._course = math.atan2(float(v[1]), float(v[0]))
         return self._course
 
@@ -878,7 +878,6 @@ class GoAround:
         leader_velocity: FloatArray,
         formation: Formation,
         *,
-        hold_course: bool = False,
         course: float | None = None,
         reach: float = 0.0,
     ) -> Formation:
@@ -886,13 +885,13 @@ class GoAround:
 
         ``course`` [rad]: the leader's course as the caller's law uses it (a
         held heading, docs/guidance-law.md G23); None: from ``leader_velocity``
-        above 0.3 m/s, else the last one (``hold_course``: always the last).
+        above 0.3 m/s, else the last one.
         ``reach`` [m]: the aim lies at least this far from the follower along
         the tangent, so a law whose look-ahead is longer than the way to the
         tangent point still steers along it; the Follower passes its
         Δ_E = k_0 + k_l, at most 2 D.
         """
-        course = self._leader_course(leader_velocity, hold_course, course)
+        course = self._leader_course(leader_velocity, course)
         if course is None or not self.config.go_around:
             self.active = False
             return formation
@@ -977,7 +976,6 @@ class SafetyLayer:
         leader_velocity: FloatArray | None,
         formation: Formation,
         *,
-        hold_course: bool = False,
         course: float | None = None,
         reach: float = 0.0,
     ) -> Formation:
@@ -990,7 +988,6 @@ class SafetyLayer:
             leader_position,
             leader_velocity,
             formation,
-            hold_course=hold_course,
             course=course,
             reach=reach,
         )
