@@ -241,6 +241,31 @@ def test_integral_removes_a_steady_velocity_disturbance_and_resets_on_a_new_refe
     assert f._c == [0.0, 0.0, 0.0]
 
 
+def test_integral_runs_inside_the_tolerance_band_despite_report_noise() -> None:
+    """A follower held 0.5 m outboard of its slot (inside ε_f = 1 m) beside a
+    leader whose reports carry the benchmark's noise (0.3 m, 0.05 m/s at 10 Hz):
+    the integrator must build up against the offset. The rate-of-change test
+    used to block it there (it measured only the noise)."""
+    rng = np.random.default_rng(7)
+    f = Follower(F, G, L, planar=True, safety=False)
+    u = 3.0
+    k_perp = (G.k0 + G.kl) / u  # K_⊥ = Δ_E / U
+    d = np.array([0.0, -F.distance, 0.0])  # Ψ = 270°: the slot is to port
+    offset = np.array([0.0, -0.5, 0.0])  # 0.5 m further to port
+    dt = 0.1
+    for k in range(int(4.0 * k_perp / dt)):
+        t = dt * k
+        p, v = np.array([u * t, 0.0, 0.0]), np.array([u, 0.0, 0.0])
+        noise_p = rng.normal(0.0, 0.3, 3) * [1.0, 1.0, 0.0]
+        noise_v = rng.normal(0.0, 0.05, 3) * [1.0, 1.0, 0.0]
+        m = LeaderMeasurement(t, p + noise_p, v + noise_v, position_std=0.3, velocity_std=0.05)
+        f.update(t, VehicleState(p + d + offset, v), m)
+    # ċ = l_⊥/(n K_⊥) with l_⊥ = +0.5 m east for 3 K_⊥ after the first K_⊥ of hold:
+    # c_⊥ = 0.5 · 3/n if it integrates all the time (0.375 m with n = 4).
+    expected = 0.5 * 3.0 / IntegralAction().time_factor
+    assert f._c[1] > 0.7 * expected
+
+
 def test_integral_action_refuses_bad_values_naming_the_field() -> None:
     for field, value in (("time_factor", 0.5), ("gate", 0.0), ("limit", -1.0)):
         with pytest.raises(ValueError, match=rf"IntegralAction\.{field}"):

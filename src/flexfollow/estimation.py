@@ -64,6 +64,7 @@ from enum import StrEnum
 import numpy as np
 
 from flexfollow import _checks, defaults
+from flexfollow.angles import wrap_pi
 from flexfollow.geometry import MAX_COORDINATE, MAX_VELOCITY
 from flexfollow.state import LeaderMeasurement
 
@@ -387,7 +388,7 @@ class LeaderEstimator:
         cc = cc + 2.0 * tau * cw + tau * tau * ww + q * tau * tau * tau / 3.0
         cw = cw + tau * ww + q * tau * tau / 2.0
         ww = ww + q * tau
-        y = math.remainder(chi_m - chi, 2.0 * math.pi)
+        y = wrap_pi(chi_m - chi)
         s = cc + r
         k1, k2 = cc / s, cw / s
         chi += k1 * y
@@ -398,7 +399,7 @@ class LeaderEstimator:
         if not (math.isfinite(chi) and math.isfinite(omega)):
             self._chi, self._omega, self._C = None, 0.0, (0.0, 0.0, 0.0)
             return
-        self._chi, self._omega, self._C = math.remainder(chi, 2.0 * math.pi), omega, c_new
+        self._chi, self._omega, self._C = wrap_pi(chi), omega, c_new
 
     def _update_speed(self, speed: float, r: float, tau: float) -> None:
         """One step of the filter on [s, ṡ] (the same model as the course filter)."""

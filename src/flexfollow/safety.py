@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from flexfollow import _checks
+from flexfollow.angles import wrap_pi
 from flexfollow.controller import Controller, LeaderInput, NeighbourAware
 from flexfollow.guidance import DEFAULT_STOPPED_SPEED
 from flexfollow.parameters import Formation, Limits, VehicleResponse
@@ -1055,7 +1056,7 @@ class SafetyLayer:
         for _ in range(n):
             if chi_c is not None:
                 w = c.rate_at(spd) * h
-                chi += max(-w, min(w, math.remainder(chi_c - chi, _TWO_PI)))
+                chi += max(-w, min(w, wrap_pi(chi_c - chi)))
             spd = s_c + (spd - s_c) * (math.exp(-h / tau) if tau > 0.0 else 0.0)
             x += spd * math.cos(chi) * h
             y += spd * math.sin(chi) * h

@@ -90,8 +90,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexfollow import _checks
+from flexfollow.angles import wrap_pi
 from flexfollow.state import Command, VehicleState
 from flexfollow.vehicles.base import Environment, Vehicle
+from flexfollow.vehicles.reference import HeadingReference
 
 FloatArray = _checks.FloatArray
 
@@ -378,10 +380,8 @@ class Remus100Autopilot:
         self.params = params
         self.gains = gains
         self._started = False
-        # Heading reference model (ψ_d, r_d, a_d) and integral.
-        self._psi_d = 0.0
-        self._r_d = 0.0
-        self._a_d = 0.0
+        # Heading reference model, (s + ω)³ (ζ = 1, no acceleration limit), and integral.
+        self._ref = HeadingReference(gains.ref_omega, where="AUVAutopilot.reference")
         self._psi_int = 0.0
         # Depth: reference-filter output, set-point, integral.
         self._z_f = 0.0
@@ -404,7 +404,7 @@ class Remus100Autopilot:
         spd = math.sqrt(vn * vn + ve * ve + vd * vd)
         self._u_est = spd
         self._rpm_est = min(spd / self.params.speed_per_rpm, self.params.rpm_max)
-        self._psi_d = state.heading
+        self._ref.reset(state.heading)
         z = float(state.position[2])
         self._z_f = z
         self._z_sp = z
@@ -468,23 +468,13 @@ class Remus100Autopilot:
         s = u_s / p.u_ref
 
         # Heading: third-order reference model (s + ω)³, rate-limited.
-        w0 = g.ref_omega
-        err_ref = math.remainder(heading - self._psi_d, _TWO_PI)
-        j_d = w0 * w0 * w0 * err_ref - 3.0 * w0 * w0 * self._r_d - 3.0 * w0 * self._a_d
-        self._psi_d += dt * self._r_d
-        self._r_d += dt * self._a_d
-        self._a_d += dt * j_d
-        if self._r_d > self._r_ref_max:
-            self._r_d = self._r_ref_max
-            self._a_d = min(self._a_d, 0.0)
-        elif self._r_d < -self._r_ref_max:
-            self._r_d = -self._r_ref_max
-            self._a_d = max(self._a_d, 0.0)
+        ref = self._ref
+        ref.step(heading, dt, self._r_ref_max)
         psi = state.heading
         r = state.yaw_rate
-        e = math.remainder(psi - self._psi_d, _TWO_PI)
-        ff = (p.nomoto_t * self._a_d + self._r_d) / p.nomoto_k
-        dr_u = (ff - g.heading_kp * e - g.heading_kd * (r - self._r_d) - self._psi_int) / s
+        e = wrap_pi(psi - ref.psi)
+        ff = (p.nomoto_t * ref.accel + ref.rate) / p.nomoto_k
+        dr_u = (ff - g.heading_kp * e - g.heading_kd * (r - ref.rate) - self._psi_int) / s
         dr = min(max(dr_u, -p.rudder_max), p.rudder_max)
         if dr == dr_u or (dr_u > dr) == (e > 0.0):  # integrate unless it deepens saturation
             self._psi_int += g.heading_ki * e * dt

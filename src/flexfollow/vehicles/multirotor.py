@@ -67,6 +67,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexfollow import _checks
+from flexfollow.angles import wrap_pi
 from flexfollow.state import Command, VehicleState
 from flexfollow.vehicles.base import Environment, Vehicle
 
@@ -415,7 +416,7 @@ class MultirotorVelocityAutopilot:
             self._psi_sp = psi
         if setpoint.speed > g.yaw_follow_speed:
             self._psi_sp = setpoint.course
-        rc = g.yaw_p * math.remainder(self._psi_sp - psi, _TWO_PI)
+        rc = g.yaw_p * wrap_pi(self._psi_sp - psi)
         rc = min(max(rc, -self._r_max), self._r_max)
         return np.array([san, sae, sad, rc])
 

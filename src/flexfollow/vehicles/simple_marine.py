@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexfollow import _checks
+from flexfollow.angles import wrap_pi
 from flexfollow.state import Command, VehicleState
 from flexfollow.vehicles.base import Environment, Vehicle
 
@@ -275,7 +276,7 @@ class SimpleMarineAutopilot:
             self._psi_sp = state.heading
         if setpoint.speed > 1e-9:
             self._psi_sp = setpoint.course
-        e = math.degrees(math.remainder(self._psi_sp - state.heading, _TWO_PI))
+        e = math.degrees(wrap_pi(self._psi_sp - state.heading))
         if g.yaw_ki > 0.0:
             lim = g.yaw_integral_limit / g.yaw_ki
             self._int = min(max(self._int + e * dt, -lim), lim)

@@ -74,6 +74,7 @@ from flexfollow import _checks
 from flexfollow.angles import wrap_pi
 from flexfollow.state import Command, VehicleState
 from flexfollow.vehicles.base import Environment, Vehicle
+from flexfollow.vehicles.reference import HeadingReference
 
 FloatArray = _checks.FloatArray
 
@@ -687,9 +688,9 @@ class USVAutopilot:
         self._started = False
         self._u_ref = 0.0
         self._z_u = 0.0
-        self._psi_ref = 0.0
-        self._r_ref = 0.0
-        self._a_ref = 0.0
+        self._ref = HeadingReference(
+            g.ref_wn, g.ref_zeta, g.yaw_accel_max, where="USVAutopilot.reference"
+        )
         self._z_r = 0.0
         self._psi_target = 0.0
         self._beta = 0.0
@@ -721,9 +722,7 @@ class USVAutopilot:
             self._started = True
             self._u_ref = min(sog, self._speed_top)
             self._z_u = 0.0
-            self._psi_ref = psi
-            self._r_ref = r
-            self._a_ref = 0.0
+            self._ref.reset(psi, r)
             self._z_r = 0.0
             self._psi_target = psi
             self._beta = self._crab(vn, ve, sog, psi)
@@ -759,34 +758,13 @@ class USVAutopilot:
         chi_d = setpoint.course
         if moving and math.isfinite(chi_d):
             self._psi_target = (chi_d - self._beta) % _TAU
-        if h > 0.0:
-            wd = g.ref_wn
-            k1 = (2.0 * g.ref_zeta + 1.0) * wd
-            k2 = k1 * wd
-            k3 = wd * wd * wd
-            n_sub = 1 if h * wd <= 0.1 else math.ceil(h * wd / 0.1)
-            hs = h / n_sub
-            rmax = min(g.yaw_rate_max, g.lateral_accel_max / max(u_ref, 1e-6))
-            amax = g.yaw_accel_max
-            psi_r, r_r, a_r = self._psi_ref, self._r_ref, self._a_ref
-            for _ in range(n_sub):
-                jerk = k3 * _wrap_pi(self._psi_target - psi_r) - k2 * r_r - k1 * a_r
-                psi_r += hs * r_r
-                r_r += hs * a_r
-                a_r += hs * jerk
-                a_r = -amax if a_r < -amax else (amax if a_r > amax else a_r)
-                if r_r > rmax:
-                    r_r = rmax
-                    a_r = min(a_r, 0.0)
-                elif r_r < -rmax:
-                    r_r = -rmax
-                    a_r = max(a_r, 0.0)
-            self._psi_ref, self._r_ref, self._a_ref = psi_r % _TAU, r_r, a_r
-        r_d = self._r_ref
-        e_psi = _wrap_pi(psi - self._psi_ref)
+        ref = self._ref
+        ref.step(self._psi_target, h, min(g.yaw_rate_max, g.lateral_accel_max / max(u_ref, 1e-6)))
+        r_d = ref.rate
+        e_psi = _wrap_pi(psi - ref.psi)
         e_r = r - r_d
         tau_n = (
-            self._m_yaw * self._a_ref
+            self._m_yaw * ref.accel
             + (self._d_yaw + self._yaw_quad * abs(r_d)) * r_d
             - self._kp_r * e_psi
             - self._kd_r * e_r
@@ -839,7 +817,7 @@ class USVAutopilot:
                 z = self._z_r + h * e_psi
                 zm = self._zr_max
                 self._z_r = -zm if z < -zm else (zm if z > zm else z)
-            if abs(self._r_ref) < 0.2 * g.yaw_rate_max:  # turning drift is not crab: hold
+            if abs(self._ref.rate) < 0.2 * g.yaw_rate_max:  # turning drift is not crab: hold
                 k = min(1.0, h / g.crab_time_constant)
                 b = self._beta
                 self._beta = b + k * _wrap_pi(self._crab(vn, ve, sog, psi) - b)
