@@ -263,7 +263,7 @@ def test_integral_runs_inside_the_tolerance_band_despite_report_noise() -> None:
     # ċ = l_⊥/(n K_⊥) with l_⊥ = +0.5 m east for 3 K_⊥ after the first K_⊥ of hold:
     # c_⊥ = 0.5 · 3/n if it integrates all the time (0.375 m with n = 4).
     expected = 0.5 * 3.0 / IntegralAction().time_factor
-    assert f._c[1] > 0.7 * expected
+    assert f._c[1] > 0.8 * expected  # measured 0.42 m; with the old rate test 0.23 m
 
 
 def test_integral_action_refuses_bad_values_naming_the_field() -> None:

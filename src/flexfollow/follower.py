@@ -523,10 +523,12 @@ class Follower:
         """ċ = l_⊥/(n K_⊥) + l_∥/(n K_∥) along unit(v_E), gated and bounded (G16).
 
         Integrates only near E (|l| ≤ gate·Δ_E, floor 2 ε_f), not during the
-        first K_⊥ after a reference change (or the start), and only while the
-        error is quasi-steady: while |l| shrinks or grows faster than |l|/(2 K_⊥)
-        (a transient after a manoeuvre) the integrator holds, so transients do
-        not wind it up.
+        first K_⊥ after a reference change (or the start), and, outside the
+        tolerance band ε_f, only while the error is quasi-steady: while |l|
+        shrinks or grows faster than |l|/(2 K_⊥) (a transient after a
+        manoeuvre) the integrator holds, so transients do not wind it up.
+        Inside the band it always runs (there the rate test measures only the
+        noise of the leader reports).
         """
         if dt <= 0.0 or status is not FollowerStatus.TRACKING:
             self._prev_l = None
@@ -550,9 +552,8 @@ class Follower:
         if self._hold > 0.0:
             return
         eps_f = formation_tolerance(self.formation) if self.tolerance is None else self.tolerance
-        if (
-            l_norm > max(integ.gate * delta_e, 2.0 * eps_f)
-            or abs(self._closing) > 0.5 * l_norm / k_loop
+        if l_norm > max(integ.gate * delta_e, 2.0 * eps_f) or (
+            l_norm > eps_f and abs(self._closing) > 0.5 * l_norm / k_loop
         ):
             return
         px, py, pz = vx / speed, vy / speed, vz / speed

@@ -313,7 +313,8 @@ class IntegralAction:
     Attributes:
         time_factor: n [-] ≥ 1: the integrator's time constant is n times the
             loop's (T_i = n K; the loop ẋ = −(x + c)/K, ċ = x/T_i has damping
-            ζ = √n / 2: n = 2 gives ζ = 0.71, n = 4 critical damping).
+            ζ = √n / 2: n = 4, the default, is critical damping; n = 2 gives
+            ζ = 0.71 and follows correlated sensor noise more).
         along_track: integrate the along-track error too (not only the
             cross-track one, as integral LOS does).
         gate: integrate only while |l| ≤ gate · Δ_E (floor 2 ε_f) [-], > 0.
@@ -321,7 +322,7 @@ class IntegralAction:
             (anti-windup bound).
     """
 
-    time_factor: float = 2.0
+    time_factor: float = 4.0
     along_track: bool = True
     gate: float = 0.5
     limit: float = 0.9
