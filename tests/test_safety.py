@@ -290,6 +290,39 @@ def test_prediction_replays_the_sent_setpoints_exactly_for_a_kinematic_vehicle()
     assert v[0] == pytest.approx(3.0)
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_the_far_field_shortcut_returns_what_the_full_filter_returns(seed: int) -> None:
+    """SafetyLayer.apply skips the prediction and the projection when no barrier
+    can be active for the set-point (SafetyLayer._far); seeded random states near
+    and far, with a delay and a lag: its output must be the full filter's, bit for
+    bit, and the shortcut must be taken in the far cases."""
+    rng = np.random.default_rng(seed)
+    cfg = SafetyConfig(8.0, margin=1.0, decay=0.3, delay=0.5, time_constant=1.5)
+    layer = SafetyLayer(cfg, Limits(3.0), planar=bool(seed % 2))
+    shortcuts = 0
+    for k in range(400):
+        t = 0.1 * k
+        own = VehicleState(rng.normal(0.0, 25.0, 3), rng.normal(0.0, 1.5, 3))
+        lp, lv = rng.normal(0.0, 25.0, 3), rng.normal(0.0, 1.5, 3)
+        nu = rng.normal(0.0, 2.0, 3)
+        want, _ = layer.filter.filter(
+            own.position, own.velocity, nu, lp[None, :], lv[None, :],
+            predicted=layer.predict(t, own.position, own.velocity),
+        )  # fmt: skip
+        shortcuts += layer._far(own, layer.filter.passthrough(nu), [lp], [lv])
+        got, _ = layer.apply(t, own, nu, lp, lv)
+        assert np.array_equal(got, want), (k, got, want)
+    assert 40 < shortcuts < 360  # both paths are exercised
+
+
+def test_the_far_field_shortcut_never_applies_to_a_turn_limited_vehicle() -> None:
+    cfg = SafetyConfig(8.0, delay=0.5, time_constant=1.5, u_min=0.5, turn_rate=0.2)
+    layer = SafetyLayer(cfg, Limits(3.0), planar=True)
+    own = VehicleState([0.0, 0.0, 0.0], [1.5, 0.0, 0.0])
+    far = [np.array([1000.0, 0.0, 0.0])]
+    assert not layer._far(own, np.array([1.5, 0.0, 0.0]), far, [np.zeros(3)])
+
+
 # ----------------------------------------------------------------- go-around
 
 

@@ -42,8 +42,9 @@ from flexfollow.guidance import (
     DEFAULT_STOPPED_SPEED,
     DirectionSource,
     Guidance,
+    _guidance_one,
+    _neighbour_list,
     formation_tolerance,
-    guidance,
 )
 from flexfollow.parameters import (
     Feedforward,
@@ -425,28 +426,34 @@ class Follower:
                 ),
                 reach=_reach(self.gains, self.formation),
             )
-        g = guidance(
-            own.position,
-            est.position,
-            est.velocity,
+        # guidance() on inputs this class has already validated (own and the
+        # estimate are finite and in range, the rest is its own state): the
+        # public entry's checks would cost a third of the call.
+        along_slot = self.lookahead is LookAhead.SLOT
+        g = _guidance_one(
+            _vec(own.position),
+            _vec(est.position),
+            _vec(est.velocity),
             formation,
             gains,
             self.limits,
             planar=self.planar,
-            frame=self.frame,
+            velocity_frame=self.frame is FrameKind.VELOCITY,
             repulsion=self.repulsion,
             leader_heading=est.heading,
-            neighbours=neighbours,
-            last_direction=held,
-            last_forward=self._last_fwd,
-            equilibrium_velocity=v_e,
-            stopped_speed=self.stopped_speed,
-            tolerance=self.tolerance,
-            lookahead=self.lookahead,
+            neighbours=_neighbour_list(neighbours),
+            last_direction=None if held is None else _vec(held),
+            last_forward=None if self._last_fwd is None else _vec(self._last_fwd),
+            equilibrium_velocity=None if v_e is None else _vec(v_e),
+            v_lo=self.stopped_speed,
+            eps_f=formation_tolerance(formation) if self.tolerance is None else self.tolerance,
+            along_slot=along_slot,
             # a stopped leader (G23): the offset learnt at speed does not apply
-            integral_offset=None if (integ is None or hold) else self._c,
+            integral_offset=None
+            if (integ is None or hold)
+            else (self._c[0], self._c[1], self._c[2]),
             turn_rate=w if self.feedforward is Feedforward.SLOT else None,
-            intercept=self.intercept,
+            intercept=self.intercept and along_slot,
             hold_direction=hold,
             hold_pursuit=self._hold_pursuit,
         )
@@ -659,6 +666,15 @@ def _rotate_horizontal(v: FloatArray, angle: float) -> FloatArray:
     x, y, z = v.tolist()
     c, s = math.cos(angle), math.sin(angle)
     return np.array([c * x - s * y, s * x + c * y, z])
+
+
+def _vec(v: FloatArray) -> tuple[float, float, float]:
+    x, y, z = v.tolist()
+    return x, y, z
+
+
+def _vec3(c: list[float]) -> tuple[float, float, float]:
+    return c[0], c[1], c[2]
 
 
 def _in_range(v: FloatArray, limit: float) -> bool:

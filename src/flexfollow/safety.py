@@ -56,6 +56,7 @@ from flexfollow.state import Command, LeaderMeasurement, SafetyAction, VehicleSt
 FloatArray = _checks.FloatArray
 
 _TWO_PI = 2.0 * math.pi
+Vec3 = tuple[float, float, float]
 _TOL = 1e-9
 """Feasibility tolerance of the projections [m/s]."""
 
@@ -522,6 +523,20 @@ class SafetyFilter:
         bounds = np.einsum("ij,ij->i", n, obstacle_velocities) - c.decay * h
         return n, bounds, h
 
+    def passthrough(self, nu: FloatArray, *, count: bool = False) -> FloatArray:
+        """ν as :meth:`filter` returns it when no barrier is active: planar ν_z = 0,
+        clipped to u_max (the speed limit is not a safety action). ``count``: count
+        it as a call of the filter."""
+        self.calls += count
+        x = np.array(nu, dtype=np.float64)
+        if self.planar:
+            x[2] = 0.0
+        u_max = self.limits.u_max
+        norm0 = math.hypot(*x.tolist())
+        if norm0 > u_max:
+            x *= u_max / norm0
+        return x
+
     def filter(
         self,
         own_position: ArrayLike,
@@ -664,16 +679,13 @@ class SafetyFilter:
         )
         near = int(np.argmin(h_now))
         away = p0[near] / max(float(np.hypot(*p0[near])), 1e-9)
-        s_nom = min(max(math.hypot(float(nominal[0]), float(nominal[1])), c.u_min), u_top)
-        speeds = np.unique(np.array([c.u_min, s_nom, u_top]))
-        courses = np.arange(36) * (_TWO_PI / 36.0)
-        grid = speeds[:, None, None] * np.stack([np.cos(courses), np.sin(courses)], axis=1)
 
         def margins(cand: FloatArray, u_b: float) -> FloatArray:
             """Worst barrier margin along each candidate's hold + backup trajectory."""
             w_b = c.rate_at(u_b)
-            spd = np.hypot(cand[:, 0], cand[:, 1])
-            chi_c = np.where(spd > 1e-9, np.arctan2(cand[:, 1], cand[:, 0]), chi0)
+            cx, cy = cand[:, 0], cand[:, 1]
+            spd = np.hypot(cx, cy)
+            chi_c = np.where(spd > 1e-9, np.arctan2(cy, cx), chi0)
             # Time grid: HOLD of the candidate, then the backup.
             w1 = np.full(spd.shape, math.inf if c.turn_rate is None else c.turn_rate)
             if c.turn_radius is not None:  # each candidate's turn rate at its speed
@@ -685,38 +697,43 @@ class SafetyFilter:
             step = total / n_t
             t = (np.arange(n_t) + 1.0) * step
             mid = t - 0.5 * step
-            hold = mid <= self.HOLD
+            n_hold = int(np.count_nonzero(mid <= self.HOLD))
+            # the hold: turn towards the candidate's course at w1, speed settling with τ
+            m1 = mid[:n_hold]
             d1 = np.remainder(chi_c - chi0 + math.pi, _TWO_PI) - math.pi
             head1 = chi0 + np.sign(d1)[:, None] * np.minimum(
-                w1[:, None] * np.maximum(mid - t_d, 0.0)[None, :], np.abs(d1)[:, None]
+                w1[:, None] * np.maximum(m1 - t_d, 0.0)[None, :], np.abs(d1)[:, None]
             )
-            lag1 = np.exp(-mid / tau) if tau > 0.0 else np.zeros(n_t)
+            lag1 = np.exp(-m1 / tau) if tau > 0.0 else np.zeros(n_hold)
             sp1 = spd[:, None] + (s0 - spd[:, None]) * lag1[None, :]
-            n_hold = int(np.count_nonzero(hold))
-            vel1 = sp1[..., None] * np.stack([np.cos(head1), np.sin(head1)], axis=-1)
-            disp_hold = step * vel1[:, :n_hold].sum(axis=1)  # (K, 2)
-            chi_h = head1[:, n_hold - 1] if n_hold else np.full(cand.shape[0], chi0)
-            s_h = sp1[:, n_hold - 1] if n_hold else np.full(cand.shape[0], s0)
-            rel_h = p0[None, near] + disp_hold - vo[near] * (n_hold * step)  # nearest, after HOLD
-            chi_away = np.arctan2(rel_h[:, 1], rel_h[:, 0])
+            if n_hold:
+                chi_h, s_h = head1[:, -1], sp1[:, -1]
+                dx_h = step * (sp1 * np.cos(head1)).sum(axis=1)
+                dy_h = step * (sp1 * np.sin(head1)).sum(axis=1)
+            else:
+                chi_h, s_h = np.full(cand.shape[0], chi0), np.full(cand.shape[0], s0)
+                dx_h = dy_h = np.zeros(cand.shape[0])
+            # the backup: turn away from the nearest obstacle at w_b, run at u_b
+            hold_time = n_hold * step
+            chi_away = np.arctan2(
+                p0[near, 1] + dy_h - vo[near, 1] * hold_time,
+                p0[near, 0] + dx_h - vo[near, 0] * hold_time,
+            )
             d2 = np.remainder(chi_away - chi_h + math.pi, _TWO_PI) - math.pi
-            tb = np.maximum(mid - n_hold * step, 0.0)
+            tb = mid[n_hold:] - hold_time
             head2 = chi_h[:, None] + np.sign(d2)[:, None] * np.minimum(
                 w_b * np.maximum(tb - t_d, 0.0)[None, :], np.abs(d2)[:, None]
             )
             lag2 = np.exp(-tb / tau) if tau > 0.0 else (tb <= 0.0).astype(np.float64)
             sp2 = u_b + (s_h[:, None] - u_b) * lag2[None, :]
-            head = np.where(hold[None, :], head1, head2)
-            speed_t = np.where(hold[None, :], sp1, sp2)
-            disp = np.cumsum(
-                step * speed_t[..., None] * np.stack([np.cos(head), np.sin(head)], axis=-1), axis=1
-            )  # (K, N, 2)
-            rel = (
-                p0[None, :, None, :]
-                + disp[:, None, :, :]
-                - vo[None, :, None, :] * t[None, None, :, None]
-            )  # (K, M, N, 2)
-            h = np.sqrt(np.einsum("kmnd,kmnd->kmn", rel, rel)) - reach
+            head = np.concatenate([head1, head2], axis=1)  # (K, N)
+            speed_t = np.concatenate([sp1, sp2], axis=1) * step
+            disp_x = np.cumsum(speed_t * np.cos(head), axis=1)
+            disp_y = np.cumsum(speed_t * np.sin(head), axis=1)
+            # relative position to each obstacle (M) at each time (N): (K, M, N)
+            rx = p0[None, :, 0, None] + disp_x[:, None, :] - vo[None, :, 0, None] * t
+            ry = p0[None, :, 1, None] + disp_y[:, None, :] - vo[None, :, 1, None] * t
+            h = np.sqrt(rx * rx + ry * ry) - reach
             floor = np.minimum(0.0, h_now)[None, :, None]
             worst: FloatArray = (h - floor).min(axis=(1, 2))  # (K,)
             return worst
@@ -728,8 +745,13 @@ class SafetyFilter:
             out: FloatArray = np.maximum(margins(cand, u_top), margins(cand, c.u_min))
             return out
 
-        if float(best_backup(first)[0]) >= 0.0:
+        # recoverable if either backup is: the full-speed one decides most steps alone
+        if float(margins(first, u_top)[0]) >= 0.0 or float(margins(first, c.u_min)[0]) >= 0.0:
             return out, True
+        s_nom = min(max(math.hypot(float(nominal[0]), float(nominal[1])), c.u_min), u_top)
+        speeds = np.unique(np.array([c.u_min, s_nom, u_top]))
+        courses = np.arange(36) * (_TWO_PI / 36.0)
+        grid = speeds[:, None, None] * np.stack([np.cos(courses), np.sin(courses)], axis=1)
         cand = np.vstack([nominal[:2], u_top * away, grid.reshape(-1, 2)])  # (K, 2)
         worst = best_backup(cand)
         safe = worst >= 0.0
@@ -966,7 +988,7 @@ class SafetyLayer:
 
     def reset(self) -> None:
         self.go_around_shaper.reset()
-        self._sent: deque[tuple[float, FloatArray]] = deque()
+        self._sent: deque[tuple[float, Vec3]] = deque()
         self._nb_prev: tuple[float, FloatArray] | None = None
 
     def shape(
@@ -999,16 +1021,17 @@ class SafetyLayer:
         """(r̂, v̂) at t + τ_d: the sent set-points replayed through the lag."""
         c = self.config
         td, tau = c.delay, c.time_constant
-        r, v = position.copy(), velocity.copy()
         if td <= 0.0:
-            return r, v
+            return position.copy(), velocity.copy()
         start = t
-        sent = list(self._sent)
-        rx, ry, rz = (float(a) for a in r)
-        vx, vy, vz = (float(a) for a in v)
+        sent = self._sent
+        n = len(sent)
+        rx, ry, rz = position.tolist()
+        vx, vy, vz = velocity.tolist()
+        turn = c.turn_limited
         # set-point j (sent at t_j) acts over [t_j + τ_d, t_{j+1} + τ_d]
         for j, (tj, nu) in enumerate(sent):
-            t_next = sent[j + 1][0] if j + 1 < len(sent) else t
+            t_next = sent[j + 1][0] if j + 1 < n else t
             lo = max(tj + td, start)
             hi = min(t_next + td, t + td)
             if hi <= lo:
@@ -1017,11 +1040,9 @@ class SafetyLayer:
                 gap = lo - start
                 rx, ry, rz = rx + vx * gap, ry + vy * gap, rz + vz * gap
             dur = hi - lo
-            nx, ny, nz = (float(a) for a in nu)
-            if c.turn_limited:
-                rr, vv = self._turn_segment(np.array([rx, ry, rz]), np.array([vx, vy, vz]), nu, dur)
-                rx, ry, rz = (float(a) for a in rr)
-                vx, vy, vz = (float(a) for a in vv)
+            nx, ny, nz = nu
+            if turn:
+                rx, ry, rz, vx, vy, vz = self._turn_segment(rx, ry, rz, vx, vy, nu, dur)
             elif tau > 0.0:
                 e = math.exp(-dur / tau)
                 k = tau * (1.0 - e)
@@ -1039,37 +1060,80 @@ class SafetyLayer:
         return np.array([rx, ry, rz]), np.array([vx, vy, vz])
 
     def _turn_segment(
-        self, r: FloatArray, v: FloatArray, nu: FloatArray, dur: float
-    ) -> tuple[FloatArray, FloatArray]:
+        self, x: float, y: float, z: float, vx: float, vy: float, nu: Vec3, dur: float
+    ) -> tuple[float, float, float, float, float, float]:
         """A set-point acting for ``dur`` on a vehicle that turns at most ω: the course
         turns towards ν's at ω, the horizontal speed (at least u_min) settles with τ,
-        the vertical rate is taken at once (0.1 s sub-steps)."""
+        the vertical rate is taken at once (0.1 s sub-steps). Returns (r, v)."""
         c = self.config
         tau = c.time_constant
-        s_c = max(math.hypot(float(nu[0]), float(nu[1])), c.u_min)
-        chi_c = math.atan2(float(nu[1]), float(nu[0])) if s_c > 1e-9 else None
-        spd = math.hypot(float(v[0]), float(v[1]))
-        chi = math.atan2(float(v[1]), float(v[0])) if spd > 1e-9 else (chi_c or 0.0)
+        nx, ny, nz = nu
+        s_c = max(math.hypot(nx, ny), c.u_min)
+        chi_c = math.atan2(ny, nx) if s_c > 1e-9 else None
+        spd = math.hypot(vx, vy)
+        chi = math.atan2(vy, vx) if spd > 1e-9 else (chi_c or 0.0)
         n = max(1, math.ceil(dur / 0.1))
         h = dur / n
-        x, y = float(r[0]), float(r[1])
+        decay = math.exp(-h / tau) if tau > 0.0 else 0.0
         for _ in range(n):
             if chi_c is not None:
                 w = c.rate_at(spd) * h
                 chi += max(-w, min(w, wrap_pi(chi_c - chi)))
-            spd = s_c + (spd - s_c) * (math.exp(-h / tau) if tau > 0.0 else 0.0)
+            spd = s_c + (spd - s_c) * decay
             x += spd * math.cos(chi) * h
             y += spd * math.sin(chi) * h
-        z = float(r[2]) + float(nu[2]) * dur
-        vel = np.array([spd * math.cos(chi), spd * math.sin(chi), float(nu[2])])
-        return np.array([x, y, z]), vel
+        return x, y, z + nz * dur, spd * math.cos(chi), spd * math.sin(chi), nz
 
     def _record(self, t: float, nu: FloatArray) -> None:
         sent = self._sent
-        sent.append((t, nu.copy()))
+        x, y, z = nu.tolist()
+        sent.append((t, (x, y, z)))
         horizon = t - self.config.delay - 1e-9
         while len(sent) > 1 and sent[1][0] <= horizon:
             sent.popleft()
+
+    def _far(
+        self,
+        own: VehicleState,
+        nu: FloatArray,
+        positions: Sequence[FloatArray],
+        velocities: Sequence[FloatArray],
+    ) -> bool:
+        """Whether every barrier (B2) is inactive for the set-point ``nu`` (as the
+        filter would use it: :meth:`SafetyFilter.passthrough`), so the filter
+        would return it unchanged and need not run.
+
+        The constraint n̂_o·ν ≥ n̂_o·v_o − α h_o holds whatever the direction n̂_o
+        when |ν − v_o| ≤ α h_o. The predicted own state moves at most
+        V = max(|v_f|, u_max) (the replayed set-points are ≤ u_max and the lag
+        mixes them with v_f), so h_o ≥ |r_f − r_o| − (V + |v_o|) T_h − (R_s + margin).
+        Never for a vehicle with a turn limit (its backup check always runs) or
+        when ν is below the minimum speed (the filter would raise it).
+        """
+        c = self.config
+        if c.turn_limited:
+            return False
+        nx, ny, nz = nu.tolist()
+        if c.u_min > 0.0 and math.hypot(nx, ny) < c.u_min:
+            return False
+        rx, ry, rz = own.position.tolist()
+        vx, vy, vz = own.velocity.tolist()
+        horizon = c.horizon
+        speed = max(math.sqrt(vx * vx + vy * vy + vz * vz), self.filter.limits.u_max)
+        keep = c.radius + c.margin
+        flat = c.horizontal
+        for pos, vel in zip(positions, velocities, strict=True):
+            ox, oy, oz = pos.tolist()
+            wx, wy, wz = vel.tolist()
+            w = math.sqrt(wx * wx + wy * wy + wz * wz)
+            dz = 0.0 if flat else rz - oz
+            dist = math.sqrt((rx - ox) ** 2 + (ry - oy) ** 2 + dz * dz)
+            h_low = dist - (speed + w) * horizon - keep
+            rel = math.sqrt((nx - wx) ** 2 + (ny - wy) ** 2 + (nz - wz) ** 2)
+            # slack of 1e-9 relative: the filter's own rounding cannot decide otherwise
+            if not c.decay * h_low >= rel * (1.0 + 1e-9) + 1e-9:
+                return False
+        return True
 
     def _neighbour_velocities(self, t: float, nbs: FloatArray) -> FloatArray:
         prev = self._nb_prev
@@ -1107,6 +1171,13 @@ class SafetyLayer:
             pos_list.extend(nbs[ok])
             vel_list.extend(nbs_v[ok])
         nu = np.asarray(nu, dtype=np.float64)
+        if pos_list and self._far(own, self.filter.passthrough(nu), pos_list, vel_list):
+            out = self.filter.passthrough(nu, count=True)
+            self._record(t, out)
+            if self.go_around_shaper.active:
+                self.go_around += 1
+                return out, SafetyAction.GO_AROUND
+            return out, SafetyAction.NONE
         if pos_list:
             predicted = self.predict(t, own.position, own.velocity)
             out, action = self.filter.filter(
