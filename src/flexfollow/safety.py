@@ -483,6 +483,9 @@ class SafetyFilter:
         self.calls = 0
         self.filtered = 0
         self.infeasible = 0
+        self._grids: dict[
+            float, tuple[float, FloatArray, int, FloatArray, FloatArray, FloatArray, FloatArray]
+        ] = {}
 
     def constraints(
         self,
@@ -635,6 +638,33 @@ class SafetyFilter:
         self.filtered += 1
         return out, SafetyAction.FILTERED
 
+    def _time_grid(
+        self, w_b: float
+    ) -> tuple[float, FloatArray, int, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The backup check's time grid for a backup turning at ``w_b`` [rad/s]:
+        (step, t, number of hold samples, turning time in the hold, speed lag in
+        the hold, turning time in the backup, speed lag in the backup). A pure
+        function of the configuration and w_b, so kept per w_b."""
+        got = self._grids.get(w_b)
+        if got is not None:
+            return got
+        c = self.config
+        tau, t_d = c.time_constant, c.turn_delay
+        backup = min(math.pi / w_b, 120.0) + 3.0 * tau + t_d + 5.0
+        n_t = 120
+        step = (self.HOLD + backup) / n_t
+        t = (np.arange(n_t) + 1.0) * step
+        mid = t - 0.5 * step
+        n_hold = int(np.count_nonzero(mid <= self.HOLD))
+        m1 = mid[:n_hold]
+        lag1 = np.exp(-m1 / tau) if tau > 0.0 else np.zeros(n_hold)
+        tb = mid[n_hold:] - n_hold * step
+        lag2 = np.exp(-tb / tau) if tau > 0.0 else (tb <= 0.0).astype(np.float64)
+        out = (step, t, n_hold, np.maximum(m1 - t_d, 0.0), lag1, np.maximum(tb - t_d, 0.0), lag2)
+        if len(self._grids) < 64:  # w_b takes a few values (u_min, u_max at each ν_z)
+            self._grids[w_b] = out
+        return out
+
     def _turning(
         self,
         nominal: FloatArray,
@@ -659,7 +689,6 @@ class SafetyFilter:
         infeasible. Horizontal plane; ν_z is kept.
         """
         c = self.config
-        tau = c.time_constant
         vz = float(out[2])
         u_top = math.sqrt(max(self.limits.u_max**2 - vz * vz, 0.0))
         if predicted is None:
@@ -690,21 +719,12 @@ class SafetyFilter:
             w1 = np.full(spd.shape, math.inf if c.turn_rate is None else c.turn_rate)
             if c.turn_radius is not None:  # each candidate's turn rate at its speed
                 w1 = np.minimum(w1, np.maximum(spd, 1e-3) / c.turn_radius)
-            t_d = c.turn_delay
-            backup = min(math.pi / w_b, 120.0) + 3.0 * tau + t_d + 5.0
-            total = self.HOLD + backup
-            n_t = 120
-            step = total / n_t
-            t = (np.arange(n_t) + 1.0) * step
-            mid = t - 0.5 * step
-            n_hold = int(np.count_nonzero(mid <= self.HOLD))
+            step, t, n_hold, m1_turn, lag1, tb_turn, lag2 = self._time_grid(w_b)
             # the hold: turn towards the candidate's course at w1, speed settling with τ
-            m1 = mid[:n_hold]
             d1 = np.remainder(chi_c - chi0 + math.pi, _TWO_PI) - math.pi
             head1 = chi0 + np.sign(d1)[:, None] * np.minimum(
-                w1[:, None] * np.maximum(m1 - t_d, 0.0)[None, :], np.abs(d1)[:, None]
+                w1[:, None] * m1_turn[None, :], np.abs(d1)[:, None]
             )
-            lag1 = np.exp(-m1 / tau) if tau > 0.0 else np.zeros(n_hold)
             sp1 = spd[:, None] + (s0 - spd[:, None]) * lag1[None, :]
             if n_hold:
                 chi_h, s_h = head1[:, -1], sp1[:, -1]
@@ -720,11 +740,9 @@ class SafetyFilter:
                 p0[near, 0] + dx_h - vo[near, 0] * hold_time,
             )
             d2 = np.remainder(chi_away - chi_h + math.pi, _TWO_PI) - math.pi
-            tb = mid[n_hold:] - hold_time
             head2 = chi_h[:, None] + np.sign(d2)[:, None] * np.minimum(
-                w_b * np.maximum(tb - t_d, 0.0)[None, :], np.abs(d2)[:, None]
+                w_b * tb_turn[None, :], np.abs(d2)[:, None]
             )
-            lag2 = np.exp(-tb / tau) if tau > 0.0 else (tb <= 0.0).astype(np.float64)
             sp2 = u_b + (s_h[:, None] - u_b) * lag2[None, :]
             head = np.concatenate([head1, head2], axis=1)  # (K, N)
             speed_t = np.concatenate([sp1, sp2], axis=1) * step
