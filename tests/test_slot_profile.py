@@ -7,6 +7,7 @@ Every random run is seeded; the bounds name the figure measured at writing.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -264,6 +265,46 @@ def test_integral_runs_inside_the_tolerance_band_despite_report_noise() -> None:
     # c_⊥ = 0.5 · 3/n if it integrates all the time (0.375 m with n = 4).
     expected = 0.5 * 3.0 / IntegralAction().time_factor
     assert f._c[1] > 0.8 * expected  # measured 0.42 m; with the old rate test 0.23 m
+
+
+def _heading_swing_after_slot_moves_astern(**kw: Any) -> tuple[float, float]:
+    """An Otter 45 m on the port bow (300°) of an Otter leader going north at
+    1.5 m/s is told at t = 120 s to take 30 m on the port quarter (240°), ~37 m
+    astern. Returns (largest heading deviation from north after the change [deg],
+    RMS error over the 100 s after it [m])."""
+    from flexfollow.metrics import error_norm
+    from flexfollow.sim.leaders import WaypointRoute
+    from flexfollow.sim.world import Body, FormationChange, World
+    from flexfollow.vehicles.usv import otter
+
+    fv = otter(command_delay=0.5)
+    f = Follower.for_vehicle(Formation(45.0, 300.0), Limits(3.0), fv, **kw)
+    route = WaypointRoute(np.array([[0.0, 0.0], [5000.0, 0.0]]), 1.5, 25.0, 10.0)
+    start = np.array([22.5, -39.0, 0.0])
+    w = World(
+        [
+            Body("leader", otter(), route, speed=1.5),
+            Body("follower", fv, f, position=start, speed=1.5, leader="leader",
+                 schedule=(FormationChange(Formation(30.0, 240.0), time=120.0),)),
+        ],
+        dt=0.05,
+    )  # fmt: skip
+    r = w.run(220.0)
+    after = r.time >= 120.0
+    dev = np.degrees(np.abs(np.angle(np.exp(1j * r["follower"].heading[after]))))
+    e = error_norm(r, "follower", leader="leader", horizontal=True)[after]
+    return float(dev.max()), float(np.sqrt(np.nanmean(e**2)))
+
+
+def test_a_slow_turner_ahead_of_its_slot_drops_back_instead_of_turning_round() -> None:
+    """(G24) The Otter (τ_χ = 6.8 s) ~37 m ahead of its new slot: dropping back at
+    the leader's 1.5 m/s takes ~25 s, turning round twice ~41 s plus the run."""
+    swing, rms = _heading_swing_after_slot_moves_astern()
+    swing_off, rms_off = _heading_swing_after_slot_moves_astern(drop_back=False)
+    # measured: 180° and 15.8 m without, 90° and 14.2 m with
+    assert swing_off > 150.0  # without: it turns round and races back
+    assert swing < 120.0  # with: it slows and lets the leader pass
+    assert rms < 0.95 * rms_off
 
 
 def test_integral_action_refuses_bad_values_naming_the_field() -> None:

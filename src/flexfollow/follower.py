@@ -80,6 +80,11 @@ MAX_LEAD_ANGLE = 1.0
 T_lead ≈ 33 s: 0.1 rad/s would ask for 190°)."""
 
 
+TURN_AROUND_FACTOR = 3.0
+"""T_180 = 3 τ_χ [s]: the time a heading-steered vehicle takes to turn round (G24);
+a first-order course response settles within 5 % in three time constants."""
+DROP_BACK_TURN = 0.25
+"""[rad] how far the leader may turn while the follower drops back (G24): |ω| T_drop ≤ this."""
 CREEP_RELEASE = 5.0
 """[s] a held leader (G23) that keeps above v_lo this long counts as moving
 again, even below v_hi: the estimator's ringing after a stop lasts 1-2 s."""
@@ -135,6 +140,10 @@ class Follower:
         response: the vehicle's response (:meth:`for_vehicle` passes it). The
             slot profile uses it for the lead time and, near a stopped leader,
             to keep the closing loop slower than the course loop (G19).
+        drop_back: a follower that steers its heading (``response`` with a course
+            time constant) and finds itself ahead of E slows down and lets the
+            leader pass instead of turning round, when that is quicker and the
+            leader keeps its course meanwhile (G24); None: the profile's (slot: on).
         safety: the safety layer (keep-out filter and go-around,
             docs/safety.md): a :class:`~flexfollow.safety.SafetyConfig`, False
             for none, or None for the profile's (slot:
@@ -169,6 +178,7 @@ class Follower:
         response: VehicleResponse | None = None,
         intercept: bool | None = None,
         safety: SafetyConfig | bool | None = None,
+        drop_back: bool | None = None,
     ) -> None:
         self.profile = _checks.choice("Follower.profile", profile, Profile)
         slot = self.profile is Profile.SLOT
@@ -211,6 +221,16 @@ class Follower:
         # (G23) a vehicle that steers its heading keeps its bow along the held
         # course while the leader is stopped; one that moves any way pursues E
         self._hold_pursuit = response is None or response.course_time_constant is None
+        if drop_back is None:
+            drop_back = slot
+        if not isinstance(drop_back, bool):
+            raise TypeError(f"Follower: drop_back must be a bool or None, got {drop_back!r}")
+        self.drop_back = drop_back
+        self._turn_180 = (
+            None
+            if (not drop_back or response is None or response.course_time_constant is None)
+            else TURN_AROUND_FACTOR * response.course_time_constant
+        )
         self._speed_lead = 0.0
         if slot and response is not None:
             self._speed_lead = response.speed_lead_time
@@ -483,12 +503,47 @@ class Follower:
                 self._prev_l = None
             else:
                 self._update_integral(integ, g, dt, status)
+        if self._turn_180 is not None and not hold:  # (G24): drop back, don't turn round
+            nu2 = self._drop_back(nu, g, est.velocity, est.turn_rate)
+            if nu2 is not nu:
+                nu, acc = nu2, None
         nu, action = self._safe(t, own, nu, est, neighbours)
         if action is not SafetyAction.NONE:
             acc = None  # the slot's acceleration no longer describes the filtered demand
         return self._emit(t, nu, status, g, acceleration=acc, safety=action)
 
     # -- internals ----------------------------------------------------------
+    def _drop_back(
+        self, nu: FloatArray, g: Guidance, leader_velocity: FloatArray, turn_rate: float
+    ) -> FloatArray:
+        """(G24) ν without its component against the leader's course t̂, when the
+        follower is a distance s ahead of E and dropping back at the leader's
+        speed (less u_min) takes no longer than turning round twice and running
+        back: s/(U − u_min) ≤ 2 T_180 + s/(u_max + U), and the leader turns by at
+        most :data:`DROP_BACK_TURN` meanwhile. Otherwise ν unchanged."""
+        tx, ty = float(g.leader_direction[0]), float(g.leader_direction[1])
+        n_h = math.hypot(tx, ty)
+        if n_h <= 0.0 or self._turn_180 is None:
+            return nu
+        tx, ty = tx / n_h, ty / n_h
+        vx, vy, vz = nu.tolist()
+        along = vx * tx + vy * ty
+        if along >= 0.0:
+            return nu
+        ex, ey, _ = g.error.tolist()
+        ahead = -(ex * tx + ey * ty)  # how far the follower is ahead of E [m]
+        if ahead <= 0.0:
+            return nu
+        u_l = float(leader_velocity[0]) * tx + float(leader_velocity[1]) * ty
+        slack = u_l - self.limits.u_min
+        if slack <= 1e-6:
+            return nu
+        t_drop = ahead / slack
+        t_turn = 2.0 * self._turn_180 + ahead / (self.limits.u_max + u_l)
+        if t_drop > t_turn or abs(turn_rate) * t_drop > DROP_BACK_TURN:
+            return nu
+        return np.array([vx - along * tx, vy - along * ty, vz])
+
     def _held_direction(self, hold: bool, heading: float | None) -> FloatArray | None:
         """t̂ for a stopped leader (G23): its reported heading while the course is
         held, when it reports one (as ArduPilot's FOLLOW rotates its offset by the

@@ -450,6 +450,9 @@ def _flexfollow_params(profile: Profile) -> dict[str, Param]:
                 True, choices=_FLAG, doc="the slot's acceleration in the Command"
             ),
             "intercept": Param(False, choices=_FLAG, doc="aim at the slot's intercept point"),
+            "drop_back": Param(
+                True, choices=_FLAG, doc="slow down rather than turn round when ahead of the slot"
+            ),
         }
     return out
     # A new option of the law is one entry above, named as its Follower keyword.
