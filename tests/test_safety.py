@@ -315,6 +315,27 @@ def test_the_far_field_shortcut_returns_what_the_full_filter_returns(seed: int) 
     assert 40 < shortcuts < 360  # both paths are exercised
 
 
+def test_the_far_field_shortcut_counts_unclipped_setpoints_sent_without_a_leader() -> None:
+    """With no obstacle the layer records ν as given (a lost Follower continuing at
+    a leader's speed above u_max): the replay then moves faster than u_max, and the
+    shortcut must not assume otherwise (found in review: (3, 0, 0) passed while
+    the full filter gave (2.625, 0, 0))."""
+    cfg = SafetyConfig(8.0, margin=1.0, decay=0.3, delay=0.5)
+    for x_leader in np.linspace(20.75, 21.75, 5):
+        layer = SafetyLayer(cfg, Limits(3.0), planar=True)
+        for k in range(6):
+            layer.apply(0.1 * k, VehicleState(np.zeros(3), np.zeros(3)), np.array([6.0, 0, 0]),
+                        None, None)  # fmt: skip
+        own = VehicleState(np.zeros(3), np.zeros(3))
+        lp, lv, nu = np.array([x_leader, 0.0, 0.0]), np.zeros(3), np.array([3.0, 0.0, 0.0])
+        want, _ = layer.filter.filter(
+            own.position, own.velocity, nu, lp[None, :], lv[None, :],
+            predicted=layer.predict(0.6, own.position, own.velocity),
+        )  # fmt: skip
+        got, _ = layer.apply(0.6, own, nu, lp, lv)
+        assert np.array_equal(got, want), (x_leader, got, want)
+
+
 def test_the_far_field_shortcut_never_applies_to_a_turn_limited_vehicle() -> None:
     cfg = SafetyConfig(8.0, delay=0.5, time_constant=1.5, u_min=0.5, turn_rate=0.2)
     layer = SafetyLayer(cfg, Limits(3.0), planar=True)

@@ -301,10 +301,34 @@ def test_a_slow_turner_ahead_of_its_slot_drops_back_instead_of_turning_round() -
     the leader's 1.5 m/s takes ~25 s, turning round twice ~41 s plus the run."""
     swing, rms = _heading_swing_after_slot_moves_astern()
     swing_off, rms_off = _heading_swing_after_slot_moves_astern(drop_back=False)
-    # measured: 180° and 15.8 m without, 90° and 14.2 m with
+    # measured: 180° and 15.8 m without, 71° and 15.2 m with (the course stays
+    # within 60° of the leader's, DROP_BACK_COURSE)
     assert swing_off > 150.0  # without: it turns round and races back
-    assert swing < 120.0  # with: it slows and lets the leader pass
-    assert rms < 0.95 * rms_off
+    assert swing < 75.0  # with: it slows and lets the leader pass
+    assert rms < 0.98 * rms_off
+
+
+def test_drop_back_never_waits_on_the_leaders_track() -> None:
+    """(G24) only off the leader's track by R_go: ahead of the bow the follower
+    must not slow down in the leader's path."""
+    from flexfollow.guidance import guidance
+    from flexfollow.vehicles.usv import otter
+
+    form = Formation(30.0, 240.0)
+    f = Follower.for_vehicle(form, Limits(3.0), otter(command_delay=0.5))
+    v = np.array([1.5, 0.0, 0.0])
+    f.update(0.0, VehicleState([40.0, -30.0, 0.0], v), LeaderMeasurement(0.0, np.zeros(3), v))
+    est = f.estimator.predict(0.0)
+    assert est is not None
+    nu = np.array([-1.0, -0.5, 0.0])  # against the leader's course
+    for own, changed in (([40.0, -30.0, 0.0], True), ([40.0, -2.0, 0.0], False)):
+        p = np.array(own)
+        g = guidance(p, est.position, est.velocity, form, f.gains, f.limits, planar=True)
+        out = f._drop_back(nu, g, p, est, form)
+        assert (out is not nu) == changed, own
+        if changed:  # no component against t̂, course within 60° of it
+            assert out[0] > 0.0
+            assert abs(math.degrees(math.atan2(out[1], out[0]))) <= 60.0 + 1e-9
 
 
 def test_integral_action_refuses_bad_values_naming_the_field() -> None:

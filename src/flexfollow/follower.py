@@ -83,6 +83,8 @@ T_lead ≈ 33 s: 0.1 rad/s would ask for 190°)."""
 TURN_AROUND_FACTOR = 3.0
 """T_180 = 3 τ_χ [s]: the time a heading-steered vehicle takes to turn round (G24);
 a first-order course response settles within 5 % in three time constants."""
+DROP_BACK_COURSE = math.radians(60.0)
+"""[rad] the largest angle between the demanded course and t̂ while dropping back (G24)."""
 DROP_BACK_TURN = 0.25
 """[rad] how far the leader may turn while the follower drops back (G24): |ω| T_drop ≤ this."""
 CREEP_RELEASE = 5.0
@@ -469,9 +471,7 @@ class Follower:
             eps_f=formation_tolerance(formation) if self.tolerance is None else self.tolerance,
             along_slot=along_slot,
             # a stopped leader (G23): the offset learnt at speed does not apply
-            integral_offset=None
-            if (integ is None or hold)
-            else (self._c[0], self._c[1], self._c[2]),
+            integral_offset=None if (integ is None or hold) else _vec3(self._c),
             turn_rate=w if self.feedforward is Feedforward.SLOT else None,
             intercept=self.intercept and along_slot,
             hold_direction=hold,
@@ -504,7 +504,7 @@ class Follower:
             else:
                 self._update_integral(integ, g, dt, status)
         if self._turn_180 is not None and not hold:  # (G24): drop back, don't turn round
-            nu2 = self._drop_back(nu, g, est.velocity, est.turn_rate)
+            nu2 = self._drop_back(nu, g, own.position, est, formation)
             if nu2 is not nu:
                 nu, acc = nu2, None
         nu, action = self._safe(t, own, nu, est, neighbours)
@@ -514,13 +514,22 @@ class Follower:
 
     # -- internals ----------------------------------------------------------
     def _drop_back(
-        self, nu: FloatArray, g: Guidance, leader_velocity: FloatArray, turn_rate: float
+        self,
+        nu: FloatArray,
+        g: Guidance,
+        own_position: FloatArray,
+        est: LeaderEstimate,
+        formation: Formation,
     ) -> FloatArray:
         """(G24) ν without its component against the leader's course t̂, when the
         follower is a distance s ahead of E and dropping back at the leader's
         speed (less u_min) takes no longer than turning round twice and running
-        back: s/(U − u_min) ≤ 2 T_180 + s/(u_max + U), and the leader turns by at
-        most :data:`DROP_BACK_TURN` meanwhile. Otherwise ν unchanged."""
+        back: s/(U − u_min) ≤ 2 T_180 + s/(u_max + U); the leader turns by at
+        most :data:`DROP_BACK_TURN` meanwhile; and the follower is off the
+        leader's track by at least R_go (it must not wait in front of the bow).
+        The course demanded then stays within :data:`DROP_BACK_COURSE` of t̂
+        (a forward component is kept) so the vehicle does not swing to the beam.
+        Otherwise ν unchanged."""
         tx, ty = float(g.leader_direction[0]), float(g.leader_direction[1])
         n_h = math.hypot(tx, ty)
         if n_h <= 0.0 or self._turn_180 is None:
@@ -534,15 +543,28 @@ class Follower:
         ahead = -(ex * tx + ey * ty)  # how far the follower is ahead of E [m]
         if ahead <= 0.0:
             return nu
-        u_l = float(leader_velocity[0]) * tx + float(leader_velocity[1]) * ty
+        lx, ly, _ = est.position.tolist()
+        px, py, _ = own_position.tolist()
+        beside = abs(-(px - lx) * ty + (py - ly) * tx)  # off the leader's track [m]
+        r_go = (
+            self.safety.config.go_around_radius
+            if self.safety is not None
+            else 0.5 * self.formation.distance
+        )
+        if beside < r_go:
+            return nu
+        vl = est.velocity
+        u_l = float(vl[0]) * tx + float(vl[1]) * ty
         slack = u_l - self.limits.u_min
         if slack <= 1e-6:
             return nu
         t_drop = ahead / slack
         t_turn = 2.0 * self._turn_180 + ahead / (self.limits.u_max + u_l)
-        if t_drop > t_turn or abs(turn_rate) * t_drop > DROP_BACK_TURN:
+        if t_drop > t_turn or abs(est.turn_rate) * t_drop > DROP_BACK_TURN:
             return nu
-        return np.array([vx - along * tx, vy - along * ty, vz])
+        cx, cy = vx - along * tx, vy - along * ty  # the cross-track part
+        keep = math.hypot(cx, cy) / math.tan(DROP_BACK_COURSE)
+        return np.array([cx + keep * tx, cy + keep * ty, vz])
 
     def _held_direction(self, hold: bool, heading: float | None) -> FloatArray | None:
         """t̂ for a stopped leader (G23): its reported heading while the course is

@@ -526,11 +526,9 @@ class SafetyFilter:
         bounds = np.einsum("ij,ij->i", n, obstacle_velocities) - c.decay * h
         return n, bounds, h
 
-    def passthrough(self, nu: FloatArray, *, count: bool = False) -> FloatArray:
+    def passthrough(self, nu: FloatArray) -> FloatArray:
         """ν as :meth:`filter` returns it when no barrier is active: planar ν_z = 0,
-        clipped to u_max (the speed limit is not a safety action). ``count``: count
-        it as a call of the filter."""
-        self.calls += count
+        clipped to u_max (the speed limit is not a safety action)."""
         x = np.array(nu, dtype=np.float64)
         if self.planar:
             x[2] = 0.0
@@ -669,6 +667,9 @@ class SafetyFilter:
             np.maximum(tb - t_d, 0.0).astype(np.float64),
             np.asarray(lag2, dtype=np.float64),
         )
+        for arr in out[1:]:
+            if isinstance(arr, np.ndarray):
+                arr.flags.writeable = False  # shared by every later call
         if len(self._grids) < 64:  # w_b takes a few values (u_min, u_max at each ν_z)
             self._grids[w_b] = out
         return out
@@ -1131,8 +1132,8 @@ class SafetyLayer:
 
         The constraint n̂_o·ν ≥ n̂_o·v_o − α h_o holds whatever the direction n̂_o
         when |ν − v_o| ≤ α h_o. The predicted own state moves at most
-        V = max(|v_f|, u_max) (the replayed set-points are ≤ u_max and the lag
-        mixes them with v_f), so h_o ≥ |r_f − r_o| − (V + |v_o|) T_h − (R_s + margin).
+        V = max(|v_f|, u_max, |ν_j|) over the replayed set-points ν_j (the lag
+        only mixes them with v_f), so h_o ≥ |r_f − r_o| − (V + |v_o|) T_h − (R_s + margin).
         Never for a vehicle with a turn limit (its backup check always runs) or
         when ν is below the minimum speed (the filter would raise it).
         """
@@ -1146,6 +1147,8 @@ class SafetyLayer:
         vx, vy, vz = own.velocity.tolist()
         horizon = c.horizon
         speed = max(math.sqrt(vx * vx + vy * vy + vz * vz), self.filter.limits.u_max)
+        for _, (sx, sy, sz) in self._sent:  # with no obstacle ν is recorded unclipped
+            speed = max(speed, math.sqrt(sx * sx + sy * sy + sz * sz))
         keep = c.radius + c.margin
         flat = c.horizontal
         for pos, vel in zip(positions, velocities, strict=True):
@@ -1197,8 +1200,11 @@ class SafetyLayer:
             pos_list.extend(nbs[ok])
             vel_list.extend(nbs_v[ok])
         nu = np.asarray(nu, dtype=np.float64)
-        if pos_list and self._far(own, self.filter.passthrough(nu), pos_list, vel_list):
-            out = self.filter.passthrough(nu, count=True)
+        if pos_list:
+            out = self.filter.passthrough(nu)
+            far = self._far(own, out, pos_list, vel_list)
+        if pos_list and far:
+            self.filter.calls += 1
             self._record(t, out)
             if self.go_around_shaper.active:
                 self.go_around += 1

@@ -550,7 +550,8 @@ def markdown(bench: dict[str, Any]) -> str:
         f"Suite version {bench['suite_version']}, {'quick' if bench['quick'] else 'full'} run: "
         f"{runs['total']} simulations ({runs['tuning']} tuning, {runs['evaluation']} evaluation) "
         f"in {wt['total']:.0f} s wall ({wt['tuning']:.0f} s tuning), "
-        f"{bench['cpu_time_s']['workers']:.0f} s of simulation CPU time.",
+        f"{bench['cpu_time_s']['workers']:.0f} s of CPU time in the evaluation simulations "
+        "(the tuning's are not counted).",
         "",
         "![Held-out summary](benchmark.png)",
         "",

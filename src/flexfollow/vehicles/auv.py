@@ -381,7 +381,7 @@ class Remus100Autopilot:
         self.gains = gains
         self._started = False
         # Heading reference model, (s + ω)³ (ζ = 1, no acceleration limit), and integral.
-        self._ref = HeadingReference(gains.ref_omega, where="AUVAutopilot.reference")
+        self._ref = HeadingReference(gains.ref_omega, where="Remus100Autopilot.reference")
         self._psi_int = 0.0
         # Depth: reference-filter output, set-point, integral.
         self._z_f = 0.0
