@@ -90,6 +90,25 @@ def test_problems_run_in_lock_step_and_one_dimension_works() -> None:
     assert again["bowl"].params == out["bowl"].params  # seeded
 
 
+def test_one_problems_tuning_does_not_depend_on_the_others() -> None:
+    """cma draws from numpy's global generator; in lock-step a second problem (or
+    a change of its dimension) must not change the first one's trials."""
+    one = tune.Space({"g": (0.0, 1.0)})
+    three = tune.Space({"g": (0.0, 1.0), "h": (0.0, 1.0), "i": (0.0, 1.0)})
+    bowl_p = tune.Problem("bowl", SPACE, {"a": 1.0, "b": 80.0, "kind": "x"}, budget=60)
+
+    def evaluate(reqs: list[tune.Request]) -> list[float]:
+        return [bowl(p) if k == "bowl" else (p["g"] - 0.3) ** 2 for k, p in reqs]
+
+    alone = tune.minimize([bowl_p], evaluate, seed=2)["bowl"]
+    with_one = tune.minimize([bowl_p, tune.Problem("x", one, {"g": 0.9})], evaluate, seed=2)
+    with_three = tune.minimize(
+        [tune.Problem("x", three, {"g": 0.9, "h": 0.5, "i": 0.5}), bowl_p], evaluate, seed=2
+    )
+    assert with_one["bowl"].trials == alone.trials
+    assert with_three["bowl"].trials == alone.trials
+
+
 def test_every_registry_entry_has_a_space_holding_its_defaults() -> None:
     for kind in VehicleKind:
         for name, entry in REGISTRY.items():

@@ -152,6 +152,15 @@ Request = tuple[Hashable, Params]
 """(problem key, full parameter set) to evaluate."""
 
 
+def _global_stream() -> Any:
+    """numpy's legacy global generator state: cma draws from it (its own API, not ours)."""
+    return np.random.get_state()  # noqa: NPY002
+
+
+def _set_global_stream(state: Any) -> None:
+    np.random.set_state(state)  # noqa: NPY002
+
+
 def _cma_seed(seed: int, key: Hashable) -> int:
     digest = hashlib.sha256(f"{seed}:{key!r}".encode()).digest()
     return 1 + int.from_bytes(digest[:4], "little") % (2**31 - 2)
@@ -188,7 +197,9 @@ def minimize(
 
     run([(p.key, dict(p.defaults)) for p in problems])
     strategies: dict[Hashable, Any] = {}
+    streams: dict[Hashable, Any] = {}
     left: dict[Hashable, int] = {}
+    outside = _global_stream()
     for p in problems:
         if p.space.dimension == 0:
             continue
@@ -202,6 +213,10 @@ def minimize(
             "popsize": population(p.space.dimension),
         }
         strategies[p.key] = cma.CMAEvolutionStrategy(x0, SIGMA0, opts)
+        # cma draws from numpy's global generator, which its seed option seeds:
+        # keep each problem's stream apart, so one controller's tuning never
+        # depends on the others' (their number, order or dimensions)
+        streams[p.key] = _global_stream()
         left[p.key] = max(0, p.evaluations - 1)
     by_key = {p.key: p for p in problems}
     while any(n > 0 for n in left.values()):
@@ -210,7 +225,9 @@ def minimize(
         for key, es in strategies.items():
             if left[key] <= 0:
                 continue
+            _set_global_stream(streams[key])
             xs = es.ask()
+            streams[key] = _global_stream()
             asked.append((key, xs))
             space = by_key[key].space
             n = space.dimension
@@ -221,8 +238,11 @@ def minimize(
         for key, xs in asked:
             worst = max((s for _, s in trials[key] if math.isfinite(s)), default=0.0)
             fx = [s if math.isfinite(s) else worst + 1.0 for s in scores[i : i + len(xs)]]
+            _set_global_stream(streams[key])
             strategies[key].tell(xs, fx)
+            streams[key] = _global_stream()
             i += len(xs)
+    _set_global_stream(outside)  # the caller's global stream as it was
     out: dict[Hashable, Result] = {}
     for p in problems:
         t = trials[p.key]
