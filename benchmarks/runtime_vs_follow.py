@@ -129,7 +129,7 @@ def main() -> None:
     results = {}
     kinds = [args.only] if args.only else ["node", "follow"]
     for kind in kinds:
-        work = args.out.parent / f"runtime_vs_follow-{kind}"
+        work = (args.out.parent / f"runtime_vs_follow-{kind}").resolve()
         work.mkdir(parents=True, exist_ok=True)
         start = time.monotonic()
         results[kind] = run_once(kind, args.leg, args.speedup, work)

@@ -295,7 +295,7 @@ def main() -> None:
     args = ap.parse_args()
     results = {}
     for kind in [args.only] if args.only else ["node", "follow"]:
-        work = args.out.parent / f"runtime_vs_px4_follow-{kind}"
+        work = (args.out.parent / f"runtime_vs_px4_follow-{kind}").resolve()
         results[kind] = (run_node if kind == "node" else run_follow)(args.leg, work)
         print(kind, json.dumps(results[kind]), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
