@@ -658,18 +658,14 @@ class SafetyFilter:
         lag1 = np.exp(-m1 / tau) if tau > 0.0 else np.zeros(n_hold)
         tb = mid[n_hold:] - n_hold * step
         lag2 = np.exp(-tb / tau) if tau > 0.0 else (tb <= 0.0).astype(np.float64)
-        out: tuple[float, FloatArray, int, FloatArray, FloatArray, FloatArray, FloatArray] = (
-            step,
-            t.astype(np.float64),
-            n_hold,
-            np.maximum(m1 - t_d, 0.0).astype(np.float64),
-            np.asarray(lag1, dtype=np.float64),
-            np.maximum(tb - t_d, 0.0).astype(np.float64),
-            np.asarray(lag2, dtype=np.float64),
-        )
-        for arr in out[1:]:
-            if isinstance(arr, np.ndarray):
-                arr.flags.writeable = False  # shared by every later call
+        arrays = [
+            np.asarray(a, dtype=np.float64)
+            for a in (t, np.maximum(m1 - t_d, 0.0), lag1, np.maximum(tb - t_d, 0.0), lag2)
+        ]
+        for a in arrays:
+            a.flags.writeable = False  # shared by every later call
+        a_t, a_m1, a_lag1, a_tb, a_lag2 = arrays
+        out = (step, a_t, n_hold, a_m1, a_lag1, a_tb, a_lag2)
         if len(self._grids) < 64:  # w_b takes a few values (u_min, u_max at each ν_z)
             self._grids[w_b] = out
         return out
