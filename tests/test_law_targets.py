@@ -81,7 +81,30 @@ def test_heading_only_autopilot_in_cross_current_keeps_no_offset() -> None:
     # Measured: 1e-9 m with the integral action, 2.1 m without (the paper's gains and
     # profile: 17.75 m in the benchmark).
     assert _cross_current_offset() <= 0.5
-    assert _cross_current_offset(integral=False) > 0.5
+    # either element alone removes it: the crab compensation (G25) and the integral (G16)
+    assert _cross_current_offset(integral=False) <= 0.5
+    assert _cross_current_offset(crab=False) <= 0.5
+    assert _cross_current_offset(integral=False, crab=False) > 0.5
+
+
+def test_heading_steered_auv_in_cross_current_compensates_its_crab() -> None:
+    """The benchmark's AUV column in a 0.45 m/s cross current (seed 0): the REMUS
+    autopilot steers heading, so without G25 the follower is set towards the
+    leader, the safety filter pushes it back, and the error swings by 20 m."""
+    from flexfollow.bench.runner import score
+    from flexfollow.bench.situations import Situation, VehicleKind, build_case
+
+    def rms(**kw: Any) -> float:
+        def factory(f: Formation, lim: Limits, vehicle: Any) -> Follower:
+            return Follower.for_vehicle(f, lim, vehicle, **kw)
+
+        case = build_case(Situation.CROSS_CURRENT, VehicleKind.AUV, factory, 0)
+        result = case.world.run(case.duration)
+        return float(score(result, False, case.window, case.distance, case.event)["rms_error"])
+
+    # measured: 2.13 m with G25, 12.18 m without (best baseline: 12.0 m over five seeds)
+    assert rms() <= 3.0
+    assert rms(crab=False) >= 8.0
 
 
 def _moos_slot_world() -> tuple[World, float]:

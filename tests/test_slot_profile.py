@@ -526,3 +526,71 @@ def test_held_lookahead_counts_only_motion_along_the_held_course() -> None:
     # creeping forward along t̂ at half v_lo: half the look-ahead either way
     fwd = guidance(args[0], args[1], np.array([0.15, 0.0, 0.0]), F, G, L, **kw)
     assert fwd.lookahead == pytest.approx(0.5 * nominal, rel=1e-9)
+
+
+# -- crab compensation (G25) ------------------------------------------------------------
+
+
+def _crab_follower(**kw: Any) -> Follower:
+    heading_steered = VehicleResponse(1.0, 0.5, 3.0, course_time_constant=5.0, steers_heading=True)
+    kw.setdefault("response", heading_steered)
+    gains = Gains.for_vehicle(kw["response"])
+    return Follower(Formation(30.0, 240.0), gains, Limits(3.0), planar=True, **kw)
+
+
+def _crabbing_run(f: Follower, beta: float, yaw_rate: float = 0.0, steps: int = 600) -> Command:
+    """The follower keeps station beside a leader going north at 1.5 m/s while its own
+    course over ground is north and its heading β to port of it (a current from port)."""
+    v = np.array([1.5, 0.0, 0.0])
+    cmd = None
+    for k in range(steps):
+        t = 0.1 * k
+        slot = np.array([1.5 * t - 15.0, -25.98, 0.0])
+        own = VehicleState(slot, v, heading=-beta, yaw_rate=yaw_rate)
+        cmd = f.update(t, own, LeaderMeasurement(t, np.array([1.5 * t, 0.0, 0.0]), v, heading=0.0))
+    assert cmd is not None
+    return cmd
+
+
+def test_crab_turns_the_set_point_by_the_measured_crab_angle() -> None:
+    """(G25) heading ψ = χ − β with χ the course over ground: a heading-steered
+    autopilot makes good the set-point's course only if the set-point is turned by −β."""
+    beta = math.radians(12.0)
+    on = _crabbing_run(_crab_follower(), beta)
+    off = _crabbing_run(_crab_follower(crab=False), beta)
+    # 60 s ≫ τ_β = 5 s: the set-point is the uncompensated one turned by −β, same speed
+    turned = (off.course - on.course + math.pi) % (2.0 * math.pi) - math.pi
+    assert turned == pytest.approx(beta, abs=1e-4)
+    assert on.speed == pytest.approx(off.speed, rel=1e-12)
+
+
+def test_crab_is_held_while_turning_slow_or_off_for_other_autopilots() -> None:
+    beta = math.radians(12.0)
+    off = _crabbing_run(_crab_follower(crab=False), beta)
+    # the heading turning faster than r_β: the sideslip of a turn is not learnt
+    turning = _crabbing_run(_crab_follower(), beta, yaw_rate=0.05)
+    assert turning.course == off.course
+    # an autopilot that regulates course over ground (the Otter's) is not compensated twice
+    course_steered = VehicleResponse(1.0, 0.5, 3.0, course_time_constant=5.0)
+    other = _crabbing_run(_crab_follower(response=course_steered), beta)
+    ref = _crabbing_run(_crab_follower(response=course_steered, crab=False), beta)
+    assert other.course == ref.course
+    # the paper profile has no such element
+    paper = Follower(Formation(30.0, 240.0), G, Limits(3.0), planar=True, profile="paper")
+    assert paper._crab_on is False
+
+
+def test_crab_estimate_stays_bounded_under_noise() -> None:
+    """Seeded noisy velocity and heading: |β̂| ≤ 45° always, and it averages the noise."""
+    rng = np.random.default_rng(11)
+    f = _crab_follower()
+    v0 = np.array([1.5, 0.0, 0.0])
+    est = []
+    for k in range(3000):
+        t = 0.1 * k
+        v = v0 + rng.normal(0.0, 0.3, 3)
+        own = VehicleState([1.5 * t - 15.0, -26.0, 0.0], v, heading=float(rng.normal(0.0, 0.5)))
+        f.update(t, own, LeaderMeasurement(t, np.array([1.5 * t, 0.0, 0.0]), v0))
+        est.append(f._beta)
+    assert max(abs(b) for b in est) <= math.radians(45.0)
+    assert abs(float(np.mean(est[500:]))) < math.radians(3.0)

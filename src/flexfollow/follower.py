@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from flexfollow import _checks, defaults
+from flexfollow.angles import wrap_pi
 from flexfollow.controller import LeaderInput
 from flexfollow.estimation import EstimatorConfig, LeaderEstimate, LeaderEstimator
 from flexfollow.geometry import MAX_COORDINATE, MAX_VELOCITY
@@ -87,6 +88,18 @@ DROP_BACK_COURSE = math.radians(60.0)
 """[rad] the largest angle between the demanded course and t̂ while dropping back (G24)."""
 DROP_BACK_TURN = 0.25
 """[rad] how far the leader may turn while the follower drops back (G24): |ω| T_drop ≤ this."""
+CRAB_TIME_CONSTANT = 5.0
+"""τ_β [s] of the low-pass on the measured crab angle (G25): long against the
+navigation's velocity noise (0.05 m/s at 1.5 m/s is 2° per sample, 0.3° after
+50 samples at 10 Hz), short against the integrator's T_i (≈ 100 s on the AUV)."""
+CRAB_MIN_SPEED = 0.3
+"""[m/s] below this speed over ground the course is noise: the crab estimate is held (G25)."""
+CRAB_TURN_RATE = 0.02
+"""[rad/s] while the heading turns faster the estimate is held (G25): the velocity
+lags the heading in a turn, which is no current (the AUV's 38 m circle turns at
+0.04 rad/s)."""
+CRAB_MAX = math.radians(45.0)
+"""[rad] limit of the crab estimate (G25): a current at 70 % of the speed through water."""
 CREEP_RELEASE = 5.0
 """[s] a held leader (G23) that keeps above v_lo this long counts as moving
 again, even below v_hi: the estimator's ringing after a stop lasts 1-2 s."""
@@ -146,6 +159,11 @@ class Follower:
             time constant) and finds itself ahead of E slows down and lets the
             leader pass instead of turning round, when that is quicker and the
             leader keeps its course meanwhile (G24); None: the profile's (slot: on).
+        crab: compensate the crab angle β = χ − ψ (course over ground minus
+            heading, low-passed) by turning the set-point by −β, for an
+            autopilot that steers its heading to the set-point
+            (``response.steers_heading``; G25); None: the profile's (slot: on).
+            Without such a response it does nothing.
         safety: the safety layer (keep-out filter and go-around,
             docs/safety.md): a :class:`~flexfollow.safety.SafetyConfig`, False
             for none, or None for the profile's (slot:
@@ -181,6 +199,7 @@ class Follower:
         intercept: bool | None = None,
         safety: SafetyConfig | bool | None = None,
         drop_back: bool | None = None,
+        crab: bool | None = None,
     ) -> None:
         self.profile = _checks.choice("Follower.profile", profile, Profile)
         slot = self.profile is Profile.SLOT
@@ -228,6 +247,12 @@ class Follower:
         if not isinstance(drop_back, bool):
             raise TypeError(f"Follower: drop_back must be a bool or None, got {drop_back!r}")
         self.drop_back = drop_back
+        if crab is None:
+            crab = slot
+        if not isinstance(crab, bool):
+            raise TypeError(f"Follower: crab must be a bool or None, got {crab!r}")
+        self.crab = crab
+        self._crab_on = crab and response is not None and response.steers_heading
         self._turn_180 = (
             None
             if (not drop_back or response is None or response.course_time_constant is None)
@@ -357,6 +382,7 @@ class Follower:
         self._prev_l = None
         self._closing = 0.0
         self._hold = math.inf
+        self._beta = 0.0  # the crab estimate (G25) [rad]
         if self.safety is not None:
             self.safety.reset()
 
@@ -395,6 +421,8 @@ class Follower:
             self._prev_d = None
             self._c = [0.0, 0.0, 0.0]
             return self._emit(t, self._failsafe_velocity(), FollowerStatus.LOST, None)
+        if self._crab_on:
+            self._update_crab(own, dt)
 
         est = self.estimator.predict(t)
         if est is not None and (
@@ -669,6 +697,18 @@ class Follower:
             bz = 0.0
         self._c = [bx + c_par * px, by + c_par * py, bz + c_par * pz]
 
+    def _update_crab(self, own: VehicleState, dt: float) -> None:
+        """(G25) β ← β + min(1, dt/τ_β)·(wrap(χ − ψ) − β), |β| ≤ β_max, held while
+        the speed over ground is below v_β or the heading turns faster than r_β."""
+        vn, ve, _ = own.velocity.tolist()
+        if vn * vn + ve * ve < CRAB_MIN_SPEED * CRAB_MIN_SPEED:
+            return
+        if abs(own.yaw_rate) > CRAB_TURN_RATE:
+            return
+        b = wrap_pi(math.atan2(ve, vn) - own.heading)
+        b = min(max(b, -CRAB_MAX), CRAB_MAX)
+        self._beta += min(1.0, dt / CRAB_TIME_CONSTANT) * (b - self._beta)
+
     def _update_d_dot(self, d_vec: FloatArray, dt: float) -> None:
         """First-order filtered d𝐃/dt (step 6, feedforward="equilibrium")."""
         if self.feedforward is not Feedforward.EQUILIBRIUM:
@@ -724,16 +764,21 @@ class Follower:
             nu = nu * (self.limits.u_max / norm)
         if acceleration is not None and not _finite3(acceleration):
             acceleration = None
+        sent = nu
+        if self._beta != 0.0:  # (G25): the heading that makes good the course of ν
+            sent = _rotate_horizontal(nu, -self._beta)
+            if acceleration is not None:
+                acceleration = _rotate_horizontal(acceleration, -self._beta)
         cmd = Command.from_velocity(
             t,
-            nu,
+            sent,
             status=status,
             guidance=g,
             fallback_course=self._last_course,
             acceleration=acceleration,
             safety=safety,
         )
-        self._last_nu = cmd.velocity
+        self._last_nu = nu  # ν over ground: a held ν is compensated again when sent
         self._last_course = cmd.course
         return cmd
 

@@ -229,6 +229,12 @@ class VehicleResponse:
             seconds; the safety layer's backup check uses it (docs/safety.md).
         turn_radius: [m] > 0, its smallest turning radius at any speed, or None.
         turn_delay: [s] ≥ 0, how long its heading takes to start moving.
+        steers_heading: its autopilot turns the *heading* to the set-point's
+            direction (not the course over ground), so a current or a sideslip
+            sets it off the demanded course: the follower then compensates the
+            measured crab angle (G25, docs/guidance-law.md §8.13). False for an
+            autopilot that regulates course over ground or velocity (the
+            Otter's, a multirotor's).
     """
 
     time_constant: float
@@ -239,6 +245,7 @@ class VehicleResponse:
     turn_rate: float | None = None
     turn_radius: float | None = None
     turn_delay: float = 0.0
+    steers_heading: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -271,6 +278,10 @@ class VehicleResponse:
             raise TypeError(
                 "VehicleResponse.accepts_acceleration must be a bool, "
                 f"got {self.accepts_acceleration!r}"
+            )
+        if not isinstance(self.steers_heading, bool):
+            raise TypeError(
+                f"VehicleResponse.steers_heading must be a bool, got {self.steers_heading!r}"
             )
         for name in ("turn_rate", "turn_radius"):
             value = getattr(self, name)

@@ -453,6 +453,11 @@ def _flexfollow_params(profile: Profile) -> dict[str, Param]:
             "drop_back": Param(
                 True, choices=_FLAG, doc="slow down rather than turn round when ahead of the slot"
             ),
+            "crab": Param(
+                True,
+                choices=_FLAG,
+                doc="turn the set-point by the measured crab angle (heading-steered autopilots)",
+            ),
         }
     return out
     # A new option of the law is one entry above, named as its Follower keyword.

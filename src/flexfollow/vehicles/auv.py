@@ -552,6 +552,7 @@ def remus100(
         turn_rate=math.radians(gains.ref_rate_max_deg),
         turn_radius=params.u_ref / (params.nomoto_k * params.rudder_max),
         turn_delay=REMUS100_TURN_DELAY,
+        steers_heading=True,  # the heading loop takes setpoint.course as heading
     )
 
 

@@ -119,6 +119,8 @@ class Vehicle:
         turn_rate, turn_radius, turn_delay: a slow turner's limits
             (:class:`~flexfollow.parameters.VehicleResponse`); None/None/0 for
             vehicles that turn within seconds.
+        steers_heading: its autopilot steers the heading, not the course over
+            ground, to the set-point (:class:`~flexfollow.parameters.VehicleResponse`).
     """
 
     model: VehicleModel
@@ -135,6 +137,7 @@ class Vehicle:
     turn_rate: float | None = None
     turn_radius: float | None = None
     turn_delay: float = 0.0
+    steers_heading: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -160,6 +163,7 @@ class Vehicle:
         for name in ("time_constant", "course_time_constant", "turn_rate", "turn_radius"):
             object.__setattr__(self, name, getattr(r, name))
         object.__setattr__(self, "turn_delay", r.turn_delay)
+        object.__setattr__(self, "steers_heading", r.steers_heading)
         if self.min_speed > self.max_speed:
             raise ValueError(
                 f"Vehicle.min_speed must be ≤ max_speed, got min_speed={self.min_speed!r} "
@@ -178,4 +182,5 @@ class Vehicle:
             turn_rate=self.turn_rate,
             turn_radius=self.turn_radius,
             turn_delay=self.turn_delay,
+            steers_heading=self.steers_heading,
         )

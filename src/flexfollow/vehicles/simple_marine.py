@@ -306,6 +306,7 @@ def simple_marine(
         source=SOURCE,
         time_constant=SIMPLE_MARINE_RESPONSE[0],
         course_time_constant=SIMPLE_MARINE_RESPONSE[1],
+        steers_heading=True,  # pMarinePID steers DESIRED_HEADING = the set-point's course
     )
 
 
