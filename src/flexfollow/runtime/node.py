@@ -574,6 +574,7 @@ class FollowNode:
             yaw=yaw,
         )
         self.counters.setpoints += 1
+        g = cmd.guidance
         if self.recorder is not None:
             self.recorder.write(
                 "/follow/command",
@@ -585,6 +586,13 @@ class FollowNode:
                     "type_mask": mask,
                     "status": cmd.status.value,
                     "geofence_clipped": clipped,
+                    # the law's view: l = E − r_f [m, NED] (null while lost), the
+                    # own position it used and the safety layer's action
+                    "error": None if g is None else [float(x) for x in g.error],
+                    "own_position": None
+                    if self.own.position is None
+                    else [float(x) for x in self.own.position],
+                    "safety": cmd.safety.name.lower(),
                 },
             )
 

@@ -12,7 +12,9 @@ opens them as they are):
 ``/follow/command``
     One per control step: node time ``t`` [s], the commanded NED velocity
     ``velocity`` [m/s], ``acceleration`` [m/s²] or null, ``yaw`` [rad] or
-    null, the follower ``status`` and what the geofence did.
+    null, the follower ``status``, what the geofence did, the law's error
+    ``error`` = l = E − r_f [m, NED] (null while lost), the ``own_position``
+    [m, NED about the first own fix] it used, and the ``safety`` action.
 ``/follow/event``
     The node's structured log events (mode changes, failsafes, shutdown).
 ``/leader/text``
