@@ -78,8 +78,8 @@ def _cross_current_offset(**kw: Any) -> float:
 
 def test_heading_only_autopilot_in_cross_current_keeps_no_offset() -> None:
     """simple_marine steers heading only; a 0.6 m/s current sets it across the track."""
-    # Measured: 1e-9 m with the integral action, 2.1 m without (the paper's gains and
-    # profile: 17.75 m in the benchmark).
+    # Measured: 1e-9 m with both, below 0.5 m with either alone, 2.1 m with neither
+    # (the paper's gains and profile: 17.75 m in the benchmark).
     assert _cross_current_offset() <= 0.5
     # either element alone removes it: the crab compensation (G25) and the integral (G16)
     assert _cross_current_offset(integral=False) <= 0.5

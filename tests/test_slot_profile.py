@@ -575,9 +575,10 @@ def test_crab_is_held_while_turning_slow_or_off_for_other_autopilots() -> None:
     other = _crabbing_run(_crab_follower(response=course_steered), beta)
     ref = _crabbing_run(_crab_follower(response=course_steered, crab=False), beta)
     assert other.course == ref.course
-    # the paper profile has no such element
-    paper = Follower(Formation(30.0, 240.0), G, Limits(3.0), planar=True, profile="paper")
-    assert paper._crab_on is False
+    # the paper profile has no such element, even behind a heading autopilot
+    paper = _crabbing_run(_crab_follower(profile="paper"), beta)
+    paper_ref = _crabbing_run(_crab_follower(profile="paper", crab=False), beta)
+    assert paper.course == paper_ref.course
 
 
 def test_crab_estimate_stays_bounded_under_noise() -> None:
@@ -594,3 +595,21 @@ def test_crab_estimate_stays_bounded_under_noise() -> None:
         est.append(f._beta)
     assert max(abs(b) for b in est) <= math.radians(45.0)
     assert abs(float(np.mean(est[500:]))) < math.radians(3.0)
+
+
+def test_crab_larger_than_its_limit_or_astern_is_not_learnt() -> None:
+    """|χ − ψ| > 45° (going astern, or drifting faster than the speed through water)
+    is held, not clamped and learnt; the wrap at ±π is taken the short way."""
+    for beta in (math.radians(80.0), math.pi - 1e-3, -math.pi + 1e-3):
+        f = _crab_follower()
+        _crabbing_run(f, beta)
+        assert f._beta == 0.0, beta
+    # ψ just below +π, χ just above −π: 2° of crab, not 358°
+    f = _crab_follower()
+    v = np.array([-1.5, -0.05236, 0.0])  # course ≈ −178°
+    for k in range(300):
+        t = 0.1 * k
+        own = VehicleState([-1.5 * t + 15.0, 26.0, 0.0], v, heading=math.radians(180.0))
+        lead = LeaderMeasurement(t, np.array([-1.5 * t, 0.0, 0.0]), np.array([-1.5, 0.0, 0.0]))
+        f.update(t, own, lead)
+    assert math.degrees(f._beta) == pytest.approx(2.0, abs=0.05)

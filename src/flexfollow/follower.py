@@ -99,7 +99,9 @@ CRAB_TURN_RATE = 0.02
 lags the heading in a turn, which is no current (the AUV's 38 m circle turns at
 0.04 rad/s)."""
 CRAB_MAX = math.radians(45.0)
-"""[rad] limit of the crab estimate (G25): a current at 70 % of the speed through water."""
+"""[rad] the largest crab angle learnt (G25): a current at 70 % of the speed through
+water. A larger χ − ψ is no crab to compensate (a vessel going astern, or drifting
+in a current faster than it moves through the water): the estimate is held."""
 CREEP_RELEASE = 5.0
 """[s] a held leader (G23) that keeps above v_lo this long counts as moving
 again, even below v_hi: the estimator's ringing after a stop lasts 1-2 s."""
@@ -698,15 +700,16 @@ class Follower:
         self._c = [bx + c_par * px, by + c_par * py, bz + c_par * pz]
 
     def _update_crab(self, own: VehicleState, dt: float) -> None:
-        """(G25) β ← β + min(1, dt/τ_β)·(wrap(χ − ψ) − β), |β| ≤ β_max, held while
-        the speed over ground is below v_β or the heading turns faster than r_β."""
+        """(G25) β ← β + min(1, dt/τ_β)·(wrap(χ − ψ) − β), held while the speed over
+        ground is below v_β, the heading turns faster than r_β or |wrap(χ − ψ)| > β_max."""
         vn, ve, _ = own.velocity.tolist()
         if vn * vn + ve * ve < CRAB_MIN_SPEED * CRAB_MIN_SPEED:
             return
         if abs(own.yaw_rate) > CRAB_TURN_RATE:
             return
         b = wrap_pi(math.atan2(ve, vn) - own.heading)
-        b = min(max(b, -CRAB_MAX), CRAB_MAX)
+        if abs(b) > CRAB_MAX:
+            return
         self._beta += min(1.0, dt / CRAB_TIME_CONSTANT) * (b - self._beta)
 
     def _update_d_dot(self, d_vec: FloatArray, dt: float) -> None:
@@ -778,7 +781,7 @@ class Follower:
             acceleration=acceleration,
             safety=safety,
         )
-        self._last_nu = nu  # ν over ground: a held ν is compensated again when sent
+        self._last_nu = nu.copy()  # ν over ground: a held ν is compensated again when sent
         self._last_course = cmd.course
         return cmd
 
