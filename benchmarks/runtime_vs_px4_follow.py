@@ -13,6 +13,16 @@ the node gets GLOBAL_POSITION_INT of a leader system at 10 Hz.
 
 Prints the time to 3 m of the slot, the steady offset per leg (mean of the
 last 20 s), the time back within 3 m after the turn and the minimum distance.
+
+Both runs on one clock, PX4's: the target moves on PX4's ``time_boot_ms``
+(read from its GCS stream on UDP 14550, extrapolated by the wall clock between
+messages), not the wall clock, so its reported velocity is the derivative of
+its position in the autopilot's physics (the SIH ran 2.3 % slower than the wall
+clock on this machine: a wall-clocked target moving 5 m/s covered 5.12 m per
+PX4 second). And both are measured alike: the copter's GLOBAL_POSITION_INT
+fixes at their own ``time_boot_ms`` against the target's exact state at that
+time (the node's from its MCAP recording, Follow-Target's from the benchmark's
+link), so neither is charged for the time a message waited in a socket.
 """
 
 from __future__ import annotations
@@ -25,6 +35,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -86,6 +97,48 @@ def free_instance() -> int:
     sys.exit("no free PX4 instance")
 
 
+class Px4Clock:
+    """PX4's time [s] (``time_boot_ms`` of system ``sysid`` on its GCS stream),
+    extrapolated by the wall clock between messages; never decreasing."""
+
+    def __init__(self, sysid: int, port: int = 14550) -> None:
+        self.sysid = sysid
+        self.conn: Any = mav.connect(f"udpin:127.0.0.1:{port}", source_system=254,
+                                     source_component=190, autoreconnect=False)  # fmt: skip
+        self._last: tuple[float, float] | None = None  # (boot, wall): one reference, swapped whole
+        self._lock = threading.Lock()
+        self._returned = -math.inf
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            m = self.conn.recv_match(type=["GLOBAL_POSITION_INT", "ATTITUDE"], blocking=True,
+                                     timeout=0.2)  # fmt: skip
+            if m is not None and m.get_srcSystem() == self.sysid:
+                boot = m.time_boot_ms * 1e-3
+                last = self._last
+                if last is None or boot > last[0]:
+                    self._last = (boot, time.monotonic())
+
+    def now(self) -> float:
+        deadline = time.monotonic() + 10.0
+        while (last := self._last) is None:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no GCS stream of PX4 system {self.sysid} on UDP 14550")
+            time.sleep(0.01)
+        boot, wall = last
+        with self._lock:
+            self._returned = max(self._returned, boot + min(time.monotonic() - wall, 0.5))
+            return self._returned
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.conn.close()
+
+
 class Px4:
     def __init__(self, work: Path) -> None:
         self.n = free_instance()
@@ -124,7 +177,7 @@ class Link:
         self.conn: Any = mav.connect(f"udpin:127.0.0.1:{px4.port}", source_system=255,
                                      source_component=190, autoreconnect=False)  # fmt: skip
         self.home: tuple[float, float, float] | None = None
-        self.t: list[float] = []
+        self.t: list[float] = []  # PX4's time_boot_ms of each fix [s]
         self.p: list[tuple[float, float, float]] = []
         self.mode = -1
         self.armed = False
@@ -147,7 +200,7 @@ class Link:
                 if self.home is None:
                     self.home = (m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)
                 ned = geodesy.geodetic_to_ned(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, self.home)
-                self.t.append(time.monotonic())
+                self.t.append(m.time_boot_ms * 1e-3)
                 self.p.append((float(ned[0]), float(ned[1]), float(ned[2])))
 
     def command(self, cmd: int, *params: float, timeout: float = 15.0) -> None:
@@ -193,42 +246,42 @@ def _target(legs: Legs, t: float, home: tuple[float, float, float]) -> tuple[Any
 
 def run_follow(leg: float, work: Path) -> dict[str, Any]:
     px4 = Px4(work)
+    clock = None
     try:
+        clock = Px4Clock(px4.sysid)
         link = Link(px4)
         link.takeoff(8.0)
         assert link.home is not None
         legs = Legs(parse_legs(f"5@0:{leg},5@90:{leg}"))
         follow = mav.mode_number(mav.Autopilot.PX4, mav.Frame.COPTER, mav.Mode.FOLLOW)
-        start = time.monotonic()
+        start = clock.now()
         switched = False
-        while (t := time.monotonic() - start) < 2 * leg:
+        while (t := clock.now() - start) < 2 * leg:
             lat, lon, alt, v, h = _target(legs, t if switched else 0.0, link.home)
             mav.send_follow_target(link.conn, round(t * 1000), lat, lon, alt,
                                    v if switched else (0.0, 0.0, 0.0), h)  # fmt: skip
             if not switched and t > 1.0:
                 mav.send_set_mode(link.conn, px4.sysid, 1, mav.Autopilot.PX4, follow)
                 link.wait(lambda: link.mode == follow, 10.0, "no Follow-Target mode")
-                start, switched = time.monotonic(), True
+                start, switched = clock.now(), True
                 continue
             link.pump()
             time.sleep(0.1)
-        t0 = start
-        tt = np.asarray(link.t) - t0
-        keep = tt >= 0.0
-        own = np.asarray(link.p)[keep]
-        tt = tt[keep]
+        tt = np.asarray(link.t) - start
+        own = np.asarray(link.p)
     finally:
+        if clock is not None:
+            clock.close()
         px4.close()
-    states = [legs.state(float(x)) for x in tt]
-    lead = np.array([s.position for s in states]) + np.array(TARGET_START)
-    lead_v = np.array([s.velocity for s in states])
-    return _figures(tt, own, lead, lead_v, leg)
+    return _measured(tt, own, legs, leg)
 
 
 def run_node(leg: float, work: Path) -> dict[str, Any]:
     px4 = Px4(work)
+    clock = None
     node = None
     try:
+        clock = Px4Clock(px4.sysid)
         link = Link(px4)
         link.takeoff(8.0)
         home = link.home
@@ -256,8 +309,8 @@ def run_node(leg: float, work: Path) -> dict[str, Any]:
             lat, lon, alt, v, h = _target(legs, 0.0, home)
             mav.send_global_position_int(leader, 0, lat, lon, alt, 0.0, (0.0, 0.0, 0.0), h)
             time.sleep(0.1)
-        start = time.monotonic()
-        while (t := time.monotonic() - start) < 2 * leg:
+        start = clock.now()
+        while (t := clock.now() - start) < 2 * leg:
             lat, lon, alt, v, h = _target(legs, t, home)
             mav.send_global_position_int(leader, round(t * 1000) + 1, lat, lon, alt, 0.0, v, h)
             time.sleep(0.1)
@@ -270,15 +323,38 @@ def run_node(leg: float, work: Path) -> dict[str, Any]:
             except subprocess.TimeoutExpired:
                 node.kill()
                 node.wait()
+        if clock is not None:
+            clock.close()
         px4.close()
-    t, own, lead, lead_v = analysis.tracks_from_recording(
-        work / "node.mcap", vehicle_sysid=px4.sysid, leader_sysid=200, three_d=True
-    )
-    # the leader's motion starts with the first message that moves
-    moving = np.flatnonzero(np.linalg.norm(lead_v, axis=1) > 1.0)
-    t0 = t[moving[0]] - 0.1
-    keep = t >= t0
-    return _figures(t[keep] - t0, own[keep], lead[keep], lead_v[keep], leg)
+    tt, own = _own_fixes(work / "node.mcap", px4.sysid, home)
+    return _measured(tt - start, own, legs, leg)
+
+
+def _own_fixes(path: Path, sysid: int, home: Any) -> tuple[Any, Any]:
+    """(PX4 time [s], NED about ``home``) of the copter's GLOBAL_POSITION_INT in a recording."""
+    from flexfollow.runtime.record import read
+
+    t, ll = [], []
+    for topic, msg in read(path):
+        if (topic == "/mavlink/in" and msg["type"] == "GLOBAL_POSITION_INT"
+                and msg["link"] == "vehicle" and msg["src_system"] == sysid):  # fmt: skip
+            f = msg["fields"]
+            t.append(f["time_boot_ms"] * 1e-3)
+            ll.append((f["lat"] * 1e-7, f["lon"] * 1e-7, f["alt"] * 1e-3))
+    a = np.asarray(ll)
+    ned = geodesy.geodetic_to_ned(a[:, 0], a[:, 1], a[:, 2], home)
+    order = np.argsort(t, kind="stable")
+    return np.asarray(t)[order], np.asarray(ned)[order]
+
+
+def _measured(tt: Any, own: Any, legs: Legs, leg: float) -> dict[str, Any]:
+    """Figures of the fixes from the target's start on: the target's exact state at each."""
+    keep = tt >= 0.0
+    tt, own = tt[keep], own[keep]
+    states = [legs.state(float(x)) for x in tt]
+    lead = np.array([s.position for s in states]) + np.array(TARGET_START)
+    lead_v = np.array([s.velocity for s in states])
+    return _figures(tt, own, lead, lead_v, leg)
 
 
 def _figures(t: Any, own: Any, lead: Any, lead_v: Any, leg: float) -> dict[str, Any]:
