@@ -273,7 +273,7 @@ def run_follow(leg: float, work: Path) -> dict[str, Any]:
         if clock is not None:
             clock.close()
         px4.close()
-    return _measured(tt, own, legs, leg)
+    return _measured(tt, own, legs, leg) | {"home": link.home, "start_px4_s": start}
 
 
 def run_node(leg: float, work: Path) -> dict[str, Any]:
@@ -327,7 +327,9 @@ def run_node(leg: float, work: Path) -> dict[str, Any]:
             clock.close()
         px4.close()
     tt, own = _own_fixes(work / "node.mcap", px4.sysid, home)
-    return _measured(tt - start, own, legs, leg)
+    # the reference point and the target's start on PX4's clock, so a run can be
+    # split into what the node saw (its recording) and where the copter was
+    return _measured(tt - start, own, legs, leg) | {"home": home, "start_px4_s": start}
 
 
 def _own_fixes(path: Path, sysid: int, home: Any) -> tuple[Any, Any]:
