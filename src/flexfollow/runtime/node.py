@@ -39,6 +39,7 @@ import logging
 import math
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -65,6 +66,13 @@ STOP_REPEATS = 3
 """Zero set-points sent at shutdown."""
 BATCH_SPAN_MAX = 10.0
 """[s] the widest sender-time spread of one batch of leader reports trusted as such."""
+CLOCK_WINDOW = 60
+"""Reports (the newest of each step) over which the sender clock is fitted (_stamp_batch)."""
+CLOCK_CHUNKS = 6
+"""The window is cut into this many parts; the line goes through each part's least delay."""
+CLOCK_RESYNC_S = 1.0
+"""[s] a newest report that looks this much later than the fitted clock means the
+clocks moved (a sender restart, a node clock shift): the fit starts again."""
 FENCE_GAIN = 0.5
 """[1/s] return speed per metre outside the geofence."""
 STREAM_HZ = 10.0
@@ -242,6 +250,9 @@ class FollowNode:
         self.reference: tuple[float, float, float] | None = None
         self.own = _Own()
         self._batch: list[tuple[float | None, np.ndarray, np.ndarray | None, float | None]] = []
+        # (sender time, read time − sender time) of the newest report of each step
+        self._clock: deque[tuple[float, float]] = deque(maxlen=CLOCK_WINDOW)
+        self._fit: tuple[float, float] | None = None
         self.last_reports: list[LeaderMeasurement] = []
         """The leader reports given to the follower at the last step."""
         self._leader_velocity: np.ndarray | None = None
@@ -444,15 +455,62 @@ class FollowNode:
                 self._leader_velocity = vel
             self._leader_heading = fix.heading
 
-    def _stamp_batch(self, now: float) -> list[LeaderMeasurement]:
-        """Stamp the leader reports read in this step.
+    def _sender_offset(self, newest: float, now: float) -> tuple[float, float]:
+        """(a, b) with read − sender ≈ a + b·sender on the lower envelope: the sender
+        clock's offset and rate against the node clock plus the least delay.
 
-        The newest report of the batch is stamped with the time it was read minus
-        ``leader.latency_s``; the older ones of the same batch keep their spacing on
-        the sender's clock (its ``time_boot_ms`` / ``timestamp``). So a backlog that
-        built up while the node was not scheduled is not mistaken for fresh data.
-        A sender time that is not plausible (later than the newest, or more than
-        BATCH_SPAN_MAX before it) falls back to the read time.
+        The last CLOCK_WINDOW steps' newest reports are cut into CLOCK_CHUNKS parts
+        and a line is fitted through each part's smallest (read − sender); with
+        fewer than two parts, the smallest value seen. A newest report that lies
+        CLOCK_RESYNC_S above the line restarts the fit (the clocks moved).
+        """
+        x = now - newest
+        hist = self._clock
+        back_jump = hist and newest < hist[-1][0] - CLOCK_RESYNC_S  # the sender restarted
+        if hist and (back_jump or x - self._offset_at(newest) > CLOCK_RESYNC_S):
+            hist.clear()
+            self._fit = None
+        hist.append((newest, x))
+        n = len(hist)
+        if n < 2 * CLOCK_CHUNKS:
+            return min(v for _, v in hist), 0.0
+        pts = list(hist)
+        size = n // CLOCK_CHUNKS
+        parts = (pts[i * size : (i + 1) * size] for i in range(CLOCK_CHUNKS))
+        mins = [min(part, key=lambda p: p[1]) for part in parts]
+        ts = np.array([p[0] for p in mins])
+        xs = np.array([p[1] for p in mins])
+        tm = float(ts.mean())
+        var = float(((ts - tm) ** 2).sum())
+        b = 0.0 if var <= 0.0 else float(((ts - tm) * (xs - xs.mean())).sum()) / var
+        b = min(max(b, -0.1), 0.1)  # a clock rate within ±10 % of the node's
+        a = float(xs.mean()) - b * tm
+        # never above any recent value: the envelope, not the mean
+        a -= max(0.0, max(a + b * t - v for t, v in pts[-size:]))
+        self._fit = (a, b)
+        return a, b
+
+    def _offset_at(self, sender_s: float) -> float:
+        hist = self._clock
+        fit = self._fit
+        if fit is None or len(hist) < 2 * CLOCK_CHUNKS:
+            return min(v for _, v in hist) if hist else 0.0
+        return float(fit[0] + fit[1] * sender_s)
+
+    def _stamp_batch(self, now: float) -> list[LeaderMeasurement]:
+        """Stamp the leader reports read in this step on the sender's clock.
+
+        A report with a sender time (MAVLink ``time_boot_ms`` / ``timestamp``,
+        Zenoh's stamp) is stamped ``sender + o(sender) − leader.latency_s``, with
+        o the fitted lower envelope of (read time − sender time)
+        (:meth:`_sender_offset`: the clocks' offset and rate plus the least
+        delay), never later than its read time. So a report that waited in the
+        socket until the node's next step is stamped when it was sent, not when
+        it was read, and a backlog that built up while the node was not
+        scheduled is not mistaken for fresh data. A report without a sender
+        time (NMEA, AIS), or whose time is not plausible (more than
+        BATCH_SPAN_MAX before the newest of its step), is stamped with its read
+        time minus ``leader.latency_s``.
         """
         batch, self._batch = self._batch, []
         if not batch:
@@ -460,10 +518,17 @@ class FollowNode:
         times = [b[0] for b in batch if b[0] is not None]
         newest = max(times) if times else 0.0
         base = now - self.config.leader.latency_s
+        a = b = 0.0
+        if times:
+            a, b = self._sender_offset(newest, now)
         out = []
         for sender_s, pos, vel, heading in batch:
             back = -1.0 if sender_s is None else newest - sender_s
-            stamp = base - back if 0.0 <= back <= BATCH_SPAN_MAX else base
+            if sender_s is not None and 0.0 <= back <= BATCH_SPAN_MAX:
+                o = a + b * sender_s
+                stamp = min(sender_s + o - self.config.leader.latency_s, base)
+            else:
+                stamp = base
             m = LeaderMeasurement(stamp=stamp, position=pos, velocity=vel, heading=heading)
             if not m.is_finite():
                 self.counters.leader_rejected += 1
