@@ -7,7 +7,7 @@ import pytest
 
 pytest.importorskip("pymavlink")
 
-from runtime_rig import make_config, make_rig  # noqa: E402
+from runtime_rig import make_config, make_rig
 
 OFFSET = 100.0  # node clock − sender clock [s]
 
