@@ -210,11 +210,7 @@ class Follower:
         if lookahead is None:
             lookahead = LookAhead.SLOT if slot else LookAhead.LEADER
         self.lookahead = _checks.choice("Follower.lookahead", lookahead, LookAhead)
-        if intercept is None:
-            intercept = False
-        if not isinstance(intercept, bool):
-            raise TypeError(f"Follower: intercept must be a bool or None, got {intercept!r}")
-        self.intercept = intercept
+        self.intercept = _flag("intercept", intercept, False)
         if integral is None:
             integral = slot
         if isinstance(integral, bool):
@@ -224,14 +220,9 @@ class Follower:
                 f"Follower: integral must be an IntegralAction, a bool or None, got {integral!r}"
             )
         self.integral: IntegralAction | None = integral
-        if acceleration_feedforward is None:
-            acceleration_feedforward = slot
-        if not isinstance(acceleration_feedforward, bool):
-            raise TypeError(
-                "Follower: acceleration_feedforward must be a bool or None, "
-                f"got {acceleration_feedforward!r}"
-            )
-        self.acceleration_feedforward = acceleration_feedforward
+        self.acceleration_feedforward = _flag(
+            "acceleration_feedforward", acceleration_feedforward, slot
+        )
         if response is not None and not isinstance(response, VehicleResponse):
             raise TypeError(f"Follower: response must be a VehicleResponse, got {response!r}")
         self.response = response
@@ -244,20 +235,12 @@ class Follower:
         # (G23) a vehicle that steers its heading keeps its bow along the held
         # course while the leader is stopped; one that moves any way pursues E
         self._hold_pursuit = response is None or response.course_time_constant is None
-        if drop_back is None:
-            drop_back = slot
-        if not isinstance(drop_back, bool):
-            raise TypeError(f"Follower: drop_back must be a bool or None, got {drop_back!r}")
-        self.drop_back = drop_back
-        if crab is None:
-            crab = slot
-        if not isinstance(crab, bool):
-            raise TypeError(f"Follower: crab must be a bool or None, got {crab!r}")
-        self.crab = crab
-        self._crab_on = crab and response is not None and response.steers_heading
+        self.drop_back = _flag("drop_back", drop_back, slot)
+        self.crab = _flag("crab", crab, slot)
+        self._crab_on = self.crab and response is not None and response.steers_heading
         self._turn_180 = (
             None
-            if (not drop_back or response is None or response.course_time_constant is None)
+            if (not self.drop_back or response is None or response.course_time_constant is None)
             else TURN_AROUND_FACTOR * response.course_time_constant
         )
         self._speed_lead = 0.0
@@ -784,6 +767,15 @@ class Follower:
         self._last_nu = nu.copy()  # ν over ground: a held ν is compensated again when sent
         self._last_course = cmd.course
         return cmd
+
+
+def _flag(name: str, value: object, default: bool) -> bool:
+    """A Follower on/off keyword: None means ``default`` (the profile's)."""
+    if value is None:
+        return default
+    if not isinstance(value, bool):
+        raise TypeError(f"Follower: {name} must be a bool or None, got {value!r}")
+    return value
 
 
 def _rotate_horizontal(v: FloatArray, angle: float) -> FloatArray:

@@ -1196,10 +1196,8 @@ class SafetyLayer:
             pos_list.extend(nbs[ok])
             vel_list.extend(nbs_v[ok])
         nu = np.asarray(nu, dtype=np.float64)
-        if pos_list:
-            out = self.filter.passthrough(nu)
-            far = self._far(own, out, pos_list, vel_list)
-        if pos_list and far:
+        out = self.filter.passthrough(nu) if pos_list else nu
+        if pos_list and self._far(own, out, pos_list, vel_list):
             self.filter.calls += 1
             self._record(t, out)
             if self.go_around_shaper.active:

@@ -473,7 +473,7 @@ class FollowNode:
         hist.append((newest, x))
         n = len(hist)
         if n < 2 * CLOCK_CHUNKS:
-            return min(v for _, v in hist), 0.0
+            return self._offset_at(newest), 0.0
         pts = list(hist)
         size = n // CLOCK_CHUNKS
         parts = (pts[i * size : (i + 1) * size] for i in range(CLOCK_CHUNKS))
@@ -491,11 +491,11 @@ class FollowNode:
         return a, b
 
     def _offset_at(self, sender_s: float) -> float:
-        hist = self._clock
+        """The fitted read − sender at ``sender_s``; before a fit, the least value seen."""
         fit = self._fit
-        if fit is None or len(hist) < 2 * CLOCK_CHUNKS:
-            return min(v for _, v in hist) if hist else 0.0
-        return float(fit[0] + fit[1] * sender_s)
+        if fit is None:  # set once the window holds 2·CLOCK_CHUNKS reports
+            return min((v for _, v in self._clock), default=0.0)
+        return fit[0] + fit[1] * sender_s
 
     def _stamp_batch(self, now: float) -> list[LeaderMeasurement]:
         """Stamp the leader reports read in this step on the sender's clock.
