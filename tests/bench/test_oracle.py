@@ -179,3 +179,64 @@ def test_stored_values_are_below_every_controller_in_the_published_benchmark() -
             assert data[key]["rms"] <= o["rms_error"] + 1e-3, (key, o["label"], o["rms_error"])
             checked += 1
     assert checked > 0
+
+
+def _straight_intercept(d0: np.ndarray, u: np.ndarray, v: float, r: float, delay: float) -> float:
+    """Earliest τ ≥ delay with |d0 + u τ| ≤ r + v (τ − delay), by bisection (|u| < v:
+    the left side grows slower than the right, so the crossing is unique)."""
+    lo, hi = delay, 1e4
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if float(np.linalg.norm(d0 + u * mid)) <= r + v * (mid - delay):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.5, 2.0])
+def test_min_time_to_a_moving_slot_is_the_straight_intercept(delay: float) -> None:
+    # The slot runs east at 2 m/s from 40 m north of the follower, which moves
+    # north at 2 m/s and holds that for the delay; with no keep-out the fastest
+    # arrival is the straight line at v_max from where the delay leaves it.
+    t = np.arange(0.0, 120.0 + 1e-9, 0.05)
+    u = np.array([0.0, 2.0])
+    slot = np.array([40.0, 0.0]) + t[:, None] * u
+    v0 = np.array([2.0, 0.0])
+    res = oracle.min_time_to_slot(
+        t, slot, slot + np.array([0.0, 30.0]), np.zeros(2), v0,
+        v_max=3.0, radius=6.0, delay=delay, guess=20.0,
+    )  # fmt: skip
+    assert res.success, res.status
+    d0 = np.array([40.0, 0.0]) - delay * v0
+    assert res.time == pytest.approx(_straight_intercept(d0, u, 3.0, 6.0, delay), rel=1e-4)
+
+
+def test_min_time_round_a_keep_out_is_tangent_arc_tangent() -> None:
+    # A still slot 100 m north, a still leader half-way with a 20 m keep-out: the
+    # shortest path is two tangents of √(50² − 20²) and the arc between them,
+    # R (π − 2 acos(R / 50)); at 3 m/s that length takes length / 3 seconds.
+    t = np.arange(0.0, 80.0 + 1e-9, 0.05)
+    slot = np.tile([100.0, 0.0], (t.size, 1))
+    leader = np.tile([50.0, 0.0], (t.size, 1))
+    res = oracle.min_time_to_slot(
+        t, slot, leader, np.zeros(2), np.zeros(2), v_max=3.0, radius=1e-3, keep_out=20.0,
+        guess=40.0,
+    )  # fmt: skip
+    assert res.success, res.status
+    length = 2.0 * math.sqrt(50.0**2 - 20.0**2) + 20.0 * (math.pi - 2.0 * math.acos(20.0 / 50.0))
+    assert res.time == pytest.approx(length / 3.0, rel=2e-3)
+    assert res.min_separation >= 20.0 - 1e-6
+    # the straight line would have taken 100 / 3 s: the keep-out costs time
+    assert res.time > 100.0 / 3.0 + 2.0
+
+
+def test_min_time_names_a_bad_argument() -> None:
+    t = np.arange(0.0, 10.0, 0.05)
+    z = np.zeros((t.size, 2))
+    with pytest.raises(ValueError, match=r"v_max must be > 0, got -1\.0"):
+        oracle.min_time_to_slot(t, z, z, np.zeros(2), np.zeros(2), v_max=-1.0, radius=1.0)
+    with pytest.raises(ValueError, match="inside keep_out"):
+        oracle.min_time_to_slot(
+            t, z, z, np.zeros(2), np.zeros(2), v_max=1.0, radius=1.0, keep_out=5.0, guess=5.0
+        )

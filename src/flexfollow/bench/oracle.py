@@ -322,6 +322,182 @@ def solve(problem: Problem, step: float = STEP, smoothing: float | None = None) 
     )
 
 
+@dataclass(frozen=True)
+class MinTime:
+    """The answer of :func:`min_time_to_slot`.
+
+    Attributes:
+        time: earliest time after ``time[0]`` at which the follower can be within
+            the radius of the slot [s] (``delay`` included).
+        min_separation: smallest distance to the leader on that track, at the nodes [m].
+        status: IPOPT's return status; success: whether IPOPT converged.
+        position: (N + 1, 2) the track at the nodes, from the end of the delay [m].
+    """
+
+    time: float
+    min_separation: float
+    status: str
+    success: bool
+    position: FloatArray
+
+
+def min_time_to_slot(
+    time: FloatArray,
+    slot: FloatArray,
+    leader: FloatArray,
+    start_position: FloatArray,
+    start_velocity: FloatArray,
+    *,
+    v_max: float,
+    radius: float,
+    delay: float = 0.0,
+    keep_out: float = 0.0,
+    nodes: int = 400,
+    guess: float = 30.0,
+    side: float = 1.0,
+) -> MinTime:
+    """The earliest time a follower can come within ``radius`` of a moving slot.
+
+    The follower knows the slot's and the leader's whole future from ``time[0]``
+    on. It holds ``start_velocity`` for ``delay`` seconds (the set-point delay:
+    nothing commanded from ``time[0]`` on acts sooner), then moves with any
+    piecewise-constant velocity of magnitude ≤ ``v_max`` — no acceleration or
+    turn-rate limit, so every vehicle whose speed over ground stays ≤ ``v_max``
+    is slower — while staying ≥ ``keep_out`` from the leader at the nodes. A
+    free-final-time problem (``nodes`` equal steps of T/N), solved with IPOPT:
+    the minimum of T is a lower bound on the time of any causal follower that
+    is where ``start_position`` says at ``time[0]``, up to the node spacing of
+    the keep-out (the chord between two nodes may dip by ≤ (v_max T/N)²/(8 R)).
+
+    Args:
+        time: (T,) sample times [s], increasing; slot, leader: (T, 2) NED [m],
+            linearly interpolated between samples.
+        start_position, start_velocity: (2,) the follower at ``time[0]`` [m], [m/s].
+        v_max: speed bound [m/s]; radius: the distance that counts as arrived [m].
+        delay: the held start velocity's duration [s]; keep_out: radius round the leader [m].
+        guess: the initial guess of T [s]: a straight line to where the slot is
+            then, pushed out of the keep-out on the ``side`` (+1: to the right of
+            the line, −1: to the left) where it would cross it. The keep-out
+            makes the problem non-convex: solve from both sides and take the
+            smaller time (IPOPT finds a local optimum).
+
+    Raises:
+        ImportError: CasADi is not installed (``pip install flexfollow[oracle]``).
+        ValueError: an argument out of range (named).
+    """
+    try:
+        import casadi as ca
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise ImportError("the oracle needs CasADi: pip install 'flexfollow[oracle]'") from exc
+
+    t = np.asarray(time, dtype=np.float64)
+    if t.ndim != 1 or t.size < 2 or not np.all(np.diff(t) > 0.0):
+        raise ValueError("min_time_to_slot: time must be a strictly increasing (T,) array")
+    for name, value in (("v_max", v_max), ("radius", radius)):
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"min_time_to_slot: {name} must be > 0, got {value!r}")
+    for name, value in (("delay", delay), ("keep_out", keep_out)):
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ValueError(f"min_time_to_slot: {name} must be ≥ 0, got {value!r}")
+    if nodes < 10:
+        raise ValueError(f"min_time_to_slot: nodes must be ≥ 10, got {nodes!r}")
+    horizon = float(t[-1] - t[0]) - delay
+    if not 0.0 < guess <= horizon:
+        raise ValueError(f"min_time_to_slot: guess must be in (0, {horizon:g}] s, got {guess!r}")
+    grid = (t - t[0]).tolist()
+
+    def table(name: str, y: FloatArray) -> Any:
+        f = ca.interpolant(name, "linear", [grid], np.asarray(y, dtype=np.float64).tolist())
+        # clamped to the grid: an iterate beyond it must not evaluate to NaN
+        return lambda at: f(ca.fmin(ca.fmax(at, 0.0), grid[-1]))
+
+    sn, se = table("sn", slot[:, 0]), table("se", slot[:, 1])
+    ln, le = table("ln", leader[:, 0]), table("le", leader[:, 1])
+    p0 = np.asarray(start_position, dtype=np.float64) + delay * np.asarray(
+        start_velocity, dtype=np.float64
+    )
+    if keep_out > 0.0:
+        lx, ly = float(ln(delay)), float(le(delay))
+        if math.hypot(p0[0] - lx, p0[1] - ly) < keep_out:
+            raise ValueError("min_time_to_slot: the follower is inside keep_out after the delay")
+    opti = ca.Opti()
+    log_t = opti.variable()  # T = guess·exp(s) > 0 whatever IPOPT tries
+    big_t = guess * ca.exp(log_t)
+    pos = opti.variable(2, nodes + 1)
+    vel = opti.variable(2, nodes)
+    h = big_t / nodes
+    opti.subject_to(pos[:, 0] == p0)
+    for k in range(nodes):
+        opti.subject_to(pos[:, k + 1] == pos[:, k] + h * vel[:, k])
+        opti.subject_to(ca.sumsqr(vel[:, k]) <= v_max * v_max)
+        if keep_out > 0.0:
+            tk = delay + (k + 1) * h
+            dx, dy = pos[0, k + 1] - ln(tk), pos[1, k + 1] - le(tk)
+            opti.subject_to(dx * dx + dy * dy >= keep_out * keep_out)
+    tf = delay + big_t
+    ex, ey = pos[0, nodes] - sn(tf), pos[1, nodes] - se(tf)
+    opti.subject_to(ex * ex + ey * ey <= radius * radius)
+    opti.subject_to(log_t <= math.log(horizon / guess))
+    opti.minimize(big_t)
+    line = _line_round(t, slot, leader, p0, delay, guess, keep_out, nodes, side)
+    opti.set_initial(log_t, 0.0)
+    opti.set_initial(pos, line.T)
+    opti.set_initial(vel, np.diff(line, axis=0).T / (guess / nodes))
+    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes",
+                                                  "max_iter": 1000, "tol": 1e-9})  # fmt: skip
+    sol: Any
+    try:
+        sol = opti.solve()
+        success = True
+    except RuntimeError:  # IPOPT did not converge: report its last iterate, flagged
+        sol = opti.debug
+        success = False
+    track = np.asarray(sol.value(pos), dtype=np.float64).T
+    big = float(sol.value(big_t))
+    tk = t[0] + delay + np.arange(nodes + 1) * big / nodes
+    lead = _interp(t, np.asarray(leader, dtype=np.float64), tk)
+    return MinTime(
+        time=delay + big,
+        min_separation=float(np.min(np.linalg.norm(track - lead, axis=1))),
+        status=str(opti.stats().get("return_status", "")),
+        success=success,
+        position=track,
+    )
+
+
+def _line_round(
+    t: FloatArray,
+    slot: FloatArray,
+    leader: FloatArray,
+    p0: FloatArray,
+    delay: float,
+    duration: float,
+    keep_out: float,
+    nodes: int,
+    side: float,
+) -> FloatArray:
+    """(N + 1, 2) a straight line from p0 to the slot ``duration`` after the delay,
+    each node inside the keep-out moved out of it to the ``side`` of the line."""
+    tk = t[0] + delay + np.linspace(0.0, duration, nodes + 1)
+    end = _interp(t, np.asarray(slot, dtype=np.float64), tk[-1:])[0]
+    line = np.linspace(p0, end, nodes + 1)
+    if keep_out <= 0.0:
+        return line
+    d = end - p0
+    n = np.array([-d[1], d[0]]) * (1.0 if side >= 0.0 else -1.0)  # NED: (−d_e, d_n) is right
+    n = n / max(float(np.hypot(*n)), 1e-12)
+    lead = _interp(t, np.asarray(leader, dtype=np.float64), tk)
+    for k in range(1, nodes + 1):
+        rel = line[k] - lead[k]
+        if float(np.hypot(*rel)) < 1.05 * keep_out:
+            # the point of the circle (radius 1.05 R) on the chosen side
+            off = float(rel @ n)
+            along = rel - off * n
+            a = min(float(np.hypot(*along)), 1.05 * keep_out)
+            line[k] = lead[k] + along + n * math.sqrt((1.05 * keep_out) ** 2 - a * a)
+    return line
+
+
 def _selector(idx: np.ndarray, n: int) -> Any:
     import casadi as ca
 
