@@ -92,17 +92,16 @@ def cli_run(repeat: int) -> None:
     import tempfile
     from pathlib import Path
 
-    from flexfollow import cli, logs, plots
+    from flexfollow import cli
     from flexfollow.scenario import loads
 
     parts: dict[str, list[float]] = {}
     wholes: list[float] = []
     names = {
         "simulation": (cli, "_run_with_progress"),
-        "csv": (logs, "write_csv"),
-        "mcap": (logs, "write_mcap"),
         "metrics": (cli, "_follower_metrics"),
-        "figures": (cli, "_figures"),
+        # the figures, the CSV and the MCAP log, split between two processes
+        "outputs": (cli, "run_jobs"),
     }
     originals = {k: getattr(m, f) for k, (m, f) in names.items()}
 
@@ -136,7 +135,6 @@ def cli_run(repeat: int) -> None:
     for key in names:
         m = statistics.median(parts[key])
         print(f"  {key:>10}: {m:6.2f} s  ({100 * m / whole:4.1f} %)")
-    _ = plots  # figures are drawn by cli._figures
 
 
 def long_track(hours: float) -> None:

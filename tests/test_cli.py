@@ -148,3 +148,26 @@ def test_validate_refuses_a_metrics_window_past_the_run(tmp_path: Path) -> None:
     good = tmp_path / "ok.toml"
     good.write_text(text + "\n[metrics]\nwindow_s = [60.0, 1500.0]\n")
     assert runner.invoke(app, ["validate", str(good)]).exit_code == 0
+
+
+def test_outputs_split_between_two_processes_are_the_files_of_a_serial_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The chain: several followers, so figures and logs really are split; every file
+    # (CSV, MCAP, PNG) must be byte for byte what one process writes alone.
+    from flexfollow import cli, jobs
+    from flexfollow.scenario import load
+
+    sc = load(shipped_scenarios()["chain.toml"], ["scenario.duration_s=30"])
+    cli.run_scenario(sc, tmp_path / "parallel")
+    monkeypatch.setattr(cli, "run_jobs", lambda work: jobs.run_jobs(work, parallel=False))
+    cli.run_scenario(sc, tmp_path / "serial")
+    written = sorted(p.name for p in (tmp_path / "serial").iterdir())
+    assert sorted(p.name for p in (tmp_path / "parallel").iterdir()) == written
+    assert sum(n.endswith(".png") for n in written) >= 4
+    for name in written:
+        if name != "metrics.json":  # holds the wall time
+            same = (tmp_path / "parallel" / name).read_bytes() == (
+                tmp_path / "serial" / name
+            ).read_bytes()
+            assert same, name

@@ -26,12 +26,13 @@ import shutil
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime, timedelta
+from functools import partial
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
@@ -39,8 +40,12 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from flexfollow import __version__, logs, metrics, plots
+from flexfollow.jobs import Job, run_jobs
 from flexfollow.scenario import Scenario, ScenarioError, build_world, load
 from flexfollow.sim.world import SimResult, SimulationError, World
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 app = typer.Typer(
     name="flexfollow",
@@ -240,38 +245,64 @@ def _follower_metrics(
     return out
 
 
-def _figures(
+FIGURE_COST_S = 0.2
+"""Estimated drawing time of one figure [s] (:mod:`flexfollow.jobs` splits the work by it)."""
+LOG_COST_S = 1e-5
+"""Estimated time per recorded sample and vehicle of the CSV or the MCAP log [s]."""
+
+
+def _figure_jobs(
     scenario: Scenario, result: SimResult, out: Path, measured: dict[str, Any]
-) -> list[Path]:
-    """Every PNG of one run (docs/outputs.md lists them)."""
-    written = []
+) -> list[Job]:
+    """Every PNG of one run as a job (docs/outputs.md lists them)."""
+    jobs: list[Job] = []
     events = scenario.leader_events(result)
     name_ = scenario.scenario.name
     eps = scenario.metrics.tolerance_m if scenario.metrics is not None else None
+
+    def job(path: Path, draw: Callable[[], Figure]) -> None:
+        jobs.append(Job(path.name, FIGURE_COST_S, partial(_draw, draw, path)))
+
     for name, leader, _ in scenario.followers():
         slug = _slug(name)
-        fig = plots.plot_summary(
-            result, name, leader, events=events.get(leader, ()),
-            title=f"{name_}: {name} following {leader}",
-        )  # fmt: skip
-        written.append(plots.save(fig, out / f"summary_{slug}.png"))
-        fig = plots.plot_error(
-            result, name, leader=leader, eps=eps, title=f"{name_}: {name} formation error"
-        )
-        written.append(plots.save(fig, out / f"error_{slug}.png"))
         win = measured.get(name, {}).get("window")
-        fig = plots.plot_formation_view(
-            result, name, leader, eps=eps, window=tuple(win) if win else None,
-            title=f"{name_}: {name} in {leader}'s frame",
-        )  # fmt: skip
-        written.append(plots.save(fig, out / f"formation_{slug}.png"))
+        job(out / f"summary_{slug}.png", partial(
+            plots.plot_summary, result, name, leader, events=events.get(leader, ()),
+            title=f"{name_}: {name} following {leader}",
+        ))  # fmt: skip
+        job(out / f"error_{slug}.png", partial(
+            plots.plot_error, result, name, leader=leader, eps=eps,
+            title=f"{name_}: {name} formation error",
+        ))  # fmt: skip
+        job(out / f"formation_{slug}.png", partial(
+            plots.plot_formation_view, result, name, leader, eps=eps,
+            window=tuple(win) if win else None, title=f"{name_}: {name} in {leader}'s frame",
+        ))  # fmt: skip
     if len(result.names) > 2:
-        fig = plots.plot_tracks(result, title=f"{name_}: tracks")
-        written.append(plots.save(fig, out / "tracks.png"))
+        job(out / "tracks.png", partial(plots.plot_tracks, result, title=f"{name_}: tracks"))
     if result.tows:
-        fig = plots.plot_tow(result, title=f"{name_}: tow tension and stretch")
-        written.append(plots.save(fig, out / "tow.png"))
-    return written
+        job(out / "tow.png", partial(
+            plots.plot_tow, result, title=f"{name_}: tow tension and stretch"
+        ))  # fmt: skip
+    return jobs
+
+
+def _draw(draw: Callable[[], Figure], path: Path) -> Path:
+    return plots.save(draw(), path)
+
+
+def _log_jobs(result: SimResult, folder: Path, mcap: bool, t0_ns: int) -> list[Job]:
+    """The CSV time series (and the tow's) and the MCAP log of one run as jobs."""
+    cost = LOG_COST_S * result.time.size * len(result.names)
+    jobs = [Job("timeseries.csv", cost, lambda: logs.write_csv(result, folder / "timeseries.csv"))]
+    if result.tows:
+        jobs.append(Job("tow.csv", cost, lambda: logs.write_tow_csv(result, folder / "tow.csv")))
+    if mcap:
+        every = max(1, round(1.0 / (MCAP_RATE_HZ * result.sample_dt)))
+        jobs.append(Job("run.mcap", cost, lambda: logs.write_mcap(
+            result, folder / "run.mcap", every_n=every, start_ns=t0_ns
+        )))  # fmt: skip
+    return jobs
 
 
 def _metrics_table(title: str, rows: dict[str, Any]) -> Table:
@@ -340,14 +371,10 @@ def run_scenario(
         results[variant] = result
         if not err_console.is_terminal and wall > 1.0:
             print(f"{sc.scenario.name} [{variant}]: writing outputs to {folder}", file=sys.stderr)
-        logs.write_csv(result, folder / "timeseries.csv")
-        if result.tows:
-            logs.write_tow_csv(result, folder / "tow.csv")
-        if mcap:
-            every = max(1, round(1.0 / (MCAP_RATE_HZ * result.sample_dt)))
-            logs.write_mcap(result, folder / "run.mcap", every_n=every, start_ns=t0_ns)
         m = _follower_metrics(sc, result, win)
-        figs = _figures(sc, result, folder, m)
+        figs = _figure_jobs(sc, result, folder, m)
+        # figures and logs are independent: split between this process and a helper
+        run_jobs(_log_jobs(result, folder, mcap, t0_ns) + figs)
         m["output_interval_s"] = result.sample_dt
         m["wall_time_s"] = round(wall, 3)
         m["real_time_factor"] = round(sc.scenario.duration_s / wall, 1) if wall > 0 else None

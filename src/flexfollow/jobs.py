@@ -1,0 +1,111 @@
+"""The independent output jobs of one run (figures, logs) on up to two processes.
+
+Drawing a run's figures takes about as long as writing its CSV and MCAP log
+(docs/outputs.md), and neither needs the other, so after the simulation the
+command splits them between itself and one forked helper process: about
+halves the wall time of the output stage on a machine with two or more cores.
+The helper inherits the finished result through ``fork`` (nothing is copied
+or pickled) and reports each failure back; where ``fork`` is not available
+(not Linux), with one core, or inside a daemonic process, the jobs run one
+after the other in this process, with the same outputs.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import sys
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+
+__all__ = ["Job", "can_fork", "run_jobs"]
+
+
+@dataclass(frozen=True)
+class Job:
+    """One output: what it writes (for messages), its cost estimate [s], the action."""
+
+    label: str
+    cost: float
+    action: Callable[[], object]
+
+
+def can_fork() -> bool:
+    """Whether a helper process can take half of the jobs (module docstring)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    if multiprocessing.current_process().daemon:
+        return False
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - Linux always has it
+        cores = os.cpu_count() or 1
+    return cores >= 2
+
+
+def split(jobs: Sequence[Job]) -> tuple[list[Job], list[Job]]:
+    """(this process's jobs, the helper's): longest first into the lighter share."""
+    mine: list[Job] = []
+    theirs: list[Job] = []
+    load = [0.0, 0.0]
+    for job in sorted(jobs, key=lambda j: -j.cost):
+        if load[0] <= load[1]:
+            mine.append(job)
+            load[0] += job.cost
+        else:
+            theirs.append(job)
+            load[1] += job.cost
+    return mine, theirs
+
+
+def _helper(jobs: Sequence[Job], out: Connection) -> None:
+    for job in jobs:
+        try:
+            job.action()
+        except BaseException:  # every failure goes back to the parent, named
+            out.send((job.label, traceback.format_exc()))
+            out.close()
+            os._exit(1)
+    out.send(None)
+    out.close()
+
+
+def run_jobs(jobs: Sequence[Job], *, parallel: bool | None = None) -> None:
+    """Run every job; in two processes when :func:`can_fork` (or ``parallel``) says so.
+
+    Raises:
+        RuntimeError: a job in the helper process failed (its label and traceback),
+            or the helper died without a report.
+        Exception: whatever a job in this process raised (after the helper has ended).
+    """
+    use = can_fork() if parallel is None else parallel
+    if not use or len(jobs) < 2:
+        for job in jobs:
+            job.action()
+        return
+    mine, theirs = split(jobs)
+    ctx = multiprocessing.get_context("fork")
+    receive, send = ctx.Pipe(duplex=False)
+    helper = ctx.Process(target=_helper, args=(theirs, send), daemon=True)
+    helper.start()
+    send.close()
+    try:
+        for job in mine:
+            job.action()
+    finally:
+        try:
+            report = receive.recv()
+        except EOFError:
+            report = None
+            failed = True
+        else:
+            failed = False
+        receive.close()
+        helper.join()
+        if failed:
+            report = ("the helper's outputs", f"it ended without a report (exit {helper.exitcode})")
+    if report is not None:
+        label, text = report
+        raise RuntimeError(f"writing {label} failed in the helper process:\n{text}")

@@ -1,0 +1,69 @@
+"""Output jobs on two processes: the split, the outputs, and the failures named."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from flexfollow import jobs
+from flexfollow.jobs import Job, run_jobs, split
+
+needs_fork = pytest.mark.skipif(not jobs.can_fork(), reason="needs fork and two cores (Linux)")
+
+
+def _write(path: Path, text: str) -> None:
+    path.write_text(f"{text} from {os.getpid()}")
+
+
+def test_split_puts_the_longest_first_into_the_lighter_share() -> None:
+    work = [Job(str(c), c, lambda: None) for c in (0.2, 0.5, 0.1, 0.4, 0.3)]
+    mine, theirs = split(work)
+    assert [j.cost for j in mine] == [0.5, 0.2, 0.1]
+    assert [j.cost for j in theirs] == [0.4, 0.3]
+    assert sorted(j.label for j in mine + theirs) == sorted(j.label for j in work)
+
+
+@needs_fork
+def test_both_processes_write_their_share(tmp_path: Path) -> None:
+    work = [
+        Job(f"f{i}", 1.0, lambda i=i: _write(tmp_path / f"f{i}.txt", str(i)))  # type: ignore[misc]
+        for i in range(4)
+    ]
+    run_jobs(work)
+    texts = [(tmp_path / f"f{i}.txt").read_text() for i in range(4)]
+    assert [t.split()[0] for t in texts] == ["0", "1", "2", "3"]
+    pids = {t.split()[-1] for t in texts}
+    assert str(os.getpid()) in pids and len(pids) == 2  # half of them in the helper
+
+
+@needs_fork
+def test_a_failure_in_the_helper_names_the_job(tmp_path: Path) -> None:
+    def boom() -> None:
+        raise ValueError("no room on the disk")
+
+    work = [
+        Job("big.png", 1.0, lambda: _write(tmp_path / "a.txt", "a")),
+        Job("tiny.csv", 0.5, boom),
+    ]
+    with pytest.raises(RuntimeError, match=r"(?s)writing tiny\.csv failed.*no room on the disk"):
+        run_jobs(work)
+    assert (tmp_path / "a.txt").exists()  # this process's share was still written
+
+
+@needs_fork
+def test_a_failure_here_is_raised_after_the_helper_has_finished(tmp_path: Path) -> None:
+    def boom() -> None:
+        raise OSError("read-only folder")
+
+    work = [Job("here", 1.0, boom), Job("there", 0.5, lambda: _write(tmp_path / "b.txt", "b"))]
+    with pytest.raises(OSError, match="read-only folder"):
+        run_jobs(work)
+    assert (tmp_path / "b.txt").exists()
+
+
+def test_serial_runs_every_job_here_in_order(tmp_path: Path) -> None:
+    order: list[str] = []
+    run_jobs([Job(x, 1.0, lambda x=x: order.append(x)) for x in "abc"], parallel=False)  # type: ignore[misc]
+    assert order == ["a", "b", "c"]
