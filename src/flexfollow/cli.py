@@ -245,10 +245,11 @@ def _follower_metrics(
     return out
 
 
-FIGURE_COST_S = 0.2
-"""Estimated drawing time of one figure [s] (:mod:`flexfollow.jobs` splits the work by it)."""
-LOG_COST_S = 1e-5
-"""Estimated time per recorded sample and vehicle of the CSV or the MCAP log [s]."""
+FIGURE_COST_S = {"summary": 0.27, "error": 0.15, "formation": 0.21, "tracks": 0.2, "tow": 0.2}
+"""Drawing time of each figure [s], measured on a 10-minute Otter pair on the 2-core
+reference machine (:mod:`flexfollow.jobs` splits the work by these estimates)."""
+LOG_COST_S = {"timeseries.csv": 8e-6, "tow.csv": 8e-6, "run.mcap": 1.1e-5}
+"""Writing time per recorded sample and vehicle of each log [s] (measured as above)."""
 
 
 def _figure_jobs(
@@ -261,7 +262,8 @@ def _figure_jobs(
     eps = scenario.metrics.tolerance_m if scenario.metrics is not None else None
 
     def job(path: Path, draw: Callable[[], Figure]) -> None:
-        jobs.append(Job(path.name, FIGURE_COST_S, partial(_draw, draw, path)))
+        cost = FIGURE_COST_S[path.stem.split("_")[0]]
+        jobs.append(Job(path.name, cost, partial(_draw, draw, path)))
 
     for name, leader, _ in scenario.followers():
         slug = _slug(name)
@@ -293,13 +295,18 @@ def _draw(draw: Callable[[], Figure], path: Path) -> Path:
 
 def _log_jobs(result: SimResult, folder: Path, mcap: bool, t0_ns: int) -> list[Job]:
     """The CSV time series (and the tow's) and the MCAP log of one run as jobs."""
-    cost = LOG_COST_S * result.time.size * len(result.names)
-    jobs = [Job("timeseries.csv", cost, lambda: logs.write_csv(result, folder / "timeseries.csv"))]
+    samples = result.time.size * len(result.names)
+    cost = {name: per * samples for name, per in LOG_COST_S.items()}
+    jobs = [
+        Job("timeseries.csv", cost["timeseries.csv"],
+            lambda: logs.write_csv(result, folder / "timeseries.csv")),
+    ]  # fmt: skip
     if result.tows:
-        jobs.append(Job("tow.csv", cost, lambda: logs.write_tow_csv(result, folder / "tow.csv")))
+        jobs.append(Job("tow.csv", cost["tow.csv"],
+                        lambda: logs.write_tow_csv(result, folder / "tow.csv")))  # fmt: skip
     if mcap:
         every = max(1, round(1.0 / (MCAP_RATE_HZ * result.sample_dt)))
-        jobs.append(Job("run.mcap", cost, lambda: logs.write_mcap(
+        jobs.append(Job("run.mcap", cost["run.mcap"], lambda: logs.write_mcap(
             result, folder / "run.mcap", every_n=every, start_ns=t0_ns
         )))  # fmt: skip
     return jobs

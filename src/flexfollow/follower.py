@@ -796,8 +796,8 @@ def _vec3(c: list[float]) -> tuple[float, float, float]:
 
 def _in_range(v: FloatArray, limit: float) -> bool:
     """All three entries within ±limit (False for NaN)."""
-    x, y, z = (float(c) for c in v.tolist())
-    return abs(x) <= limit and abs(y) <= limit and abs(z) <= limit
+    x, y, z = v.tolist()
+    return bool(-limit <= x <= limit and -limit <= y <= limit and -limit <= z <= limit)
 
 
 def _finite3(v: FloatArray) -> bool:

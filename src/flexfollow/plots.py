@@ -994,10 +994,18 @@ def plot_formation_view(
     return fig
 
 
+PNG_COMPRESSION = 3
+"""zlib level of the PNGs :func:`save` writes (0-9; Pillow's default is 6). Measured on
+the three figures of a 10-minute Otter pair: 0.70 s and 295 kB at 6, 0.48 s and 358 kB at 3."""
+
+
 def save(fig: Figure, path: str | Path, *, dpi: float = DPI) -> Path:
     """Write ``fig`` as a PNG at ``dpi`` (150 by default) to ``path``, creating
-    the parent directory; the image is exactly figsize × dpi pixels."""
+    the parent directory; the image is exactly figsize × dpi pixels.
+
+    zlib level :data:`PNG_COMPRESSION` (lossless like every level): on a run's
+    figures a third less time than the default 6 for files about a fifth larger."""
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=dpi, format="png")
+    fig.savefig(out, dpi=dpi, format="png", pil_kwargs={"compress_level": PNG_COMPRESSION})
     return out

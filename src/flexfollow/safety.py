@@ -1012,6 +1012,7 @@ class SafetyLayer:
     def reset(self) -> None:
         self.go_around_shaper.reset()
         self._sent: deque[tuple[float, Vec3]] = deque()
+        self._sent_speed: deque[float] = deque()  # |ν_j| of each entry of _sent
         self._nb_prev: tuple[float, FloatArray] | None = None
 
     def shape(
@@ -1109,11 +1110,14 @@ class SafetyLayer:
 
     def _record(self, t: float, nu: FloatArray) -> None:
         sent = self._sent
+        speeds = self._sent_speed
         x, y, z = nu.tolist()
         sent.append((t, (x, y, z)))
+        speeds.append(math.sqrt(x * x + y * y + z * z))
         horizon = t - self.config.delay - 1e-9
         while len(sent) > 1 and sent[1][0] <= horizon:
             sent.popleft()
+            speeds.popleft()
 
     def _far(
         self,
@@ -1143,8 +1147,8 @@ class SafetyLayer:
         vx, vy, vz = own.velocity.tolist()
         horizon = c.horizon
         speed = max(math.sqrt(vx * vx + vy * vy + vz * vz), self.filter.limits.u_max)
-        for _, (sx, sy, sz) in self._sent:  # with no obstacle ν is recorded unclipped
-            speed = max(speed, math.sqrt(sx * sx + sy * sy + sz * sz))
+        if self._sent_speed:  # with no obstacle ν is recorded unclipped
+            speed = max(speed, max(self._sent_speed))
         keep = c.radius + c.margin
         flat = c.horizontal
         for pos, vel in zip(positions, velocities, strict=True):

@@ -192,7 +192,10 @@ class Command:
         safety: SafetyAction = SafetyAction.NONE,
     ) -> Command:
         """Build a command from ν, deriving speed, course and vertical rate."""
-        vx, vy, vz = (float(c) for c in velocity)
+        if isinstance(velocity, np.ndarray) and velocity.dtype == np.float64:
+            vx, vy, vz = velocity.tolist()  # the same floats, without a generator
+        else:
+            vx, vy, vz = (float(c) for c in velocity)
         speed = math.hypot(vx, vy)
         course = fallback_course
         if speed > 1e-9:

@@ -313,3 +313,91 @@ def test_output_every_and_too_short_durations_are_refused_by_name() -> None:
         build_demo(seed=1).run(1.0, output_every=0)
     with pytest.raises(ValueError, match="at least one step"):
         build_demo(seed=1).run(0.01)
+
+
+def _leg_schedule_world(leader_first: bool, current: OceanCurrent | None = None) -> World:
+    """A route leader and a follower whose reference changes with the leader's leg,
+    the leader listed before or after the follower (the order decides which leg the
+    follower sees in a step)."""
+    from flexfollow.sim.world import FormationChange
+
+    route = WaypointRoute(np.array([[0.0, 0.0], [300.0, 0.0], [300.0, 3000.0]]), 1.5, 25.0, 15.0)
+    follower = Follower(Formation(30.0, 270.0), Gains.paper(), Limits(3.0), planar=True)
+    schedule = (FormationChange(Formation(40.0, 180.0), leader_leg=1),)
+    lead = Body("leader", otter(), route, speed=1.5)
+    fol = Body(
+        "follower", otter(0.5), follower, position=[-40.0, -30.0, 0.0], leader="leader",
+        link=LeaderLink(5.0, latency=0.1, loss=0.05, seed=3), schedule=schedule,
+    )  # fmt: skip
+    return World([lead, fol] if leader_first else [fol, lead], current=current)
+
+
+@pytest.mark.parametrize("leader_first", [True, False])
+def test_a_leader_stepped_ahead_in_a_helper_process_gives_the_same_bits(
+    leader_first: bool,
+) -> None:
+    # 300 s at 0.05 s: enough steps for the helper; a random current, a lossy link
+    # and a schedule on the leader's leg all have to agree with one process.
+    def current() -> OceanCurrent:
+        return OceanCurrent((0.2, -0.1, 0.0), 0.1, time_constant=60.0, seed=5)
+
+    w = _leg_schedule_world(leader_first, current())
+    assert w.independent() == ((0,) if leader_first else (1,))
+    one = _leg_schedule_world(leader_first, current()).run(300.0, parallel=False)
+    two = w.run(300.0, parallel=True, output_every=3)
+    thin = _leg_schedule_world(leader_first, current())
+    one_thin = thin.run(300.0, parallel=False, output_every=3)
+    assert two.time.size == one_thin.time.size < one.time.size
+    for name in ("leader", "follower"):
+        for field in ("position", "velocity", "heading", "command", "state", "actuator",
+                      "error", "reference", "leg", "status"):  # fmt: skip
+            np.testing.assert_array_equal(
+                getattr(two[name], field), getattr(one_thin[name], field), err_msg=field
+            )
+    assert two.link_counters == one_thin.link_counters
+    assert np.any(two["follower"].reference[:, 1] == 180.0)  # the leg change happened
+
+
+def test_only_bodies_that_depend_on_nothing_are_stepped_ahead() -> None:
+    route = WaypointRoute(np.array([[0.0, 0.0], [300.0, 0.0]]), 1.5, 25.0, 15.0)
+
+    def fol(name: str, leader: str, **kw: object) -> Body:
+        f = Follower(Formation(30.0, 90.0), Gains.paper(), Limits(3.0), planar=True)
+        return Body(name, otter(0.5), f, position=[-40.0, 30.0, 0.0], leader=leader, **kw)  # type: ignore[arg-type]
+
+    a = Body("a", otter(), route, speed=1.5)
+    b = Body("b", otter(), WaypointRoute(np.array([[0.0, 50.0], [300.0, 50.0]]), 1.5, 25.0, 15.0),
+             speed=1.5, avoid=("a",))  # fmt: skip
+    w = World([a, b, fol("c", "a")])
+    assert w.independent() == (0,)  # b avoids a: it depends on a's position
+    assert World([a, Body("b", otter(), route, speed=1.5)]).independent() == ()  # no dependant
+
+
+class _Blows:
+    """The Otter model, with a derivative that turns NaN after 60 s (a helper failure)."""
+
+    def __init__(self) -> None:
+        self._m = otter().model
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._m, name)
+
+    def derivative(self, t: float, x: np.ndarray, u: np.ndarray, env: Environment) -> np.ndarray:
+        out = self._m.derivative(t, x, u, env)
+        return out * np.nan if t > 60.0 else out
+
+
+def test_a_failure_in_the_helper_is_the_error_of_one_process() -> None:
+    from dataclasses import replace
+
+    def world() -> World:
+        w = _leg_schedule_world(True)
+        lead = replace(w.bodies[0], vehicle=replace(otter(), model=_Blows()))  # type: ignore[arg-type]
+        return World([lead, w.bodies[1]])
+
+    with pytest.raises(SimulationError) as serial:
+        world().run(300.0, parallel=False)
+    with pytest.raises(SimulationError) as helper:
+        world().run(300.0, parallel=True)
+    assert "body 'leader': state became non-finite at t=60.050 s" in str(serial.value)
+    assert str(helper.value) == str(serial.value)

@@ -18,6 +18,17 @@ One :class:`World` is one run. Each simulator step (fixed ``dt``, default
    (:func:`~flexfollow.sim.integrate.rk4_step`) with its actuator command
    and environment (current, wind, tow force) held over the step.
 
+On Linux with two or more cores a long run is split between two processes:
+bodies that depend on no other body — a leader with no leader, link,
+neighbours or tow of its own, the non-cooperating leader of the paper — are
+stepped by a forked helper process, which publishes their true state and
+route leg at every step through shared memory and reports its progress
+every :data:`AHEAD_CHUNK` steps over a pipe; this process steps the others,
+waiting for step k before it observes it. Both write their bodies' rows of
+the same (shared) recorder arrays. Every body is stepped by exactly the code
+and data of one process, so the result is bit for bit the same (tests
+compare them, and ``World.run(parallel=False)`` keeps one process).
+
 The final step (t = duration) is observed only. A recorder (``_Recorder``)
 keeps the time series in preallocated arrays, one sample every
 ``output_every`` steps (default: every step), and hands them out as a
@@ -29,13 +40,18 @@ so a world built from the same description gives bit-identical results.
 from __future__ import annotations
 
 import math
+import mmap
+import multiprocessing
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
 
 import numpy as np
 
 from flexfollow import _checks
 from flexfollow.controller import Controller, NeighbourAware
+from flexfollow.jobs import can_fork
 from flexfollow.parameters import Formation
 from flexfollow.sim.disturbances import GnssNoise, OceanCurrent, Wind
 from flexfollow.sim.integrate import CommandDelay, rk4_step
@@ -355,6 +371,7 @@ class World:
         *,
         progress: Callable[[float], None] | None = None,
         output_every: int = 1,
+        parallel: bool | None = None,
     ) -> SimResult:
         """Simulate ``duration`` [s] and return the time series.
 
@@ -365,6 +382,14 @@ class World:
 
         ``progress``, if given, is called with the fraction done (0-1) about
         every 1 % of the run (for progress bars).
+
+        ``parallel``: step the bodies that depend on no other (a leader that
+        does not cooperate: no leader, link, neighbours or tow of its own) in
+        a forked helper process, a chunk of steps ahead, while this process
+        steps the rest with their states (module docstring). The result is
+        bit for bit that of one process. None (default): when fork and two
+        cores are available (:func:`flexfollow.jobs.can_fork`) and the run
+        has at least :data:`AHEAD_MIN_STEPS` steps; False: never.
         """
         if self._ran:
             raise SimulationError("a World runs once (controllers and links hold state)")
@@ -379,25 +404,200 @@ class World:
                 f"(dt = {self.dt!r} s)"
             )
         self._ran = True
-        run = _Run(self, n_steps, output_every)
+        use = can_fork() if parallel is None else bool(parallel)
+        ahead = self.independent() if use and n_steps >= AHEAD_MIN_STEPS else ()
+        run = _Run(self, n_steps, output_every, ahead)
+        if not ahead:
+            self._steps(run, progress)
+            if progress is not None:
+                progress(1.0)
+            return run.rec.result(self, run.rts)
+        helper = _Helper(self, run)
+        try:
+            self._steps(run, progress, before=helper.wait)
+            helper.finish()
+        finally:
+            helper.stop()
+        if progress is not None:
+            progress(1.0)
+        return run.rec.result(self, run.rts)
+
+    def independent(self) -> tuple[int, ...]:
+        """Indices of the bodies a helper process may step ahead (:meth:`run`):
+        vehicles with no leader, link, neighbours to avoid, or tow, while at
+        least one other vehicle depends on something (else nothing is gained)."""
+        towed = {n for tw in self.tows for n in (tw.a, tw.b)}
+        free = tuple(
+            i
+            for i, b in enumerate(self.bodies)
+            if b.vehicle is not None
+            and b.leader is None
+            and b.link is None
+            and not b.avoid
+            and b.name not in towed
+        )
+        rest = [i for i, b in enumerate(self.bodies) if b.vehicle is not None and i not in free]
+        return free if rest else ()
+
+    def _steps(
+        self,
+        run: _Run,
+        progress: Callable[[float], None] | None,
+        *,
+        before: Callable[[int], None] | None = None,
+        after: Callable[[int], None] | None = None,
+    ) -> None:
+        """The step loop (module docstring), for this process's bodies of ``run``."""
+        n_steps = run.n_steps
         dt, rec, towed = self.dt, run.rec, bool(self.tows)
         report_every = max(1, (n_steps + 1) // 100)
         for k in range(n_steps + 1):
             t = k * dt
             if progress is not None and k % report_every == 0:
                 progress(k / n_steps)
+            if before is not None:
+                before(k)
             env = self._environment(t)
             j = rec.slot(k)
             run.observe(k, t, env, j)
             if towed:
                 run.tow_forces(k, t, env, j)
+            if k < n_steps:
+                run.control(k, t, j)
+                run.integrate(t, env)
+            if after is not None:
+                after(k)
             if k == n_steps:
                 break
-            run.control(t, j)
-            run.integrate(t, env)
-        if progress is not None:
-            progress(1.0)
-        return rec.result(self, run.rts)
+
+
+AHEAD_MIN_STEPS = 2000
+"""Runs shorter than this many steps stay in one process (the fork costs ~10 ms)."""
+
+AHEAD_CHUNK = 100
+"""Steps the helper process completes between two reports to the main process."""
+
+AHEAD_STALL_S = 120.0
+"""A helper silent for this long [s] has hung (a chunk takes milliseconds): the run fails."""
+
+
+def _shared(shape: tuple[int, ...], fill: float, dtype: type = np.float64) -> np.ndarray:
+    """An array both sides of a later fork see (anonymous shared memory), filled."""
+    size = int(np.prod(shape)) * np.dtype(dtype).itemsize
+    flat: np.ndarray = np.frombuffer(
+        mmap.mmap(-1, max(size, 1)), dtype=dtype, count=int(np.prod(shape))
+    )
+    out = flat.reshape(shape)
+    out[...] = fill
+    return out
+
+
+class _Feed:
+    """The per-step true states, and route legs, of the bodies stepped ahead.
+
+    ``states[r, k]`` = (position, velocity, heading, yaw rate) of the r-th such
+    body at step k; ``legs[r, k]`` its controller's ``active_leg`` after its
+    control at step k (−1: none), ``legs[r, -1]`` the one before step 0.
+    """
+
+    def __init__(self, bodies: Sequence[int], n_steps: int) -> None:
+        self.row = {i: r for r, i in enumerate(bodies)}
+        self.states = _shared((len(bodies), n_steps + 1, 8), math.nan)
+        self.legs = _shared((len(bodies), n_steps + 2), -1.0)
+
+    def put_state(self, i: int, k: int, s: VehicleState) -> None:
+        row = self.states[self.row[i], k]
+        row[0:3] = s.position
+        row[3:6] = s.velocity
+        row[6] = s.heading
+        row[7] = s.yaw_rate
+
+    def state(self, i: int, k: int) -> VehicleState:
+        row = self.states[self.row[i], k].tolist()
+        return VehicleState.unchecked(np.array(row[0:3]), np.array(row[3:6]), row[6], row[7])
+
+    def put_leg(self, i: int, k: int, controller: Controller | None) -> None:
+        leg = getattr(controller, "active_leg", None)
+        self.legs[self.row[i], k] = leg if isinstance(leg, int) else -1
+
+    def leg(self, i: int, k: int) -> int | None:
+        value = int(self.legs[self.row[i], k])
+        return None if value < 0 else value
+
+
+class _Helper:
+    """The forked process that steps the independent bodies ahead (:meth:`World.run`).
+
+    It reports how far it has got every :data:`AHEAD_CHUNK` steps over a pipe
+    (whose system calls also order the shared-memory writes before the report);
+    the main process waits for step k before it observes step k. A failure in
+    the helper (a non-finite state, anything raised) comes back as the same
+    :class:`SimulationError` at the step it happened.
+    """
+
+    def __init__(self, world: World, run: _Run) -> None:
+        ctx = multiprocessing.get_context("fork")
+        self._receive, send = ctx.Pipe(duplex=False)
+        self.done = -1
+        self._n = run.n_steps
+        self._proc = ctx.Process(target=_helper_main, args=(world, run, send), daemon=True)
+        self._proc.start()
+        send.close()
+
+    def wait(self, k: int) -> None:
+        while self.done < k:
+            if not self._receive.poll(AHEAD_STALL_S):
+                raise SimulationError(
+                    f"the helper process stepping the independent bodies made no progress "
+                    f"for {AHEAD_STALL_S:g} s after step {self.done}"
+                )
+            try:
+                msg = self._receive.recv()
+            except EOFError:
+                self._proc.join()
+                raise SimulationError(
+                    f"the helper process stepping the independent bodies ended at step "
+                    f"{self.done + 1} without a report (exit code {self._proc.exitcode})"
+                ) from None
+            if isinstance(msg, int):
+                self.done = msg
+            else:
+                kind, text = msg
+                raise (
+                    SimulationError(text)
+                    if kind == "SimulationError"
+                    else RuntimeError(
+                        f"the helper process stepping the independent bodies failed: {text}"
+                    )
+                )
+
+    def finish(self) -> None:
+        self.wait(self._n)
+        self._proc.join()
+
+    def stop(self) -> None:
+        if self._proc.is_alive():
+            self._proc.kill()
+        self._proc.join()
+        self._receive.close()
+
+
+def _helper_main(world: World, run: _Run, out: Connection) -> None:
+    """The helper's side: step only the independent bodies, publish their states."""
+    try:
+        run.become_helper()
+
+        def after(k: int) -> None:
+            if k % AHEAD_CHUNK == AHEAD_CHUNK - 1 or k == run.n_steps:
+                out.send(k)
+
+        world._steps(run, None, after=after)
+    except BaseException as exc:  # everything goes back to the main process
+        out.send((type(exc).__name__, str(exc)))
+        out.close()
+        os._exit(1)
+    out.close()
+    os._exit(0)
 
 
 class _Recorder:
@@ -409,7 +609,15 @@ class _Recorder:
     samples, not of steps: this is where an output rate takes effect.
     """
 
-    def __init__(self, world: World, rts: Sequence[_Runtime], n_steps: int, every: int) -> None:
+    def __init__(
+        self,
+        world: World,
+        rts: Sequence[_Runtime],
+        n_steps: int,
+        every: int,
+        *,
+        shared: bool = False,
+    ) -> None:
         self.every = every
         self.n_steps = n_steps
         steps = np.arange(0, n_steps + 1, every)
@@ -418,21 +626,26 @@ class _Recorder:
         n_t = steps.size
         self.time: FloatArray = steps.astype(np.float64) * world.dt
         nv = len(rts)
-        self.pos = np.full((nv, n_t, 3), np.nan)
-        self.vel = np.full((nv, n_t, 3), np.nan)
-        self.head = np.full((nv, n_t), np.nan)
-        self.yaw_rate = np.full((nv, n_t), np.nan)
-        self.cmd = np.full((nv, n_t, 3), np.nan)
-        self.status = np.full((nv, n_t), -1, dtype=np.int8)
-        self.err = np.full((nv, n_t, 3), np.nan)
-        self.look = np.full((nv, n_t), np.nan)
-        self.equi = np.full((nv, n_t, 3), np.nan)
-        self.dvec = np.full((nv, n_t, 3), np.nan)
-        self.phase = np.full((nv, n_t), -1, dtype=np.int8)
-        self.ref = np.full((nv, n_t, 3), np.nan)
-        self.legs = np.full((nv, n_t), -1, dtype=np.int16)
-        self.states = [np.full((n_t, rt.x.size), np.nan) for rt in rts]
-        self.acts = [np.full((n_t, rt.n_inputs), np.nan) for rt in rts]
+
+        def full(shape: tuple[int, ...], fill: float, dtype: type = np.float64) -> np.ndarray:
+            # shared memory when a helper process writes the rows of its bodies
+            return _shared(shape, fill, dtype) if shared else np.full(shape, fill, dtype=dtype)
+
+        self.pos = full((nv, n_t, 3), np.nan)
+        self.vel = full((nv, n_t, 3), np.nan)
+        self.head = full((nv, n_t), np.nan)
+        self.yaw_rate = full((nv, n_t), np.nan)
+        self.cmd = full((nv, n_t, 3), np.nan)
+        self.status = full((nv, n_t), -1, np.int8)
+        self.err = full((nv, n_t, 3), np.nan)
+        self.look = full((nv, n_t), np.nan)
+        self.equi = full((nv, n_t, 3), np.nan)
+        self.dvec = full((nv, n_t, 3), np.nan)
+        self.phase = full((nv, n_t), -1, np.int8)
+        self.ref = full((nv, n_t, 3), np.nan)
+        self.legs = full((nv, n_t), -1, np.int16)
+        self.states = [full((n_t, rt.x.size), np.nan) for rt in rts]
+        self.acts = [full((n_t, rt.n_inputs), np.nan) for rt in rts]
         self.tow_series = np.full((len(world.tows), 5, n_t), np.nan)
 
     def slot(self, k: int) -> int:
@@ -533,7 +746,7 @@ class _Run:
     states and the recorder, advanced one step at a time by named phases
     (the order of the module docstring)."""
 
-    def __init__(self, world: World, n_steps: int, every: int) -> None:
+    def __init__(self, world: World, n_steps: int, every: int, ahead: Sequence[int] = ()) -> None:
         self.world = world
         self.dt = world.dt
         self.n_steps = n_steps
@@ -549,11 +762,28 @@ class _Run:
         self.tow_idx = [(index[tw.a], index[tw.b]) for tw in world.tows]
         self.nodes: list[FloatArray | None] = [None] * len(world.tows)
         self.forces = np.zeros((nv, 3))
-        self.rec = _Recorder(world, self.rts, n_steps, every)
+        self.rec = _Recorder(world, self.rts, n_steps, every, shared=bool(ahead))
+        # the bodies this process steps, and those whose states a helper feeds it
+        self.ahead = tuple(ahead)
+        self.active = [i for i in range(nv) if i not in self.ahead]
+        self.fed: list[int] = list(self.ahead)
+        self.feed = _Feed(self.ahead, n_steps) if ahead else None
+        self.publishing = False
+
+    def become_helper(self) -> None:
+        """In the forked helper: step the independent bodies, publish their states."""
+        self.active, self.fed = list(self.ahead), []
+        self.publishing = True
+        assert self.feed is not None
+        for i in self.ahead:
+            self.feed.legs[self.feed.row[i], -1] = -1.0
+            self.feed.put_leg(i, -1, self.rts[i].body.controller)
 
     # 1. Observe every body's true state.
     def observe(self, k: int, t: float, env: Environment, j: int) -> None:
-        for i, rt in enumerate(self.rts):
+        feed = self.feed
+        for i in self.active:
+            rt = self.rts[i]
             b = rt.body
             if b.vehicle is not None:
                 x = rt.x
@@ -569,6 +799,13 @@ class _Run:
             self.true_states[i] = s
             if j >= 0:
                 self.rec.observation(i, j, s, x)
+            if self.publishing:
+                assert feed is not None
+                feed.put_state(i, k, s)
+        if self.fed:
+            assert feed is not None
+            for i in self.fed:
+                self.true_states[i] = feed.state(i, k)
 
     # 2. Tow forces from the states at t; advance each cable over the step.
     def tow_forces(self, k: int, t: float, env: Environment, j: int) -> None:
@@ -608,10 +845,11 @@ class _Run:
                 )
 
     # 3. Links, schedules, controllers, set-point and actuator delays.
-    def control(self, t: float, j: int) -> None:
+    def control(self, k: int, t: float, j: int) -> None:
         dt = self.dt
         ts = self.true_states
-        for i, rt in enumerate(self.rts):
+        for i in self.active:
+            rt = self.rts[i]
             b = rt.body
             li = self.leader_idx[i]
             if li is not None and b.link is not None:
@@ -620,9 +858,7 @@ class _Run:
                 continue
             assert b.controller is not None and rt.autopilot is not None
             if self.pending[i]:
-                _apply_schedule(
-                    self.pending[i], t, b.controller, self.rts[li] if li is not None else None
-                )
+                _apply_schedule(self.pending[i], t, b.controller, self._leader_leg(li, i, k))
             if j >= 0:
                 self.rec.reference(i, j, b.controller)
             own = ts[i]
@@ -649,6 +885,19 @@ class _Run:
             rt.u = rt.act_delay.push(u)
             if j >= 0:
                 self.rec.command(i, j, c, rt.u)
+            if self.publishing:
+                assert self.feed is not None
+                self.feed.put_leg(i, k, b.controller)
+
+    def _leader_leg(self, li: int | None, i: int, k: int) -> int | None:
+        """The leader's ``active_leg`` as body i sees it at step k: after the
+        leader's own control of step k when it comes first, else before it."""
+        if li is None:
+            return None
+        if self.feed is not None and li in self.feed.row:
+            return self.feed.leg(li, k if li < i else k - 1)  # k − 1 = −1: before step 0
+        leg = getattr(self.rts[li].body.controller, "active_leg", None)
+        return leg if isinstance(leg, int) else None
 
     def _update(
         self,
@@ -667,7 +916,8 @@ class _Run:
     # 4. Advance every model by one RK4 step.
     def integrate(self, t: float, env: Environment) -> None:
         towed = bool(self.world.tows)
-        for i, rt in enumerate(self.rts):
+        for i in self.active:
+            rt = self.rts[i]
             if rt.body.vehicle is not None:
                 env_i = env
                 if towed:
@@ -678,7 +928,7 @@ class _Run:
 
 
 def _apply_schedule(
-    pending: list[FormationChange], t: float, controller: Controller, leader: _Runtime | None
+    pending: list[FormationChange], t: float, controller: Controller, leader_leg: int | None
 ) -> None:
     """Apply every due change at the head of ``pending`` (in order)."""
     while pending:
@@ -686,8 +936,11 @@ def _apply_schedule(
         if change.time is not None:
             due = t >= change.time - 1e-9
         else:
-            leg = getattr(leader.body.controller, "active_leg", None) if leader else None
-            due = leg is not None and leg >= change.leader_leg
+            due = (
+                leader_leg is not None
+                and change.leader_leg is not None
+                and leader_leg >= change.leader_leg
+            )
         if not due:
             return
         controller.set_formation(change.formation)  # type: ignore[attr-defined]
