@@ -6,7 +6,8 @@ Prints medians over ``--repeat`` runs. Targets: the 10-minute leader + follower
 Otter scenario at dt = 0.05 s runs ≥ 200x faster than real time on one core;
 the cost per vehicle-step stays flat for N = 2, 10, 100 vehicles; the whole
 ``flexfollow run`` of the Otter pair (CSV, metrics, figures and MCAP
-included) ≥ 300x real time, with the log a small share. ``--long-hours H``
+included) ≥ 300x real time, with the log a small share (it uses both cores:
+the leader stepped ahead in a helper process, the outputs split between two). ``--long-hours H``
 (0 to skip) also runs ``flexfollow run`` on a generated H-hour WGS-84 ship
 track in a subprocess and prints its wall time, peak memory (max RSS) and
 output sizes.
@@ -44,10 +45,11 @@ def world(n_vehicles: int, seed: int = 0) -> World:
     return World(bodies, dt=0.05)
 
 
-def timed(n_vehicles: int, duration: float) -> float:
+def timed(n_vehicles: int, duration: float, parallel: bool = False) -> float:
+    """Wall time of one run; ``parallel``: the leader stepped ahead in a helper process."""
     w = world(n_vehicles)
     start = time.perf_counter()
-    w.run(duration)
+    w.run(duration, parallel=parallel)
     return time.perf_counter() - start
 
 
@@ -222,8 +224,11 @@ def main() -> None:
         return
     runs = [timed(2, 600.0) for _ in range(args.repeat)]
     wall = statistics.median(runs)
-    print(f"10-min Otter leader + follower, dt 0.05 s: {wall:.2f} s wall, "
+    print(f"10-min Otter leader + follower, dt 0.05 s, one process: {wall:.2f} s wall, "
           f"{600.0 / wall:.0f}x real time (target ≥ 200x)")  # fmt: skip
+    par = statistics.median(timed(2, 600.0, parallel=True) for _ in range(args.repeat))
+    print(f"  the same with the leader stepped ahead in a helper process: {par:.2f} s wall, "
+          f"{600.0 / par:.0f}x real time")  # fmt: skip
     print(f"{'N vehicles':>10} {'µs per vehicle-step':>20}")
     for n in (2, 10, 100, 1000):
         duration = 60.0 if n <= 100 else 10.0

@@ -55,7 +55,7 @@ url = "udpin:127.0.0.1:{vport}"
 autopilot = "px4"
 frame = "copter"
 sysid = {sysid}
-time_constant_s = 0.6
+time_constant_s = {tc}
 command_delay_s = 0.1
 max_speed_mps = 10.0
 allow_arm = true
@@ -276,7 +276,7 @@ def run_follow(leg: float, work: Path) -> dict[str, Any]:
     return _measured(tt, own, legs, leg) | {"home": link.home, "start_px4_s": start}
 
 
-def run_node(leg: float, work: Path) -> dict[str, Any]:
+def run_node(leg: float, work: Path, time_constant: float = 0.6) -> dict[str, Any]:
     px4 = Px4(work)
     clock = None
     node = None
@@ -292,7 +292,7 @@ def run_node(leg: float, work: Path) -> dict[str, Any]:
             lport = int(s.getsockname()[1])
         cfg = work / "node.toml"
         cfg.write_text(CONFIG.format(vport=px4.port, sysid=px4.sysid, lport=lport, d=D,
-                                     record=work / "node.mcap"))  # fmt: skip
+                                     record=work / "node.mcap", tc=time_constant))  # fmt: skip
         node_log = work / "node.log"
         node = subprocess.Popen(
             [sys.executable, "-c", "from flexfollow.cli import main; main()", "follow", str(cfg)],
@@ -369,12 +369,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--leg", type=float, default=60.0)
     ap.add_argument("--only", choices=("node", "follow"))
+    ap.add_argument("--time-constant", type=float, default=0.6,
+                    help="the node's vehicle.time_constant_s [s]: its gains follow it")  # fmt: skip
     ap.add_argument("--out", type=Path, default=Path("out/runtime_vs_px4_follow.json"))
     args = ap.parse_args()
     results = {}
     for kind in [args.only] if args.only else ["node", "follow"]:
         work = (args.out.parent / f"runtime_vs_px4_follow-{kind}").resolve()
-        results[kind] = (run_node if kind == "node" else run_follow)(args.leg, work)
+        if kind == "node":
+            results[kind] = run_node(args.leg, work, args.time_constant)
+        else:
+            results[kind] = run_follow(args.leg, work)
         print(kind, json.dumps(results[kind]), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"leg_s": args.leg, "results": results}, indent=2) + "\n")
