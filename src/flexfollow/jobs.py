@@ -12,15 +12,17 @@ after the other in this process, with the same outputs.
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
 import os
+import signal
 import sys
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 
-__all__ = ["Job", "can_fork", "run_jobs"]
+__all__ = ["Job", "can_fork", "die_with_parent", "run_jobs"]
 
 
 @dataclass(frozen=True)
@@ -45,6 +47,26 @@ def can_fork() -> bool:
     return cores >= 2
 
 
+_PR_SET_PDEATHSIG = 1
+"""prctl(2) option: the signal this process gets when its parent ends (Linux)."""
+
+
+def die_with_parent() -> None:
+    """In a forked helper: end when the parent ends, however it ends (SIGKILL
+    included), instead of running on as an orphan. Linux only (prctl); a
+    no-op elsewhere, where no helper is forked (:func:`can_fork`)."""
+    if not sys.platform.startswith("linux"):
+        return
+    parent = os.getppid()
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - no libc prctl
+        return
+    if os.getppid() != parent:  # the parent ended before the signal was armed
+        os._exit(1)
+
+
 def split(jobs: Sequence[Job]) -> tuple[list[Job], list[Job]]:
     """(this process's jobs, the helper's): longest first into the lighter share."""
     mine: list[Job] = []
@@ -61,6 +83,7 @@ def split(jobs: Sequence[Job]) -> tuple[list[Job], list[Job]]:
 
 
 def _helper(jobs: Sequence[Job], out: Connection) -> None:
+    die_with_parent()
     for job in jobs:
         try:
             job.action()

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from flexfollow import Follower, Formation, Gains, Limits
 from flexfollow.demo import build as build_demo
+from flexfollow.jobs import can_fork
 from flexfollow.sim.disturbances import OceanCurrent
 from flexfollow.sim.leaders import ConstantVelocity, WaypointRoute
 from flexfollow.sim.links import LeaderLink
@@ -332,9 +334,13 @@ def _leg_schedule_world(leader_first: bool, current: OceanCurrent | None = None)
     return World([lead, fol] if leader_first else [fol, lead], current=current)
 
 
+needs_fork = pytest.mark.skipif(not can_fork(), reason="the helper needs fork and two cores")
+
+
+@needs_fork
 @pytest.mark.parametrize("leader_first", [True, False])
 def test_a_leader_stepped_ahead_in_a_helper_process_gives_the_same_bits(
-    leader_first: bool,
+    leader_first: bool, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     # 300 s at 0.05 s: enough steps for the helper; a random current, a lossy link
     # and a schedule on the leader's leg all have to agree with one process.
@@ -344,7 +350,9 @@ def test_a_leader_stepped_ahead_in_a_helper_process_gives_the_same_bits(
     w = _leg_schedule_world(leader_first, current())
     assert w.independent() == ((0,) if leader_first else (1,))
     one = _leg_schedule_world(leader_first, current()).run(300.0, parallel=False)
-    two = w.run(300.0, parallel=True, output_every=3)
+    started = _count_helpers(monkeypatch)
+    two = w.run(300.0, parallel=True, output_every=3)  # 6000 steps: the ring wraps
+    assert started == [1]  # it did run in two processes
     thin = _leg_schedule_world(leader_first, current())
     one_thin = thin.run(300.0, parallel=False, output_every=3)
     assert two.time.size == one_thin.time.size < one.time.size
@@ -356,6 +364,53 @@ def test_a_leader_stepped_ahead_in_a_helper_process_gives_the_same_bits(
             )
     assert two.link_counters == one_thin.link_counters
     assert np.any(two["follower"].reference[:, 1] == 180.0)  # the leg change happened
+
+
+def _count_helpers(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """A list whose one entry counts the helper processes started (in this process)."""
+    from flexfollow.sim import world as world_module
+
+    started = [0]
+    base = world_module._Helper
+
+    class Counted(base):  # type: ignore[misc, valid-type]
+        def __init__(self, *a: object) -> None:
+            started[0] += 1
+            super().__init__(*a)
+
+    monkeypatch.setattr(world_module, "_Helper", Counted)
+    return started
+
+
+@needs_fork
+def test_a_free_leader_beside_a_towed_pair_gives_the_same_bits(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from flexfollow.sim.tow import SweepCable
+    from flexfollow.sim.world import Tow
+
+    def world() -> World:
+        route = WaypointRoute(np.array([[0.0, 0.0], [3000.0, 0.0]]), 1.5, 25.0, 15.0)
+        pair = WaypointRoute(np.array([[0.0, 80.0], [3000.0, 80.0]]), 1.5, 25.0, 15.0)
+        follower = Follower(Formation(20.0, 90.0), Gains.paper(), Limits(3.0), planar=True)
+        return World(
+            [
+                Body("leader", otter(), route, speed=1.5),
+                Body("a", otter(), pair, position=[0.0, 80.0, 0.0], speed=1.5),
+                Body("b", otter(0.5), follower, position=[0.0, 100.0, 0.0], leader="a"),
+            ],
+            tows=[Tow("a", "b", SweepCable.otter_sweep())],
+        )
+
+    w = world()
+    assert w.independent() == (0,)  # a is towed: it stays with b
+    started = _count_helpers(monkeypatch)
+    two = w.run(120.0, parallel=True)
+    one = world().run(120.0, parallel=False)
+    assert started == [1]
+    for name in ("leader", "a", "b"):
+        np.testing.assert_array_equal(two[name].state, one[name].state)
+    np.testing.assert_array_equal(two.tows[0].tension_a, one.tows[0].tension_a)
 
 
 def test_only_bodies_that_depend_on_nothing_are_stepped_ahead() -> None:
@@ -371,6 +426,10 @@ def test_only_bodies_that_depend_on_nothing_are_stepped_ahead() -> None:
     w = World([a, b, fol("c", "a")])
     assert w.independent() == (0,)  # b avoids a: it depends on a's position
     assert World([a, Body("b", otter(), route, speed=1.5)]).independent() == ()  # no dependant
+    # two bodies that share one controller (its state): neither may go to the helper
+    shared = WaypointRoute(np.array([[0.0, 0.0], [300.0, 0.0]]), 1.5, 25.0, 15.0)
+    twins = [Body("p", otter(), shared, speed=1.5), Body("q", otter(), shared, speed=1.5)]
+    assert World([*twins, fol("r", "p")]).independent() == ()
 
 
 class _Blows:
@@ -387,6 +446,7 @@ class _Blows:
         return out * np.nan if t > 60.0 else out
 
 
+@needs_fork
 def test_a_failure_in_the_helper_is_the_error_of_one_process() -> None:
     from dataclasses import replace
 
@@ -401,3 +461,38 @@ def test_a_failure_in_the_helper_is_the_error_of_one_process() -> None:
         world().run(300.0, parallel=True)
     assert "body 'leader': state became non-finite at t=60.050 s" in str(serial.value)
     assert str(helper.value) == str(serial.value)
+
+
+@needs_fork
+def test_the_helper_ends_when_its_parent_is_killed(tmp_path: Path) -> None:
+    # A parent killed outright (no finally runs) must not leave its helper behind.
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "parent.py"
+    script.write_text(
+        "from flexfollow.demo import build\n"
+        "from flexfollow.sim import world as W\n"
+        "orig = W._Helper.__init__\n"
+        "def init(self, *a):\n"
+        "    orig(self, *a)\n"
+        "    print(self._proc.pid, flush=True)\n"
+        "W._Helper.__init__ = init\n"
+        "build(0).run(20000.0, parallel=True, output_every=100)\n"
+    )
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    helper = int(proc.stdout.readline())
+    time.sleep(0.5)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    stat = Path(f"/proc/{helper}/stat")
+    deadline = time.monotonic() + 5.0
+    while stat.exists() and stat.read_text().split()[2] != "Z":  # gone, or ended (zombie)
+        if time.monotonic() > deadline:
+            os.kill(helper, signal.SIGKILL)
+            raise AssertionError("the helper outlived its killed parent")
+        time.sleep(0.05)

@@ -39,6 +39,7 @@ so a world built from the same description gives bit-identical results.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import mmap
 import multiprocessing
@@ -51,7 +52,7 @@ import numpy as np
 
 from flexfollow import _checks
 from flexfollow.controller import Controller, NeighbourAware
-from flexfollow.jobs import can_fork
+from flexfollow.jobs import can_fork, die_with_parent
 from flexfollow.parameters import Formation
 from flexfollow.sim.disturbances import GnssNoise, OceanCurrent, Wind
 from flexfollow.sim.integrate import CommandDelay, rk4_step
@@ -388,8 +389,14 @@ class World:
         a forked helper process, a chunk of steps ahead, while this process
         steps the rest with their states (module docstring). The result is
         bit for bit that of one process. None (default): when fork and two
-        cores are available (:func:`flexfollow.jobs.can_fork`) and the run
-        has at least :data:`AHEAD_MIN_STEPS` steps; False: never.
+        cores are available (:func:`flexfollow.jobs.can_fork`); True: also on
+        one core (it needs ``fork``: Linux); False: never. Either way only runs
+        of at least :data:`AHEAD_MIN_STEPS` steps with such a body. After a run
+        in two processes the controllers, noise processes and vehicles' runtime
+        state of the bodies the helper stepped are, in this process, as they
+        were before the run (the result holds everything they did); a failure
+        in the helper is raised when this process reaches the last step it
+        reported, which may be up to :data:`AHEAD_CHUNK` steps before it happened.
         """
         if self._ran:
             raise SimulationError("a World runs once (controllers and links hold state)")
@@ -407,17 +414,14 @@ class World:
         use = can_fork() if parallel is None else bool(parallel)
         ahead = self.independent() if use and n_steps >= AHEAD_MIN_STEPS else ()
         run = _Run(self, n_steps, output_every, ahead)
-        if not ahead:
-            self._steps(run, progress)
-            if progress is not None:
-                progress(1.0)
-            return run.rec.result(self, run.rts)
-        helper = _Helper(self, run)
+        helper = _Helper(self, run) if ahead else None
         try:
-            self._steps(run, progress, before=helper.wait)
-            helper.finish()
+            self._steps(run, progress, before=None if helper is None else helper.wait)
+            if helper is not None:
+                helper.finish()
         finally:
-            helper.stop()
+            if helper is not None:
+                helper.stop()
         if progress is not None:
             progress(1.0)
         return run.rec.result(self, run.rts)
@@ -427,6 +431,12 @@ class World:
         vehicles with no leader, link, neighbours to avoid, or tow, while at
         least one other vehicle depends on something (else nothing is gained)."""
         towed = {n for tw in self.tows for n in (tw.a, tw.b)}
+        # an object two bodies share (a controller, a noise process) is state both advance
+        seen: dict[int, int] = {}
+        for b in self.bodies:
+            for obj in (b.controller, b.navigation_noise):
+                if obj is not None:
+                    seen[id(obj)] = seen.get(id(obj), 0) + 1
         free = tuple(
             i
             for i, b in enumerate(self.bodies)
@@ -435,6 +445,7 @@ class World:
             and b.link is None
             and not b.avoid
             and b.name not in towed
+            and all(seen[id(o)] == 1 for o in (b.controller, b.navigation_noise) if o is not None)
         )
         rest = [i for i, b in enumerate(self.bodies) if b.vehicle is not None and i not in free]
         return free if rest else ()
@@ -460,7 +471,7 @@ class World:
             env = self._environment(t)
             j = rec.slot(k)
             run.observe(k, t, env, j)
-            if towed:
+            if towed and not run.publishing:  # tows join bodies the helper never steps
                 run.tow_forces(k, t, env, j)
             if k < n_steps:
                 run.control(k, t, j)
@@ -477,8 +488,8 @@ AHEAD_MIN_STEPS = 2000
 AHEAD_CHUNK = 100
 """Steps the helper process completes between two reports to the main process."""
 
-AHEAD_STALL_S = 120.0
-"""A helper silent for this long [s] has hung (a chunk takes milliseconds): the run fails."""
+AHEAD_RING = 8 * AHEAD_CHUNK
+"""Steps of the independent bodies' states held at once (the helper's lead at most)."""
 
 
 def _shared(shape: tuple[int, ...], fill: float, dtype: type = np.float64) -> np.ndarray:
@@ -493,36 +504,51 @@ def _shared(shape: tuple[int, ...], fill: float, dtype: type = np.float64) -> np
 
 
 class _Feed:
-    """The per-step true states, and route legs, of the bodies stepped ahead.
+    """The true states, and route legs, of the bodies stepped ahead, in a ring of
+    :data:`AHEAD_RING` steps (memory does not grow with the run).
 
-    ``states[r, k]`` = (position, velocity, heading, yaw rate) of the r-th such
-    body at step k; ``legs[r, k]`` its controller's ``active_leg`` after its
-    control at step k (−1: none), ``legs[r, -1]`` the one before step 0.
+    ``states[r, k % R]`` = (position, velocity, heading, yaw rate) of the r-th
+    such body at step k; ``legs[r, k % R]`` its controller's ``active_leg``
+    after its control at step k (−1: none); ``first_legs[r]`` the one before
+    step 0. The helper writes step k only once the main process has
+    acknowledged reading step k − R (:class:`_Helper`).
     """
 
-    def __init__(self, bodies: Sequence[int], n_steps: int) -> None:
+    def __init__(self, bodies: Sequence[int]) -> None:
         self.row = {i: r for r, i in enumerate(bodies)}
-        self.states = _shared((len(bodies), n_steps + 1, 8), math.nan)
-        self.legs = _shared((len(bodies), n_steps + 2), -1.0)
+        self.states = _shared((len(bodies), AHEAD_RING, 8), math.nan)
+        self.legs = _shared((len(bodies), AHEAD_RING), -1.0)
+        self.first_legs = _shared((len(bodies),), -1.0)
 
     def put_state(self, i: int, k: int, s: VehicleState) -> None:
-        row = self.states[self.row[i], k]
+        row = self.states[self.row[i], k % AHEAD_RING]
         row[0:3] = s.position
         row[3:6] = s.velocity
         row[6] = s.heading
         row[7] = s.yaw_rate
 
     def state(self, i: int, k: int) -> VehicleState:
-        row = self.states[self.row[i], k].tolist()
+        row = self.states[self.row[i], k % AHEAD_RING].tolist()
         return VehicleState.unchecked(np.array(row[0:3]), np.array(row[3:6]), row[6], row[7])
 
     def put_leg(self, i: int, k: int, controller: Controller | None) -> None:
-        leg = getattr(controller, "active_leg", None)
-        self.legs[self.row[i], k] = leg if isinstance(leg, int) else -1
+        leg = _leg_of(controller)
+        value = -1.0 if leg is None else float(leg)
+        if k < 0:
+            self.first_legs[self.row[i]] = value
+        else:
+            self.legs[self.row[i], k % AHEAD_RING] = value
 
     def leg(self, i: int, k: int) -> int | None:
-        value = int(self.legs[self.row[i], k])
+        r = self.row[i]
+        value = int(self.first_legs[r] if k < 0 else self.legs[r, k % AHEAD_RING])
         return None if value < 0 else value
+
+
+def _leg_of(controller: Controller | None) -> int | None:
+    """A controller's ``active_leg`` (a route's), as an int; None without one."""
+    leg = getattr(controller, "active_leg", None)
+    return None if leg is None else int(leg)
 
 
 class _Helper:
@@ -530,29 +556,38 @@ class _Helper:
 
     It reports how far it has got every :data:`AHEAD_CHUNK` steps over a pipe
     (whose system calls also order the shared-memory writes before the report);
-    the main process waits for step k before it observes step k. A failure in
-    the helper (a non-finite state, anything raised) comes back as the same
-    :class:`SimulationError` at the step it happened.
+    the main process waits for step k before it observes step k, and
+    acknowledges every chunk it has read, so the helper never runs more than
+    the ring (:data:`AHEAD_RING` steps) ahead. A failure in the helper (a
+    non-finite state, anything raised) comes back as the same
+    :class:`SimulationError` (other exceptions as a ``RuntimeError`` with their
+    message) once the main process needs the step; the helper dies with the
+    main process (a parent-death signal), and the main process sees a helper
+    that died as the end of its pipe.
     """
 
     def __init__(self, world: World, run: _Run) -> None:
         ctx = multiprocessing.get_context("fork")
-        self._receive, send = ctx.Pipe(duplex=False)
+        self._conn, child = ctx.Pipe()
         self.done = -1
+        self._acked = -1
         self._n = run.n_steps
-        self._proc = ctx.Process(target=_helper_main, args=(world, run, send), daemon=True)
+        self._proc = ctx.Process(
+            target=_helper_main, args=(world, run, child, self._conn), daemon=True
+        )
         self._proc.start()
-        send.close()
+        child.close()
 
     def wait(self, k: int) -> None:
+        # Steps before k − 1 are read for good (step k still reads step k − 1's leg):
+        # their ring slots may be reused.
+        if k - 2 >= self._acked + AHEAD_CHUNK:
+            self._acked = k - 2
+            with contextlib.suppress(OSError):  # a helper that died: reported below
+                self._conn.send(k - 2)
         while self.done < k:
-            if not self._receive.poll(AHEAD_STALL_S):
-                raise SimulationError(
-                    f"the helper process stepping the independent bodies made no progress "
-                    f"for {AHEAD_STALL_S:g} s after step {self.done}"
-                )
             try:
-                msg = self._receive.recv()
+                msg = self._conn.recv()
             except EOFError:
                 self._proc.join()
                 raise SimulationError(
@@ -579,24 +614,34 @@ class _Helper:
         if self._proc.is_alive():
             self._proc.kill()
         self._proc.join()
-        self._receive.close()
+        self._conn.close()
 
 
-def _helper_main(world: World, run: _Run, out: Connection) -> None:
+def _helper_main(world: World, run: _Run, conn: Connection, parents: Connection) -> None:
     """The helper's side: step only the independent bodies, publish their states."""
+    parents.close()  # this process's copy of the main process's end
+    die_with_parent()
+    acked = -1
     try:
         run.become_helper()
 
+        def before(k: int) -> None:
+            nonlocal acked
+            while k - AHEAD_RING > acked:  # the ring slot of step k is still to be read
+                acked = conn.recv()
+
         def after(k: int) -> None:
             if k % AHEAD_CHUNK == AHEAD_CHUNK - 1 or k == run.n_steps:
-                out.send(k)
+                conn.send(k)
 
-        world._steps(run, None, after=after)
-    except BaseException as exc:  # everything goes back to the main process
-        out.send((type(exc).__name__, str(exc)))
-        out.close()
+        world._steps(run, None, before=before, after=after)
+    except EOFError:  # the main process has gone: nobody to report to
         os._exit(1)
-    out.close()
+    except BaseException as exc:  # everything goes back to the main process
+        with contextlib.suppress(OSError):
+            conn.send((type(exc).__name__, str(exc)))
+        os._exit(1)
+    conn.close()
     os._exit(0)
 
 
@@ -746,7 +791,13 @@ class _Run:
     states and the recorder, advanced one step at a time by named phases
     (the order of the module docstring)."""
 
-    def __init__(self, world: World, n_steps: int, every: int, ahead: Sequence[int] = ()) -> None:
+    def __init__(
+        self,
+        world: World,
+        n_steps: int,
+        every: int,
+        ahead: Sequence[int] = (),
+    ) -> None:
         self.world = world
         self.dt = world.dt
         self.n_steps = n_steps
@@ -767,7 +818,7 @@ class _Run:
         self.ahead = tuple(ahead)
         self.active = [i for i in range(nv) if i not in self.ahead]
         self.fed: list[int] = list(self.ahead)
-        self.feed = _Feed(self.ahead, n_steps) if ahead else None
+        self.feed = _Feed(self.ahead) if ahead else None
         self.publishing = False
 
     def become_helper(self) -> None:
@@ -776,7 +827,6 @@ class _Run:
         self.publishing = True
         assert self.feed is not None
         for i in self.ahead:
-            self.feed.legs[self.feed.row[i], -1] = -1.0
             self.feed.put_leg(i, -1, self.rts[i].body.controller)
 
     # 1. Observe every body's true state.
@@ -896,8 +946,7 @@ class _Run:
             return None
         if self.feed is not None and li in self.feed.row:
             return self.feed.leg(li, k if li < i else k - 1)  # k − 1 = −1: before step 0
-        leg = getattr(self.rts[li].body.controller, "active_leg", None)
-        return leg if isinstance(leg, int) else None
+        return _leg_of(self.rts[li].body.controller)
 
     def _update(
         self,
