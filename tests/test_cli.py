@@ -9,6 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from flexfollow.cli import app, shipped_scenarios
+from flexfollow.jobs import can_fork
 
 runner = CliRunner()
 
@@ -150,6 +151,7 @@ def test_validate_refuses_a_metrics_window_past_the_run(tmp_path: Path) -> None:
     assert runner.invoke(app, ["validate", str(good)]).exit_code == 0
 
 
+@pytest.mark.skipif(not can_fork(), reason="the split needs fork and two cores")
 def test_outputs_split_between_two_processes_are_the_files_of_a_serial_run(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

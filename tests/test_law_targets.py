@@ -131,10 +131,11 @@ def test_moos_trail_turn_targets() -> None:
     sep = np.linalg.norm((fol.position - lead.position)[:, :2], axis=1)
     steady = e[(t > turn + 100.0) & (t < t[-1] - 5.0)]
     assert back.size > 0
-    # Measured: 34.2 s. The 30 s target is out of reach of any follower here: one that
-    # knows the leader's future from the turn's first instant, with |v| ≤ 3 m/s, the
-    # 0.5 s delay and the 24 m keep-out, needs 30.42 s (benchmarks/moos_turn_bound.py;
-    # a chord that cuts inside 0.8 D was tried: 33.4 s, 20.4 m). This bound guards 34.2 s.
+    # Measured: 34.2 s. The 30 s target is within 1 % of the physical limit: a follower
+    # that knows the leader's future from the turn's first instant, |v| ≤ 3 m/s and the
+    # 0.5 s delay, needs 29.7 s from within 0.3 m / 0.3 m/s of its slot, 30.2 s from this
+    # profile's state (benchmarks/moos_turn_bound.py; a chord that cuts inside 0.8 D was
+    # tried: 33.4 s, 20.4 m). This bound guards 34.2 s.
     assert settle <= 36.0, settle
     assert sep.min() >= 24.0, sep.min()  # measured 28.8 m
     assert np.sqrt(np.mean(steady**2)) <= 0.3  # measured 3.6e-4 m (with G25)

@@ -240,3 +240,28 @@ def test_min_time_names_a_bad_argument() -> None:
         oracle.min_time_to_slot(
             t, z, z, np.zeros(2), np.zeros(2), v_max=1.0, radius=1.0, keep_out=5.0, guess=5.0
         )
+
+
+@pytest.mark.parametrize(("delay", "expected"), [(0.0, 49.0 / 3.0), (2.0, 49.0 / 3.0 + 2.0)])
+def test_reentry_after_a_slot_that_outruns_the_follower(delay: float, expected: float) -> None:
+    # The slot sits on the follower for 1 s, runs north at 5 m/s (> v_max = 3) for
+    # 10 s, then stops 50 m away. Within r = 1 m: lost once 5 (t − 1) − 1 > 3 t, so
+    # from t = 3 s (later with a held still start); back when 50 − 1 = 3 (t − delay).
+    t = np.arange(0.0, 40.0 + 1e-9, 0.05)
+    north = np.clip(5.0 * (t - 1.0), 0.0, 50.0)
+    slot = np.stack([north, np.zeros_like(t)], axis=1)
+    res = oracle.reentry_time(t, slot, np.zeros(2), np.zeros(2), v_max=3.0, radius=1.0,
+                              delay=delay)  # fmt: skip
+    assert res.reentry == pytest.approx(expected, abs=1e-6)
+    assert res.escape is not None and res.escape == pytest.approx(
+        3.0 if delay == 0.0 else 1.2, abs=1e-6
+    )  # with the delay: 5 (t − 1) − 1 > 0 while it still stands at the origin
+
+
+def test_reentry_none_when_the_follower_can_keep_up() -> None:
+    t = np.arange(0.0, 20.0, 0.05)
+    slot = np.stack([2.0 * t, np.zeros_like(t)], axis=1)  # 2 m/s < v_max
+    res = oracle.reentry_time(t, slot, np.zeros(2), np.array([2.0, 0.0]), v_max=3.0, radius=1.0)
+    assert res == oracle.Reentry(None, None)
+    with pytest.raises(ValueError, match="radius must be > 0"):
+        oracle.reentry_time(t, slot, np.zeros(2), np.zeros(2), v_max=3.0, radius=0.0)

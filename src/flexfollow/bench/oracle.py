@@ -323,6 +323,96 @@ def solve(problem: Problem, step: float = STEP, smoothing: float | None = None) 
 
 
 @dataclass(frozen=True)
+class Reentry:
+    """The answer of :func:`reentry_time` [s after ``time[0]``].
+
+    Attributes:
+        escape: the first time no follower can still be within the radius
+            (None: one can stay within it throughout).
+        reentry: the first time after ``escape`` one can be within it again
+            (None: not before the end of the series).
+    """
+
+    escape: float | None
+    reentry: float | None
+
+
+def reentry_time(
+    time: FloatArray,
+    slot: FloatArray,
+    start_position: FloatArray,
+    start_velocity: FloatArray,
+    *,
+    v_max: float,
+    radius: float,
+    delay: float = 0.0,
+    start_radius: float = 0.0,
+) -> Reentry:
+    """When a follower can be back within ``radius`` of a slot that has escaped it.
+
+    Exact for a follower whose speed over ground is at most ``v_max`` (any
+    vehicle, whatever its acceleration or turn rate): at time T after
+    ``time[0]`` it can only be in the disc of radius
+    ``start_radius + v_max · max(T − delay, 0)`` around
+    ``start_position + start_velocity · min(T, delay)`` (it holds its velocity
+    over the set-point ``delay``; ``start_radius`` covers an uncertain start).
+    The function g(T) = |E(T) − centre| − radius − disc radius is scanned on
+    the samples (E linear between them) and each crossing refined by
+    bisection: where g > 0 no follower is within the radius, so a follower
+    that has to be back "for good" cannot be so before ``reentry``. Keep-out
+    zones are ignored (they only make it later): a lower bound.
+
+    Raises:
+        ValueError: an argument out of range (named).
+    """
+    t = np.asarray(time, dtype=np.float64)
+    e = np.asarray(slot, dtype=np.float64)
+    if t.ndim != 1 or t.size < 2 or not np.all(np.diff(t) > 0.0):
+        raise ValueError("reentry_time: time must be a strictly increasing (T,) array")
+    if e.shape != (t.size, 2) or not np.all(np.isfinite(e)):
+        raise ValueError(f"reentry_time: slot must be a finite ({t.size}, 2) array")
+    for name, value, strict in (
+        ("v_max", v_max, True),
+        ("radius", radius, True),
+        ("delay", delay, False),
+        ("start_radius", start_radius, False),
+    ):
+        if not (math.isfinite(value) and (value > 0.0 if strict else value >= 0.0)):
+            rel = "> 0" if strict else "≥ 0"
+            raise ValueError(f"reentry_time: {name} must be {rel}, got {value!r}")  # fmt: skip
+    p0 = np.asarray(start_position, dtype=np.float64)
+    v0 = np.asarray(start_velocity, dtype=np.float64)
+    tau = t - t[0]
+
+    def gap(x: float) -> float:
+        where = np.array([np.interp(x, tau, e[:, 0]), np.interp(x, tau, e[:, 1])])
+        centre = p0 + v0 * min(x, delay)
+        reach = start_radius + v_max * max(x - delay, 0.0)
+        return float(np.hypot(*(where - centre))) - radius - reach
+
+    def crossing(lo: float, hi: float) -> float:
+        """The instant in [lo, hi] where gap changes sign (gap(lo), gap(hi) differ in sign)."""
+        up = gap(lo) <= 0.0
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            if (gap(mid) <= 0.0) == up:
+                lo = mid
+            else:
+                hi = mid
+        return hi
+
+    values = [gap(float(x)) for x in tau]
+    out = next((j for j, g in enumerate(values) if g > 0.0), None)
+    if out is None:
+        return Reentry(None, None)
+    escape = 0.0 if out == 0 else crossing(float(tau[out - 1]), float(tau[out]))
+    back = next((j for j in range(out, tau.size) if values[j] <= 0.0), None)
+    if back is None:
+        return Reentry(escape, None)
+    return Reentry(escape, crossing(float(tau[back - 1]), float(tau[back])))
+
+
+@dataclass(frozen=True)
 class MinTime:
     """The answer of :func:`min_time_to_slot`.
 
@@ -355,6 +445,7 @@ def min_time_to_slot(
     nodes: int = 400,
     guess: float = 30.0,
     side: float = 1.0,
+    not_before: float = 0.0,
 ) -> MinTime:
     """The earliest time a follower can come within ``radius`` of a moving slot.
 
@@ -380,6 +471,9 @@ def min_time_to_slot(
             the line, −1: to the left) where it would cross it. The keep-out
             makes the problem non-convex: solve from both sides and take the
             smaller time (IPOPT finds a local optimum).
+        not_before: the earliest arrival time that counts [s after ``time[0]``]:
+            for "back within", the :func:`reentry_time` escape (a follower that
+            starts in the slot is "within" at once).
 
     Raises:
         ImportError: CasADi is not installed (``pip install flexfollow[oracle]``).
@@ -438,6 +532,8 @@ def min_time_to_slot(
     ex, ey = pos[0, nodes] - sn(tf), pos[1, nodes] - se(tf)
     opti.subject_to(ex * ex + ey * ey <= radius * radius)
     opti.subject_to(log_t <= math.log(horizon / guess))
+    if not_before > delay:
+        opti.subject_to(log_t >= math.log((not_before - delay) / guess))
     opti.minimize(big_t)
     line = _line_round(t, slot, leader, p0, delay, guess, keep_out, nodes, side)
     opti.set_initial(log_t, 0.0)
