@@ -86,3 +86,27 @@ def test_toml_syntax_error_names_the_file() -> None:
 def test_unreadable_file(tmp_path) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(cfg.ConfigError, match="cannot read"):
         cfg.load(tmp_path / "missing.toml")
+
+
+def test_a_named_model_gives_its_whole_response_to_the_gains_and_the_follower() -> None:
+    # The Otter turns its course slowly (τ_χ = 6.8 s): gains built from the speed time
+    # constant alone were 5x too stiff (k0 = 2.1 m) and swung 0.7-12 m round a circle.
+    from dataclasses import replace
+
+    from flexfollow import Gains
+    from flexfollow.runtime.node import build_follower
+    from flexfollow.vehicles.usv import otter
+
+    c = cfg.loads(GOOD, name="node.toml")
+    expected = replace(otter().response, max_speed=3.0)
+    assert c.response() == expected
+    assert c.gains_or_default() == Gains.for_vehicle(expected, None)
+    assert c.gains_or_default().k0 == pytest.approx(10.2)
+    assert build_follower(c).response == expected
+    # the file's numbers override the model's; no model: only what the file gives
+    tuned = cfg.loads(GOOD.replace('model = "otter"', 'model = "otter"\ntime_constant_s = 2.0'),
+                      name="node.toml")  # fmt: skip
+    assert tuned.response() == replace(expected, time_constant=2.0)
+    bare = cfg.loads(GOOD.replace('model = "otter"', "time_constant_s = 1.25"), name="node.toml")
+    assert bare.response().course_time_constant is None
+    assert bare.response().time_constant == 1.25 and bare.response().max_speed == 3.0

@@ -8,6 +8,7 @@ names. Every problem is reported at once with the file and the key path
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 from enum import StrEnum
 from pathlib import Path
@@ -142,10 +143,17 @@ class VehicleSection(_Table):
             base = MODELS[self.model].factory(0.0).response
         else:
             base = VehicleResponse(1.0, 0.0, 1.0)
-        return VehicleResponse(
-            self.time_constant_s if self.time_constant_s is not None else base.time_constant,
-            self.command_delay_s if self.command_delay_s is not None else base.command_delay,
-            self.max_speed_mps if self.max_speed_mps is not None else base.max_speed,
+        # the model's whole response (its course time constant, turn limits, how its
+        # autopilot steers), with the file's time constant, delay and top speed
+        return dataclasses.replace(
+            base,
+            time_constant=(
+                self.time_constant_s if self.time_constant_s is not None else base.time_constant
+            ),
+            command_delay=(
+                self.command_delay_s if self.command_delay_s is not None else base.command_delay
+            ),
+            max_speed=self.max_speed_mps if self.max_speed_mps is not None else base.max_speed,
         )
 
     @property
@@ -334,9 +342,12 @@ class FollowConfig(_Table):
     def gains_or_default(self) -> Gains:
         if self.gains is not None:
             return self.gains.gains()
-        r = self.vehicle.response()
-        r = VehicleResponse(r.time_constant, r.command_delay, self.limits.max_speed_mps)
-        return Gains.for_vehicle(r, self.limits.cruise_speed_mps)
+        return Gains.for_vehicle(self.response(), self.limits.cruise_speed_mps)
+
+    def response(self) -> VehicleResponse:
+        """The vehicle's response (``[vehicle]``) with ``limits.max_speed_mps`` as its top
+        speed: what the gains and the follower's lead and crab compensation follow."""
+        return dataclasses.replace(self.vehicle.response(), max_speed=self.limits.max_speed_mps)
 
     def signing_key(self) -> bytes | None:
         """The leader link's secret key (32 bytes), or None without signing."""

@@ -81,7 +81,8 @@ STREAM_HZ = 10.0
 
 def build_follower(config: FollowConfig) -> Follower:
     """The node's :class:`~flexfollow.Follower` (default profile; gains from the file,
-    else :meth:`~flexfollow.Gains.for_vehicle` of the vehicle's response)."""
+    else :meth:`~flexfollow.Gains.for_vehicle` of the vehicle's response, which the
+    follower also gets: its lead in turns and crab compensation follow it)."""
     c = config
     return Follower(
         Formation(c.formation.distance_m, c.formation.bearing_deg, c.formation.elevation_deg),
@@ -91,6 +92,7 @@ def build_follower(config: FollowConfig) -> Follower:
         timeout=c.failsafe.timeout_s,
         stale_after=c.failsafe.stale_after_s,
         failsafe=c.failsafe.action,
+        response=c.response(),
     )
 
 
