@@ -7,10 +7,11 @@ script runs the scenario with the default profile, takes the true leader track
 and slot E_true(t) from it, and asks when a follower could be within 6 m of the
 slot again after the swinging slot has left it:
 
-* exactly, for any follower whose speed over ground is ≤ 3 m/s
-  (:func:`flexfollow.bench.oracle.reentry_time`: the reachable disc), from the
-  default profile's state when the turn begins, with and without the delay,
-  and from any state within 0.3 m and 0.3 m/s of the slot's;
+* for any follower whose speed over ground is ≤ 3 m/s
+  (:func:`flexfollow.bench.oracle.reentry_time`: the reachable disc; exact
+  from a known state), from the default profile's state when the turn begins,
+  with and without the delay, and (a slightly loose bound: the spread applies
+  from the start) from any state within 0.3 m and 0.3 m/s of the slot's;
 * with the 24 m keep-out as well, by IPOPT
   (:func:`flexfollow.bench.oracle.min_time_to_slot`, a local optimum of a
   non-convex problem: the best of two starts, not a proven minimum).
@@ -63,7 +64,7 @@ def main() -> None:
     # the slot's velocity on the straight leg, before the turn moves it
     slot_v = (slot[k0 - 1] - slot[k0 - 2]) / (t[k0 - 1] - t[k0 - 2])
     dp, dv = SLOT_TOLERANCE
-    print(f"exact lower bounds (|v| ≤ {u_max:g} m/s; no keep-out; the future known from the "
+    print(f"lower bounds (|v| ≤ {u_max:g} m/s; no keep-out; the future known from the "
           f"turn's start):")  # fmt: skip
     cases = [
         ("the profile's state, no delay", p0, v0, 0.0, 0.0),
@@ -77,8 +78,11 @@ def main() -> None:
                          start_radius=spread)  # fmt: skip
         if hold == delay and spread == 0.0 and b.escape is not None:
             escape = b.escape
+        if b.escape is None or b.reentry is None:
+            print(f"  {label}: {'never out of reach' if b.escape is None else 'never back'}")
+            continue
         print(f"  {label}: out of reach from {b.escape:.2f} s, back within {RADIUS:g} m "
-              f"at {b.reentry:.2f} s at the earliest")  # fmt: skip
+              f"for good at {b.reentry:.2f} s at the earliest")  # fmt: skip
     best = min(
         (min_time_to_slot(ts, es, lead.position[span, :2], p0, v0, v_max=u_max, radius=RADIUS,
                           delay=delay, keep_out=KEEP_OUT, side=s, not_before=escape)

@@ -51,19 +51,20 @@ _PR_SET_PDEATHSIG = 1
 """prctl(2) option: the signal this process gets when its parent ends (Linux)."""
 
 
-def die_with_parent() -> None:
-    """In a forked helper: end when the parent ends, however it ends (SIGKILL
-    included), instead of running on as an orphan. Linux only (prctl); a
-    no-op elsewhere, where no helper is forked (:func:`can_fork`)."""
+def die_with_parent(parent: int) -> None:
+    """In a forked helper: end when the parent (its pid, read before the fork)
+    ends, however it ends (SIGKILL included), instead of running on as an
+    orphan. Linux only (prctl); a no-op elsewhere, where no helper is forked
+    (:func:`can_fork`). Without prctl the helpers still end at the parent's
+    end of their pipe."""
     if not sys.platform.startswith("linux"):
         return
-    parent = os.getppid()
     try:
         libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        armed = libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0
     except (OSError, AttributeError):  # pragma: no cover - no libc prctl
-        return
-    if os.getppid() != parent:  # the parent ended before the signal was armed
+        armed = False
+    if armed and os.getppid() != parent:  # the parent ended before the signal was armed
         os._exit(1)
 
 
@@ -82,8 +83,8 @@ def split(jobs: Sequence[Job]) -> tuple[list[Job], list[Job]]:
     return mine, theirs
 
 
-def _helper(jobs: Sequence[Job], out: Connection) -> None:
-    die_with_parent()
+def _helper(jobs: Sequence[Job], out: Connection, parent: int) -> None:
+    die_with_parent(parent)
     for job in jobs:
         try:
             job.action()
@@ -111,7 +112,7 @@ def run_jobs(jobs: Sequence[Job], *, parallel: bool | None = None) -> None:
     mine, theirs = split(jobs)
     ctx = multiprocessing.get_context("fork")
     receive, send = ctx.Pipe(duplex=False)
-    helper = ctx.Process(target=_helper, args=(theirs, send), daemon=True)
+    helper = ctx.Process(target=_helper, args=(theirs, send, os.getpid()), daemon=True)
     helper.start()
     send.close()
     try:

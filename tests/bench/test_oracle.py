@@ -258,6 +258,19 @@ def test_reentry_after_a_slot_that_outruns_the_follower(delay: float, expected: 
     )  # with the delay: 5 (t − 1) − 1 > 0 while it still stands at the origin
 
 
+def test_reentry_is_after_the_last_escape_not_the_first() -> None:
+    # Out at 5 m/s for 10 s (to 50 m), still until t = 30 s (a follower at 3 m/s can be
+    # back within 1 m at 49/3 s), then 5 m/s again for 40 s (to 250 m: it outruns the
+    # reach 1 + 3 t from t = 50.5 s), then still: back for good when 249 = 3 t, at
+    # t = 83 s, not 16.3 s.
+    t = np.arange(0.0, 100.0 + 1e-9, 0.05)
+    north = np.clip(5.0 * (t - 1.0), 0.0, 50.0) + np.clip(5.0 * (t - 30.0), 0.0, 200.0)
+    slot = np.stack([north, np.zeros_like(t)], axis=1)
+    res = oracle.reentry_time(t, slot, np.zeros(2), np.zeros(2), v_max=3.0, radius=1.0)
+    assert res.escape == pytest.approx(3.0, abs=1e-6)
+    assert res.reentry == pytest.approx(83.0, abs=1e-6)
+
+
 def test_reentry_none_when_the_follower_can_keep_up() -> None:
     t = np.arange(0.0, 20.0, 0.05)
     slot = np.stack([2.0 * t, np.zeros_like(t)], axis=1)  # 2 m/s < v_max
@@ -265,3 +278,5 @@ def test_reentry_none_when_the_follower_can_keep_up() -> None:
     assert res == oracle.Reentry(None, None)
     with pytest.raises(ValueError, match="radius must be > 0"):
         oracle.reentry_time(t, slot, np.zeros(2), np.zeros(2), v_max=3.0, radius=0.0)
+    with pytest.raises(ValueError, match=r"start_position must be a finite \(2,\) vector"):
+        oracle.reentry_time(t, slot, np.zeros(3), np.zeros(2), v_max=3.0, radius=1.0)

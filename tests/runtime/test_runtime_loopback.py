@@ -148,3 +148,5 @@ def test_three_processes_reach_and_hold_the_formation(tmp_path: Path) -> None:
     # stamps of two simulated clocks); docs/runtime.md.
     assert reference <= 0.1  # the in-process follower holds the slot on the circle
     assert fig.steady[0] <= 0.15
+    if fig.steady[0] > 2.0 * reference:  # the issue's target, not met yet (issue 11)
+        pytest.xfail(f"across processes {fig.steady[0]:.3f} m > 2x in-process {reference:.3f} m")

@@ -329,8 +329,9 @@ class Reentry:
     Attributes:
         escape: the first time no follower can still be within the radius
             (None: one can stay within it throughout).
-        reentry: the first time after ``escape`` one can be within it again
-            (None: not before the end of the series).
+        reentry: the earliest time from which a follower could stay within it
+            to the end of the series: the end of the last stretch in which none
+            can be within it (None: that stretch lasts to the end).
     """
 
     escape: float | None
@@ -348,7 +349,8 @@ def reentry_time(
     delay: float = 0.0,
     start_radius: float = 0.0,
 ) -> Reentry:
-    """When a follower can be back within ``radius`` of a slot that has escaped it.
+    """When a follower can be back within ``radius`` of a slot for good, after the slot
+    has escaped it.
 
     Exact for a follower whose speed over ground is at most ``v_max`` (any
     vehicle, whatever its acceleration or turn rate): at time T after
@@ -356,11 +358,16 @@ def reentry_time(
     ``start_radius + v_max · max(T − delay, 0)`` around
     ``start_position + start_velocity · min(T, delay)`` (it holds its velocity
     over the set-point ``delay``; ``start_radius`` covers an uncertain start).
-    The function g(T) = |E(T) − centre| − radius − disc radius is scanned on
-    the samples (E linear between them) and each crossing refined by
-    bisection: where g > 0 no follower is within the radius, so a follower
-    that has to be back "for good" cannot be so before ``reentry``. Keep-out
-    zones are ignored (they only make it later): a lower bound.
+    Where g(T) = |E(T) − centre| − radius − disc radius > 0, no follower is
+    within the radius, so one that has to stay within it from some time on
+    cannot do so before the end of the last such stretch. With E linear
+    between the samples, g is convex on each interval between them and the
+    end of the delay (evaluated as a point too), so it cannot rise above zero
+    inside an interval whose ends are ≤ 0: the first and last positive points
+    locate the escape and
+    the re-entry, and bisection refines them. Keep-out zones are ignored
+    (they only make it later): a lower bound. A bound on the *first* return
+    would need the minimum of g inside each interval; this is not it.
 
     Raises:
         ValueError: an argument out of range (named).
@@ -382,6 +389,9 @@ def reentry_time(
             raise ValueError(f"reentry_time: {name} must be {rel}, got {value!r}")  # fmt: skip
     p0 = np.asarray(start_position, dtype=np.float64)
     v0 = np.asarray(start_velocity, dtype=np.float64)
+    for name, vec in (("start_position", p0), ("start_velocity", v0)):
+        if vec.shape != (2,) or not np.all(np.isfinite(vec)):
+            raise ValueError(f"reentry_time: {name} must be a finite (2,) vector, got {vec!r}")
     tau = t - t[0]
 
     def gap(x: float) -> float:
@@ -401,15 +411,17 @@ def reentry_time(
                 hi = mid
         return hi
 
-    values = [gap(float(x)) for x in tau]
-    out = next((j for j, g in enumerate(values) if g > 0.0), None)
-    if out is None:
+    # the samples and the end of the delay: g is convex between consecutive points
+    points = np.union1d(tau, [delay]) if 0.0 < delay < tau[-1] else tau
+    values = [gap(float(x)) for x in points]
+    positive = [j for j, g in enumerate(values) if g > 0.0]
+    if not positive:
         return Reentry(None, None)
-    escape = 0.0 if out == 0 else crossing(float(tau[out - 1]), float(tau[out]))
-    back = next((j for j in range(out, tau.size) if values[j] <= 0.0), None)
-    if back is None:
+    out, last = positive[0], positive[-1]
+    escape = 0.0 if out == 0 else crossing(float(points[out - 1]), float(points[out]))
+    if last == points.size - 1:
         return Reentry(escape, None)
-    return Reentry(escape, crossing(float(tau[back - 1]), float(tau[back])))
+    return Reentry(escape, crossing(float(points[last]), float(points[last + 1])))
 
 
 @dataclass(frozen=True)
@@ -495,6 +507,11 @@ def min_time_to_slot(
             raise ValueError(f"min_time_to_slot: {name} must be ≥ 0, got {value!r}")
     if nodes < 10:
         raise ValueError(f"min_time_to_slot: nodes must be ≥ 10, got {nodes!r}")
+    if not (math.isfinite(not_before) and 0.0 <= not_before < float(t[-1] - t[0])):
+        raise ValueError(
+            f"min_time_to_slot: not_before must be in [0, {float(t[-1] - t[0]):g}) s, "
+            f"got {not_before!r}"
+        )
     horizon = float(t[-1] - t[0]) - delay
     if not 0.0 < guess <= horizon:
         raise ValueError(f"min_time_to_slot: guess must be in (0, {horizon:g}] s, got {guess!r}")

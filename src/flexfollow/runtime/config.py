@@ -154,6 +154,8 @@ class VehicleSection(_Table):
                 self.command_delay_s if self.command_delay_s is not None else base.command_delay
             ),
             max_speed=self.max_speed_mps if self.max_speed_mps is not None else base.max_speed,
+            # what this link does: an autopilot sent the acceleration needs no course lead
+            accepts_acceleration=self.sends_acceleration,
         )
 
     @property

@@ -395,8 +395,9 @@ class World:
         in two processes the controllers, noise processes and vehicles' runtime
         state of the bodies the helper stepped are, in this process, as they
         were before the run (the result holds everything they did); a failure
-        in the helper is raised when this process reaches the last step it
-        reported, which may be up to :data:`AHEAD_CHUNK` steps before it happened.
+        in the helper is raised when this process reaches the step it happened
+        at (a ``SimulationError`` as in one process; anything else as a
+        ``RuntimeError`` with its message).
         """
         if self._ran:
             raise SimulationError("a World runs once (controllers and links hold state)")
@@ -491,6 +492,8 @@ AHEAD_CHUNK = 100
 AHEAD_RING = 8 * AHEAD_CHUNK
 """Steps of the independent bodies' states held at once (the helper's lead at most)."""
 
+assert AHEAD_RING >= 2 * AHEAD_CHUNK + 2, "the acknowledgements need a ring of two chunks"
+
 
 def _shared(shape: tuple[int, ...], fill: float, dtype: type = np.float64) -> np.ndarray:
     """An array both sides of a later fork see (anonymous shared memory), filled."""
@@ -572,8 +575,9 @@ class _Helper:
         self.done = -1
         self._acked = -1
         self._n = run.n_steps
+        self._failure: tuple[int, str, str] | None = None
         self._proc = ctx.Process(
-            target=_helper_main, args=(world, run, child, self._conn), daemon=True
+            target=_helper_main, args=(world, run, child, self._conn, os.getpid()), daemon=True
         )
         self._proc.start()
         child.close()
@@ -586,6 +590,16 @@ class _Helper:
             with contextlib.suppress(OSError):  # a helper that died: reported below
                 self._conn.send(k - 2)
         while self.done < k:
+            if self._failure is not None:  # the helper failed at a step this one needs
+                h, kind, text = self._failure
+                raise (
+                    SimulationError(text)
+                    if kind == "SimulationError"
+                    else RuntimeError(
+                        f"the helper process stepping the independent bodies failed at step "
+                        f"{h}: {text}"
+                    )
+                )
             try:
                 msg = self._conn.recv()
             except EOFError:
@@ -596,15 +610,8 @@ class _Helper:
                 ) from None
             if isinstance(msg, int):
                 self.done = msg
-            else:
-                kind, text = msg
-                raise (
-                    SimulationError(text)
-                    if kind == "SimulationError"
-                    else RuntimeError(
-                        f"the helper process stepping the independent bodies failed: {text}"
-                    )
-                )
+            else:  # (step, kind, text): raised once this process needs that step
+                self._failure = msg
 
     def finish(self) -> None:
         self.wait(self._n)
@@ -617,16 +624,23 @@ class _Helper:
         self._conn.close()
 
 
-def _helper_main(world: World, run: _Run, conn: Connection, parents: Connection) -> None:
-    """The helper's side: step only the independent bodies, publish their states."""
+def _helper_main(
+    world: World, run: _Run, conn: Connection, parents: Connection, parent: int
+) -> None:
+    """The helper's side: step only the independent bodies, publish their states.
+
+    On a failure at step k it reports steps up to k − 1 as done, then the failure
+    with its step, so the main process raises it only where one process would."""
     parents.close()  # this process's copy of the main process's end
-    die_with_parent()
+    die_with_parent(parent)
     acked = -1
+    step = 0
     try:
         run.become_helper()
 
         def before(k: int) -> None:
-            nonlocal acked
+            nonlocal acked, step
+            step = k
             while k - AHEAD_RING > acked:  # the ring slot of step k is still to be read
                 acked = conn.recv()
 
@@ -639,7 +653,9 @@ def _helper_main(world: World, run: _Run, conn: Connection, parents: Connection)
         os._exit(1)
     except BaseException as exc:  # everything goes back to the main process
         with contextlib.suppress(OSError):
-            conn.send((type(exc).__name__, str(exc)))
+            if step > 0:
+                conn.send(step - 1)
+            conn.send((step, type(exc).__name__, str(exc)))
         os._exit(1)
     conn.close()
     os._exit(0)
@@ -712,8 +728,8 @@ class _Recorder:
 
     def reference(self, i: int, j: int, controller: Controller) -> None:
         """The controller's route leg and formation reference as it starts the step."""
-        leg = getattr(controller, "active_leg", None)
-        if isinstance(leg, int):
+        leg = _leg_of(controller)
+        if leg is not None:
             self.legs[i, j] = leg
         formation = getattr(controller, "formation", None)
         if isinstance(formation, Formation):
