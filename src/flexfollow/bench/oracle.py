@@ -322,6 +322,39 @@ def solve(problem: Problem, step: float = STEP, smoothing: float | None = None) 
     )
 
 
+def _bound_inputs(
+    where: str,
+    time: FloatArray,
+    slot: FloatArray,
+    start_position: FloatArray,
+    start_velocity: FloatArray,
+    *,
+    positive: dict[str, float],
+    non_negative: dict[str, float],
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The checks :func:`reentry_time` and :func:`min_time_to_slot` share; (time,
+    start position, start velocity) as float arrays. Errors name the argument."""
+    t = np.asarray(time, dtype=np.float64)
+    if t.ndim != 1 or t.size < 2 or not np.all(np.diff(t) > 0.0):
+        raise ValueError(f"{where}: time must be a strictly increasing (T,) array")
+    e = np.asarray(slot, dtype=np.float64)
+    if e.shape != (t.size, 2) or not np.all(np.isfinite(e)):
+        raise ValueError(f"{where}: slot must be a finite ({t.size}, 2) array")
+    for name, value in positive.items():
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"{where}: {name} must be > 0, got {value!r}")
+    for name, value in non_negative.items():
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ValueError(f"{where}: {name} must be ≥ 0, got {value!r}")
+    vectors = []
+    for name, vec in (("start_position", start_position), ("start_velocity", start_velocity)):
+        v = np.asarray(vec, dtype=np.float64)
+        if v.shape != (2,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"{where}: {name} must be a finite (2,) vector, got {v!r}")
+        vectors.append(v)
+    return t, vectors[0], vectors[1]
+
+
 @dataclass(frozen=True)
 class Reentry:
     """The answer of :func:`reentry_time` [s after ``time[0]``].
@@ -364,34 +397,19 @@ def reentry_time(
     between the samples, g is convex on each interval between them and the
     end of the delay (evaluated as a point too), so it cannot rise above zero
     inside an interval whose ends are ≤ 0: the first and last positive points
-    locate the escape and
-    the re-entry, and bisection refines them. Keep-out zones are ignored
-    (they only make it later): a lower bound. A bound on the *first* return
-    would need the minimum of g inside each interval; this is not it.
+    locate the escape and the re-entry, and bisection refines them. Keep-out
+    zones are ignored (they only make it later): a lower bound. A bound on the
+    *first* return would need the minimum of g inside each interval; this is not it.
 
     Raises:
         ValueError: an argument out of range (named).
     """
-    t = np.asarray(time, dtype=np.float64)
+    t, p0, v0 = _bound_inputs(
+        "reentry_time", time, slot, start_position, start_velocity,
+        positive={"v_max": v_max, "radius": radius},
+        non_negative={"delay": delay, "start_radius": start_radius},
+    )  # fmt: skip
     e = np.asarray(slot, dtype=np.float64)
-    if t.ndim != 1 or t.size < 2 or not np.all(np.diff(t) > 0.0):
-        raise ValueError("reentry_time: time must be a strictly increasing (T,) array")
-    if e.shape != (t.size, 2) or not np.all(np.isfinite(e)):
-        raise ValueError(f"reentry_time: slot must be a finite ({t.size}, 2) array")
-    for name, value, strict in (
-        ("v_max", v_max, True),
-        ("radius", radius, True),
-        ("delay", delay, False),
-        ("start_radius", start_radius, False),
-    ):
-        if not (math.isfinite(value) and (value > 0.0 if strict else value >= 0.0)):
-            rel = "> 0" if strict else "≥ 0"
-            raise ValueError(f"reentry_time: {name} must be {rel}, got {value!r}")  # fmt: skip
-    p0 = np.asarray(start_position, dtype=np.float64)
-    v0 = np.asarray(start_velocity, dtype=np.float64)
-    for name, vec in (("start_position", p0), ("start_velocity", v0)):
-        if vec.shape != (2,) or not np.all(np.isfinite(vec)):
-            raise ValueError(f"reentry_time: {name} must be a finite (2,) vector, got {vec!r}")
     tau = t - t[0]
 
     def gap(x: float) -> float:
@@ -496,15 +514,11 @@ def min_time_to_slot(
     except ImportError as exc:  # pragma: no cover - depends on the install
         raise ImportError("the oracle needs CasADi: pip install 'flexfollow[oracle]'") from exc
 
-    t = np.asarray(time, dtype=np.float64)
-    if t.ndim != 1 or t.size < 2 or not np.all(np.diff(t) > 0.0):
-        raise ValueError("min_time_to_slot: time must be a strictly increasing (T,) array")
-    for name, value in (("v_max", v_max), ("radius", radius)):
-        if not (math.isfinite(value) and value > 0.0):
-            raise ValueError(f"min_time_to_slot: {name} must be > 0, got {value!r}")
-    for name, value in (("delay", delay), ("keep_out", keep_out)):
-        if not (math.isfinite(value) and value >= 0.0):
-            raise ValueError(f"min_time_to_slot: {name} must be ≥ 0, got {value!r}")
+    t, start, v_start = _bound_inputs(
+        "min_time_to_slot", time, slot, start_position, start_velocity,
+        positive={"v_max": v_max, "radius": radius},
+        non_negative={"delay": delay, "keep_out": keep_out},
+    )  # fmt: skip
     if nodes < 10:
         raise ValueError(f"min_time_to_slot: nodes must be ≥ 10, got {nodes!r}")
     if not (math.isfinite(not_before) and 0.0 <= not_before < float(t[-1] - t[0])):
@@ -524,9 +538,7 @@ def min_time_to_slot(
 
     sn, se = table("sn", slot[:, 0]), table("se", slot[:, 1])
     ln, le = table("ln", leader[:, 0]), table("le", leader[:, 1])
-    p0 = np.asarray(start_position, dtype=np.float64) + delay * np.asarray(
-        start_velocity, dtype=np.float64
-    )
+    p0 = start + delay * v_start
     if keep_out > 0.0:
         lx, ly = float(ln(delay)), float(le(delay))
         if math.hypot(p0[0] - lx, p0[1] - ly) < keep_out:

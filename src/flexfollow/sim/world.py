@@ -479,8 +479,6 @@ class World:
                 run.integrate(t, env)
             if after is not None:
                 after(k)
-            if k == n_steps:
-                break
 
 
 AHEAD_MIN_STEPS = 2000
