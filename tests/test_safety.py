@@ -315,6 +315,41 @@ def test_the_far_field_shortcut_returns_what_the_full_filter_returns(seed: int) 
     assert 40 < shortcuts < 360  # both paths are exercised
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_the_clear_test_never_passes_a_setpoint_the_barriers_would_not(seed: int) -> None:
+    """SafetyFilter._clear decides in floats, with a slack, what the filter
+    otherwise decides on the constraint arrays (n̂_o·ν ≥ b_o for every o): seeded
+    random states and one to three obstacles, including set-points placed on a
+    barrier's boundary. It must never say clear where an array row fails, and it
+    must say clear for most of the far cases (else it would save nothing)."""
+    rng = np.random.default_rng(100 + seed)
+    horizontal = bool(seed % 2)
+    cfg = SafetyConfig(
+        8.0, margin=1.0, decay=0.3, delay=0.5, time_constant=1.5, horizontal=horizontal
+    )
+    filt = SafetyFilter(cfg, Limits(3.0))
+    clear_far = far = 0
+    for k in range(600):
+        r = rng.normal(0.0, 30.0, 3)
+        v = rng.normal(0.0, 1.5, 3)
+        m = 1 + k % 3
+        obs = rng.normal(0.0, 30.0, (m, 3))
+        vel = rng.normal(0.0, 1.5, (m, 3))
+        predicted = (r + 0.5 * v, v + rng.normal(0.0, 0.2, 3)) if k % 2 else None
+        n, b, h = filt.constraints(r, v, obs, vel, predicted)
+        x = rng.normal(0.0, 2.0, 3)
+        if k % 5 == 0:  # on the boundary of the first barrier: n̂·x = b exactly, or nearly
+            x = x + (b[0] - float(n[0] @ x)) * n[0]
+        clear = filt._clear(x, r, v, obs, vel, predicted)
+        if clear:
+            assert bool(np.all(n @ x >= b)), (k, n @ x - b)
+        if k % 5 and bool(np.all(h > 10.0)) and bool(np.all(n @ x - b > 1e-3)):
+            far += 1
+            clear_far += clear
+    assert far > 50
+    assert clear_far == far
+
+
 def test_the_far_field_shortcut_counts_unclipped_setpoints_sent_without_a_leader() -> None:
     """With no obstacle the layer records ν as given (a lost Follower continuing at
     a leader's speed above u_max): the replay then moves faster than u_max, and the

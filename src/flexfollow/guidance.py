@@ -486,22 +486,36 @@ def _guidance_one(
     else:
         phase = Phase.APPROACH
 
-    arr = np.array
+    # one (10, 3) block whose rows are the vectors: one allocation, not ten
+    rows = np.array(
+        [
+            (nux, nuy, nuz),
+            (ex, ey, ez),
+            (ex + delta * sx, ey + delta * sy, ez + delta * sz),
+            (lx_, ly_, lz_),
+            (hx, hy_, hz),
+            (tx, ty, tz),
+            (xx, xy, xz),
+            (fdx, fdy, fdz),
+            (oax, oay, oaz),
+            (vex, vey, vez),
+        ]
+    )
     return Guidance(
-        velocity=arr([nux, nuy, nuz]),
-        equilibrium=arr([ex, ey, ez]),
-        follow_point=arr([ex + delta * sx, ey + delta * sy, ez + delta * sz]),
-        error=arr([lx_, ly_, lz_]),
+        velocity=rows[0],
+        equilibrium=rows[1],
+        follow_point=rows[2],
+        error=rows[3],
         lookahead=delta,
-        direction=arr([hx, hy_, hz]),
+        direction=rows[4],
         speed=u,
         direction_source=source,
         phase=phase,
-        leader_direction=arr([tx, ty, tz]),
-        forward=arr([xx, xy, xz]),
-        formation_vector=arr([fdx, fdy, fdz]),
-        avoidance=arr([oax, oay, oaz]),
-        slot_velocity=arr([vex, vey, vez]),
+        leader_direction=rows[5],
+        forward=rows[6],
+        formation_vector=rows[7],
+        avoidance=rows[8],
+        slot_velocity=rows[9],
     )
 
 

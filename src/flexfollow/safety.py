@@ -526,6 +526,54 @@ class SafetyFilter:
         bounds = np.einsum("ij,ij->i", n, obstacle_velocities) - c.decay * h
         return n, bounds, h
 
+    CLEAR_SLACK = 1e-9
+    """Relative slack of :meth:`_clear`: far above the few ulps by which its float
+    arithmetic can differ from :meth:`constraints`' array arithmetic."""
+
+    def _clear(
+        self,
+        x: FloatArray,
+        own_position: FloatArray,
+        own_velocity: FloatArray,
+        obstacles: FloatArray,
+        obstacle_velocities: FloatArray,
+        predicted: tuple[FloatArray, FloatArray] | None,
+    ) -> bool:
+        """Whether ν = ``x`` meets every barrier (B2) by a clear margin: the test of
+        :meth:`filter` on :meth:`constraints`, in floats, with a relative slack
+        (:data:`CLEAR_SLACK`) so that it never says True where the array test would
+        say False. False only means "decide with the arrays"; the filter's result is
+        the same either way, found sooner (most steps are far from every barrier)."""
+        c = self.config
+        if predicted is None:
+            rx, ry, rz = own_position.tolist()
+            vx, vy, vz = own_velocity.tolist()
+            rx, ry, rz = rx + vx * c.delay, ry + vy * c.delay, rz + vz * c.delay
+        else:
+            rx, ry, rz = predicted[0].tolist()
+            vx, vy, vz = predicted[1].tolist()
+        tc, th = c.time_constant, c.horizon
+        ax, ay, az = rx + vx * tc, ry + vy * tc, rz + vz * tc
+        nx, ny, nz = x.tolist()
+        reach = c.radius + c.margin
+        flat = c.horizontal
+        for (ox, oy, oz), (wx, wy, wz) in zip(
+            obstacles.tolist(), obstacle_velocities.tolist(), strict=True
+        ):
+            px, py = ax - (ox + wx * th), ay - (oy + wy * th)
+            pz = 0.0 if flat else az - (oz + wz * th)
+            dist = math.sqrt(px * px + py * py + pz * pz)
+            if not dist >= 1e-3:  # near the fallback direction (or not finite): arrays
+                return False
+            dot_x = (px * nx + py * ny + pz * nz) / dist
+            dot_w = (px * wx + py * wy + pz * wz) / dist
+            damp = c.decay * (dist - reach)
+            gap = dot_x - (dot_w - damp)
+            slack = self.CLEAR_SLACK * (abs(dot_x) + abs(dot_w) + abs(damp) + 1.0)
+            if not gap > slack:
+                return False
+        return True
+
     def passthrough(self, nu: FloatArray) -> FloatArray:
         """ν as :meth:`filter` returns it when no barrier is active: planar ν_z = 0,
         clipped to u_max (the speed limit is not a safety action)."""
@@ -580,10 +628,12 @@ class SafetyFilter:
             x *= u_max / norm0
         if obs.shape[0] == 0:
             return x, SafetyAction.NONE
-        n, bounds, _ = self.constraints(r, v, obs, vel, predicted)
         u_min = self.config.u_min
         speed_h = math.hypot(float(x[0]), float(x[1]))
-        if bool(np.all(n @ x >= bounds)) and (u_min <= 0.0 or speed_h >= u_min):
+        fast = (u_min <= 0.0 or speed_h >= u_min) and self._clear(x, r, v, obs, vel, predicted)
+        if not fast:
+            n, bounds, _ = self.constraints(r, v, obs, vel, predicted)
+        if fast or (bool(np.all(n @ x >= bounds)) and (u_min <= 0.0 or speed_h >= u_min)):
             if not self.config.turn_limited:
                 return x, SafetyAction.NONE
             out, ok = self._turning(x, x, r, v, obs, vel, predicted)
@@ -836,21 +886,25 @@ class GoAround:
 
     def crosses(self, q: FloatArray, slot: FloatArray) -> bool:
         """Whether the segment q → slot (leader frame, x ahead, y starboard) is unsafe."""
+        qx, qy = (float(a) for a in q[:2])
+        sx, sy = (float(a) for a in slot[:2])
+        return self._crosses(qx, qy, sx, sy)
+
+    def _crosses(self, qx: float, qy: float, sx: float, sy: float) -> bool:
         c = self.config
         r_go = c.go_around_radius
-        d = slot - q
-        dd = float(d @ d)
-        s = 0.0 if dd < 1e-12 else min(1.0, max(0.0, -float(q @ d) / dd))
-        closest = q + s * d
+        dx, dy = sx - qx, sy - qy
+        dd = dx * dx + dy * dy
+        s = 0.0 if dd < 1e-12 else min(1.0, max(0.0, -(qx * dx + qy * dy) / dd))
         # s = 0: the straight path leads away from the leader from the start (a
         # follower pushed inside R_go on its own side): nothing to go round
-        if s > 0.0 and math.hypot(float(closest[0]), float(closest[1])) < r_go:
+        if s > 0.0 and math.hypot(qx + s * dx, qy + s * dy) < r_go:
             return True
         if c.bow_length > 0.0:
-            tol = 0.05 * max(abs(float(slot[1])), abs(float(q[1])), 1.0)
-            if float(q[1]) * float(slot[1]) < 0.0 and min(abs(q[1]), abs(slot[1])) > tol:
-                u = float(q[1]) / float(q[1] - slot[1])  # where y = 0
-                x_cross = float(q[0] + u * d[0])
+            tol = 0.05 * max(abs(sy), abs(qy), 1.0)
+            if qy * sy < 0.0 and min(abs(qy), abs(sy)) > tol:
+                u = qy / (qy - sy)  # where y = 0
+                x_cross = qx + u * dx
                 if 0.0 <= x_cross <= c.bow_length:
                     return True
         return False
@@ -944,17 +998,21 @@ class GoAround:
         key = (formation.distance, formation.bearing, formation.elevation)
         if self.active and key != self._target:
             self.active = False  # a new reference: decide afresh
-        rel = own_position - leader_position
+        ox, oy, _ = own_position.tolist()
+        lx, ly, _ = leader_position.tolist()
+        rx, ry = ox - lx, oy - ly
         cc, sc = math.cos(course), math.sin(course)
-        q = np.array([cc * rel[0] + sc * rel[1], -sc * rel[0] + cc * rel[1]])
+        qx, qy = cc * rx + sc * ry, -sc * rx + cc * ry
         dh = formation.distance * math.cos(formation.elevation)
         r_go = self.config.go_around_radius
         target = formation.bearing % _TWO_PI
-        slot = dh * np.array([math.cos(target), math.sin(target)])
+        sx, sy = dh * math.cos(target), dh * math.sin(target)
         r_v = self.VIA_FACTOR * r_go
-        if dh <= r_v or not self.crosses(q, slot):
+        if dh <= r_v or not self._crosses(qx, qy, sx, sy):
             self.active = False
             return formation
+        q = np.array([qx, qy])
+        slot = np.array([sx, sy])
         psi_q = math.atan2(float(q[1]), float(q[0])) % _TWO_PI
         if not self.active:
             self.active = True

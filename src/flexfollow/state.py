@@ -137,9 +137,10 @@ class LeaderMeasurement:
 
     def is_finite(self) -> bool:
         """True when every number present is finite (and stds are positive)."""
-        if not math.isfinite(self.stamp) or not np.all(np.isfinite(self.position)):
+        isfinite = math.isfinite
+        if not isfinite(self.stamp) or not all(map(isfinite, self.position.tolist())):
             return False
-        if self.velocity is not None and not np.all(np.isfinite(self.velocity)):
+        if self.velocity is not None and not all(map(isfinite, self.velocity.tolist())):
             return False
         for std in (self.position_std, self.velocity_std):
             if std is not None and not (math.isfinite(std) and std > 0.0):
