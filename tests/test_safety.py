@@ -795,3 +795,31 @@ def test_no_go_around_for_a_slot_inside_the_go_around_radius() -> None:
     own = _leader_frame_position(30.0, 90.0)
     assert ga.shape(0.0, own, np.zeros(3), np.array([1.5, 0.0, 0.0]), target) is target
     assert ga.activations == 0
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_single_candidate_turn_check_matches_the_grid_version(seed: int) -> None:
+    """The turn-rate check's first test (is the step's own set-point recoverable?)
+    runs a 1-D copy of the candidate-grid arithmetic (SafetyFilter.SINGLE_CANDIDATE):
+    on seeded random states, near and far, with one or two obstacles and both
+    backup speeds deciding, the filter must return the same set-point bit for bit
+    either way."""
+    rng = np.random.default_rng(200 + seed)
+    cfg = SafetyConfig(
+        5.0, margin=1.0, decay=0.3, u_min=0.5, turn_rate=math.radians(6.0),
+        turn_radius=8.0, delay=0.3, time_constant=1.2,
+    )  # fmt: skip
+    fast = SafetyFilter(cfg, Limits(2.5, 0.5), planar=bool(seed % 2))
+    grid = SafetyFilter(cfg, Limits(2.5, 0.5), planar=bool(seed % 2))
+    grid.SINGLE_CANDIDATE = False
+    changed = 0
+    for k in range(300):
+        own, vel = rng.normal(0.0, 20.0, 3), rng.normal(0.0, 1.2, 3)
+        m = 1 + k % 2
+        obs, ovel = rng.normal(0.0, 20.0, (m, 3)), rng.normal(0.0, 1.0, (m, 3))
+        nu = rng.normal(0.0, 1.5, 3)
+        a, act_a = fast.filter(own, vel, nu, obs, ovel)
+        b, act_b = grid.filter(own, vel, nu, obs, ovel)
+        assert np.array_equal(a, b) and act_a is act_b, k
+        changed += act_a is SafetyAction.FILTERED
+    assert 10 < changed < 290  # both outcomes occur

@@ -526,6 +526,11 @@ class SafetyFilter:
         bounds = np.einsum("ij,ij->i", n, obstacle_velocities) - c.decay * h
         return n, bounds, h
 
+    SINGLE_CANDIDATE = True
+    """The turn-rate check tests the step's own set-point with a 1-D copy of its
+    margin arithmetic (a third cheaper); False: with the candidate-grid version
+    (the same numbers; the tests compare the two)."""
+
     CLEAR_SLACK = 1e-9
     """Relative slack of :meth:`_clear`: far above the few ulps by which its float
     arithmetic can differ from :meth:`constraints`' array arithmetic."""
@@ -811,7 +816,43 @@ class SafetyFilter:
             worst: FloatArray = (h - floor).min(axis=(1, 2))  # (K,)
             return worst
 
-        first = out[:2][None, :]
+        def margin_one(u_b: float) -> float:
+            """:func:`margins` of the one candidate ``out`` (the step's common case):
+            the same arithmetic on 1-D arrays, without the candidate axis."""
+            w_b = c.rate_at(u_b)
+            cx, cy = out[:2].tolist()
+            spd = math.hypot(cx, cy)
+            chi_c = float(np.arctan2(np.array([cy]), np.array([cx]))[0]) if spd > 1e-9 else chi0
+            w1 = math.inf if c.turn_rate is None else c.turn_rate
+            if c.turn_radius is not None:
+                w1 = min(w1, max(spd, 1e-3) / c.turn_radius)
+            step, t, n_hold, m1_turn, lag1, tb_turn, lag2 = self._time_grid(w_b)
+            d1 = (chi_c - chi0 + math.pi) % _TWO_PI - math.pi
+            sign1 = 1.0 if d1 > 0.0 else (-1.0 if d1 < 0.0 else 0.0)
+            head1 = chi0 + sign1 * np.minimum(w1 * m1_turn, abs(d1))
+            sp1 = spd + (s0 - spd) * lag1
+            if n_hold:
+                chi_h, s_h = float(head1[-1]), float(sp1[-1])
+                dx_h = step * float((sp1 * np.cos(head1)).sum())
+                dy_h = step * float((sp1 * np.sin(head1)).sum())
+            else:
+                chi_h, s_h, dx_h, dy_h = chi0, s0, 0.0, 0.0
+            hold_time = n_hold * step
+            ay = float(p0[near, 1]) + dy_h - float(vo[near, 1]) * hold_time
+            ax = float(p0[near, 0]) + dx_h - float(vo[near, 0]) * hold_time
+            chi_away = float(np.arctan2(np.array([ay]), np.array([ax]))[0])
+            d2 = (chi_away - chi_h + math.pi) % _TWO_PI - math.pi
+            sign2 = 1.0 if d2 > 0.0 else (-1.0 if d2 < 0.0 else 0.0)
+            head2 = chi_h + sign2 * np.minimum(w_b * tb_turn, abs(d2))
+            sp2 = u_b + (s_h - u_b) * lag2
+            head = np.concatenate([head1, head2])
+            speed_t = np.concatenate([sp1, sp2]) * step
+            disp_x = np.cumsum(speed_t * np.cos(head))
+            disp_y = np.cumsum(speed_t * np.sin(head))
+            rx = p0[:, 0, None] + disp_x[None, :] - vo[:, 0, None] * t
+            ry = p0[:, 1, None] + disp_y[None, :] - vo[:, 1, None] * t
+            h = np.sqrt(rx * rx + ry * ry) - reach
+            return float((h - np.minimum(0.0, h_now)[:, None]).min())
 
         def best_backup(cand: FloatArray) -> FloatArray:
             # recoverable if the backup at full speed or at the slowest speed is
@@ -819,7 +860,12 @@ class SafetyFilter:
             return out
 
         # recoverable if either backup is: the full-speed one decides most steps alone
-        if float(margins(first, u_top)[0]) >= 0.0 or float(margins(first, c.u_min)[0]) >= 0.0:
+        if self.SINGLE_CANDIDATE:
+            if margin_one(u_top) >= 0.0 or margin_one(c.u_min) >= 0.0:
+                return out, True
+        elif float(margins(out[:2][None, :], u_top)[0]) >= 0.0 or (
+            float(margins(out[:2][None, :], c.u_min)[0]) >= 0.0
+        ):
             return out, True
         s_nom = min(max(math.hypot(float(nominal[0]), float(nominal[1])), c.u_min), u_top)
         speeds = np.unique(np.array([c.u_min, s_nom, u_top]))
