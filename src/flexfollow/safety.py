@@ -1406,6 +1406,8 @@ class SafeController:
         self.planar = bool(planar)
         self.layer = SafetyLayer(self.config, limits, planar=self.planar)
         self.leader = LeaderTrack(config.leader_timeout)
+        # a Protocol isinstance costs tens of µs: decided once, not every step
+        self._pass_neighbours = isinstance(controller, NeighbourAware)
 
     @property
     def filtered(self) -> int:
@@ -1435,7 +1437,7 @@ class SafeController:
         *,
         neighbours: ArrayLike | Sequence[ArrayLike] = (),
     ) -> Command:
-        if isinstance(self.controller, NeighbourAware):
+        if self._pass_neighbours:
             cmd = self.controller.update(t, own, leader, neighbours=neighbours)
         else:
             cmd = self.controller.update(t, own, leader)
@@ -1451,10 +1453,11 @@ class SafeController:
         est = self.leader.state(float(t))
         lp, lv = (None, None) if est is None else est
         nu = cmd.velocity
-        if not np.all(np.isfinite(nu)):
+        sent = nu.tolist()
+        if not all(map(math.isfinite, sent)):
             nu = np.zeros(3)
         out, action = self.layer.apply(float(t), own, nu, lp, lv, neighbours)
-        if action is SafetyAction.NONE and np.array_equal(out, cmd.velocity):
+        if action is SafetyAction.NONE and out.tolist() == sent:
             return cmd
         acc = cmd.acceleration if action is SafetyAction.NONE else None
         return Command.from_velocity(
