@@ -1407,7 +1407,9 @@ class SafeController:
         self.layer = SafetyLayer(self.config, limits, planar=self.planar)
         self.leader = LeaderTrack(config.leader_timeout)
         # a Protocol isinstance costs tens of µs: decided once, not every step
-        self._pass_neighbours = isinstance(controller, NeighbourAware)
+        self._neighbour_aware: NeighbourAware | None = (
+            controller if isinstance(controller, NeighbourAware) else None
+        )
 
     @property
     def filtered(self) -> int:
@@ -1437,8 +1439,9 @@ class SafeController:
         *,
         neighbours: ArrayLike | Sequence[ArrayLike] = (),
     ) -> Command:
-        if self._pass_neighbours:
-            cmd = self.controller.update(t, own, leader, neighbours=neighbours)
+        aware = self._neighbour_aware
+        if aware is not None:
+            cmd = aware.update(t, own, leader, neighbours=neighbours)
         else:
             cmd = self.controller.update(t, own, leader)
         items: Sequence[LeaderMeasurement]

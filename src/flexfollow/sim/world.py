@@ -818,10 +818,11 @@ class _Run:
         self.rts = [_Runtime(b, world.dt) for b in world.bodies]
         index = {n: i for i, n in enumerate(world.names)}
         self.leader_idx = [None if b.leader is None else index[b.leader] for b in world.bodies]
+        self.avoid_idx = [tuple(index[n] for n in b.avoid) for b in world.bodies]
         # neighbours go to a body with some to avoid whose controller takes them
         # (decided once: a Protocol isinstance costs tens of µs a step)
-        self.avoid_idx = [
-            tuple(index[n] for n in b.avoid) if isinstance(b.controller, NeighbourAware) else ()
+        self.neighbour_aware: list[NeighbourAware | None] = [
+            b.controller if b.avoid and isinstance(b.controller, NeighbourAware) else None
             for b in world.bodies
         ]
         self.pending = [list(b.schedule) for b in world.bodies]
@@ -976,9 +977,10 @@ class _Run:
         msgs: list[LeaderMeasurement] | None,
     ) -> Command:
         """The controller's command; repulsion neighbours handed out here only."""
-        if self.avoid_idx[i]:
+        aware = self.neighbour_aware[i]
+        if aware is not None:
             nbs = np.array([self.true_states[n].position for n in self.avoid_idx[i]])
-            return controller.update(t, own, msgs, neighbours=nbs)
+            return aware.update(t, own, msgs, neighbours=nbs)
         return controller.update(t, own, msgs)
 
     # 4. Advance every model by one RK4 step.
