@@ -155,13 +155,16 @@ def test_validate_refuses_a_metrics_window_past_the_run(tmp_path: Path) -> None:
 def test_outputs_split_between_two_processes_are_the_files_of_a_serial_run(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    # The chain: several followers, so figures and logs really are split; every file
-    # (CSV, MCAP, PNG) must be byte for byte what one process writes alone.
+    # The chain: several followers, so figures and logs really are split (between
+    # this process and the helper forked before the simulation, which gets the
+    # result pickled); every file (CSV, MCAP, PNG) must be byte for byte what one
+    # process writes alone.
     from flexfollow import cli, jobs
     from flexfollow.scenario import load
 
     sc = load(shipped_scenarios()["chain.toml"], ["scenario.duration_s=30"])
     cli.run_scenario(sc, tmp_path / "parallel")
+    monkeypatch.setattr(cli.Helper, "start", classmethod(lambda cls, warm=(): None))
     monkeypatch.setattr(cli, "run_jobs", lambda work: jobs.run_jobs(work, parallel=False))
     cli.run_scenario(sc, tmp_path / "serial")
     written = sorted(p.name for p in (tmp_path / "serial").iterdir())

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from flexfollow import jobs
-from flexfollow.jobs import Job, run_jobs, split
+from flexfollow.jobs import Helper, Job, run_jobs, split
 
 needs_fork = pytest.mark.skipif(not jobs.can_fork(), reason="needs fork and two cores (Linux)")
 
@@ -67,3 +67,47 @@ def test_serial_runs_every_job_here_in_order(tmp_path: Path) -> None:
     order: list[str] = []
     run_jobs([Job(x, 1.0, lambda x=x: order.append(x)) for x in "abc"], parallel=False)  # type: ignore[misc]
     assert order == ["a", "b", "c"]
+
+
+def _pid_jobs(folder: str, n: int) -> list[Job]:
+    """A job factory for Helper.run (module level: it is sent by name)."""
+    return [
+        Job(f"f{i}", 1.0, lambda i=i: _write(Path(folder) / f"f{i}.txt", str(i))) for i in range(n)
+    ]  # type: ignore[misc]
+
+
+def _failing_jobs(folder: str) -> list[Job]:
+    def boom() -> None:
+        raise ValueError("no room on the disk")
+
+    return [Job("here.txt", 1.0, lambda: _write(Path(folder) / "here.txt", "x")),
+            Job("there.png", 1.0, boom)]  # fmt: skip
+
+
+@needs_fork
+def test_a_helper_forked_early_runs_its_share_of_jobs_sent_later(tmp_path: Path) -> None:
+    """Helper: forked (and warmed with an import) before the work exists; each run
+    splits the jobs by label, the helper's share written in the helper."""
+    with Helper(["json"]) as helper:
+        for round_ in range(2):  # one helper serves several runs (a scenario's variants)
+            folder = tmp_path / str(round_)
+            folder.mkdir()
+            helper.run(_pid_jobs, (str(folder), 4), ["f1", "f3"])
+            texts = {i: (folder / f"f{i}.txt").read_text().split() for i in range(4)}
+            assert [texts[i][0] for i in range(4)] == ["0", "1", "2", "3"]
+            assert {texts[i][-1] for i in (0, 2)} == {str(os.getpid())}
+            there = {texts[i][-1] for i in (1, 3)}
+            assert len(there) == 1 and str(os.getpid()) not in there
+
+
+@needs_fork
+def test_a_failure_in_the_early_helper_names_the_job(tmp_path: Path) -> None:
+    helper = Helper()
+    try:
+        with pytest.raises(
+            RuntimeError, match=r"(?s)writing there\.png failed.*no room on the disk"
+        ):
+            helper.run(_failing_jobs, (str(tmp_path),), ["there.png"])
+        assert (tmp_path / "here.txt").exists()  # this process's share was still written
+    finally:
+        helper.close()

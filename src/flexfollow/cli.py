@@ -39,8 +39,8 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from flexfollow import __version__, logs, metrics, plots
-from flexfollow.jobs import Job, run_jobs
+from flexfollow import __version__, metrics
+from flexfollow.jobs import Helper, Job, run_jobs, split
 from flexfollow.scenario import Scenario, ScenarioError, build_world, load
 from flexfollow.sim.world import SimResult, SimulationError, World
 
@@ -269,32 +269,46 @@ def _figure_jobs(
         slug = _slug(name)
         win = measured.get(name, {}).get("window")
         job(out / f"summary_{slug}.png", partial(
-            plots.plot_summary, result, name, leader, events=events.get(leader, ()),
+            _plot, "plot_summary", result, name, leader, events=events.get(leader, ()),
             title=f"{name_}: {name} following {leader}",
         ))  # fmt: skip
         job(out / f"error_{slug}.png", partial(
-            plots.plot_error, result, name, leader=leader, eps=eps,
+            _plot, "plot_error", result, name, leader=leader, eps=eps,
             title=f"{name_}: {name} formation error",
         ))  # fmt: skip
         job(out / f"formation_{slug}.png", partial(
-            plots.plot_formation_view, result, name, leader, eps=eps,
+            _plot, "plot_formation_view", result, name, leader, eps=eps,
             window=tuple(win) if win else None, title=f"{name_}: {name} in {leader}'s frame",
         ))  # fmt: skip
     if len(result.names) > 2:
-        job(out / "tracks.png", partial(plots.plot_tracks, result, title=f"{name_}: tracks"))
+        job(out / "tracks.png", partial(_plot, "plot_tracks", result, title=f"{name_}: tracks"))
     if result.tows:
         job(out / "tow.png", partial(
-            plots.plot_tow, result, title=f"{name_}: tow tension and stretch"
+            _plot, "plot_tow", result, title=f"{name_}: tow tension and stretch"
         ))  # fmt: skip
     return jobs
 
 
+def _plot(name: str, *args: Any, **kwargs: Any) -> Figure:
+    """``flexfollow.plots.<name>(*args, **kwargs)``, importing the plotting library
+    only when a figure is drawn (half a second: not for ``--help`` or ``validate``,
+    and in the output helper while the simulation runs)."""
+    from flexfollow import plots
+
+    figure: Figure = getattr(plots, name)(*args, **kwargs)
+    return figure
+
+
 def _draw(draw: Callable[[], Figure], path: Path) -> Path:
+    from flexfollow import plots
+
     return plots.save(draw(), path)
 
 
 def _log_jobs(result: SimResult, folder: Path, mcap: bool, t0_ns: int) -> list[Job]:
     """The CSV time series (and the tow's) and the MCAP log of one run as jobs."""
+    from flexfollow import logs
+
     samples = result.time.size * len(result.names)
     cost = {name: per * samples for name, per in LOG_COST_S.items()}
     jobs = [
@@ -364,6 +378,56 @@ def run_scenario(
     window_s``, else each follower's default).
     """
     out.mkdir(parents=True, exist_ok=True)
+    # forked before the simulation: it imports the plotting library meanwhile
+    helper = Helper.start(["flexfollow.plots", "flexfollow.logs"])
+    try:
+        return _run_variants(scenario, out, helper, mcap, output_rate_hz, window)
+    finally:
+        if helper is not None:
+            helper.close()
+
+
+def _output_jobs(
+    scenario: Scenario,
+    result: SimResult,
+    folder: Path,
+    measured: dict[str, Any],
+    mcap: bool,
+    t0_ns: int,
+) -> list[Job]:
+    """Every output of one run: its logs, then its figures (a job factory of
+    :class:`~flexfollow.jobs.Helper`, which builds the same list in the helper)."""
+    return _log_jobs(result, folder, mcap, t0_ns) + _figure_jobs(scenario, result, folder, measured)
+
+
+PLOTS_IMPORT_S = 0.5
+"""Importing the plotting library [s] on the reference machine: what drawing a
+first figure costs this process beyond the drawing (the helper has it already)."""
+
+
+def _helper_share(work: list[Job]) -> list[str]:
+    """The labels the warm helper draws: every figure, or an even split of every
+    job when this process, paying :data:`PLOTS_IMPORT_S` for its first figure,
+    still finishes sooner that way (a run with many followers)."""
+    figures = [j for j in work if j.label.endswith(".png")]
+    rest = [j for j in work if not j.label.endswith(".png")]
+    all_there = max(sum(j.cost for j in rest), sum(j.cost for j in figures))
+    mine, theirs = split(work)
+    cold = PLOTS_IMPORT_S if "flexfollow.plots" not in sys.modules else 0.0
+    here = sum(j.cost for j in mine) + (cold if any(j.label.endswith(".png") for j in mine) else 0)
+    if all_there <= max(here, sum(j.cost for j in theirs)):
+        return [j.label for j in figures]
+    return [j.label for j in theirs]
+
+
+def _run_variants(
+    scenario: Scenario,
+    out: Path,
+    helper: Helper | None,
+    mcap: bool,
+    output_rate_hz: float | None,
+    window: tuple[float, float] | None,
+) -> dict[str, Any]:
     names = scenario.variant_names()
     all_metrics: dict[str, Any] = {}
     results: dict[str, SimResult] = {}
@@ -379,9 +443,14 @@ def run_scenario(
         if not err_console.is_terminal and wall > 1.0:
             print(f"{sc.scenario.name} [{variant}]: writing outputs to {folder}", file=sys.stderr)
         m = _follower_metrics(sc, result, win)
-        figs = _figure_jobs(sc, result, folder, m)
+        args = (sc, result, folder, m, mcap, t0_ns)
+        work = _output_jobs(*args)
+        figs = [j for j in work if j.label.endswith(".png")]
         # figures and logs are independent: split between this process and a helper
-        run_jobs(_log_jobs(result, folder, mcap, t0_ns) + figs)
+        if helper is not None:
+            helper.run(_output_jobs, args, _helper_share(work))
+        else:
+            run_jobs(work)
         m["output_interval_s"] = result.sample_dt
         m["wall_time_s"] = round(wall, 3)
         m["real_time_factor"] = round(sc.scenario.duration_s / wall, 1) if wall > 0 else None
@@ -392,6 +461,8 @@ def run_scenario(
             f"({sc.scenario.duration_s:.0f} s simulated in {wall:.1f} s)"
         )
     if len(names) > 1:
+        from flexfollow import plots
+
         for name, leader, _ in scenario.followers():
             fig = plots.plot_variants(results, name, leader, title=scenario.scenario.name)
             plots.save(fig, out / f"variants_{_slug(name)}.png")

@@ -4,15 +4,21 @@ Drawing a run's figures takes about as long as writing its CSV and MCAP log
 (docs/outputs.md), and neither needs the other, so after the simulation the
 command splits them between itself and one forked helper process: about
 halves the wall time of the output stage on a machine with two or more cores.
-The helper inherits the finished result through ``fork`` (nothing is copied
-or pickled) and reports each failure back; where ``fork`` is not available
-(not Linux), with one core, or inside a daemonic process, the jobs run one
-after the other in this process, with the same outputs.
+:func:`run_jobs` forks the helper once the result exists (it inherits it
+through ``fork``: nothing is copied or pickled); :class:`Helper` forks it
+*before* the simulation, so that it imports the plotting library (half a
+second) on the second core while the simulation runs, and then receives the
+result pickled (a few ms for a 10-minute run). Either reports each failure
+back, named; where ``fork`` is not available (not Linux), with one core, or
+inside a daemonic process, the jobs run one after the other in this process,
+with the same outputs.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import importlib
 import multiprocessing
 import os
 import signal
@@ -22,7 +28,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 
-__all__ = ["Job", "can_fork", "die_with_parent", "run_jobs"]
+__all__ = ["Helper", "Job", "can_fork", "die_with_parent", "run_jobs"]
 
 
 @dataclass(frozen=True)
@@ -133,3 +139,101 @@ def run_jobs(jobs: Sequence[Job], *, parallel: bool | None = None) -> None:
     if report is not None:
         label, text = report
         raise RuntimeError(f"writing {label} failed in the helper process:\n{text}")
+
+
+JobFactory = Callable[..., Sequence[Job]]
+"""``factory(*args) -> jobs``: a module-level function (it is sent by name), so the
+helper builds the same jobs from the same (pickled) arguments."""
+
+
+def _serve(warm: Sequence[str], inbox: Connection, out: Connection, parent: int) -> None:
+    die_with_parent(parent)
+    for name in warm:  # the imports the jobs will need, while the parent computes
+        importlib.import_module(name)
+    while True:
+        try:
+            task = inbox.recv()
+        except EOFError:
+            break
+        if task is None:
+            break
+        factory, args, labels = task
+        label = "the outputs"
+        try:
+            for job in factory(*args):
+                label = job.label
+                if job.label in labels:
+                    job.action()
+        except BaseException:  # the failure goes back to the parent, named
+            out.send((label, traceback.format_exc()))
+            out.close()
+            os._exit(1)
+        out.send(None)
+    out.close()
+    os._exit(0)
+
+
+class Helper:
+    """A helper process forked now, before the work exists (module docstring).
+
+    It imports ``warm`` (module names) at once, then runs the jobs it is sent:
+    :meth:`run` builds ``factory(*args)`` here and there, runs the jobs named
+    by the split here and the others in the helper, and returns when both are
+    done. Use as a context manager; :meth:`start` gives None where no helper
+    can be forked (:func:`can_fork`), and then :meth:`run` is not used.
+    """
+
+    def __init__(self, warm: Sequence[str] = ()) -> None:
+        ctx = multiprocessing.get_context("fork")
+        tasks_in, self._send = ctx.Pipe(duplex=False)  # tasks: here -> helper
+        self._reports, reports_out = ctx.Pipe(duplex=False)  # reports: helper -> here
+        self._process = ctx.Process(
+            target=_serve, args=(tuple(warm), tasks_in, reports_out, os.getpid()), daemon=True
+        )
+        self._process.start()
+        tasks_in.close()
+        reports_out.close()
+
+    @classmethod
+    def start(cls, warm: Sequence[str] = ()) -> Helper | None:
+        return cls(warm) if can_fork() else None
+
+    def __enter__(self) -> Helper:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """End the helper (it finishes the job it is on first)."""
+        if self._process.is_alive():
+            with contextlib.suppress(BrokenPipeError, OSError):  # it has just ended
+                self._send.send(None)
+        self._send.close()
+        self._process.join()
+        self._reports.close()
+
+    def run(self, factory: JobFactory, args: tuple[object, ...], theirs: Sequence[str]) -> None:
+        """Run ``factory(*args)``: the jobs labelled in ``theirs`` in the helper, the
+        others here, at the same time.
+
+        Raises:
+            RuntimeError: a job in the helper failed (its label and traceback), or
+                the helper died without a report.
+            Exception: whatever a job here raised (after the helper's report).
+        """
+        labels = frozenset(theirs)
+        self._send.send((factory, args, labels))
+        try:
+            for job in factory(*args):
+                if job.label not in labels:
+                    job.action()
+        finally:
+            try:
+                report = self._reports.recv()
+            except EOFError:
+                code = self._process.exitcode
+                report = ("the helper's outputs", f"it ended without a report (exit {code})")
+        if report is not None:
+            label, text = report
+            raise RuntimeError(f"writing {label} failed in the helper process:\n{text}")

@@ -93,7 +93,7 @@ def clip_speed(nu: Sequence[float], u_max: float) -> Vec3:
 
 
 def all_finite(*values: float) -> bool:
-    return all(math.isfinite(v) for v in values)
+    return all(map(math.isfinite, values))
 
 
 # -- leader reports ------------------------------------------------------------------
