@@ -89,8 +89,36 @@ position_ned_m = [-63.0, -20.0, 0.0]
 """The Otter pair of :func:`world` as a scenario file, for the whole command."""
 
 
+def command_run(repeat: int) -> float:
+    """Wall time [s] of the command a user types, ``flexfollow run otter_pair.toml``:
+    a fresh interpreter, its imports, loading and checking the file, the
+    simulation and every output (median of ``repeat``)."""
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    walls = []
+    with tempfile.TemporaryDirectory() as tmp:
+        scenario = Path(tmp) / "otter_pair.toml"
+        scenario.write_text(OTTER_PAIR_TOML)
+        for k in range(repeat):
+            cmd = [sys.executable, "-c", "from flexfollow.cli import main; main()", "run",
+                   str(scenario), "--out", str(Path(tmp) / f"out{k}")]  # fmt: skip
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True)
+            walls.append(time.perf_counter() - t0)
+    whole = statistics.median(walls)
+    print(f"the command `flexfollow run` on the Otter pair 600 s (a new process: imports, "
+          f"file, simulation, outputs): {whole:.2f} s wall, {600.0 / whole:.0f}x real time "
+          f"(target ≥ 300x)")  # fmt: skip
+    return whole
+
+
 def cli_run(repeat: int) -> None:
-    """The whole ``flexfollow run`` of the Otter pair, outputs included, and each part's share."""
+    """The whole ``flexfollow run`` of the Otter pair, outputs included, and each part's share:
+    as a command (:func:`command_run`), and inside one interpreter (imports done)."""
+    command_run(repeat)
     import tempfile
     from pathlib import Path
 
@@ -103,7 +131,7 @@ def cli_run(repeat: int) -> None:
         "simulation": (cli, "_run_with_progress"),
         "metrics": (cli, "_follower_metrics"),
         # the figures, the CSV and the MCAP log, split between two processes
-        "outputs": (cli, "run_jobs"),
+        "outputs": (cli.Helper, "run"),
     }
     originals = {k: getattr(m, f) for k, (m, f) in names.items()}
 
@@ -132,8 +160,8 @@ def cli_run(repeat: int) -> None:
         for key, (mod, fn) in names.items():
             setattr(mod, fn, originals[key])
     whole = statistics.median(wholes)
-    print(f"flexfollow run, Otter pair 600 s (10 Hz outputs): {whole:.2f} s wall, "
-          f"{600.0 / whole:.0f}x real time (target ≥ 300x)")  # fmt: skip
+    print(f"cli.run_scenario in this interpreter (imports already done), Otter pair 600 s "
+          f"(10 Hz outputs): {whole:.2f} s wall, {600.0 / whole:.0f}x real time")  # fmt: skip
     for key in names:
         m = statistics.median(parts[key])
         print(f"  {key:>10}: {m:6.2f} s  ({100 * m / whole:4.1f} %)")
