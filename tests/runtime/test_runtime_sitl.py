@@ -11,8 +11,6 @@ Skipped, saying so, where the ArduPilot SITL binary is absent
 from __future__ import annotations
 
 import socket
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +20,7 @@ pytest.importorskip("pymavlink")
 
 from flexfollow.runtime import analysis, mav
 from flexfollow.runtime.publish import Legs, parse_legs
-from flexfollow.runtime.sitl import SitlBoat, run_leader, sitl_dir
+from flexfollow.runtime.sitl import SitlBoat, node_process, run_leader, sitl_dir
 
 pytestmark = pytest.mark.skipif(
     sitl_dir() is None,
@@ -59,7 +57,6 @@ def test_node_drives_an_ardupilot_boat_into_formation(tmp_path: Path) -> None:
         s.bind(("127.0.0.1", 0))
         lport = int(s.getsockname()[1])
     legs = Legs(parse_legs(f"2@0:{LEG},2@90:{LEG}"))
-    node = None
     link = mav.connect(f"udpout:127.0.0.1:{lport}", source_system=2, source_component=1)
     with SitlBoat(tmp_path / "sitl", speedup=5.0) as boat:
         try:
@@ -68,23 +65,12 @@ def test_node_drives_an_ardupilot_boat_into_formation(tmp_path: Path) -> None:
             boat.wait_ready()
             cfg = tmp_path / "follow.toml"
             cfg.write_text(CONFIG.format(url=boat.serial1, lport=lport))
-            log = (tmp_path / "node.log").open("wb")
-            node = subprocess.Popen(
-                [sys.executable, "-c", "from flexfollow.cli import main; main()", "follow",
-                 str(cfg)], stdout=log, stderr=subprocess.STDOUT,
-            )  # fmt: skip
-            boat.wait_mode(15)  # the node took GUIDED and armed (it is allowed to)
-            _, track = run_leader(boat, legs, LEADER_START, 2 * LEG, extra_links=[link])
+            with node_process(cfg, tmp_path / "node.log") as node:
+                boat.wait_mode(15)  # the node took GUIDED and armed (it is allowed to)
+                _, track = run_leader(boat, legs, LEADER_START, 2 * LEG, extra_links=[link])
         finally:
-            if node is not None:
-                node.terminate()
-                try:
-                    node.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    node.kill()
-                    node.wait()
             link.close()
-    assert node is not None and node.returncode == 0
+    assert node.returncode == 0
     assert '"event": "shutdown"' in (tmp_path / "node.log").read_text()
     states = [legs.state(float(t)) for t in track.t]
     lead = np.array([s.position[:2] for s in states]) + np.array(LEADER_START[:2])

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import math
 import socket
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +22,7 @@ pytest.importorskip("pymavlink")
 from flexfollow.runtime import analysis, mav
 from flexfollow.runtime.mav import MAV
 from flexfollow.runtime.publish import Legs, parse_legs
-from flexfollow.runtime.sitl import SitlBoat, run_leader, sitl_dir
+from flexfollow.runtime.sitl import SitlBoat, node_process, run_leader, sitl_dir
 
 _DIR = sitl_dir()
 pytestmark = pytest.mark.skipif(
@@ -62,7 +60,6 @@ def test_node_flies_an_ardupilot_copter_in_formation(tmp_path: Path) -> None:
         s.bind(("127.0.0.1", 0))
         lport = int(s.getsockname()[1])
     legs = Legs(parse_legs(f"5@0:{LEG},5@90:{LEG}"))
-    node = None
     link = mav.connect(f"udpout:127.0.0.1:{lport}", source_system=2, source_component=1)
     with SitlBoat(tmp_path / "sitl", speedup=5.0, frame="copter") as copter:
         try:
@@ -75,23 +72,12 @@ def test_node_flies_an_ardupilot_copter_in_formation(tmp_path: Path) -> None:
             copter.wait_altitude(9.0)
             cfg = tmp_path / "follow.toml"
             cfg.write_text(CONFIG.format(url=copter.serial1, lport=lport, d=D))
-            log = (tmp_path / "node.log").open("wb")
-            node = subprocess.Popen(
-                [sys.executable, "-c", "from flexfollow.cli import main; main()", "follow",
-                 str(cfg)], stdout=log, stderr=subprocess.STDOUT,
-            )  # fmt: skip
-            copter.wait_node(tmp_path / "node.log")
-            _, track = run_leader(copter, legs, LEADER_START, 2 * LEG, extra_links=[link])
+            with node_process(cfg, tmp_path / "node.log") as node:
+                copter.wait_node(tmp_path / "node.log")
+                _, track = run_leader(copter, legs, LEADER_START, 2 * LEG, extra_links=[link])
         finally:
-            if node is not None:
-                node.terminate()
-                try:
-                    node.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    node.kill()
-                    node.wait()
             link.close()
-    assert node is not None and node.returncode == 0
+    assert node.returncode == 0
     node_log = (tmp_path / "node.log").read_text()
     assert '"request_mode"' not in node_log and '"request_arm"' not in node_log
     states = [legs.state(float(t)) for t in track.t]

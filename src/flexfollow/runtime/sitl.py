@@ -19,8 +19,10 @@ from __future__ import annotations
 import math
 import os
 import subprocess
+import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -331,3 +333,24 @@ def run_leader(
                                              v, s.heading)  # fmt: skip
         time.sleep(0.005)
     return t0, boat.track(t0)
+
+
+@contextmanager
+def node_process(config: Path, log: Path) -> Iterator[subprocess.Popen[bytes]]:
+    """``flexfollow follow CONFIG`` in a process of its own (this interpreter), its
+    output into ``log``; on leaving, SIGTERM (the node's clean shutdown) and SIGKILL
+    if it has not ended 10 s later. The process's ``returncode`` is set afterwards."""
+    with log.open("wb") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", "from flexfollow.cli import main; main()", "follow",
+             str(config)], stdout=out, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+        try:
+            yield proc
+        finally:
+            proc.terminate()
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
