@@ -276,7 +276,19 @@ def run_follow(leg: float, work: Path) -> dict[str, Any]:
     return _measured(tt, own, legs, leg) | {"home": link.home, "start_px4_s": start}
 
 
-def run_node(leg: float, work: Path, time_constant: float = 0.6) -> dict[str, Any]:
+NODE_TIME_CONSTANT = 0.15
+"""The node's ``vehicle.time_constant_s`` for PX4 SIH [s], which sets its gains
+(loop time constant K = 2 τ + 4 τ_d = 0.7 s with τ_d = 0.1 s). Not the copter's
+lag: identified on this SITL (docs/runtime.md, "PX4 SIH's response"), a velocity
+step is 0.65 done in 0.35-0.45 s after 0.1-0.2 s, then creeps to 1 over ~7 s
+(PX4's PI velocity loop against SIH's drag), which the margin rule would turn
+into K ≈ 1.4 s. A stiffer position loop is what rejects the EKF's velocity
+error (0.25 m/s, 16-20 s period, along the body's right axis) that PX4
+regulates the copter on: measured, τ = 0.6 / 0.4 / 0.3 / 0.2 / 0.15 s gave
+steady offsets of 0.55-0.69 / 0.40-0.54 / 0.32-0.43 / 0.25-0.32 / 0.21-0.26 m."""
+
+
+def run_node(leg: float, work: Path, time_constant: float = NODE_TIME_CONSTANT) -> dict[str, Any]:
     px4 = Px4(work)
     clock = None
     node = None
@@ -369,7 +381,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--leg", type=float, default=60.0)
     ap.add_argument("--only", choices=("node", "follow"))
-    ap.add_argument("--time-constant", type=float, default=0.6,
+    ap.add_argument("--time-constant", type=float, default=NODE_TIME_CONSTANT,
                     help="the node's vehicle.time_constant_s [s]: its gains follow it")  # fmt: skip
     ap.add_argument("--out", type=Path, default=Path("out/runtime_vs_px4_follow.json"))
     args = ap.parse_args()

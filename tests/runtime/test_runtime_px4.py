@@ -7,8 +7,10 @@ arms, and climbs into a slot 8 m behind and 8 m above a leader that flies
 copter. PX4's SIH runs in real time only,
 so the legs are short. What it checks: the OFFBOARD hand-over, reaching the
 slot, coming back to it after the turn, never closer than 0.8·D. (The steady
-offsets are printed: with today's default profile they are 1-3 m, against
-PX4 Follow-Target's ~0.4 m, see docs/runtime.md.)
+offsets are printed; the longer legs of benchmarks/runtime_vs_px4_follow.py
+compare them with PX4 Follow-Target's, docs/runtime.md.) The node's
+time_constant_s of 0.15 s sets its gains for PX4 SIH (the benchmark's
+NODE_TIME_CONSTANT, which says why).
 Skipped, saying so, where the PX4 SITL binary is absent
 (FLEXFOLLOW_PX4, or FLEXFOLLOW_SHARED/px4, or ../shared/px4).
 """
@@ -63,7 +65,7 @@ url = "udpin:127.0.0.1:{vport}"
 autopilot = "px4"
 frame = "copter"
 sysid = {sysid}
-time_constant_s = 0.6
+time_constant_s = 0.15
 command_delay_s = 0.1
 max_speed_mps = 10.0
 allow_arm = true
