@@ -41,6 +41,7 @@ allow_mode_change = true
 [leader]
 url = "udpin:127.0.0.1:{lport}"
 sysid = 2
+source = "follow_target"
 [formation]
 distance_m = 30.0
 bearing_deg = 270.0
@@ -116,7 +117,7 @@ def test_three_processes_reach_and_hold_the_formation(tmp_path: Path) -> None:
         ))  # fmt: skip
         procs.append(subprocess.Popen(
             _cli("publish-leader", "--to", f"udpout:127.0.0.1:{lport}",
-                 "--circle", f"{RADIUS},{SPEED}", "--message", "global_position_int",
+                 "--circle", f"{RADIUS},{SPEED}", "--message", "follow_target",  # float m/s
                  "--speedup", str(SPEEDUP),
                  "--duration", str(DURATION + 30)),
             stdout=logs["pub"], stderr=subprocess.STDOUT, env=env,
@@ -141,11 +142,13 @@ def test_three_processes_reach_and_hold_the_formation(tmp_path: Path) -> None:
     reference = _in_process_steady(conf)
     print(f"steady offset across processes {fig.steady[0]:.3f} m, in-process {reference:.3f} m")
     assert fig.time_to_tolerance < 100.0
-    # Measured: 0.10-0.11 m across processes, 0.043 m in-process (2.4x: the issue's 2x is
-    # not met). Until the node's gains followed the Otter's course time constant (6.8 s)
-    # both were 5.4 m and oscillating, and "within 2x" held for a badly tuned follower.
-    # The residual 0.1 m is the link (10 Hz GLOBAL_POSITION_INT fixes, cm quantisation,
-    # stamps of two simulated clocks); docs/runtime.md.
+    # Measured: 0.089-0.093 m across processes with the leader as FOLLOW_TARGET (float
+    # velocity; 0.10-0.12 m as GLOBAL_POSITION_INT, whose cm/s velocity turns the 30 m
+    # slot by up to 3 mrad), 0.043 m in-process (2.1-2.2x: the issue's 2x is not met).
+    # The in-process figure is the same at the node's rates (10 Hz control, a 10 Hz
+    # link: 0.0425-0.0437 m), so the rest is the processes' own clocks and the age of
+    # the fixes; docs/runtime.md. Until the node's gains followed the Otter's course
+    # time constant (6.8 s) both were 5.4 m and oscillating.
     assert reference <= 0.1  # the in-process follower holds the slot on the circle
     assert fig.steady[0] <= 0.15
     if fig.steady[0] > 2.0 * reference:  # the issue's target, not met yet (issue 11)

@@ -126,17 +126,23 @@ def tracks_from_recording(
     """(t, own NED, leader NED at t, leader velocity at t) from a node's MCAP recording
     (horizontal, or all three axes with ``three_d``).
 
-    Uses the GLOBAL_POSITION_INT messages the node received (own and leader),
-    in node time, about the first own fix; the leader is interpolated to the
-    own messages' times.
+    Uses the GLOBAL_POSITION_INT messages the node received (own and leader;
+    the leader's may be FOLLOW_TARGET instead), in node time, about the first
+    own fix; the leader is interpolated to the own messages' times.
     """
     from flexfollow.runtime.record import read
 
     own_t, own_ll, lead_t, lead_ll, lead_v = [], [], [], [], []
     for topic, msg in read(path):
-        if topic != "/mavlink/in" or msg["type"] != "GLOBAL_POSITION_INT":
+        if topic != "/mavlink/in" or msg["type"] not in ("GLOBAL_POSITION_INT", "FOLLOW_TARGET"):
             continue
         f = msg["fields"]
+        if msg["type"] == "FOLLOW_TARGET":  # alt [m] and vel [m/s] as floats
+            if msg["src_system"] == leader_sysid:
+                lead_t.append(msg["t"])
+                lead_ll.append((f["lat"] * 1e-7, f["lon"] * 1e-7, float(f["alt"])))
+                lead_v.append(tuple(float(x) for x in f["vel"]))
+            continue
         ll = (f["lat"] * 1e-7, f["lon"] * 1e-7, f["alt"] * 1e-3)
         if msg["link"] == "vehicle" and msg["src_system"] == vehicle_sysid:
             own_t.append(msg["t"])
