@@ -163,6 +163,8 @@ def cli_run(repeat: int) -> None:
     print(f"cli.run_scenario in this interpreter (imports already done), Otter pair 600 s "
           f"(10 Hz outputs): {whole:.2f} s wall, {600.0 / whole:.0f}x real time")  # fmt: skip
     for key in names:
+        if key not in parts:  # one process (no fork): the outputs ran by run_jobs
+            continue
         m = statistics.median(parts[key])
         print(f"  {key:>10}: {m:6.2f} s  ({100 * m / whole:4.1f} %)")
 

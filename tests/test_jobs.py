@@ -92,7 +92,8 @@ def test_a_helper_forked_early_runs_its_share_of_jobs_sent_later(tmp_path: Path)
         for round_ in range(2):  # one helper serves several runs (a scenario's variants)
             folder = tmp_path / str(round_)
             folder.mkdir()
-            helper.run(_pid_jobs, (str(folder), 4), ["f1", "f3"])
+            args = (str(folder), 4)
+            helper.run(_pid_jobs, args, _pid_jobs(*args), ["f1", "f3"])
             texts = {i: (folder / f"f{i}.txt").read_text().split() for i in range(4)}
             assert [texts[i][0] for i in range(4)] == ["0", "1", "2", "3"]
             assert {texts[i][-1] for i in (0, 2)} == {str(os.getpid())}
@@ -107,7 +108,30 @@ def test_a_failure_in_the_early_helper_names_the_job(tmp_path: Path) -> None:
         with pytest.raises(
             RuntimeError, match=r"(?s)writing there\.png failed.*no room on the disk"
         ):
-            helper.run(_failing_jobs, (str(tmp_path),), ["there.png"])
+            helper.run(_failing_jobs, (str(tmp_path),), _failing_jobs(str(tmp_path)), ["there.png"])
         assert (tmp_path / "here.txt").exists()  # this process's share was still written
     finally:
         helper.close()
+
+
+@needs_fork
+def test_a_dead_helper_or_unpicklable_arguments_still_write_every_output(tmp_path: Path) -> None:
+    """Where the early helper cannot take its share, run_jobs writes every job."""
+    helper = Helper()
+    try:
+        helper._process.kill()  # the helper is gone before the work exists
+        helper._process.join()
+        args = (str(tmp_path), 4)
+        helper.run(_pid_jobs, args, _pid_jobs(*args), ["f1", "f3"])
+        assert all((tmp_path / f"f{i}.txt").exists() for i in range(4))
+        sub = tmp_path / "b"
+        sub.mkdir()
+        unpicklable = (str(sub), 2, lambda: None)  # a lambda does not pickle
+        helper.run(_pid_jobs_extra, unpicklable, _pid_jobs_extra(*unpicklable), ["f1"])
+        assert all((sub / f"f{i}.txt").exists() for i in range(2))
+    finally:
+        helper.close()
+
+
+def _pid_jobs_extra(folder: str, n: int, _extra: object) -> list[Job]:
+    return _pid_jobs(folder, n)

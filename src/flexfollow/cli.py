@@ -305,23 +305,29 @@ def _draw(draw: Callable[[], Figure], path: Path) -> Path:
     return plots.save(draw(), path)
 
 
-def _log_jobs(result: SimResult, folder: Path, mcap: bool, t0_ns: int) -> list[Job]:
-    """The CSV time series (and the tow's) and the MCAP log of one run as jobs."""
+def _write_log(name: str, *args: Any, **kwargs: Any) -> None:
+    """``flexfollow.logs.<name>(*args, **kwargs)``, importing the log writers (and
+    the MCAP library) only in the process that writes."""
     from flexfollow import logs
 
+    getattr(logs, name)(*args, **kwargs)
+
+
+def _log_jobs(result: SimResult, folder: Path, mcap: bool, t0_ns: int) -> list[Job]:
+    """The CSV time series (and the tow's) and the MCAP log of one run as jobs."""
     samples = result.time.size * len(result.names)
     cost = {name: per * samples for name, per in LOG_COST_S.items()}
     jobs = [
         Job("timeseries.csv", cost["timeseries.csv"],
-            lambda: logs.write_csv(result, folder / "timeseries.csv")),
+            partial(_write_log, "write_csv", result, folder / "timeseries.csv")),
     ]  # fmt: skip
     if result.tows:
-        jobs.append(Job("tow.csv", cost["tow.csv"],
-                        lambda: logs.write_tow_csv(result, folder / "tow.csv")))  # fmt: skip
+        write = partial(_write_log, "write_tow_csv", result, folder / "tow.csv")
+        jobs.append(Job("tow.csv", cost["tow.csv"], write))
     if mcap:
         every = max(1, round(1.0 / (MCAP_RATE_HZ * result.sample_dt)))
-        jobs.append(Job("run.mcap", cost["run.mcap"], lambda: logs.write_mcap(
-            result, folder / "run.mcap", every_n=every, start_ns=t0_ns
+        jobs.append(Job("run.mcap", cost["run.mcap"], partial(
+            _write_log, "write_mcap", result, folder / "run.mcap", every_n=every, start_ns=t0_ns
         )))  # fmt: skip
     return jobs
 
@@ -448,7 +454,7 @@ def _run_variants(
         figs = [j for j in work if j.label.endswith(".png")]
         # figures and logs are independent: split between this process and a helper
         if helper is not None:
-            helper.run(_output_jobs, args, _helper_share(work))
+            helper.run(_output_jobs, args, work, _helper_share(work))
         else:
             run_jobs(work)
         m["output_interval_s"] = result.sample_dt

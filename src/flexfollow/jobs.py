@@ -27,6 +27,7 @@ import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
+from multiprocessing.reduction import ForkingPickler
 
 __all__ = ["Helper", "Job", "can_fork", "die_with_parent", "run_jobs"]
 
@@ -146,29 +147,41 @@ JobFactory = Callable[..., Sequence[Job]]
 helper builds the same jobs from the same (pickled) arguments."""
 
 
-def _serve(warm: Sequence[str], inbox: Connection, out: Connection, parent: int) -> None:
+def _serve(
+    warm: Sequence[str],
+    inbox: Connection,
+    out: Connection,
+    parent: int,
+    theirs: Sequence[Connection],
+) -> None:
     die_with_parent(parent)
+    for conn in theirs:  # the parent's ends, inherited: else no EOF when it closes its own
+        conn.close()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     for name in warm:  # the imports the jobs will need, while the parent computes
-        importlib.import_module(name)
-    while True:
-        try:
-            task = inbox.recv()
-        except EOFError:
-            break
-        if task is None:
-            break
-        factory, args, labels = task
-        label = "the outputs"
-        try:
+        with contextlib.suppress(Exception):  # a job that needs it will say what is wrong
+            importlib.import_module(name)
+    label = "the outputs"
+    try:
+        while True:
+            try:
+                task = inbox.recv()
+            except EOFError:
+                break
+            if task is None:
+                break
+            factory, args, labels = task
+            label = "the outputs"
             for job in factory(*args):
                 label = job.label
                 if job.label in labels:
                     job.action()
-        except BaseException:  # the failure goes back to the parent, named
+            out.send(None)
+    except BaseException:  # the failure goes back to the parent, named
+        with contextlib.suppress(OSError):
             out.send((label, traceback.format_exc()))
-            out.close()
-            os._exit(1)
-        out.send(None)
+        out.close()
+        os._exit(1)
     out.close()
     os._exit(0)
 
@@ -188,11 +201,14 @@ class Helper:
         tasks_in, self._send = ctx.Pipe(duplex=False)  # tasks: here -> helper
         self._reports, reports_out = ctx.Pipe(duplex=False)  # reports: helper -> here
         self._process = ctx.Process(
-            target=_serve, args=(tuple(warm), tasks_in, reports_out, os.getpid()), daemon=True
+            target=_serve,
+            args=(tuple(warm), tasks_in, reports_out, os.getpid(), (self._send, self._reports)),
+            daemon=True,
         )
         self._process.start()
         tasks_in.close()
         reports_out.close()
+        self._alive = True
 
     @classmethod
     def start(cls, warm: Sequence[str] = ()) -> Helper | None:
@@ -206,16 +222,27 @@ class Helper:
 
     def close(self) -> None:
         """End the helper (it finishes the job it is on first)."""
-        if self._process.is_alive():
+        if self._alive and self._process.is_alive():
             with contextlib.suppress(BrokenPipeError, OSError):  # it has just ended
                 self._send.send(None)
         self._send.close()
         self._process.join()
         self._reports.close()
 
-    def run(self, factory: JobFactory, args: tuple[object, ...], theirs: Sequence[str]) -> None:
-        """Run ``factory(*args)``: the jobs labelled in ``theirs`` in the helper, the
-        others here, at the same time.
+    def run(
+        self,
+        factory: JobFactory,
+        args: tuple[object, ...],
+        work: Sequence[Job],
+        theirs: Sequence[str],
+    ) -> None:
+        """Run ``work`` (= ``factory(*args)``, built here): the jobs labelled in
+        ``theirs`` in the helper, which builds the list again from the pickled
+        arguments, the others here, at the same time.
+
+        Where the helper cannot take its share (the arguments do not pickle, or it
+        has died), every job runs by :func:`run_jobs` instead: the outputs are
+        written either way.
 
         Raises:
             RuntimeError: a job in the helper failed (its label and traceback), or
@@ -223,17 +250,36 @@ class Helper:
             Exception: whatever a job here raised (after the helper's report).
         """
         labels = frozenset(theirs)
-        self._send.send((factory, args, labels))
+        if not labels:
+            for job in work:
+                job.action()
+            return
         try:
-            for job in factory(*args):
+            payload = ForkingPickler.dumps((factory, args, labels))
+        except Exception:  # an argument that does not pickle: not the helper's work
+            run_jobs(work)
+            return
+        try:
+            if not self._alive:
+                raise BrokenPipeError
+            self._send.send_bytes(payload)
+        except OSError:  # the helper has died: its reason went to stderr
+            self._alive = False
+            run_jobs(work)
+            return
+        try:
+            for job in work:
                 if job.label not in labels:
                     job.action()
         finally:
             try:
                 report = self._reports.recv()
             except EOFError:
+                self._alive = False
+                self._process.join(timeout=5.0)
                 code = self._process.exitcode
                 report = ("the helper's outputs", f"it ended without a report (exit {code})")
         if report is not None:
+            self._alive = False
             label, text = report
             raise RuntimeError(f"writing {label} failed in the helper process:\n{text}")

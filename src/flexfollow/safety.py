@@ -566,7 +566,9 @@ class SafetyFilter:
             obstacles.tolist(), obstacle_velocities.tolist(), strict=True
         ):
             px, py = ax - (ox + wx * th), ay - (oy + wy * th)
-            pz = 0.0 if flat else az - (oz + wz * th)
+            pz = az - (oz + wz * th)
+            if flat:
+                pz *= 0.0  # as p * (1, 1, 0): 0, or NaN for a non-finite height
             dist = math.sqrt(px * px + py * py + pz * pz)
             if not dist >= 1e-3:  # near the fallback direction (or not finite): arrays
                 return False
@@ -636,7 +638,9 @@ class SafetyFilter:
         u_min = self.config.u_min
         speed_h = math.hypot(float(x[0]), float(x[1]))
         fast = (u_min <= 0.0 or speed_h >= u_min) and self._clear(x, r, v, obs, vel, predicted)
-        if not fast:
+        if fast:
+            n = bounds = np.zeros(0)  # not needed: every barrier holds
+        else:
             n, bounds, _ = self.constraints(r, v, obs, vel, predicted)
         if fast or (bool(np.all(n @ x >= bounds)) and (u_min <= 0.0 or speed_h >= u_min)):
             if not self.config.turn_limited:
@@ -821,7 +825,7 @@ class SafetyFilter:
             the same arithmetic on 1-D arrays, without the candidate axis."""
             w_b = c.rate_at(u_b)
             cx, cy = out[:2].tolist()
-            spd = math.hypot(cx, cy)
+            spd = float(np.hypot(cx, cy))  # np.hypot, as margins(): math.hypot can differ
             chi_c = float(np.arctan2(np.array([cy]), np.array([cx]))[0]) if spd > 1e-9 else chi0
             w1 = math.inf if c.turn_rate is None else c.turn_rate
             if c.turn_radius is not None:
@@ -1455,12 +1459,12 @@ class SafeController:
             self.leader.add(float(t), m)
         est = self.leader.state(float(t))
         lp, lv = (None, None) if est is None else est
-        nu = cmd.velocity
+        nu = np.asarray(cmd.velocity, dtype=np.float64)
         sent = nu.tolist()
         if not all(map(math.isfinite, sent)):
             nu = np.zeros(3)
         out, action = self.layer.apply(float(t), own, nu, lp, lv, neighbours)
-        if action is SafetyAction.NONE and out.tolist() == sent:
+        if action is SafetyAction.NONE and out.tolist() == sent:  # as np.array_equal
             return cmd
         acc = cmd.acceleration if action is SafetyAction.NONE else None
         return Command.from_velocity(

@@ -23,6 +23,7 @@ pytest.importorskip("pymavlink")
 from flexfollow.runtime import analysis, config
 from flexfollow.runtime.node import build_follower
 from flexfollow.runtime.publish import circle_from_start
+from flexfollow.sim.links import LeaderLink
 from flexfollow.sim.world import Body, World
 from flexfollow.vehicles.usv import otter
 
@@ -41,7 +42,7 @@ allow_mode_change = true
 [leader]
 url = "udpin:127.0.0.1:{lport}"
 sysid = 2
-source = "follow_target"
+source = "{source}"
 [formation]
 distance_m = 30.0
 bearing_deg = 270.0
@@ -77,7 +78,9 @@ def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
             p.wait()
 
 
-def _in_process_steady(conf: config.FollowConfig) -> float:
+def _in_process_steady(
+    conf: config.FollowConfig, dt: float = 0.05, link: LeaderLink | None = None
+) -> float:
     legs = circle_from_start(RADIUS, SPEED)
     world = World(
         [
@@ -88,9 +91,10 @@ def _in_process_steady(conf: config.FollowConfig) -> float:
                 controller=build_follower(conf),
                 position=np.array([START[0], START[1], 0.0]),
                 leader="leader",
+                link=link,
             ),
         ],
-        dt=0.05,
+        dt=dt,
     )
     r = world.run(DURATION)
     fig = analysis.figures(
@@ -100,10 +104,12 @@ def _in_process_steady(conf: config.FollowConfig) -> float:
     return fig.steady[0]
 
 
-def test_three_processes_reach_and_hold_the_formation(tmp_path: Path) -> None:
+@pytest.mark.parametrize("message", ["follow_target", "global_position_int"])
+def test_three_processes_reach_and_hold_the_formation(tmp_path: Path, message: str) -> None:
     vport, lport = _free_udp_port(), _free_udp_port()
     cfg_path = tmp_path / "follow.toml"
-    cfg_path.write_text(CONFIG.format(vport=vport, lport=lport, speedup=SPEEDUP, duration=DURATION))
+    cfg_path.write_text(CONFIG.format(vport=vport, lport=lport, speedup=SPEEDUP,
+                                      duration=DURATION, source=message))  # fmt: skip
     conf = config.load(cfg_path)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     procs: list[subprocess.Popen[bytes]] = []
@@ -117,7 +123,7 @@ def test_three_processes_reach_and_hold_the_formation(tmp_path: Path) -> None:
         ))  # fmt: skip
         procs.append(subprocess.Popen(
             _cli("publish-leader", "--to", f"udpout:127.0.0.1:{lport}",
-                 "--circle", f"{RADIUS},{SPEED}", "--message", "follow_target",  # float m/s
+                 "--circle", f"{RADIUS},{SPEED}", "--message", message,
                  "--speedup", str(SPEEDUP),
                  "--duration", str(DURATION + 30)),
             stdout=logs["pub"], stderr=subprocess.STDOUT, env=env,
@@ -140,7 +146,10 @@ def test_three_processes_reach_and_hold_the_formation(tmp_path: Path) -> None:
     end = float(t[-1])
     fig = analysis.figures(t, own, lead, lead_v, 30.0, 270.0, [end], steady_window=STEADY)
     reference = _in_process_steady(conf)
-    print(f"steady offset across processes {fig.steady[0]:.3f} m, in-process {reference:.3f} m")
+    # the same at the node's rates: 10 Hz control, the leader over a 10 Hz link
+    at_rate = _in_process_steady(conf, dt=0.1, link=LeaderLink(10.0, seed=1))
+    print(f"{message}: steady offset across processes {fig.steady[0]:.3f} m, in-process "
+          f"{reference:.3f} m (at the node's rates {at_rate:.3f} m)")  # fmt: skip
     assert fig.time_to_tolerance < 100.0
     # Measured: 0.089-0.093 m across processes with the leader as FOLLOW_TARGET (float
     # velocity; 0.10-0.12 m as GLOBAL_POSITION_INT, whose cm/s velocity turns the 30 m
@@ -149,7 +158,7 @@ def test_three_processes_reach_and_hold_the_formation(tmp_path: Path) -> None:
     # link: 0.0425-0.0437 m), so the rest is the processes' own clocks and the age of
     # the fixes; docs/runtime.md. Until the node's gains followed the Otter's course
     # time constant (6.8 s) both were 5.4 m and oscillating.
-    assert reference <= 0.1  # the in-process follower holds the slot on the circle
+    assert reference <= 0.1 and at_rate <= 0.1  # in-process: the slot held on the circle
     assert fig.steady[0] <= 0.15
     if fig.steady[0] > 2.0 * reference:  # the issue's target, not met yet (issue 11)
         pytest.xfail(f"across processes {fig.steady[0]:.3f} m > 2x in-process {reference:.3f} m")

@@ -7,12 +7,14 @@ its own GLOBAL_POSITION_INT, as the autopilot reports it, is relayed to
 GUIDED with the default profile at D = 0: the slot is the point on the
 surface above the Sub (docs/runtime.md, "boat above a Sub"). The boat starts
 about 40 m from it. Both SITLs run 3× faster than real time; the two tracks
-are paired by the wall clock at which the test received each report.
+are paired by the wall clock at which the test received each report, and
+timed on the Sub's clock.
 Skipped, saying so, where the ArduSub or ArduRover SITL binary is absent.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import socket
 import time
@@ -97,10 +99,12 @@ def test_node_keeps_an_ardupilot_boat_above_an_ardusub_on_survey(tmp_path: Path)
         lport = int(s.getsockname()[1])
     link = mav.connect(f"udpout:127.0.0.1:{lport}", source_system=2, source_component=1)
     sub_fixes: list[tuple[float, float, float]] = []
+    sub_clock: list[tuple[float, float, float]] = []  # (wall, Sub time [s], depth [m])
     boat_fixes: list[tuple[float, float, float]] = []
     cfg = tmp_path / "follow.toml"
-    n = free_instance()  # two instances: pick both before either binds its ports
+    n = free_instance()  # two instances: the second's ports must differ from the first's
     with (
+        contextlib.closing(link),
         SitlBoat(tmp_path / "sub", instance=n, frame="sub", sysid=2, speedup=SPEEDUP,
                  home=_sub_home()) as sub,
         SitlBoat(tmp_path / "boat", instance=free_instance(n + 1), speedup=SPEEDUP) as boat,
@@ -121,13 +125,15 @@ def test_node_keeps_an_ardupilot_boat_above_an_ardusub_on_survey(tmp_path: Path)
                     msg.vx, msg.vy, msg.vz, msg.hdg,
                 )  # fmt: skip
                 sub_fixes.append((time.monotonic(), msg.lat * 1e-7, msg.lon * 1e-7))
+                sub_clock.append(
+                    (time.monotonic(), msg.time_boot_ms * 1e-3, -msg.relative_alt * 1e-3)
+                )
 
         cfg.write_text(CONFIG.format(url=boat.serial1, lport=lport, speedup=SPEEDUP))
         with node_process(cfg, tmp_path / "node.log") as node:
             total = sum(d for _, _, d in SURVEY)
             sub.pump(relay)
             t0 = sub.boot_s
-            survey_start = time.monotonic()
             next_t = 0.0
             wall_end = time.monotonic() + 3.0 * total / SPEEDUP + 120.0
             while True:
@@ -139,12 +145,11 @@ def test_node_keeps_an_ardupilot_boat_above_an_ardusub_on_survey(tmp_path: Path)
                 assert time.monotonic() < wall_end, "the SITL run took too long"
                 if t >= next_t:  # the survey set-points, 10 Hz of Sub time
                     next_t = t + 0.1
-                    depth = -sub.track_p[-1][2] if sub.track_p else 0.0
+                    depth = sub.track_p[-1][2] if sub.track_p else 0.0  # NED: z is depth
                     vd = min(max(0.5 * (DEPTH - depth), -0.5), 0.5)
                     vn, ve = _survey_velocity(t)
                     mav.send_velocity_setpoint(sub.conn, 2, 1, round(t * 1000), (vn, ve, vd))
                 time.sleep(0.003)
-        link.close()
     assert node.returncode == 0
     node_log = (tmp_path / "node.log").read_text()
     assert '"event": "shutdown"' in node_log
@@ -166,7 +171,15 @@ def test_node_keeps_an_ardupilot_boat_above_an_ardusub_on_survey(tmp_path: Path)
     heading /= np.maximum(np.hypot(*heading.T), 1e-9)[:, None]
     along = np.einsum("ij,ij->i", rel, heading)
     across = heading[:, 0] * rel[:, 1] - heading[:, 1] * rel[:, 0]
-    t = (wb - survey_start) * SPEEDUP  # Sub seconds since the survey began
+    survey_s = sum(d for _, _, d in SURVEY)
+    clock = np.array(sub_clock)
+    t = np.interp(wb, clock[:, 0], clock[:, 1]) - t0  # Sub seconds since the survey began
+    on_survey = (clock[:, 1] - t0 >= ASSEMBLE) & (clock[:, 1] - t0 <= survey_s)
+    depth = clock[on_survey, 2]
+    sub_t = clock[:, 1] - t0
+    legs_ned = sub_ned[(sub_t >= ASSEMBLE) & (sub_t <= survey_s)]
+    surveyed = float(np.sum(np.hypot(*np.diff(legs_ned, axis=0).T)))
+    speed = surveyed / (survey_s - ASSEMBLE)
     within = np.flatnonzero(gap <= 3.0)
     first = float(t[within[0]]) if within.size else math.inf
     judged = t >= ASSEMBLE
@@ -178,7 +191,11 @@ def test_node_keeps_an_ardupilot_boat_above_an_ardusub_on_survey(tmp_path: Path)
            "mean_along_m": round(float(along[judged].mean()), 2),
            "mean_across_m": round(float(across[judged].mean()), 2),
            "std_along_m": round(float(along[judged].std()), 2),
-           "std_across_m": round(float(across[judged].std()), 2)})  # fmt: skip
-    assert gap[0] > 20.0  # it did have to come to the Sub
+           "std_across_m": round(float(across[judged].std()), 2),
+           "sub_depth_m": [round(float(depth.min()), 2), round(float(depth.max()), 2)],
+           "sub_speed_mps": round(speed, 2)})  # fmt: skip
+    assert depth.min() > 4.0 and depth.max() < 6.0  # the Sub held its survey depth
+    assert speed > 0.5  # and ran its survey (1 m/s demanded)
+    assert gap[0] > 20.0  # the boat did have to come to the Sub
     assert first < ASSEMBLE
     assert rms < 2.0 and p95 < 3.0

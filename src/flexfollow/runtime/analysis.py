@@ -152,7 +152,10 @@ def tracks_from_recording(
             lead_ll.append(ll)
             lead_v.append((f["vx"] * 0.01, f["vy"] * 0.01, f["vz"] * 0.01))
     if len(own_t) < 2 or len(lead_t) < 2:
-        raise ValueError(f"{path}: too few GLOBAL_POSITION_INT messages to measure")
+        raise ValueError(
+            f"{path}: too few GLOBAL_POSITION_INT (own) or GLOBAL_POSITION_INT / "
+            "FOLLOW_TARGET (leader) messages to measure"
+        )
     ref = own_ll[0]
     o = np.asarray(own_ll)
     lo = np.asarray(lead_ll)
