@@ -489,18 +489,18 @@ def _guidance_one(
     # one (10, 3) block whose rows are the vectors: one allocation, not ten
     rows = np.array(
         [
-            (nux, nuy, nuz),
-            (ex, ey, ez),
-            (ex + delta * sx, ey + delta * sy, ez + delta * sz),
-            (lx_, ly_, lz_),
-            (hx, hy_, hz),
-            (tx, ty, tz),
-            (xx, xy, xz),
-            (fdx, fdy, fdz),
-            (oax, oay, oaz),
-            (vex, vey, vez),
+            nux, nuy, nuz,
+            ex, ey, ez,
+            ex + delta * sx, ey + delta * sy, ez + delta * sz,
+            lx_, ly_, lz_,
+            hx, hy_, hz,
+            tx, ty, tz,
+            xx, xy, xz,
+            fdx, fdy, fdz,
+            oax, oay, oaz,
+            vex, vey, vez,
         ]
-    )
+    ).reshape(10, 3)  # fmt: skip
     return Guidance(
         velocity=rows[0],
         equilibrium=rows[1],
