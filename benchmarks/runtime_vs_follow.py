@@ -17,10 +17,10 @@ within 6 m after the turn and the minimum separation, and writes them as JSON.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import socket
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -30,7 +30,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from flexfollow.runtime import analysis, mav
 from flexfollow.runtime.mav import MAV
 from flexfollow.runtime.publish import Legs, parse_legs
-from flexfollow.runtime.sitl import SitlBoat, run_leader, sitl_dir
+from flexfollow.runtime.sitl import SitlBoat, node_process, run_leader, sitl_dir
 
 D, BEARING, TOL = 30.0, 270.0, 6.0
 LEADER_START = (50.0, 30.0, 0.0)
@@ -71,9 +71,8 @@ def _free_udp_port() -> int:
 def run_once(kind: str, leg: float, speedup: float, work: Path) -> dict:
     legs = Legs(parse_legs(f"2@0:{leg},2@90:{leg}"))
     duration = 2 * leg
-    node = None
     links = []
-    with SitlBoat(work / f"sitl-{kind}", speedup=speedup) as boat:
+    with SitlBoat(work / f"sitl-{kind}", speedup=speedup) as boat, contextlib.ExitStack() as stack:
         boat.connect()
         boat.set_params(COMMON | (FOLLOW if kind == "follow" else {}))
         boat.wait_ready()
@@ -85,11 +84,7 @@ def run_once(kind: str, leg: float, speedup: float, work: Path) -> dict:
             cfg = work / "node.toml"
             cfg.write_text(NODE_CONFIG.format(url=boat.serial1, lport=lport, speedup=speedup,
                                               record=work / "node.mcap"))  # fmt: skip
-            log = (work / "node.log").open("wb")
-            node = subprocess.Popen(
-                [sys.executable, "-c", "from flexfollow.cli import main; main()", "follow",
-                 str(cfg)], stdout=log, stderr=subprocess.STDOUT,
-            )  # fmt: skip
+            stack.enter_context(node_process(cfg, work / "node.log"))  # SIGTERM on leaving
             links.append(mav.connect(f"udpout:127.0.0.1:{lport}", source_system=2,
                                      source_component=1))  # fmt: skip
             boat.wait_mode(15)  # the node has taken GUIDED and armed: the run starts
@@ -97,13 +92,6 @@ def run_once(kind: str, leg: float, speedup: float, work: Path) -> dict:
             _, track = run_leader(boat, legs, LEADER_START, duration, extra_links=links,
                                   inject=kind == "follow")  # fmt: skip
         finally:
-            if node is not None:
-                node.terminate()
-                try:
-                    node.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    node.kill()
-                    node.wait()
             for link in links:
                 link.close()
     import numpy as np
