@@ -18,6 +18,7 @@ Samples are kept at the output rate (``--output-rate``, default
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import os
@@ -289,13 +290,17 @@ def _figure_jobs(
     return jobs
 
 
-def _plot(name: str, *args: Any, **kwargs: Any) -> Figure:
-    """``flexfollow.plots.<name>(*args, **kwargs)``, importing the plotting library
-    only when a figure is drawn (half a second: not for ``--help`` or ``validate``,
-    and in the output helper while the simulation runs)."""
-    from flexfollow import plots
+def _lazy(module: str, name: str, *args: Any, **kwargs: Any) -> Any:
+    """``flexfollow.<module>.<name>(*args, **kwargs)``, importing the module only when
+    the job runs: the plotting library (half a second) and the MCAP writer are not
+    loaded for ``--help`` or ``validate``, and are loaded in the output helper while
+    the simulation runs."""
+    return getattr(importlib.import_module(f"flexfollow.{module}"), name)(*args, **kwargs)
 
-    figure: Figure = getattr(plots, name)(*args, **kwargs)
+
+def _plot(name: str, *args: Any, **kwargs: Any) -> Figure:
+    """A figure of :mod:`flexfollow.plots` (:func:`_lazy`)."""
+    figure: Figure = _lazy("plots", name, *args, **kwargs)
     return figure
 
 
@@ -305,29 +310,21 @@ def _draw(draw: Callable[[], Figure], path: Path) -> Path:
     return plots.save(draw(), path)
 
 
-def _write_log(name: str, *args: Any, **kwargs: Any) -> None:
-    """``flexfollow.logs.<name>(*args, **kwargs)``, importing the log writers (and
-    the MCAP library) only in the process that writes."""
-    from flexfollow import logs
-
-    getattr(logs, name)(*args, **kwargs)
-
-
 def _log_jobs(result: SimResult, folder: Path, mcap: bool, t0_ns: int) -> list[Job]:
     """The CSV time series (and the tow's) and the MCAP log of one run as jobs."""
     samples = result.time.size * len(result.names)
     cost = {name: per * samples for name, per in LOG_COST_S.items()}
     jobs = [
         Job("timeseries.csv", cost["timeseries.csv"],
-            partial(_write_log, "write_csv", result, folder / "timeseries.csv")),
+            partial(_lazy, "logs", "write_csv", result, folder / "timeseries.csv")),
     ]  # fmt: skip
     if result.tows:
-        write = partial(_write_log, "write_tow_csv", result, folder / "tow.csv")
+        write = partial(_lazy, "logs", "write_tow_csv", result, folder / "tow.csv")
         jobs.append(Job("tow.csv", cost["tow.csv"], write))
     if mcap:
         every = max(1, round(1.0 / (MCAP_RATE_HZ * result.sample_dt)))
         jobs.append(Job("run.mcap", cost["run.mcap"], partial(
-            _write_log, "write_mcap", result, folder / "run.mcap", every_n=every, start_ns=t0_ns
+            _lazy, "logs", "write_mcap", result, folder / "run.mcap", every_n=every, start_ns=t0_ns
         )))  # fmt: skip
     return jobs
 
