@@ -1,15 +1,15 @@
 """End to end, the paper's pairing on two real autopilots: a boat holds station above a Sub.
 
-An ArduSub SITL (system 2, vectored frame) is commanded to 5 m in GUIDED (it
-stays at the surface on this build, see the assertions) and runs a lawnmower
-survey driven by the test (1 m/s legs north and south, 25 m apart);
+An ArduSub SITL (system 2, vectored frame) dives to 5 m in GUIDED and runs a
+lawnmower survey driven by the test (1 m/s legs north and south, 25 m apart);
 its own GLOBAL_POSITION_INT, as the autopilot reports it, is relayed to
 `flexfollow follow`, which drives an ArduRover SITL boat (system 1) in
 GUIDED with the default profile at D = 0: the slot is the point on the
 surface above the Sub (docs/runtime.md, "boat above a Sub"). The boat starts
 about 40 m from it. Both SITLs run 3× faster than real time; the two tracks
 are paired by the wall clock at which the test received each report, and
-timed on the Sub's clock.
+timed on the Sub's clock. Both homes are at sea level (:data:`SEA_HOME`): the
+Sub's simulated depth sensor measures from altitude 0.
 Skipped, saying so, where the ArduSub or ArduRover SITL binary is absent.
 """
 
@@ -30,7 +30,7 @@ pytest.importorskip("pymavlink")
 from flexfollow import geodesy
 from flexfollow.runtime import mav
 from flexfollow.runtime.mav import MAV
-from flexfollow.runtime.sitl import HOME, SitlBoat, free_instance, node_process, sitl_dir
+from flexfollow.runtime.sitl import SEA_HOME, SitlBoat, free_instance, node_process, sitl_dir
 
 _DIR = sitl_dir()
 pytestmark = pytest.mark.skipif(
@@ -72,7 +72,7 @@ record = "node.mcap"
 
 
 def _sub_home() -> tuple[float, float, float, float]:
-    lat, lon, alt = geodesy.ned_to_geodetic(np.array([*SUB_START, 0.0]), HOME[:3])
+    lat, lon, alt = geodesy.ned_to_geodetic(np.array([*SUB_START, 0.0]), SEA_HOME[:3])
     return float(lat), float(lon), float(alt), 0.0
 
 
@@ -108,7 +108,8 @@ def test_node_keeps_an_ardupilot_boat_above_an_ardusub_on_survey(tmp_path: Path)
         contextlib.closing(link),
         SitlBoat(tmp_path / "sub", instance=n, frame="sub", sysid=2, speedup=SPEEDUP,
                  home=_sub_home()) as sub,
-        SitlBoat(tmp_path / "boat", instance=free_instance(n + 1), speedup=SPEEDUP) as boat,
+        SitlBoat(tmp_path / "boat", instance=free_instance(n + 1), speedup=SPEEDUP,
+                 home=SEA_HOME) as boat,
     ):  # fmt: skip
         sub.connect()
         boat.connect()
@@ -126,7 +127,7 @@ def test_node_keeps_an_ardupilot_boat_above_an_ardusub_on_survey(tmp_path: Path)
                     msg.vx, msg.vy, msg.vz, msg.hdg,
                 )  # fmt: skip
                 sub_fixes.append((time.monotonic(), msg.lat * 1e-7, msg.lon * 1e-7))
-                depth = HOME[2] - msg.alt * 1e-3  # below the surface (the homes' altitude)
+                depth = -msg.alt * 1e-3  # below mean sea level, the surface here
                 sub_clock.append((time.monotonic(), msg.time_boot_ms * 1e-3, depth))
 
         cfg.write_text(CONFIG.format(url=boat.serial1, lport=lport, speedup=SPEEDUP))
@@ -155,10 +156,10 @@ def test_node_keeps_an_ardupilot_boat_above_an_ardusub_on_survey(tmp_path: Path)
     assert '"event": "shutdown"' in node_log
     # both tracks NED about the boat's home, paired at the boat's report times
     ws = np.array([f[0] for f in sub_fixes])
-    sub_ned = np.array([geodesy.geodetic_to_ned(f[1], f[2], HOME[2], HOME[:3])[:2]
+    sub_ned = np.array([geodesy.geodetic_to_ned(f[1], f[2], 0.0, SEA_HOME[:3])[:2]
                         for f in sub_fixes])  # fmt: skip
     wb = np.array([f[0] for f in boat_fixes])
-    boat_ned = np.array([geodesy.geodetic_to_ned(f[1], f[2], HOME[2], HOME[:3])[:2]
+    boat_ned = np.array([geodesy.geodetic_to_ned(f[1], f[2], 0.0, SEA_HOME[:3])[:2]
                          for f in boat_fixes])  # fmt: skip
     keep = (wb >= ws[0]) & (wb <= ws[-1])
     wb, boat_ned = wb[keep], boat_ned[keep]
@@ -185,6 +186,8 @@ def test_node_keeps_an_ardupilot_boat_above_an_ardusub_on_survey(tmp_path: Path)
     judged = t >= ASSEMBLE
     rms = float(np.sqrt(np.mean(gap[judged] ** 2)))
     p95 = float(np.percentile(gap[judged], 95.0))
+    # the Sub's depth at the boat's report times: the 3-D separation (the boat at z = 0)
+    sep = np.hypot(gap, np.interp(wb, clock[:, 0], clock[:, 2]))
     print({"start_gap_m": round(float(gap[0]), 1), "first_within_3m_s": round(first, 1),
            "rms_m": round(rms, 2), "p95_m": round(p95, 2),
            "max_m": round(float(gap[judged].max()), 2),
@@ -194,16 +197,15 @@ def test_node_keeps_an_ardupilot_boat_above_an_ardusub_on_survey(tmp_path: Path)
            "std_across_m": round(float(across[judged].std()), 2),
            "sub_depth_m": [round(float(depth.min()), 2), round(float(depth.max()), 2)],
            "sub_speed_mps": round(speed, 2),
-           "min_gap_m": round(float(gap[judged].min()), 2)})  # fmt: skip
-    # Measured: the Sub does not dive on this SITL (0.14-0.20 m below the surface with
-    # vz = 0.5 m/s down, or a position target at 5 m, in GUIDED; the shared README
-    # says both dived): the boat then follows a Sub at the surface, whose keep-out
-    # sphere (R_s + margin = 1.5 m at D = 0) holds the slot itself, so the law and the
-    # filter pull against each other and the boat weaves 0.4-2.0 m round the Sub
-    # (docs/runtime.md). With the Sub at depth the sphere would not bind.
-    assert depth.max() < 1.0, "the Sub dived: the keep-out no longer binds, re-measure"
+           "min_gap_m": round(float(gap[judged].min()), 2),
+           "min_separation_3d_m": round(float(sep[judged].min()), 2)})  # fmt: skip
+    # Measured (sea-level homes, 3x real time): the Sub at 4.99-5.01 m, the boat
+    # within 3 m 26.6 s after the start, then RMS 0.26 m, p95 0.56 m, max 0.83 m
+    # from the point above the Sub (docs/runtime.md). At the default site's 584 m
+    # the Sub does not dive (SEA_HOME): the first assertion guards that.
+    assert depth.min() > 4.0 and depth.max() < 6.0  # the Sub surveyed at 5 m
     assert speed > 0.5  # the Sub ran its survey (1 m/s demanded)
-    assert gap[judged].min() > 0.25  # no contact (measured 0.4 m; R_s = 1 m is not held)
     assert gap[0] > 20.0  # the boat did have to come to the Sub
     assert first < ASSEMBLE
-    assert rms < 2.0 and p95 < 3.0
+    assert rms < 0.8 and p95 < 1.5
+    assert sep[judged].min() > 4.0  # above the Sub, never down on it

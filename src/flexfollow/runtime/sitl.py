@@ -36,6 +36,11 @@ from flexfollow.runtime.publish import Legs
 
 HOME = (-35.363261, 149.165230, 584.0, 0.0)
 """Home of the follower SITL (lat°, lon°, alt m, heading °): ArduPilot's default site."""
+SEA_HOME = (HOME[0], HOME[1], 0.0, HOME[3])
+"""The same site at mean sea level, for a Sub and the boats that work with it: ArduSub
+SITL's simulated depth sensor reads the water pressure at the depth below altitude 0
+(AMSL), so at the default site's 584 m it reads about -57 000 hPa, the depth loop
+saturates and the Sub stays at the surface (docs/runtime.md, "boat above a Sub")."""
 
 
 def sitl_dir() -> Path | None:
