@@ -1,8 +1,11 @@
 """End to end across processes on loopback: publish-leader + sim-vehicle + follow.
 
-The three commands run as separate processes (sped up 5× to keep CI short);
-the steady offset they reach must be within 2× of the same scenario run
-in-process by the simulator (flexfollow.sim.world).
+The three commands run as separate processes in real time, as on a boat: at
+2× the steady offset grew by a quarter and at 5× it doubled (every millisecond
+the scheduler takes is 2 or 5 ms of the vehicle's time); the steady offset
+they reach must be within 2× of the same scenario run in-process by the
+simulator (flexfollow.sim.world). The same three parts stepped in lockstep
+on one clock (the last test) show what the node's own processing adds.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from flexfollow.sim.links import LeaderLink
 from flexfollow.sim.world import Body, World
 from flexfollow.vehicles.usv import otter
 
-SPEEDUP = 5.0
+SPEEDUP = 1.0
 RADIUS, SPEED = 150.0, 1.5  # the leader turns clockwise all the time (a steady offset exists)
 DURATION = 150.0
 START = (-40.0, -30.0)  # follower start, NED [m] about the leader's start
@@ -151,14 +154,77 @@ def test_three_processes_reach_and_hold_the_formation(tmp_path: Path, message: s
     print(f"{message}: steady offset across processes {fig.steady[0]:.3f} m, in-process "
           f"{reference:.3f} m (at the node's rates {at_rate:.3f} m)")  # fmt: skip
     assert fig.time_to_tolerance < 100.0
-    # Measured: 0.089-0.093 m across processes with the leader as FOLLOW_TARGET (float
-    # velocity; 0.10-0.12 m as GLOBAL_POSITION_INT, whose cm/s velocity turns the 30 m
-    # slot by up to 3 mrad), 0.043 m in-process (2.1-2.2x: the issue's 2x is not met).
-    # The in-process figure is the same at the node's rates (10 Hz control, a 10 Hz
-    # link: 0.0425-0.0437 m), so the rest is the processes' own clocks and the age of
-    # the fixes; docs/runtime.md. Until the node's gains followed the Otter's course
-    # time constant (6.8 s) both were 5.4 m and oscillating.
+    # Measured (real time): 0.051-0.053 m with the leader as FOLLOW_TARGET, 0.077 m as
+    # GLOBAL_POSITION_INT (whose cm/s velocity turns the 30 m slot by up to 3 mrad),
+    # against 0.043 m in-process (0.044 at the node's 10 Hz and a 10 Hz link); at 2x
+    # 0.060 / 0.082 m, at 5x 0.088-0.094 / 0.10-0.12 m (docs/runtime.md).
     assert reference <= 0.1 and at_rate <= 0.1  # in-process: the slot held on the circle
-    assert fig.steady[0] <= 0.15
-    if fig.steady[0] > 2.0 * reference:  # the issue's target, not met yet (issue 11)
-        pytest.xfail(f"across processes {fig.steady[0]:.3f} m > 2x in-process {reference:.3f} m")
+    assert fig.steady[0] <= 2.0 * reference  # the issue's target
+
+
+class _Wall:
+    """The lockstep test's wall clock [s], stepped by the test."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+@pytest.mark.parametrize("phase", [0.0, 0.05])
+def test_the_three_parts_in_lockstep_match_the_simulator(tmp_path: Path, phase: float) -> None:
+    """FollowNode, SimVehicle and LeaderPublisher (the code of the three commands) in
+    one process, exchanging MAVLink datagrams over 127.0.0.1, stepped by the test
+    on one clock: nothing is left to the operating system's scheduling, so what
+    differs from the simulator is the node's own processing (encoding, geodetic
+    conversions, the clock fits and stamps, the phase of the streams against the
+    node's steps, ``phase`` [s])."""
+    from flexfollow.runtime import mav
+    from flexfollow.runtime.node import FollowNode
+    from flexfollow.runtime.publish import LeaderMessage, LeaderPublisher
+    from flexfollow.runtime.sim_vehicle import DEFAULT_HOME, SimVehicle, SimVehicleConfig
+
+    vport, lport = _free_udp_port(), _free_udp_port()
+    cfg_path = tmp_path / "follow.toml"
+    cfg_path.write_text(CONFIG.format(vport=vport, lport=lport, speedup=1.0,
+                                      duration=DURATION, source="follow_target"))  # fmt: skip
+    conf = config.load(cfg_path)
+    wall = _Wall()
+    vehicle = SimVehicle(SimVehicleConfig(model="otter", url=f"udpin:127.0.0.1:{vport}",
+                                          start=(START[0], START[1], 0.0)))  # fmt: skip
+    out = mav.connect(f"udpout:127.0.0.1:{lport}", source_system=2, source_component=1)
+    leader = LeaderPublisher(circle_from_start(RADIUS, SPEED), [out], home=DEFAULT_HOME,
+                             message=LeaderMessage.FOLLOW_TARGET)  # fmt: skip
+    try:
+        node = FollowNode(conf, wall=wall)  # records to node.mcap beside its file
+        ms = 0  # the clock in ms: the leader at 10 Hz, the vehicle at 20 Hz, the node at 10 Hz
+        node_ms = round(phase * 1000.0)
+        while ms <= round((DURATION + 3.0) * 1000.0):
+            wall.now = ms * 1e-3
+            if ms % 100 == 0:
+                leader.publish(wall.now)
+                if ms % 1000 == 0:
+                    leader.heartbeat()
+            if ms % 50 == 0:
+                vehicle.poll()
+                vehicle.step()
+            if ms >= node_ms:
+                node.step()
+                node_ms += 100
+            ms += 1
+        node.shutdown()
+    finally:
+        vehicle.close()
+        leader.close()
+        out.close()
+    t, own, lead, lead_v = analysis.tracks_from_recording(tmp_path / "node.mcap")
+    fig = analysis.figures(t, own, lead, lead_v, 30.0, 270.0, [float(t[-1])], steady_window=STEADY)
+    reference = _in_process_steady(conf)
+    print(f"lockstep, phase {phase:.2f} s: steady offset {fig.steady[0]:.4f} m, "
+          f"in-process {reference:.4f} m")  # fmt: skip
+    # Measured: 0.044-0.045 m (phases 0-80 ms) against 0.043 m: the node's processing
+    # is within 5 % of the simulator; across processes the rest grows with the
+    # speed-up (docs/runtime.md).
+    assert fig.time_to_tolerance < 100.0
+    assert fig.steady[0] <= 1.15 * reference

@@ -40,6 +40,7 @@ import math
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -118,9 +119,11 @@ class VehicleClock:
     so the node's time keeps increasing.
     """
 
-    def __init__(self, speedup: float = 1.0) -> None:
+    def __init__(self, speedup: float = 1.0, wall: Callable[[], float] = time.monotonic) -> None:
         self.speedup = speedup
-        self._wall0 = time.monotonic()
+        self.wall = wall
+        """The wall clock [s] (monotonic; a test may step its own)."""
+        self._wall0 = wall()
         self._offset = 0.0
         self._boot: float | None = None
         self._boot_wall = 0.0
@@ -128,7 +131,7 @@ class VehicleClock:
 
     def observe(self, time_boot_ms: int) -> None:
         boot = time_boot_ms * 1e-3
-        now_wall = time.monotonic()
+        now_wall = self.wall()
         if self._boot is None:
             self._offset = self.now() - boot
         elif boot + self._offset < self._last - 5.0:  # rebooted
@@ -137,7 +140,7 @@ class VehicleClock:
             self._boot, self._boot_wall = boot, now_wall
 
     def now(self) -> float:
-        wall = time.monotonic()
+        wall = self.wall()
         if self._boot is None:
             t = (wall - self._wall0) * self.speedup
         else:
@@ -184,6 +187,8 @@ class FollowNode:
         vehicle_conn, leader_conn: open pymavlink connections to use instead of
             the configured URLs (tests); ``leader_conn`` None with no
             ``leader.url`` reads the leader from the vehicle link.
+        wall: the wall clock [s] of :class:`VehicleClock` (a test that steps the
+            node, the vehicle and the leader on one clock of its own).
     """
 
     def __init__(
@@ -192,6 +197,7 @@ class FollowNode:
         *,
         vehicle_conn: Any | None = None,
         leader_conn: Any | None = None,
+        wall: Callable[[], float] = time.monotonic,
     ) -> None:
         self.config = config
         c = config
@@ -243,7 +249,7 @@ class FollowNode:
             self.leader_link.setup_signing(
                 key, sign_outgoing=False, allow_unsigned_callback=_refuse_unsigned
             )
-        self.clock = VehicleClock(node.speedup)
+        self.clock = VehicleClock(node.speedup, wall)
         self.formation = Formation(
             c.formation.distance_m, c.formation.bearing_deg, c.formation.elevation_deg
         )
@@ -656,6 +662,11 @@ class FollowNode:
                     # the law's view: l = E − r_f [m, NED] (null while lost), the
                     # own position it used and the safety layer's action
                     "error": None if g is None else [float(x) for x in g.error],
+                    # E = r_l + D [m, NED] and its feed-forward velocity v_E [m/s]
+                    "slot": None if g is None else [float(x) for x in g.equilibrium],
+                    "slot_velocity": None
+                    if g is None or g.slot_velocity is None
+                    else [float(x) for x in g.slot_velocity],
                     "own_position": None
                     if self.own.position is None
                     else [float(x) for x in self.own.position],
