@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -13,7 +14,7 @@ pytest.importorskip("pymavlink")
 from flexfollow.runtime import config as cfg
 from flexfollow.runtime import mav
 from flexfollow.runtime.node import FollowNode
-from flexfollow.runtime.publish import LeaderMessage, LeaderPublisher, Legs, parse_legs
+from flexfollow.runtime.publish import LeaderMessage, LeaderPublisher, Legs, Motion, parse_legs
 from flexfollow.runtime.sim_vehicle import SimVehicle, SimVehicleConfig
 
 BASE = """
@@ -76,13 +77,18 @@ def make_rig(
     conf: cfg.FollowConfig,
     *,
     legs: str | None = "1.5@0:1000",
+    motion: Motion | None = None,
     leader_start: tuple[float, float, float] = (0.0, 0.0, 0.0),
     follower_start: tuple[float, float, float] = (-40.0, -30.0, 0.0),
     message: LeaderMessage = LeaderMessage.GLOBAL_POSITION_INT,
     model: str = "otter",
     armed: bool = False,
     mode: mav.Mode = mav.Mode.MANUAL,
+    wall: Callable[[], float] | None = None,
 ) -> Rig:
+    """The three parts wired over loopback UDP. The leader: ``motion``, else the
+    ``legs`` (None: no leader link). ``wall``: the node's wall clock (default the
+    real one, which the node's clock then follows at most 1 s past a message)."""
     sim = SimVehicle(
         SimVehicleConfig(
             model=model, url="udpin:127.0.0.1:0", start=follower_start, armed=armed, mode=mode
@@ -93,13 +99,15 @@ def make_rig(
     conns = []
     publisher = None
     leader_conn = None
-    if legs is not None:
+    if motion is not None or legs is not None:
         leader_conn = mav.connect("udpin:127.0.0.1:0", source_system=1, source_component=191)
         lport = mav.local_port(leader_conn)
         out = mav.connect(f"udpout:127.0.0.1:{lport}", source_system=2, source_component=1)
         conns.append(out)
-        publisher = LeaderPublisher(
-            Legs(parse_legs(legs), leader_start), [out], home=sim.config.home, message=message
-        )
-    node = FollowNode(conf, vehicle_conn=vehicle_conn, leader_conn=leader_conn)
+        if motion is None:
+            assert legs is not None
+            motion = Legs(parse_legs(legs), leader_start)
+        publisher = LeaderPublisher(motion, [out], home=sim.config.home, message=message)
+    extra = {} if wall is None else {"wall": wall}
+    node = FollowNode(conf, vehicle_conn=vehicle_conn, leader_conn=leader_conn, **extra)
     return Rig(sim, node, publisher, conns)

@@ -64,6 +64,18 @@ def test_every_problem_is_reported_with_its_key() -> None:
         ("[failsafe]\ntimeout_s = 1.0\nstale_after_s = 2.0", "failsafe", "stale_after_s"),
         ("[node]\nrate_hz = 1.0", "node.rate_hz", "greater than or equal to 2"),
         ("[leader]\nsysid = 1\n[node]\nsysid = 1", "", "must differ"),
+        ('[publish]\nzenoh_fleet = "f"\nzenoh_vehicle = "v"', "publish", "endpoints"),
+        (
+            '[publish]\nzenoh_fleet = "f"\nzenoh_vehicle = "a/b"\nzenoh_listen = ["tcp/:1"]',
+            "publish",
+            "vehicle",
+        ),
+        (
+            '[publish]\nzenoh_fleet = "f"\nzenoh_vehicle = "v"\nzenoh_listen = ["tcp/127.0.0.1:1"]'
+            "\nrate_hz = 0.0",
+            "publish.rate_hz",
+            "greater than 0",
+        ),
     ],
 )
 def test_rules_across_keys(extra: str, key: str, words: str) -> None:

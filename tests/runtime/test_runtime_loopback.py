@@ -180,44 +180,35 @@ def test_the_three_parts_in_lockstep_match_the_simulator(tmp_path: Path, phase: 
     differs from the simulator is the node's own processing (encoding, geodetic
     conversions, the clock fits and stamps, the phase of the streams against the
     node's steps, ``phase`` [s])."""
-    from flexfollow.runtime import mav
-    from flexfollow.runtime.node import FollowNode
-    from flexfollow.runtime.publish import LeaderMessage, LeaderPublisher
-    from flexfollow.runtime.sim_vehicle import DEFAULT_HOME, SimVehicle, SimVehicleConfig
+    from runtime_rig import make_config, make_rig
 
-    vport, lport = _free_udp_port(), _free_udp_port()
-    cfg_path = tmp_path / "follow.toml"
-    cfg_path.write_text(CONFIG.format(vport=vport, lport=lport, speedup=1.0,
-                                      duration=DURATION, source="follow_target"))  # fmt: skip
-    conf = config.load(cfg_path)
+    from flexfollow.runtime.publish import LeaderMessage
+
+    conf = make_config("allow_arm = true\nallow_mode_change = true",
+                       'source = "follow_target"', extra='[node]\nrecord = "node.mcap"',
+                       base_dir=tmp_path)  # fmt: skip
     wall = _Wall()
-    vehicle = SimVehicle(SimVehicleConfig(model="otter", url=f"udpin:127.0.0.1:{vport}",
-                                          start=(START[0], START[1], 0.0)))  # fmt: skip
-    out = mav.connect(f"udpout:127.0.0.1:{lport}", source_system=2, source_component=1)
-    leader = LeaderPublisher(circle_from_start(RADIUS, SPEED), [out], home=DEFAULT_HOME,
-                             message=LeaderMessage.FOLLOW_TARGET)  # fmt: skip
+    rig = make_rig(conf, motion=circle_from_start(RADIUS, SPEED), follower_start=(*START, 0.0),
+                   message=LeaderMessage.FOLLOW_TARGET, wall=wall)  # fmt: skip
+    assert rig.publisher is not None
     try:
-        node = FollowNode(conf, wall=wall)  # records to node.mcap beside its file
         ms = 0  # the clock in ms: the leader at 10 Hz, the vehicle at 20 Hz, the node at 10 Hz
         node_ms = round(phase * 1000.0)
         while ms <= round((DURATION + 3.0) * 1000.0):
             wall.now = ms * 1e-3
             if ms % 100 == 0:
-                leader.publish(wall.now)
+                rig.publisher.publish(wall.now)
                 if ms % 1000 == 0:
-                    leader.heartbeat()
+                    rig.publisher.heartbeat()
             if ms % 50 == 0:
-                vehicle.poll()
-                vehicle.step()
+                rig.sim.poll()
+                rig.sim.step()
             if ms >= node_ms:
-                node.step()
+                rig.node.step()
                 node_ms += 100
             ms += 1
-        node.shutdown()
     finally:
-        vehicle.close()
-        leader.close()
-        out.close()
+        rig.close()  # the node's recording, node.mcap beside the file, finished
     t, own, lead, lead_v = analysis.tracks_from_recording(tmp_path / "node.mcap")
     fig = analysis.figures(t, own, lead, lead_v, 30.0, 270.0, [float(t[-1])], steady_window=STEADY)
     reference = _in_process_steady(conf)

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import socket
 import time
+from typing import Any
 
+import numpy as np
 import pytest
 
 pytest.importorskip("pymavlink")
@@ -12,6 +14,7 @@ pytest.importorskip("zenoh")
 
 from runtime_rig import make_config, make_rig
 
+from flexfollow import geodesy
 from flexfollow.runtime import analysis, zenoh_io
 from flexfollow.runtime.publish import LeaderMessage, LeaderPublisher, Legs, parse_legs
 
@@ -71,4 +74,48 @@ def test_node_follows_a_leader_over_zenoh() -> None:
         assert err < 3.0
     finally:
         pub.close()
+        rig.close()
+
+
+@pytest.mark.parametrize("rate_hz", [10.0, 2.0])
+def test_node_publishes_its_own_state_for_the_next_vehicle(rate_hz: float) -> None:
+    """``[publish]``: each new own fix on Zenoh, at most ``rate_hz``, stamped on the
+    node's clock at the fix's time (a chain: this vehicle is the next one's leader)."""
+    port = _tcp_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    extra = (f'[publish]\nzenoh_fleet = "f1"\nzenoh_vehicle = "usv1"\n'
+             f'zenoh_connect = ["{endpoint}"]\nrate_hz = {rate_hz}')  # fmt: skip
+    rig = make_rig(make_config("allow_arm = true\nallow_mode_change = true", extra=extra))
+    sub = zenoh_io.ZenohLeader("flexfollow/f1/usv1/state", listen=[endpoint])
+    try:
+        deadline = time.monotonic() + 20.0
+        while not rig.node.zenoh_out.publisher.matching_status.matching:
+            assert time.monotonic() < deadline, "zenoh peers did not connect"
+            time.sleep(0.05)
+        rig.run(30.0)
+        deadline = time.monotonic() + 5.0
+        got: list[tuple[float, Any]] = []
+        while len(got) < rig.node.counters.own_published and time.monotonic() < deadline:
+            got += sub.poll()
+            time.sleep(0.05)
+        assert sub.rejected == 0
+        assert len(got) == rig.node.counters.own_published
+        # 10 Hz fixes over 30 s: every one at 10 Hz, every fifth at 2 Hz
+        expected = 30.0 * min(rate_hz, 10.0)
+        assert expected - 3 <= len(got) <= expected + 1
+        stamps = np.array([s for s, _ in got])
+        assert np.allclose(np.diff(stamps), 1.0 / rate_hz, atol=1e-3)
+        stamp, fix = got[-1]
+        # the fix's age at the simulator's last observed state (one step before its
+        # clock, SimVehicle.step), on the node's clock
+        age = rig.node.clock.at(round((rig.sim.t - rig.sim.config.dt) * 1000.0)) - stamp
+        assert 0.0 <= age <= 1.0 / rate_hz + 0.15
+        # the fix is the vehicle's: NED about the simulator's home, moved on by its age
+        ned = geodesy.geodetic_to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m, rig.sim.config.home)
+        v = rig.sim.state.velocity
+        assert np.linalg.norm(ned[:2] + v[:2] * age - rig.sim.state.position[:2]) < 0.05
+        assert fix.velocity is not None
+        assert np.linalg.norm(np.array(fix.velocity) - v) < 0.1
+    finally:
+        sub.close()
         rig.close()

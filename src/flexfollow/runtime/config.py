@@ -309,6 +309,28 @@ class NodeSection(_Table):
     """Set-points streamed before a mode switch (PX4 needs ≥ 1 s above 2 Hz)."""
 
 
+class PublishSection(_Table):
+    """``[publish]``: the own vehicle's state for others (the next vehicle of a chain,
+    a monitor) on Zenoh, as the versioned message of :mod:`flexfollow.runtime.zenoh_io`
+    on ``flexfollow/<zenoh_fleet>/<zenoh_vehicle>/state``: each new own fix, at most
+    ``rate_hz``, stamped on the node's clock at the fix's time."""
+
+    zenoh_fleet: str
+    zenoh_vehicle: str
+    zenoh_listen: tuple[str, ...] = ()
+    zenoh_connect: tuple[str, ...] = ()
+    rate_hz: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0, le=50.0)] = 10.0
+
+    @model_validator(mode="after")
+    def _check(self) -> Self:
+        if not (self.zenoh_listen or self.zenoh_connect):
+            raise ValueError("publish needs zenoh_listen or zenoh_connect endpoints")
+        from flexfollow.runtime.zenoh_io import state_key
+
+        state_key(self.zenoh_fleet, self.zenoh_vehicle)
+        return self
+
+
 class FollowConfig(_Table):
     """The whole file."""
 
@@ -320,6 +342,7 @@ class FollowConfig(_Table):
     geofence: GeofenceSection | None = None
     failsafe: FailsafeSection = FailsafeSection()
     node: NodeSection = NodeSection()
+    publish: PublishSection | None = None
     base_dir: Annotated[Path, Field(exclude=True)] = Path(".")
 
     @model_validator(mode="after")

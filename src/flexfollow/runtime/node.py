@@ -139,6 +139,10 @@ class VehicleClock:
         if self._boot is None or boot >= self._boot:
             self._boot, self._boot_wall = boot, now_wall
 
+    def at(self, time_boot_ms: int) -> float:
+        """Node time [s] of the vehicle's stamp ``time_boot_ms`` (after :meth:`observe`)."""
+        return time_boot_ms * 1e-3 + self._offset
+
     def now(self) -> float:
         wall = self.wall()
         if self._boot is None:
@@ -159,6 +163,8 @@ class NodeCounters:
     leader_rejected: int = 0
     """Leader messages not used (wrong system, malformed)."""
     own_messages: int = 0
+    own_published: int = 0
+    """Own states published (``[publish]``)."""
     geofence_clips: int = 0
     mode_requests: int = 0
     arm_requests: int = 0
@@ -169,6 +175,8 @@ class NodeCounters:
 @dataclass
 class _Own:
     position: np.ndarray | None = None
+    fix: tuple[float, float, float, int] | None = None
+    """The newest GLOBAL_POSITION_INT: (lat°, lon°, alt m AMSL, time_boot_ms)."""
     velocity: np.ndarray | None = None
     lpn_velocity: np.ndarray | None = None
     lpn_t: float = -math.inf
@@ -241,6 +249,18 @@ class FollowNode:
             )
         else:
             self.leader_link = None
+        self.zenoh_out: Any = None
+        """The own state's publisher (``[publish]``), or None."""
+        self._published_ms = -1
+        self._next_publish = -math.inf
+        if c.publish is not None:
+            from flexfollow.runtime.zenoh_io import ZenohPublisher, state_key
+
+            self.zenoh_out = ZenohPublisher(
+                state_key(c.publish.zenoh_fleet, c.publish.zenoh_vehicle),
+                listen=c.publish.zenoh_listen,
+                connect=c.publish.zenoh_connect,
+            )
         key = c.signing_key()
         if key is not None and self.leader_link is not None:
             # Only signed leader messages pass; pymavlink turns the others (unsigned,
@@ -389,6 +409,7 @@ class FollowNode:
                     c = self._to_ned(gf.center_lat_deg, gf.center_lon_deg, fix.alt_m)
                     self._fence_center = c
             own.position = self._to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m)
+            own.fix = (fix.lat_deg, fix.lon_deg, fix.alt_m, int(msg.time_boot_ms))
             assert fix.velocity is not None
             own.velocity = np.array(fix.velocity)
         elif kind == "LOCAL_POSITION_NED":
@@ -559,6 +580,26 @@ class FollowNode:
         ):
             mav.request_message_interval(self.vehicle, v.sysid, v.compid, mid, STREAM_HZ)
         self.event("request_streams", rate_hz=STREAM_HZ)
+
+    def _publish_own(self, t: float) -> None:
+        """The newest own fix on Zenoh (``[publish]``), once, at most ``rate_hz``."""
+        own, pub = self.own, self.config.publish
+        if self.zenoh_out is None or pub is None or own.fix is None:
+            return
+        lat, lon, alt, ms = own.fix
+        stamp = self.clock.at(ms)
+        # the rate on the fixes' own times (exact steps), not the node's reading times
+        if ms == self._published_ms or stamp < self._next_publish - 1e-3:
+            return
+        from flexfollow.runtime.zenoh_io import encode_state
+
+        state = self.own_state()
+        assert state is not None  # a fix is there
+        v = [float(x) for x in state.velocity]
+        self.zenoh_out.put(encode_state(stamp, lat, lon, alt, v, own.heading))
+        self._published_ms = ms
+        self._next_publish = stamp + 1.0 / pub.rate_hz
+        self.counters.own_published += 1
 
     def own_state(self) -> VehicleState | None:
         own = self.own
@@ -748,6 +789,7 @@ class FollowNode:
         t = self.clock.now()
         reports = self._stamp_batch(t)
         self.last_reports = reports
+        self._publish_own(t)
         if t - self._last_heartbeat >= 1.0:
             self._last_heartbeat = t
             mav.send_heartbeat_gcs(self.vehicle)
@@ -826,7 +868,8 @@ class FollowNode:
         self.event("shutdown", t=round(t, 2), **_summary(self.counters))
         if self.recorder is not None:
             self.recorder.close()
-        for conn in (self.vehicle, self.leader_link, self.text_link, self.zenoh_link):
+        for conn in (self.vehicle, self.leader_link, self.text_link, self.zenoh_link,
+                     self.zenoh_out):  # fmt: skip
             if conn is not None:
                 with contextlib.suppress(OSError):
                     conn.close()
@@ -842,6 +885,7 @@ def _summary(c: NodeCounters) -> dict[str, Any]:
         "setpoints": c.setpoints,
         "leader_reports": c.leader_reports,
         "leader_rejected": c.leader_rejected,
+        "own_published": c.own_published,
         "geofence_clips": c.geofence_clips,
         "status_counts": dict(c.status),
         "handed_back": c.handed_back,
