@@ -76,6 +76,13 @@ def test_every_problem_is_reported_with_its_key() -> None:
             "publish.rate_hz",
             "greater than 0",
         ),
+        (
+            '[leader]\nsource = "zenoh"\nzenoh_fleet = "f"\nzenoh_vehicle = "v"\n'
+            'zenoh_connect = ["tcp/127.0.0.1:1"]\n[publish]\nzenoh_fleet = "f"\n'
+            'zenoh_vehicle = "v"\nzenoh_listen = ["tcp/127.0.0.1:2"]',
+            "",
+            "follow itself",
+        ),
     ],
 )
 def test_rules_across_keys(extra: str, key: str, words: str) -> None:

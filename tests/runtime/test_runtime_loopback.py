@@ -1,11 +1,13 @@
 """End to end across processes on loopback: publish-leader + sim-vehicle + follow.
 
 The three commands run as separate processes in real time, as on a boat: at
-2× the steady offset grew by a quarter and at 5× it doubled (every millisecond
-the scheduler takes is 2 or 5 ms of the vehicle's time); the steady offset
-they reach must be within 2× of the same scenario run in-process by the
-simulator (flexfollow.sim.world). The same three parts stepped in lockstep
-on one clock (the last test) show what the node's own processing adds.
+2× the steady offset grew by 6-15 % and at 5× it nearly doubled (every
+millisecond the scheduler takes is 2 or 5 ms of the vehicle's time); with the
+leader as FOLLOW_TARGET the steady offset they reach must be within 2× of the
+same scenario run in-process by the simulator (flexfollow.sim.world), as
+GLOBAL_POSITION_INT, whose velocity comes in cm/s, within 2.5×. The same
+three parts stepped in lockstep on one clock (the last test) show what the
+node's own processing adds.
 """
 
 from __future__ import annotations
@@ -159,7 +161,9 @@ def test_three_processes_reach_and_hold_the_formation(tmp_path: Path, message: s
     # against 0.043 m in-process (0.044 at the node's 10 Hz and a 10 Hz link); at 2x
     # 0.060 / 0.082 m, at 5x 0.088-0.094 / 0.10-0.12 m (docs/runtime.md).
     assert reference <= 0.1 and at_rate <= 0.1  # in-process: the slot held on the circle
-    assert fig.steady[0] <= 2.0 * reference  # the issue's target
+    # the issue's target, 2x, with the float velocity; 1.8x measured with cm/s
+    bound = 2.0 if message == "follow_target" else 2.5
+    assert fig.steady[0] <= bound * reference
 
 
 class _Wall:
@@ -212,6 +216,15 @@ def test_the_three_parts_in_lockstep_match_the_simulator(tmp_path: Path, phase: 
     t, own, lead, lead_v = analysis.tracks_from_recording(tmp_path / "node.mcap")
     fig = analysis.figures(t, own, lead, lead_v, 30.0, 270.0, [float(t[-1])], steady_window=STEADY)
     reference = _in_process_steady(conf)
+    # the law's view in the recording: the slot E 30 m from the leader, moving at v_E
+    from flexfollow.runtime.record import read
+
+    steps = [m for topic, m in read(tmp_path / "node.mcap") if topic == "/follow/command"]
+    last = steps[-1]
+    slot, slot_v = np.array(last["slot"]), np.array(last["slot_velocity"])
+    assert np.hypot(*(slot[:2] - lead[-1, :2])) == pytest.approx(30.0, abs=0.3)
+    # on the circle the slot moves at ω (R + D) = 1.5 / 150 · 180 m = 1.8 m/s
+    assert np.hypot(*slot_v[:2]) == pytest.approx(1.8, abs=0.02)
     print(f"lockstep, phase {phase:.2f} s: steady offset {fig.steady[0]:.4f} m, "
           f"in-process {reference:.4f} m")  # fmt: skip
     # Measured: 0.044-0.045 m (phases 0-80 ms) against 0.043 m: the node's processing

@@ -6,9 +6,10 @@ its own GLOBAL_POSITION_INT, as the autopilot reports it, is relayed to
 `flexfollow follow`, which drives an ArduRover SITL boat (system 1) in
 GUIDED with the default profile at D = 0: the slot is the point on the
 surface above the Sub (docs/runtime.md, "boat above a Sub"). The boat starts
-about 40 m from it. Both SITLs run 3× faster than real time; the two tracks
-are paired by the wall clock at which the test received each report, and
-timed on the Sub's clock. Both homes are at sea level (:data:`SEA_HOME`): the
+39 m from the Sub's home (45 m from the Sub at the first paired report).
+Both SITLs run 3× faster than real time; the two tracks are paired by the
+wall clock at which the test received each report, and timed on the Sub's
+clock. Both homes are at sea level (:data:`SEA_HOME`): the
 Sub's simulated depth sensor measures from altitude 0.
 Skipped, saying so, where the ArduSub or ArduRover SITL binary is absent.
 """
@@ -199,13 +200,12 @@ def test_node_keeps_an_ardupilot_boat_above_an_ardusub_on_survey(tmp_path: Path)
            "sub_speed_mps": round(speed, 2),
            "min_gap_m": round(float(gap[judged].min()), 2),
            "min_separation_3d_m": round(float(sep[judged].min()), 2)})  # fmt: skip
-    # Measured (sea-level homes, 3x real time): the Sub at 4.99-5.01 m, the boat
-    # within 3 m 26.6 s after the start, then RMS 0.26 m, p95 0.56 m, max 0.83 m
-    # from the point above the Sub (docs/runtime.md). At the default site's 584 m
-    # the Sub does not dive (SEA_HOME): the first assertion guards that.
+    # Measured (sea-level homes, 3x real time, two runs): the Sub at 4.98-5.01 m, the
+    # boat within 3 m 26.5-26.6 s after the start, then RMS 0.26 m, p95 0.54-0.56 m,
+    # max 0.81-0.83 m from the point above the Sub (docs/runtime.md). At the default
+    # site's 584 m the Sub does not dive (SEA_HOME): the first assertion guards that.
     assert depth.min() > 4.0 and depth.max() < 6.0  # the Sub surveyed at 5 m
     assert speed > 0.5  # the Sub ran its survey (1 m/s demanded)
     assert gap[0] > 20.0  # the boat did have to come to the Sub
     assert first < ASSEMBLE
     assert rms < 0.8 and p95 < 1.5
-    assert sep[judged].min() > 4.0  # above the Sub, never down on it

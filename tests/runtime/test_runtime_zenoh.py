@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import socket
 import time
 from typing import Any
@@ -85,8 +86,12 @@ def test_node_publishes_its_own_state_for_the_next_vehicle(rate_hz: float) -> No
     endpoint = f"tcp/127.0.0.1:{port}"
     extra = (f'[publish]\nzenoh_fleet = "f1"\nzenoh_vehicle = "usv1"\n'
              f'zenoh_connect = ["{endpoint}"]\nrate_hz = {rate_hz}')  # fmt: skip
-    rig = make_rig(make_config("allow_arm = true\nallow_mode_change = true", extra=extra))
     sub = zenoh_io.ZenohLeader("flexfollow/f1/usv1/state", listen=[endpoint])
+    try:
+        rig = make_rig(make_config("allow_arm = true\nallow_mode_change = true", extra=extra))
+    except BaseException:
+        sub.close()
+        raise
     try:
         deadline = time.monotonic() + 20.0
         while not rig.node.zenoh_out.publisher.matching_status.matching:
@@ -119,3 +124,23 @@ def test_node_publishes_its_own_state_for_the_next_vehicle(rate_hz: float) -> No
     finally:
         sub.close()
         rig.close()
+
+
+def test_publishing_slots_take_jittered_fixes_at_the_asked_rate() -> None:
+    """:func:`publish_due`: 10 Hz fixes jittered by ±20 ms give every fix at 10 Hz,
+    one in five at 2 Hz, and a gap restarts the grid at the next fix."""
+    from flexfollow.runtime.node import publish_due
+
+    rng = np.random.default_rng(3)
+    stamps = 0.1 * np.arange(1000) + rng.uniform(-0.02, 0.02, 1000)
+    for rate, want in ((10.0, 1000), (2.0, 200)):
+        slot, sent = -math.inf, []
+        for s in stamps:
+            due, slot = publish_due(float(s), slot, 1.0 / rate)
+            if due:
+                sent.append(float(s))
+        assert abs(len(sent) - want) <= 1
+        gaps = np.diff(sent)
+        assert gaps.min() > 1.0 / rate - 0.1 and gaps.max() < 1.0 / rate + 0.1
+    due, slot = publish_due(500.0, 1.0, 0.5)  # after a long gap: now, and 0.5 s on
+    assert due and slot == 500.5

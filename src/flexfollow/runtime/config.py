@@ -317,9 +317,14 @@ class PublishSection(_Table):
 
     zenoh_fleet: str
     zenoh_vehicle: str
+    """The key is ``flexfollow/<zenoh_fleet>/<zenoh_vehicle>/state``."""
     zenoh_listen: tuple[str, ...] = ()
+    """Zenoh endpoints to listen on (``tcp/127.0.0.1:7448``)."""
     zenoh_connect: tuple[str, ...] = ()
+    """Zenoh endpoints to connect to."""
     rate_hz: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0, le=50.0)] = 10.0
+    """At most this many states a second; never more than the own fixes arrive
+    (10 Hz streams) or the node steps (``node.rate_hz``)."""
 
     @model_validator(mode="after")
     def _check(self) -> Self:
@@ -348,6 +353,13 @@ class FollowConfig(_Table):
     @model_validator(mode="after")
     def _check(self) -> Self:
         problems: list[str] = []
+        pub, lead = self.publish, self.leader
+        if (
+            pub is not None
+            and lead.source is LeaderSource.ZENOH
+            and (pub.zenoh_fleet, pub.zenoh_vehicle) == (lead.zenoh_fleet, lead.zenoh_vehicle)
+        ):
+            problems.append("publish: the key is the leader's: the node would follow itself")
         if self.formation.yaw is not YawDemand.NONE and self.vehicle.planar:
             problems.append(
                 "formation.yaw: a yaw demand needs Copter, Sub or PX4 (ArduPilot Rover steers "

@@ -175,12 +175,14 @@ class NodeCounters:
 @dataclass
 class _Own:
     position: np.ndarray | None = None
-    fix: tuple[float, float, float, int] | None = None
-    """The newest GLOBAL_POSITION_INT: (lat°, lon°, alt m AMSL, time_boot_ms)."""
+    fix: tuple[float, float, float, float] | None = None
+    """The newest GLOBAL_POSITION_INT: (lat°, lon°, alt m AMSL, node time [s] of its stamp)."""
     velocity: np.ndarray | None = None
     lpn_velocity: np.ndarray | None = None
     lpn_t: float = -math.inf
     heading: float = 0.0
+    attitude_seen: bool = False
+    """An ATTITUDE has arrived (else ``heading`` is only a default)."""
     yaw_rate: float = 0.0
     mode: int | None = None
     armed: bool = False
@@ -249,18 +251,6 @@ class FollowNode:
             )
         else:
             self.leader_link = None
-        self.zenoh_out: Any = None
-        """The own state's publisher (``[publish]``), or None."""
-        self._published_ms = -1
-        self._next_publish = -math.inf
-        if c.publish is not None:
-            from flexfollow.runtime.zenoh_io import ZenohPublisher, state_key
-
-            self.zenoh_out = ZenohPublisher(
-                state_key(c.publish.zenoh_fleet, c.publish.zenoh_vehicle),
-                listen=c.publish.zenoh_listen,
-                connect=c.publish.zenoh_connect,
-            )
         key = c.signing_key()
         if key is not None and self.leader_link is not None:
             # Only signed leader messages pass; pymavlink turns the others (unsigned,
@@ -314,6 +304,19 @@ class FollowNode:
         self._last_stream_request = -math.inf
         if self.recorder is not None:
             self.vehicle.mav.set_send_callback(self._on_send, "vehicle")
+        self.zenoh_out: Any = None
+        """The own state's publisher (``[publish]``), or None: opened last, so that
+        nothing above can fail with its session open."""
+        self._published_stamp = -math.inf
+        self._next_publish = -math.inf
+        if c.publish is not None:
+            from flexfollow.runtime.zenoh_io import ZenohPublisher, state_key
+
+            self.zenoh_out = ZenohPublisher(
+                state_key(c.publish.zenoh_fleet, c.publish.zenoh_vehicle),
+                listen=c.publish.zenoh_listen,
+                connect=c.publish.zenoh_connect,
+            )
 
     # -- logging ---------------------------------------------------------------
     def event(self, name: str, level: int = logging.INFO, **fields: Any) -> None:
@@ -409,7 +412,8 @@ class FollowNode:
                     c = self._to_ned(gf.center_lat_deg, gf.center_lon_deg, fix.alt_m)
                     self._fence_center = c
             own.position = self._to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m)
-            own.fix = (fix.lat_deg, fix.lon_deg, fix.alt_m, int(msg.time_boot_ms))
+            # stamped now, on the clock's offset of now (a later reboot moves the offset)
+            own.fix = (fix.lat_deg, fix.lon_deg, fix.alt_m, self.clock.at(int(msg.time_boot_ms)))
             assert fix.velocity is not None
             own.velocity = np.array(fix.velocity)
         elif kind == "LOCAL_POSITION_NED":
@@ -417,6 +421,7 @@ class FollowNode:
             own.lpn_t = self.clock.now()
         elif kind == "ATTITUDE":
             own.heading = float(msg.yaw) % (2.0 * math.pi)
+            own.attitude_seen = True
             own.yaw_rate = float(msg.yawspeed)
 
     def _leader_message(self, msg: Any, kind: str) -> None:
@@ -581,24 +586,25 @@ class FollowNode:
             mav.request_message_interval(self.vehicle, v.sysid, v.compid, mid, STREAM_HZ)
         self.event("request_streams", rate_hz=STREAM_HZ)
 
-    def _publish_own(self, t: float) -> None:
-        """The newest own fix on Zenoh (``[publish]``), once, at most ``rate_hz``."""
+    def _publish_own(self) -> None:
+        """The newest own fix on Zenoh (``[publish]``), once, at most ``rate_hz``
+        (:func:`publish_due`); the heading null until an ATTITUDE has arrived."""
         own, pub = self.own, self.config.publish
         if self.zenoh_out is None or pub is None or own.fix is None:
             return
-        lat, lon, alt, ms = own.fix
-        stamp = self.clock.at(ms)
-        # the rate on the fixes' own times (exact steps), not the node's reading times
-        if ms == self._published_ms or stamp < self._next_publish - 1e-3:
+        lat, lon, alt, stamp = own.fix
+        if stamp <= self._published_stamp:
+            return
+        due, self._next_publish = publish_due(stamp, self._next_publish, 1.0 / pub.rate_hz)
+        if not due:
             return
         from flexfollow.runtime.zenoh_io import encode_state
 
         state = self.own_state()
         assert state is not None  # a fix is there
-        v = [float(x) for x in state.velocity]
-        self.zenoh_out.put(encode_state(stamp, lat, lon, alt, v, own.heading))
-        self._published_ms = ms
-        self._next_publish = stamp + 1.0 / pub.rate_hz
+        heading = own.heading if own.attitude_seen else None
+        self.zenoh_out.put(encode_state(stamp, lat, lon, alt, state.velocity.tolist(), heading))
+        self._published_stamp = stamp
         self.counters.own_published += 1
 
     def own_state(self) -> VehicleState | None:
@@ -789,7 +795,7 @@ class FollowNode:
         t = self.clock.now()
         reports = self._stamp_batch(t)
         self.last_reports = reports
-        self._publish_own(t)
+        self._publish_own()
         if t - self._last_heartbeat >= 1.0:
             self._last_heartbeat = t
             mav.send_heartbeat_gcs(self.vehicle)
@@ -871,13 +877,33 @@ class FollowNode:
         for conn in (self.vehicle, self.leader_link, self.text_link, self.zenoh_link,
                      self.zenoh_out):  # fmt: skip
             if conn is not None:
-                with contextlib.suppress(OSError):
+                # each its own chance: a link that fails to close (OSError, or
+                # zenoh's own errors) does not keep the others open
+                with contextlib.suppress(Exception):
                     conn.close()
 
 
 def _refuse_unsigned(mav_obj: Any, msg_id: int) -> bool:
     del mav_obj, msg_id
     return False
+
+
+PUBLISH_SLACK_S = 0.05
+"""[s] how early a fix may be and still take the next publishing slot: half the
+period of the 10 Hz own streams, so their jitter does not drop fixes."""
+
+
+def publish_due(stamp: float, next_slot: float, period: float) -> tuple[bool, float]:
+    """(publish this fix?, the next slot) for fixes stamped ``stamp`` [s] and
+    ``period`` = 1 / rate_hz: slots on a fixed grid, a fix taking the slot it is
+    at most ``min(PUBLISH_SLACK_S, period / 2)`` early for; after a gap of more
+    than a period the grid starts again at the fix."""
+    slack = min(PUBLISH_SLACK_S, 0.5 * period)
+    if stamp < next_slot - slack:
+        return False, next_slot
+    if stamp > next_slot + period:  # the first fix, or after a gap
+        return True, stamp + period
+    return True, next_slot + period
 
 
 def _summary(c: NodeCounters) -> dict[str, Any]:
