@@ -82,73 +82,42 @@ class RecLink(bench.Link):
         b, w = self._ref
         return b + min(time.monotonic() - w, 0.5)
 
-    def pump(self) -> None:
-        for _ in range(500):
-            m = self.conn.recv_msg()
-            if m is None:
-                return
-            if m.get_srcSystem() != self.px4.sysid:
-                continue
-            k = m.get_type()
-            if k == "HEARTBEAT" and m.get_srcComponent() == 1:
-                self.mode = int(m.custom_mode)
-                self.armed = bool(m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
-            elif k == "COMMAND_ACK":
-                self.acks[int(m.command)] = int(m.result)
-            elif k == "GLOBAL_POSITION_INT" and m.lat != 0:
-                if self.home is None:
-                    self.home = (m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)
-                self.t.append(m.time_boot_ms * 1e-3)
-                self.p.append((0.0, 0.0, -m.relative_alt * 1e-3))
-            elif k == "LOCAL_POSITION_NED":
-                tb = m.time_boot_ms * 1e-3
-                self.lpos.append((tb, m.x, m.y, m.z, m.vx, m.vy, m.vz, time.monotonic()))
-                if self._ref is None or tb > self._ref[0]:
-                    self._ref = (tb, time.monotonic())
-            elif k == "ATTITUDE":
-                self.att.append(
-                    (
-                        m.time_boot_ms * 1e-3,
-                        m.roll,
-                        m.pitch,
-                        m.yaw,
-                        m.rollspeed,
-                        m.pitchspeed,
-                        m.yawspeed,
-                    )
+    def on_message(self, kind: str, m) -> None:
+        """The messages the identification records besides the link's own."""
+        if kind == "LOCAL_POSITION_NED":
+            tb = m.time_boot_ms * 1e-3
+            self.lpos.append((tb, m.x, m.y, m.z, m.vx, m.vy, m.vz, time.monotonic()))
+            if self._ref is None or tb > self._ref[0]:
+                self._ref = (tb, time.monotonic())
+        elif kind == "ATTITUDE":
+            self.att.append((m.time_boot_ms * 1e-3, *_fields(m, ATTITUDE_FIELDS)))
+        elif kind == "POSITION_TARGET_LOCAL_NED":
+            self.ptgt.append((m.time_boot_ms * 1e-3, *_fields(m, TARGET_FIELDS)))
+        elif kind == "HIL_STATE_QUATERNION":
+            self.gt.append(
+                (
+                    self.now() if self._ref else math.nan,
+                    m.lat * 1e-7,
+                    m.lon * 1e-7,
+                    m.alt * 1e-3,
+                    m.vx * 1e-2,
+                    m.vy * 1e-2,
+                    m.vz * 1e-2,
+                    *m.attitude_quaternion,
                 )
-            elif k == "POSITION_TARGET_LOCAL_NED":
-                self.ptgt.append(
-                    (
-                        m.time_boot_ms * 1e-3,
-                        m.type_mask,
-                        m.vx,
-                        m.vy,
-                        m.vz,
-                        m.afx,
-                        m.afy,
-                        m.afz,
-                        m.yaw,
-                        m.yaw_rate,
-                    )
-                )
-            elif k == "HIL_STATE_QUATERNION":
-                self.gt.append(
-                    (
-                        self.now() if self._ref else math.nan,
-                        m.lat * 1e-7,
-                        m.lon * 1e-7,
-                        m.alt * 1e-3,
-                        m.vx * 1e-2,
-                        m.vy * 1e-2,
-                        m.vz * 1e-2,
-                        *m.attitude_quaternion,
-                    )
-                )
-            elif k == "PARAM_VALUE":
-                self.params[m.param_id.rstrip("\x00")] = float(m.param_value)
-            elif k == "STATUSTEXT":
-                self.texts.append(m.text)
+            )
+        elif kind == "PARAM_VALUE":
+            self.params[m.param_id.rstrip("\x00")] = float(m.param_value)
+        elif kind == "STATUSTEXT":
+            self.texts.append(m.text)
+
+
+ATTITUDE_FIELDS = ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed")
+TARGET_FIELDS = ("type_mask", "vx", "vy", "vz", "afx", "afy", "afz", "yaw", "yaw_rate")
+
+
+def _fields(m, names: tuple[str, ...]) -> tuple:
+    return tuple(getattr(m, n) for n in names)
 
 
 def read_params(link: RecLink) -> None:

@@ -202,6 +202,11 @@ class Link:
                 ned = geodesy.geodetic_to_ned(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, self.home)
                 self.t.append(m.time_boot_ms * 1e-3)
                 self.p.append((float(ned[0]), float(ned[1]), float(ned[2])))
+            self.on_message(kind, m)
+
+    def on_message(self, kind: str, m: Any) -> None:
+        """Each of PX4's messages after the link's own bookkeeping (a subclass that
+        records more, benchmarks/px4_identify.py, overrides it)."""
 
     def command(self, cmd: int, *params: float, timeout: float = 15.0) -> None:
         p = [*params, *([0.0] * (7 - len(params)))]
