@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 import pytest
@@ -135,3 +136,70 @@ def test_a_dead_helper_or_unpicklable_arguments_still_write_every_output(tmp_pat
 
 def _pid_jobs_extra(folder: str, n: int, _extra: object) -> list[Job]:
     return _pid_jobs(folder, n)
+
+
+def _policy_jobs(folder: str) -> list[Job]:
+    def record() -> None:
+        (Path(folder) / "job.txt").write_text(str(os.sched_getscheduler(0)))
+
+    return [Job("here", 1.0, lambda: None), Job("policy", 1.0, record)]
+
+
+@needs_fork
+def test_the_helper_warms_up_on_idle_time_and_works_at_normal_priority(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The early helper imports its modules and runs their ``warm_up()`` under
+    SCHED_IDLE (it must not take a core from the simulation), then runs its jobs
+    under the normal policy (the outputs are then the critical path)."""
+    module = tmp_path / "warm_probe.py"
+    module.write_text(
+        "import os, pathlib\n"
+        f"OUT = pathlib.Path({str(tmp_path)!r})\n"
+        "def warm_up():\n"
+        "    (OUT / 'warm.txt').write_text(str(os.sched_getscheduler(0)))\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with Helper(["warm_probe"]) as helper:
+        deadline = time.monotonic() + 10.0
+        while not (tmp_path / "warm.txt").exists() and time.monotonic() < deadline:
+            time.sleep(0.01)  # the work comes once the warm-up is done
+        helper.run(_policy_jobs, (str(tmp_path),), _policy_jobs(str(tmp_path)), ["policy"])
+    assert int((tmp_path / "warm.txt").read_text()) == os.SCHED_IDLE
+    assert int((tmp_path / "job.txt").read_text()) == os.SCHED_OTHER
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # this process untouched
+
+
+@needs_fork
+def test_work_that_arrives_during_the_imports_skips_the_warm_up(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "slow_probe.py").write_text(
+        "import pathlib, time\n"
+        "time.sleep(0.5)\n"
+        f"OUT = pathlib.Path({str(tmp_path)!r})\n"
+        "def warm_up():\n"
+        "    (OUT / 'warm.txt').write_text('warmed')\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with Helper(["slow_probe"]) as helper:  # the work is sent while it imports
+        helper.run(_policy_jobs, (str(tmp_path),), _policy_jobs(str(tmp_path)), ["policy"])
+    assert (tmp_path / "job.txt").exists()
+    assert not (tmp_path / "warm.txt").exists()
+
+
+def test_idle_priority_returns_to_the_policy_it_found() -> None:
+    if not hasattr(os, "SCHED_IDLE"):
+        pytest.skip("SCHED_IDLE is Linux's")
+    before = os.sched_getscheduler(0)
+    pid = os.fork()
+    if pid == 0:  # the switch is made in a child: this process keeps its policy
+        code = 1
+        try:
+            with jobs._idle_priority():
+                inside = os.sched_getscheduler(0)
+            code = 0 if (inside, os.sched_getscheduler(0)) == (os.SCHED_IDLE, before) else 2
+        finally:
+            os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0

@@ -525,3 +525,11 @@ def test_save_writes_a_png_of_figsize_times_dpi(tmp_path: Path) -> None:
     assert png_size(out) == (round(w * 150), round(h * 150))
     small = plots.save(fig, tmp_path / "small.png", dpi=50)
     assert png_size(small) == (round(w * 50), round(h * 50))
+
+
+def test_warm_up_draws_in_memory_and_leaves_no_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    plots.warm_up()
+    assert list(tmp_path.iterdir()) == []

@@ -7,7 +7,8 @@ halves the wall time of the output stage on a machine with two or more cores.
 :func:`run_jobs` forks the helper once the result exists (it inherits it
 through ``fork``: nothing is copied or pickled); :class:`Helper` forks it
 *before* the simulation, so that it imports the plotting library (half a
-second) on the second core while the simulation runs, and then receives the
+second) on idle time of the second core while the simulation runs (at the
+SCHED_IDLE policy, so it does not slow the simulation), and then receives the
 result pickled (a few ms for a 10-minute run). Either reports each failure
 back, named; where ``fork`` is not available (not Linux), with one core, or
 inside a daemonic process, the jobs run one after the other in this process,
@@ -24,7 +25,7 @@ import os
 import signal
 import sys
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from multiprocessing.reduction import ForkingPickler
@@ -142,6 +143,23 @@ def run_jobs(jobs: Sequence[Job], *, parallel: bool | None = None) -> None:
         raise RuntimeError(f"writing {label} failed in the helper process:\n{text}")
 
 
+@contextlib.contextmanager
+def _idle_priority() -> Iterator[None]:
+    """Run the block under Linux's SCHED_IDLE policy (only on otherwise idle cores),
+    then return to the normal policy, which an unprivileged process may do
+    (sched(7)). Where either switch is refused, the block runs as it is."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):  # not Linux, or refused
+        yield
+        return
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
 JobFactory = Callable[..., Sequence[Job]]
 """``factory(*args) -> jobs``: a module-level function (it is sent by name), so the
 helper builds the same jobs from the same (pickled) arguments."""
@@ -158,9 +176,16 @@ def _serve(
     for conn in theirs:  # the parent's ends, inherited: else no EOF when it closes its own
         conn.close()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
-    for name in warm:  # the imports the jobs will need, while the parent computes
-        with contextlib.suppress(Exception):  # a job that needs it will say what is wrong
-            importlib.import_module(name)
+    # The imports the jobs will need, and each module's ``warm_up()`` if it has one
+    # (a first figure's set-up), while the parent computes: on idle time only. At
+    # normal priority the import (half a second of CPU) took a core from the
+    # simulation's own two processes and lengthened it by about as much.
+    with _idle_priority():
+        for name in warm:
+            with contextlib.suppress(Exception):  # a job that needs it will say what is wrong
+                module = importlib.import_module(name)
+                if not inbox.poll():  # once the work is here, no more warming up
+                    getattr(module, "warm_up", lambda: None)()
     label = "the outputs"
     try:
         while True:
