@@ -26,6 +26,7 @@ from flexfollow import (
     guidance,
 )
 from flexfollow.parameters import IntegralAction, LookAhead, VehicleResponse
+from flexfollow.registry import VEHICLES
 from flexfollow.state import Command
 from flexfollow.vehicles.multirotor import IRIS, PX4_GAINS, MultirotorVelocityAutopilot
 
@@ -613,3 +614,68 @@ def test_crab_larger_than_its_limit_or_astern_is_not_learnt() -> None:
         lead = LeaderMeasurement(t, np.array([-1.5 * t, 0.0, 0.0]), np.array([-1.5, 0.0, 0.0]))
         f.update(t, own, lead)
     assert math.degrees(f._beta) == pytest.approx(2.0, abs=0.05)
+
+
+# -- no astern course near a stopped leader (G26) -------------------------------------
+
+
+def _ahead_of_a_stopped_leader(follower: Follower) -> Command:
+    """The leader runs north at 1.5 m/s for 20 s and stops; the follower sits 5 m
+    ahead of its slot (30 m to port) and to its port, so the law pursues E astern."""
+    cmd = None
+    for k in range(400):
+        t = 0.1 * k
+        p = np.array([1.5 * min(t, 20.0), 0.0, 0.0])
+        v = np.array([1.5, 0.0, 0.0]) if t < 20.0 else np.zeros(3)
+        own = VehicleState(p + np.array([5.0, -32.0, 0.0]), np.zeros(3), heading=0.0)
+        cmd = follower.update(t, own, LeaderMeasurement(t, p, v))
+    assert cmd is not None
+    return cmd
+
+
+@pytest.mark.parametrize("model", ["otter", "remus100", "cybership2"])
+def test_a_slow_turning_follower_gets_no_astern_course_from_a_stopped_leader(model: str) -> None:
+    vehicle = VEHICLES[model].factory(0.5)
+    form, lim = Formation(30.0, 270.0), Limits(2.0)
+    held = Follower.for_vehicle(form, lim, vehicle, safety=False)
+    assert held.no_astern
+    cmd = _ahead_of_a_stopped_leader(held)
+    assert cmd.guidance is not None and cmd.guidance.leader_direction[0] > 0.99  # held north
+    assert float(cmd.velocity[0]) == 0.0  # nothing astern: it waits for the leader
+    assert float(cmd.velocity[1]) > 0.0  # the correction across the course is kept
+    free = Follower.for_vehicle(form, lim, vehicle, safety=False, no_astern=False)
+    astern = _ahead_of_a_stopped_leader(free)
+    assert float(astern.velocity[0]) < -0.05  # without G26 the law pursues E astern
+    # across the course the two agree: only the astern part was taken away
+    assert float(cmd.velocity[1]) == pytest.approx(float(astern.velocity[1]), rel=1e-9)
+
+
+def test_a_quick_turning_follower_and_the_paper_profile_keep_astern_courses() -> None:
+    """simple_marine turns round (3 τ_χ = 2.9 s) faster than its loop near a stopped
+    leader closes an error (2 τ_χ' + 4 τ_d = 3.9 s): G26 does not apply."""
+    form, lim = Formation(30.0, 270.0), Limits(2.0)
+    quick = Follower.for_vehicle(form, lim, VEHICLES["simple_marine"].factory(0.5), safety=False)
+    assert float(_ahead_of_a_stopped_leader(quick).velocity[0]) < -0.05
+    paper = Follower.for_vehicle(
+        form, lim, VEHICLES["otter"].factory(0.5), profile="paper", safety=False
+    )
+    assert not paper.no_astern
+
+
+def test_without_astern_removes_only_the_component_against_the_course() -> None:
+    from flexfollow.follower import _without_astern
+
+    course = np.array([2.0, 0.0, 0.0])  # any length
+    out = _without_astern(np.array([-1.0, 0.5, 0.2]), course)
+    assert out.tolist() == [0.0, 0.5, 0.2]
+    ahead = np.array([1.0, -0.5, 0.0])
+    assert _without_astern(ahead, course) is ahead
+    diagonal = _without_astern(np.array([-1.0, 1.0, 0.0]), np.array([1.0, 1.0, 0.0]))
+    assert diagonal.tolist() == pytest.approx([-1.0, 1.0, 0.0])  # perpendicular: unchanged
+    rand = np.random.default_rng(26)
+    for _ in range(200):
+        nu, c = rand.normal(size=3), rand.normal(size=3)
+        c[2] = 0.0
+        out = _without_astern(nu, c)
+        assert float(out[:2] @ c[:2]) >= -1e-12  # never against the course
+        assert np.linalg.norm(out) <= np.linalg.norm(nu) + 1e-12  # never faster

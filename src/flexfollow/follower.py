@@ -166,6 +166,12 @@ class Follower:
             autopilot that steers its heading to the set-point
             (``response.steers_heading``; G25); None: the profile's (slot: on).
             Without such a response it does nothing.
+        no_astern: while the leader is stopped (G23), drop the part of ν against
+            the held course, so that a follower that steers its heading does not
+            turn round for a small correction and back again when the leader
+            sets off (G26); only for a response whose turn round, 3 τ_χ, takes
+            longer than the loop near a stopped leader, K = 2 τ_χ' + 4 τ_d
+            (G19, G20). None: the profile's (slot: on).
         safety: the safety layer (keep-out filter and go-around,
             docs/safety.md): a :class:`~flexfollow.safety.SafetyConfig`, False
             for none, or None for the profile's (slot:
@@ -202,6 +208,7 @@ class Follower:
         safety: SafetyConfig | bool | None = None,
         drop_back: bool | None = None,
         crab: bool | None = None,
+        no_astern: bool | None = None,
     ) -> None:
         self.profile = _checks.choice("Follower.profile", profile, Profile)
         slot = self.profile is Profile.SLOT
@@ -237,6 +244,16 @@ class Follower:
         self._hold_pursuit = response is None or response.course_time_constant is None
         self.drop_back = _flag("drop_back", drop_back, slot)
         self.crab = _flag("crab", crab, slot)
+        self.no_astern = _flag("no_astern", no_astern, slot)
+        # (G26) only where turning round (T_180) takes longer than the loop near a
+        # stopped leader needs to close an error (K_stop = 2 τ_χ' + 4 τ_d)
+        self._bow_hold = bool(
+            self.no_astern
+            and response is not None
+            and response.course_time_constant is not None
+            and TURN_AROUND_FACTOR * response.course_time_constant
+            > loop_time_constant(response.course_lag, response.command_delay)
+        )
         self._crab_on = self.crab and response is not None and response.steers_heading
         self._turn_180 = (
             None
@@ -516,6 +533,10 @@ class Follower:
                 self._prev_l = None
             else:
                 self._update_integral(integ, g, dt, status)
+        if hold and self._bow_hold and held is not None:  # (G26): no astern course
+            nu2 = _without_astern(nu, held)
+            if nu2 is not nu:
+                nu, acc = nu2, None
         if self._turn_180 is not None and not hold:  # (G24): drop back, don't turn round
             nu2 = self._drop_back(nu, g, own.position, est, formation)
             if nu2 is not nu:
@@ -776,6 +797,21 @@ def _flag(name: str, value: object, default: bool) -> bool:
     if not isinstance(value, bool):
         raise TypeError(f"Follower: {name} must be a bool or None, got {value!r}")
     return value
+
+
+def _without_astern(nu: FloatArray, course: FloatArray) -> FloatArray:
+    """(G26) ν less its horizontal component against ``course`` (a horizontal
+    direction, any length); ν unchanged when that component is ahead."""
+    tx, ty = float(course[0]), float(course[1])
+    n = math.hypot(tx, ty)
+    if not n > 0.0:
+        return nu
+    tx, ty = tx / n, ty / n
+    vx, vy, vz = nu.tolist()
+    along = vx * tx + vy * ty
+    if along >= 0.0:
+        return nu
+    return np.array([vx - along * tx, vy - along * ty, vz])
 
 
 def _rotate_horizontal(v: FloatArray, angle: float) -> FloatArray:

@@ -458,6 +458,11 @@ def _flexfollow_params(profile: Profile) -> dict[str, Param]:
                 choices=_FLAG,
                 doc="turn the set-point by the measured crab angle (heading-steered autopilots)",
             ),
+            "no_astern": Param(
+                True,
+                choices=_FLAG,
+                doc="no course against a stopped leader's (slow-turning heading-steered followers)",
+            ),
         }
     return out
     # A new option of the law is one entry above, named as its Follower keyword.
