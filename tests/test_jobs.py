@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -145,29 +146,39 @@ def _policy_jobs(folder: str) -> list[Job]:
     return [Job("here", 1.0, lambda: None), Job("policy", 1.0, record)]
 
 
+def _leaves_idle() -> bool:
+    return jobs._can_leave_idle(os.sched_getscheduler(0), os.sched_getparam(0))
+
+
 @needs_fork
 def test_the_helper_warms_up_on_idle_time_and_works_at_normal_priority(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The early helper imports its modules and runs their ``warm_up()`` under
     SCHED_IDLE (it must not take a core from the simulation), then runs its jobs
-    under the normal policy (the outputs are then the critical path)."""
+    under the policy it had (the outputs are then the critical path). Where this
+    process could not come back from SCHED_IDLE, the helper never goes idle."""
     module = tmp_path / "warm_probe.py"
     module.write_text(
         "import os, pathlib\n"
         f"OUT = pathlib.Path({str(tmp_path)!r})\n"
+        "(OUT / 'import.txt').write_text(str(os.sched_getscheduler(0)))\n"
         "def warm_up():\n"
         "    (OUT / 'warm.txt').write_text(str(os.sched_getscheduler(0)))\n"
     )
     monkeypatch.syspath_prepend(str(tmp_path))
+    before = os.sched_getscheduler(0)
+    idle = os.SCHED_IDLE if _leaves_idle() else before
     with Helper(["warm_probe"]) as helper:
-        deadline = time.monotonic() + 10.0
+        deadline = time.monotonic() + 60.0
         while not (tmp_path / "warm.txt").exists() and time.monotonic() < deadline:
             time.sleep(0.01)  # the work comes once the warm-up is done
+        assert (tmp_path / "warm.txt").exists(), "the helper did not warm up within 60 s"
         helper.run(_policy_jobs, (str(tmp_path),), _policy_jobs(str(tmp_path)), ["policy"])
-    assert int((tmp_path / "warm.txt").read_text()) == os.SCHED_IDLE
-    assert int((tmp_path / "job.txt").read_text()) == os.SCHED_OTHER
-    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # this process untouched
+    assert int((tmp_path / "import.txt").read_text()) == idle
+    assert int((tmp_path / "warm.txt").read_text()) == idle
+    assert int((tmp_path / "job.txt").read_text()) == before
+    assert os.sched_getscheduler(0) == before  # this process untouched
 
 
 @needs_fork
@@ -188,18 +199,42 @@ def test_work_that_arrives_during_the_imports_skips_the_warm_up(
     assert not (tmp_path / "warm.txt").exists()
 
 
-def test_idle_priority_returns_to_the_policy_it_found() -> None:
-    if not hasattr(os, "SCHED_IDLE"):
-        pytest.skip("SCHED_IDLE is Linux's")
-    before = os.sched_getscheduler(0)
+def _in_child(check: Callable[[], bool]) -> bool:
+    """``check()`` in a forked child (policies changed there stay there)."""
     pid = os.fork()
-    if pid == 0:  # the switch is made in a child: this process keeps its policy
+    if pid == 0:
         code = 1
         try:
-            with jobs._idle_priority():
-                inside = os.sched_getscheduler(0)
-            code = 0 if (inside, os.sched_getscheduler(0)) == (os.SCHED_IDLE, before) else 2
+            code = 0 if check() else 2
         finally:
             os._exit(code)
     _, status = os.waitpid(pid, 0)
-    assert os.waitstatus_to_exitcode(status) == 0
+    return os.waitstatus_to_exitcode(status) == 0
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
+def test_idle_priority_returns_to_the_policy_it_found() -> None:
+    before = os.sched_getscheduler(0)
+    idle = os.SCHED_IDLE if _leaves_idle() else before
+
+    def check() -> bool:
+        with jobs._idle_priority() as went:
+            inside = os.sched_getscheduler(0)
+        return (went, inside, os.sched_getscheduler(0)) == (idle != before, idle, before)
+
+    assert _in_child(check)
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
+def test_a_process_that_could_not_come_back_never_goes_idle(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(jobs, "_can_leave_idle", lambda policy, param: False)
+    before = os.sched_getscheduler(0)
+
+    def check() -> bool:
+        with jobs._idle_priority() as went:
+            inside = os.sched_getscheduler(0)
+        return not went and inside == before
+
+    assert _in_child(check)

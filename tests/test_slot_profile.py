@@ -619,16 +619,23 @@ def test_crab_larger_than_its_limit_or_astern_is_not_learnt() -> None:
 # -- no astern course near a stopped leader (G26) -------------------------------------
 
 
-def _ahead_of_a_stopped_leader(follower: Follower) -> Command:
-    """The leader runs north at 1.5 m/s for 20 s and stops; the follower sits 5 m
-    ahead of its slot (30 m to port) and to its port, so the law pursues E astern."""
+def _ahead_of_a_stopped_leader(
+    follower: Follower,
+    offset: tuple[float, float] = (5.0, -32.0),
+    *,
+    stop: float = 20.0,
+    heading: float | None = None,
+) -> Command:
+    """The leader runs north at 1.5 m/s until ``stop`` [s] and stops (reporting
+    ``heading`` if given); the follower sits at ``offset`` (north, east) from it:
+    by default 5 m ahead of its slot 30 m to port, so the law pursues E astern."""
     cmd = None
     for k in range(400):
         t = 0.1 * k
-        p = np.array([1.5 * min(t, 20.0), 0.0, 0.0])
-        v = np.array([1.5, 0.0, 0.0]) if t < 20.0 else np.zeros(3)
-        own = VehicleState(p + np.array([5.0, -32.0, 0.0]), np.zeros(3), heading=0.0)
-        cmd = follower.update(t, own, LeaderMeasurement(t, p, v))
+        p = np.array([1.5 * min(t, stop), 0.0, 0.0])
+        v = np.array([1.5, 0.0, 0.0]) if t < stop else np.zeros(3)
+        own = VehicleState(p + np.array([*offset, 0.0]), np.zeros(3), heading=0.0)
+        cmd = follower.update(t, own, LeaderMeasurement(t, p, v, heading=heading))
     assert cmd is not None
     return cmd
 
@@ -643,11 +650,59 @@ def test_a_slow_turning_follower_gets_no_astern_course_from_a_stopped_leader(mod
     assert cmd.guidance is not None and cmd.guidance.leader_direction[0] > 0.99  # held north
     assert float(cmd.velocity[0]) == 0.0  # nothing astern: it waits for the leader
     assert float(cmd.velocity[1]) > 0.0  # the correction across the course is kept
+    assert cmd.acceleration is None  # the slot's acceleration no longer describes ν
     free = Follower.for_vehicle(form, lim, vehicle, safety=False, no_astern=False)
     astern = _ahead_of_a_stopped_leader(free)
     assert float(astern.velocity[0]) < -0.05  # without G26 the law pursues E astern
+    assert astern.acceleration is not None
     # across the course the two agree: only the astern part was taken away
     assert float(cmd.velocity[1]) == pytest.approx(float(astern.velocity[1]), rel=1e-9)
+
+
+def _otter_pair(**kw: Any) -> tuple[Follower, Follower]:
+    vehicle = VEHICLES["otter"].factory(0.5)
+    form, lim = Formation(30.0, 270.0), Limits(2.0)
+    return (
+        Follower.for_vehicle(form, lim, vehicle, **kw),
+        Follower.for_vehicle(form, lim, vehicle, no_astern=False, **kw),
+    )
+
+
+def test_no_astern_holds_with_the_safety_layer_and_a_reported_heading() -> None:
+    held, free = _otter_pair()  # the slot profile's safety layer on
+    cmd = _ahead_of_a_stopped_leader(held, heading=math.radians(-10.0))
+    t_hat = np.array([math.cos(math.radians(-10.0)), math.sin(math.radians(-10.0)), 0.0])
+    assert cmd.guidance is not None
+    assert cmd.guidance.leader_direction == pytest.approx(t_hat)  # held by the heading
+    assert float(cmd.velocity @ t_hat) >= -1e-12  # nothing astern, to rounding
+    astern = _ahead_of_a_stopped_leader(free, heading=math.radians(-10.0))
+    assert float(astern.velocity @ t_hat) < -0.05
+
+
+@pytest.mark.parametrize(
+    ("case", "offset", "stop"),
+    [
+        ("the leader is moving", (5.0, -32.0), 1e9),
+        ("still approaching: 60 m ahead of the slot", (60.0, -32.0), 20.0),
+        ("on the leader's track, in front of its bow", (20.0, 0.0), 20.0),
+    ],
+)
+def test_no_astern_leaves_nu_alone_outside_a_small_correction(
+    case: str, offset: tuple[float, float], stop: float
+) -> None:
+    held, free = _otter_pair(safety=False)
+    a = _ahead_of_a_stopped_leader(held, offset, stop=stop)
+    b = _ahead_of_a_stopped_leader(free, offset, stop=stop)
+    assert a.velocity.tolist() == b.velocity.tolist(), case
+    if stop < 1e9:
+        assert float(b.velocity[0]) < -0.05, case  # the law asks for astern: allowed
+
+
+def test_no_astern_is_off_for_a_follower_that_cannot_stop() -> None:
+    vehicle = VEHICLES["otter"].factory(0.5)
+    form = Formation(30.0, 270.0)
+    slow = Follower.for_vehicle(form, Limits(2.0, u_min=0.3), vehicle, safety=False)
+    assert slow.no_astern and not slow._bow_hold  # it could not wait: it turns round
 
 
 def test_a_quick_turning_follower_and_the_paper_profile_keep_astern_courses() -> None:

@@ -43,6 +43,7 @@ from flexfollow.guidance import (
     DEFAULT_STOPPED_SPEED,
     DirectionSource,
     Guidance,
+    Phase,
     _guidance_one,
     _neighbour_list,
     formation_tolerance,
@@ -167,10 +168,11 @@ class Follower:
             (``response.steers_heading``; G25); None: the profile's (slot: on).
             Without such a response it does nothing.
         no_astern: while the leader is stopped (G23), drop the part of ν against
-            the held course, so that a follower that steers its heading does not
-            turn round for a small correction and back again when the leader
-            sets off (G26); only for a response whose turn round, 3 τ_χ, takes
-            longer than the loop near a stopped leader, K = 2 τ_χ' + 4 τ_d
+            the held course for a small correction (near the slot, off the
+            leader's track), so that a follower that steers its course does not
+            turn round and back again when the leader sets off (G26); only for a
+            follower that can stop (u_min = 0) whose response turns round, 3 τ_χ,
+            more slowly than the loop near a stopped leader, K = 2 τ_χ' + 4 τ_d
             (G19, G20). None: the profile's (slot: on).
         safety: the safety layer (keep-out filter and go-around,
             docs/safety.md): a :class:`~flexfollow.safety.SafetyConfig`, False
@@ -245,15 +247,6 @@ class Follower:
         self.drop_back = _flag("drop_back", drop_back, slot)
         self.crab = _flag("crab", crab, slot)
         self.no_astern = _flag("no_astern", no_astern, slot)
-        # (G26) only where turning round (T_180) takes longer than the loop near a
-        # stopped leader needs to close an error (K_stop = 2 τ_χ' + 4 τ_d)
-        self._bow_hold = bool(
-            self.no_astern
-            and response is not None
-            and response.course_time_constant is not None
-            and TURN_AROUND_FACTOR * response.course_time_constant
-            > loop_time_constant(response.course_lag, response.command_delay)
-        )
         self._crab_on = self.crab and response is not None and response.steers_heading
         self._turn_180 = (
             None
@@ -273,6 +266,17 @@ class Follower:
         if repulsion is not None and not isinstance(repulsion, Repulsion):
             raise TypeError(f"Follower: repulsion must be a Repulsion, got {repulsion!r}")
         self.limits = limits
+        # (G26) for a follower that can wait (u_min = 0) and turns round (T_180)
+        # more slowly than its loop near a stopped leader closes an error
+        # (K_stop = 2 τ_χ' + 4 τ_d)
+        self._bow_hold = bool(
+            self.no_astern
+            and response is not None
+            and response.course_time_constant is not None
+            and TURN_AROUND_FACTOR * response.course_time_constant
+            > loop_time_constant(response.course_lag, response.command_delay)
+            and limits.u_min <= 0.0
+        )
         self.planar = bool(planar)
         self.frame = _checks.choice("Follower.frame", frame, FrameKind)
         self.repulsion = repulsion
@@ -533,8 +537,8 @@ class Follower:
                 self._prev_l = None
             else:
                 self._update_integral(integ, g, dt, status)
-        if hold and self._bow_hold and held is not None:  # (G26): no astern course
-            nu2 = _without_astern(nu, held)
+        if hold and self._bow_hold and held is not None and formation is self.formation:
+            nu2 = self._no_astern(nu, g, own.position, est, held)  # (G26)
             if nu2 is not nu:
                 nu, acc = nu2, None
         if self._turn_180 is not None and not hold:  # (G24): drop back, don't turn round
@@ -580,12 +584,7 @@ class Follower:
         lx, ly, _ = est.position.tolist()
         px, py, _ = own_position.tolist()
         beside = abs(-(px - lx) * ty + (py - ly) * tx)  # off the leader's track [m]
-        r_go = (
-            self.safety.config.go_around_radius
-            if self.safety is not None
-            else 0.5 * self.formation.distance
-        )
-        if beside < r_go:
+        if beside < self._go_radius():
             return nu
         vl = est.velocity
         u_l = float(vl[0]) * tx + float(vl[1]) * ty
@@ -599,6 +598,43 @@ class Follower:
         cx, cy = vx - along * tx, vy - along * ty  # the cross-track part
         keep = math.hypot(cx, cy) / math.tan(DROP_BACK_COURSE)
         return np.array([cx + keep * tx, cy + keep * ty, vz])
+
+    def _no_astern(
+        self,
+        nu: FloatArray,
+        g: Guidance,
+        own_position: FloatArray,
+        est: LeaderEstimate,
+        held: FloatArray,
+    ) -> FloatArray:
+        """(G26) ν less its component against the held course t̂, for a small
+        correction only: the follower is near its slot (|l| < k_0 + k_l, the
+        assembly or formation phase) and off the leader's track by at least R_go
+        (it must not wait in front of the bow, as in G24). Otherwise ν unchanged:
+        a follower still approaching turns round as it must. (Only for a follower
+        that can stop, u_min = 0, and turns round slowly: ``_bow_hold``.)"""
+        if g.phase is Phase.APPROACH:
+            return nu
+        tx, ty = float(held[0]), float(held[1])
+        n_h = math.hypot(tx, ty)
+        if not n_h > 0.0:
+            return nu
+        tx, ty = tx / n_h, ty / n_h
+        vx, vy, _ = nu.tolist()
+        if vx * tx + vy * ty >= 0.0:
+            return nu
+        lx, ly, _ = est.position.tolist()
+        px, py, _ = own_position.tolist()
+        beside = abs(-(px - lx) * ty + (py - ly) * tx)  # off the leader's track [m]
+        if beside < self._go_radius():
+            return nu
+        return _without_astern(nu, held)
+
+    def _go_radius(self) -> float:
+        """R_go: the safety layer's go-around radius, else D/2."""
+        if self.safety is not None:
+            return float(self.safety.config.go_around_radius)
+        return 0.5 * self.formation.distance
 
     def _held_direction(self, hold: bool, heading: float | None) -> FloatArray | None:
         """t̂ for a stopped leader (G23): its reported heading while the course is

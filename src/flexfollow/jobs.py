@@ -143,21 +143,43 @@ def run_jobs(jobs: Sequence[Job], *, parallel: bool | None = None) -> None:
         raise RuntimeError(f"writing {label} failed in the helper process:\n{text}")
 
 
+def _can_leave_idle(policy: int, param: os.sched_param) -> bool:
+    """Whether this process may return to ``policy`` after SCHED_IDLE, tried in a
+    short-lived fork: an unprivileged process may not unless its RLIMIT_NICE
+    allows its nice value (sched(7)), and a process that went idle and could not
+    come back would run its jobs on idle time only."""
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child's coverage is not collected
+        code = 1
+        try:
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+            os.sched_setscheduler(0, policy, param)
+            code = 0
+        finally:
+            os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    return os.waitstatus_to_exitcode(status) == 0
+
+
 @contextlib.contextmanager
-def _idle_priority() -> Iterator[None]:
-    """Run the block under Linux's SCHED_IDLE policy (only on otherwise idle cores),
-    then return to the normal policy, which an unprivileged process may do
-    (sched(7)). Where either switch is refused, the block runs as it is."""
+def _idle_priority() -> Iterator[bool]:
+    """Run the block under Linux's SCHED_IDLE policy (only on otherwise idle
+    cores), then return to the policy the process had; yields whether it did.
+    Where going idle is refused, or coming back would be (:func:`_can_leave_idle`),
+    the block runs at the policy it has."""
     try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+        if not _can_leave_idle(policy, param):
+            raise PermissionError("SCHED_IDLE would be for good")
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     except (AttributeError, OSError):  # not Linux, or refused
-        yield
+        yield False
         return
     try:
-        yield
+        yield True
     finally:
         with contextlib.suppress(OSError):
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            os.sched_setscheduler(0, policy, param)
 
 
 JobFactory = Callable[..., Sequence[Job]]
@@ -180,12 +202,18 @@ def _serve(
     # (a first figure's set-up), while the parent computes: on idle time only. At
     # normal priority the import (half a second of CPU) took a core from the
     # simulation's own two processes and lengthened it by about as much.
+    # Once the work is here, the rest is done at the normal policy, without warm-ups.
     with _idle_priority():
         for name in warm:
+            if inbox.poll():
+                break
             with contextlib.suppress(Exception):  # a job that needs it will say what is wrong
                 module = importlib.import_module(name)
-                if not inbox.poll():  # once the work is here, no more warming up
+                if not inbox.poll():
                     getattr(module, "warm_up", lambda: None)()
+    for name in warm:  # what was not imported above (at once where it was)
+        with contextlib.suppress(Exception):
+            importlib.import_module(name)
     label = "the outputs"
     try:
         while True:

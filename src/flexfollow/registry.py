@@ -461,7 +461,7 @@ def _flexfollow_params(profile: Profile) -> dict[str, Param]:
             "no_astern": Param(
                 True,
                 choices=_FLAG,
-                doc="no course against a stopped leader's (slow-turning heading-steered followers)",
+                doc="no course against a stopped leader's (followers that can stop, slow to turn)",
             ),
         }
     return out
