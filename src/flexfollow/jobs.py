@@ -8,7 +8,8 @@ halves the wall time of the output stage on a machine with two or more cores.
 through ``fork``: nothing is copied or pickled); :class:`Helper` forks it
 *before* the simulation, so that it imports the plotting library (half a
 second) on idle time of the second core while the simulation runs (at the
-SCHED_IDLE policy, so it does not slow the simulation), and then receives the
+SCHED_IDLE policy where it may come back from it, so it does not slow the
+simulation), and then receives the
 result pickled (a few ms for a 10-minute run). Either reports each failure
 back, named; where ``fork`` is not available (not Linux), with one core, or
 inside a daemonic process, the jobs run one after the other in this process,
