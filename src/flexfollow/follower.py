@@ -581,10 +581,7 @@ class Follower:
         ahead = -(ex * tx + ey * ty)  # how far the follower is ahead of E [m]
         if ahead <= 0.0:
             return nu
-        lx, ly, _ = est.position.tolist()
-        px, py, _ = own_position.tolist()
-        beside = abs(-(px - lx) * ty + (py - ly) * tx)  # off the leader's track [m]
-        if beside < self._go_radius():
+        if _off_track(own_position, est.position, g.leader_direction) < self._go_radius():
             return nu
         vl = est.velocity
         u_l = float(vl[0]) * tx + float(vl[1]) * ty
@@ -615,18 +612,7 @@ class Follower:
         that can stop, u_min = 0, and turns round slowly: ``_bow_hold``.)"""
         if g.phase is Phase.APPROACH:
             return nu
-        tx, ty = float(held[0]), float(held[1])
-        n_h = math.hypot(tx, ty)
-        if not n_h > 0.0:
-            return nu
-        tx, ty = tx / n_h, ty / n_h
-        vx, vy, _ = nu.tolist()
-        if vx * tx + vy * ty >= 0.0:
-            return nu
-        lx, ly, _ = est.position.tolist()
-        px, py, _ = own_position.tolist()
-        beside = abs(-(px - lx) * ty + (py - ly) * tx)  # off the leader's track [m]
-        if beside < self._go_radius():
+        if _off_track(own_position, est.position, held) < self._go_radius():
             return nu
         return _without_astern(nu, held)
 
@@ -833,6 +819,18 @@ def _flag(name: str, value: object, default: bool) -> bool:
     if not isinstance(value, bool):
         raise TypeError(f"Follower: {name} must be a bool or None, got {value!r}")
     return value
+
+
+def _off_track(own_position: FloatArray, leader_position: FloatArray, course: FloatArray) -> float:
+    """How far the follower is off the line through the leader along ``course``
+    (a horizontal direction, any length) [m]; 0 for a zero course."""
+    tx, ty = float(course[0]), float(course[1])
+    n = math.hypot(tx, ty)
+    if not n > 0.0:
+        return 0.0
+    dx = float(own_position[0]) - float(leader_position[0])
+    dy = float(own_position[1]) - float(leader_position[1])
+    return abs(-dx * ty + dy * tx) / n
 
 
 def _without_astern(nu: FloatArray, course: FloatArray) -> FloatArray:
