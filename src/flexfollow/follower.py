@@ -248,11 +248,13 @@ class Follower:
         self.crab = _flag("crab", crab, slot)
         self.no_astern = _flag("no_astern", no_astern, slot)
         self._crab_on = self.crab and response is not None and response.steers_heading
-        self._turn_180 = (
+        # T_180 (G24, G26): how long a follower that steers its course takes to turn round
+        turn_180 = (
             None
-            if (not self.drop_back or response is None or response.course_time_constant is None)
+            if response is None or response.course_time_constant is None
             else TURN_AROUND_FACTOR * response.course_time_constant
         )
+        self._turn_180 = turn_180 if self.drop_back else None
         self._speed_lead = 0.0
         if slot and response is not None:
             self._speed_lead = response.speed_lead_time
@@ -272,9 +274,8 @@ class Follower:
         self._bow_hold = bool(
             self.no_astern
             and response is not None
-            and response.course_time_constant is not None
-            and TURN_AROUND_FACTOR * response.course_time_constant
-            > loop_time_constant(response.course_lag, response.command_delay)
+            and turn_180 is not None
+            and turn_180 > loop_time_constant(response.course_lag, response.command_delay)
             and limits.u_min <= 0.0
         )
         self.planar = bool(planar)
@@ -568,15 +569,14 @@ class Follower:
         The course demanded then stays within :data:`DROP_BACK_COURSE` of t̂
         (a forward component is kept) so the vehicle does not swing to the beam.
         Otherwise ν unchanged."""
+        if self._turn_180 is None:
+            return nu
+        cross = _without_astern(nu, g.leader_direction)  # the cross-track part
+        if cross is nu:  # nothing against t̂ (or no t̂)
+            return nu
         tx, ty = float(g.leader_direction[0]), float(g.leader_direction[1])
         n_h = math.hypot(tx, ty)
-        if n_h <= 0.0 or self._turn_180 is None:
-            return nu
         tx, ty = tx / n_h, ty / n_h
-        vx, vy, vz = nu.tolist()
-        along = vx * tx + vy * ty
-        if along >= 0.0:
-            return nu
         ex, ey, _ = g.error.tolist()
         ahead = -(ex * tx + ey * ty)  # how far the follower is ahead of E [m]
         if ahead <= 0.0:
@@ -592,7 +592,7 @@ class Follower:
         t_turn = 2.0 * self._turn_180 + ahead / (self.limits.u_max + u_l)
         if t_drop > t_turn or abs(est.turn_rate) * t_drop > DROP_BACK_TURN:
             return nu
-        cx, cy = vx - along * tx, vy - along * ty  # the cross-track part
+        cx, cy, vz = cross.tolist()
         keep = math.hypot(cx, cy) / math.tan(DROP_BACK_COURSE)
         return np.array([cx + keep * tx, cy + keep * ty, vz])
 
