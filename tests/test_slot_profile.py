@@ -734,3 +734,108 @@ def test_without_astern_removes_only_the_component_against_the_course() -> None:
         out = _without_astern(nu, c)
         assert float(out[:2] @ c[:2]) >= -1e-12  # never against the course
         assert np.linalg.norm(out) <= np.linalg.norm(nu) + 1e-12  # never faster
+
+
+# -- the intercept course round the keep-out (G27) ---------------------------------
+
+
+def _across_the_bow(follower: Follower, steps: int = 1) -> Command:
+    """A leader 5 m/s north; the follower in its slot 20 m to starboard is asked
+    for a slot at Ψ = 300° (port, ahead): the straight way passes 5 m from the
+    leader, so the safety layer goes round. ``steps`` updates at 20 Hz after the
+    change."""
+    cmd = None
+    for k in range(200 + steps):
+        t = 0.05 * k
+        if k == 200:
+            follower.set_formation(Formation(20.0, 300.0))
+        p = np.array([5.0 * t, 0.0, 0.0])
+        own = VehicleState(p + np.array([0.0, 20.0, 0.0]), np.array([5.0, 0.0, 0.0]))
+        cmd = follower.update(t, own, LeaderMeasurement(t, p, np.array([5.0, 0.0, 0.0])))
+    assert cmd is not None
+    return cmd
+
+
+def _multirotor(**kw: Any) -> Follower:
+    vehicle = VEHICLES["multirotor"].factory(0.1)
+    return Follower.for_vehicle(Formation(20.0, 90.0), Limits(10.0), vehicle, **kw)
+
+
+def test_a_go_around_steers_the_intercept_course_to_its_via_point() -> None:
+    """(G27) Analytic cross-check: the look-ahead is |v_E| T with T the intercept
+    time |l + v_E T| = u_max T of the via point's error l and velocity v_E."""
+    f = _multirotor()
+    assert f.go_around_intercept and f._intercept_round
+    cmd = _across_the_bow(f)
+    assert f.safety is not None and f.safety.go_around_shaper.active
+    g = cmd.guidance
+    assert g is not None
+    err, v = g.error, g.slot_velocity
+    u, vv = 10.0, float(v @ v)
+    lv = float(err @ v)
+    t_int = (lv + math.sqrt(lv * lv + (u * u - vv) * float(err @ err))) / (u * u - vv)
+    assert g.lookahead == pytest.approx(math.sqrt(vv) * t_int, rel=1e-12)
+    point = err + v * t_int  # where the via point will be, relative to the follower
+    assert np.linalg.norm(point) == pytest.approx(u * t_int, rel=1e-12)
+    assert g.direction == pytest.approx(point / np.linalg.norm(point), abs=1e-12)
+    # without G27 the law chases the via point: a shorter look-ahead, a laxer course
+    chase = _across_the_bow(_multirotor(go_around_intercept=False)).guidance
+    assert chase is not None and chase.lookahead < 0.5 * g.lookahead
+    # the intercept course leads the leader: more speed along its course (north)
+    assert float(g.velocity[0]) > float(chase.velocity[0]) + 1.0
+
+
+def test_go_around_intercept_changes_nothing_outside_a_go_around() -> None:
+    on, off = _multirotor(), _multirotor(go_around_intercept=False)
+    for k in range(300):  # in formation, then after a change that needs no go-around
+        t = 0.05 * k
+        if k == 150:
+            on.set_formation(Formation(30.0, 120.0))
+            off.set_formation(Formation(30.0, 120.0))
+        p = np.array([5.0 * t, 0.0, 0.0])
+        own = VehicleState(p + np.array([1.0, 21.0, 0.0]), np.array([5.0, 0.3, 0.0]))
+        m = LeaderMeasurement(t, p, np.array([5.0, 0.0, 0.0]))
+        a, b = on.update(t, own, m), off.update(t, own, m)
+        assert a.velocity.tolist() == b.velocity.tolist()
+        assert on.safety is not None and not on.safety.go_around_shaper.active
+
+
+def test_go_around_intercept_is_off_for_slow_turners_and_the_paper_profile() -> None:
+    """The Otter turns round (3 τ_χ = 20.4 s) more slowly than its loop closes an
+    error (15.6 s): a collision course it would steer late (G24, G26's test)."""
+    vehicle = VEHICLES["otter"].factory(0.5)
+    form, lim = Formation(20.0, 90.0), Limits(10.0)
+    otter = Follower.for_vehicle(form, lim, vehicle)
+    assert otter.go_around_intercept and not otter._intercept_round
+    a = _across_the_bow(otter, steps=40)
+    b = _across_the_bow(Follower.for_vehicle(form, lim, vehicle, go_around_intercept=False), 40)
+    assert a.velocity.tolist() == b.velocity.tolist()
+    assert not Follower(form, G, lim, profile="paper").go_around_intercept
+    assert Follower(form, G, lim)._intercept_round  # no response: nothing says it is slow
+
+
+@pytest.mark.parametrize("vehicle", ["multirotor", "simple_marine"])
+def test_go_around_intercept_crosses_the_bow_sooner_and_outside_the_keep_out(
+    vehicle: str,
+) -> None:
+    """The benchmark's reckless_bearing (seed 0): Ψ 90° → 300° at 150 s across the
+    leader's bow. Measured at writing, multirotor / simple_marine: within 3 m of
+    the new slot 7.8 / 21.6 s after the change, against 9.0 / 24.4 s without G27;
+    closest 9.09 / 13.67 m (R_s + margin = 9 / 13.5 m)."""
+    from flexfollow.bench.runner import true_formation_error
+    from flexfollow.bench.situations import Situation, VehicleKind, build_case
+    from flexfollow.registry import make_factory
+
+    out = {}
+    for on in (True, False):
+        factory = make_factory("flexfollow", {"go_around_intercept": on})
+        case = build_case(Situation.RECKLESS_BEARING, VehicleKind(vehicle), factory, 0)
+        r = case.world.run(case.duration)
+        e = true_formation_error(r, True)
+        after = r.time >= 150.0
+        reached = r.time[after & (e <= 3.0)][0] - 150.0
+        rel = r["follower"].position[:, :2] - r["leader"].position[:, :2]
+        out[on] = (reached, float(np.min(np.linalg.norm(rel[after], axis=1))))
+    assert out[True][0] < out[False][0] - 1.0
+    keep_out = 0.4 * case.distance
+    assert out[True][1] > keep_out and out[False][1] > keep_out

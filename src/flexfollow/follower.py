@@ -174,6 +174,12 @@ class Follower:
             follower that can stop (u_min = 0) whose response turns round, 3 τ_χ,
             more slowly than the loop near a stopped leader, K = 2 τ_χ' + 4 τ_d
             (G19, G20). None: the profile's (slot: on).
+        go_around_intercept: during a go-around (docs/safety.md §5), steer the
+            intercept course (G22) to the via point, which moves with the
+            leader, instead of chasing it (G27); only for a follower that turns
+            round, 3 τ_χ, no more slowly than its loop near a stopped leader
+            closes an error (the followers G24 and G26 do not treat as slow
+            turners). None: the profile's (slot: on).
         safety: the safety layer (keep-out filter and go-around,
             docs/safety.md): a :class:`~flexfollow.safety.SafetyConfig`, False
             for none, or None for the profile's (slot:
@@ -211,6 +217,7 @@ class Follower:
         drop_back: bool | None = None,
         crab: bool | None = None,
         no_astern: bool | None = None,
+        go_around_intercept: bool | None = None,
     ) -> None:
         self.profile = _checks.choice("Follower.profile", profile, Profile)
         slot = self.profile is Profile.SLOT
@@ -247,6 +254,7 @@ class Follower:
         self.drop_back = _flag("drop_back", drop_back, slot)
         self.crab = _flag("crab", crab, slot)
         self.no_astern = _flag("no_astern", no_astern, slot)
+        self.go_around_intercept = _flag("go_around_intercept", go_around_intercept, slot)
         self._crab_on = self.crab and response is not None and response.steers_heading
         # T_180 (G24, G26): how long a follower that steers its course takes to turn round
         turn_180 = (
@@ -268,16 +276,17 @@ class Follower:
         if repulsion is not None and not isinstance(repulsion, Repulsion):
             raise TypeError(f"Follower: repulsion must be a Repulsion, got {repulsion!r}")
         self.limits = limits
-        # (G26) for a follower that can wait (u_min = 0) and turns round (T_180)
-        # more slowly than its loop near a stopped leader closes an error
-        # (K_stop = 2 τ_χ' + 4 τ_d)
-        self._bow_hold = bool(
-            self.no_astern
-            and response is not None
+        # A slow turner turns round (T_180) more slowly than its loop near a
+        # stopped leader closes an error (K_stop = 2 τ_χ' + 4 τ_d)
+        slow_turner = bool(
+            response is not None
             and turn_180 is not None
             and turn_180 > loop_time_constant(response.course_lag, response.command_delay)
-            and limits.u_min <= 0.0
         )
+        # (G26) for a slow turner that can wait (u_min = 0)
+        self._bow_hold = self.no_astern and slow_turner and limits.u_min <= 0.0
+        # (G27) for any other: it can steer the intercept course it is given
+        self._intercept_round = self.go_around_intercept and not slow_turner
         self.planar = bool(planar)
         self.frame = _checks.choice("Follower.frame", frame, FrameKind)
         self.repulsion = repulsion
@@ -508,7 +517,11 @@ class Follower:
             # a stopped leader (G23): the offset learnt at speed does not apply
             integral_offset=None if (integ is None or hold) else _vec3(self._c),
             turn_rate=w if self.feedforward is Feedforward.SLOT else None,
-            intercept=self.intercept and along_slot,
+            # (G27): round the keep-out, the intercept course to the via point
+            intercept=(
+                self.intercept or (self._intercept_round and formation is not self.formation)
+            )
+            and along_slot,
             hold_direction=hold,
             hold_pursuit=self._hold_pursuit,
         )

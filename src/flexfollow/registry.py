@@ -463,6 +463,11 @@ def _flexfollow_params(profile: Profile) -> dict[str, Param]:
                 choices=_FLAG,
                 doc="no course against a stopped leader's (followers that can stop, slow to turn)",
             ),
+            "go_around_intercept": Param(
+                True,
+                choices=_FLAG,
+                doc="a go-around's via point on an intercept course (followers quick to turn)",
+            ),
         }
     return out
     # A new option of the law is one entry above, named as its Follower keyword.
