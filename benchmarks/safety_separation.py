@@ -88,9 +88,12 @@ def factory(name: str, safe: bool, noise: float = 0.0) -> ControllerFactory:
     if name == "flexfollow":
 
         def build_ff(f: Formation, lim: Limits, vehicle: Vehicle) -> Controller:
-            cfg = safety_for(f, lim, vehicle, noise) if safe else None
+            # bare is safety=False: None would be the slot profile's own layer
+            cfg = safety_for(f, lim, vehicle, noise) if safe else False
             gains = Gains.for_vehicle(vehicle.response)
-            return Follower(f, gains, lim, planar=vehicle.planar, safety=cfg)
+            return Follower(
+                f, gains, lim, planar=vehicle.planar, safety=cfg, response=vehicle.response
+            )
 
         return build_ff
     base = make_factory(name, {})

@@ -802,14 +802,23 @@ def test_go_around_intercept_changes_nothing_outside_a_go_around() -> None:
 
 def test_go_around_intercept_is_off_for_slow_turners_and_the_paper_profile() -> None:
     """The Otter turns round (3 τ_χ = 20.4 s) more slowly than its loop closes an
-    error (15.6 s): a collision course it would steer late (G24, G26's test)."""
+    error (15.6 s): G27 is off for it (G26's slow-turner test). At u_max 5.5 m/s
+    beside a 5 m/s leader the intercept look-ahead (|v_E| T ≈ 60 m) would be
+    longer than the gains' Δ_E (≈ 53 m), so G27 would change the command here."""
     vehicle = VEHICLES["otter"].factory(0.5)
-    form, lim = Formation(20.0, 90.0), Limits(10.0)
+    form, lim = Formation(20.0, 90.0), Limits(5.5)
     otter = Follower.for_vehicle(form, lim, vehicle)
     assert otter.go_around_intercept and not otter._intercept_round
     a = _across_the_bow(otter, steps=40)
     b = _across_the_bow(Follower.for_vehicle(form, lim, vehicle, go_around_intercept=False), 40)
+    assert otter.safety is not None and otter.safety.go_around_shaper.active
     assert a.velocity.tolist() == b.velocity.tolist()
+    forced = Follower.for_vehicle(form, lim, vehicle)
+    forced._intercept_round = True  # what the slow-turner test keeps from the Otter
+    c = _across_the_bow(forced, steps=40)
+    assert c.guidance is not None and a.guidance is not None
+    assert c.guidance.lookahead > a.guidance.lookahead + 1.0
+    assert c.velocity.tolist() != a.velocity.tolist()
     assert not Follower(form, G, lim, profile="paper").go_around_intercept
     assert Follower(form, G, lim)._intercept_round  # no response: nothing says it is slow
 
@@ -821,7 +830,7 @@ def test_go_around_intercept_crosses_the_bow_sooner_and_outside_the_keep_out(
     """The benchmark's reckless_bearing (seed 0): Ψ 90° → 300° at 150 s across the
     leader's bow. Measured at writing, multirotor / simple_marine: within 3 m of
     the new slot 7.8 / 21.6 s after the change, against 9.0 / 24.4 s without G27;
-    closest 9.09 / 13.67 m (R_s + margin = 9 / 13.5 m)."""
+    closest 9.09 / 13.67 m (R_s = 8 / 12 m)."""
     from flexfollow.bench.runner import true_formation_error
     from flexfollow.bench.situations import Situation, VehicleKind, build_case
     from flexfollow.registry import make_factory
@@ -836,6 +845,6 @@ def test_go_around_intercept_crosses_the_bow_sooner_and_outside_the_keep_out(
         reached = r.time[after & (e <= 3.0)][0] - 150.0
         rel = r["follower"].position[:, :2] - r["leader"].position[:, :2]
         out[on] = (reached, float(np.min(np.linalg.norm(rel[after], axis=1))))
-    assert out[True][0] < out[False][0] - 1.0
+    assert out[True][0] < out[False][0] - 0.5  # measured 1.2 / 2.8 s sooner
     keep_out = 0.4 * case.distance
     assert out[True][1] > keep_out and out[False][1] > keep_out

@@ -176,10 +176,11 @@ class Follower:
             (G19, G20). None: the profile's (slot: on).
         go_around_intercept: during a go-around (docs/safety.md §5), steer the
             intercept course (G22) to the via point, which moves with the
-            leader, instead of chasing it (G27); only for a follower that turns
-            round, 3 τ_χ, no more slowly than its loop near a stopped leader
-            closes an error (the followers G24 and G26 do not treat as slow
-            turners). None: the profile's (slot: on).
+            leader, instead of chasing it (G27; with ``lookahead="slot"``);
+            only for a follower that turns round, 3 τ_χ, no more slowly than
+            its loop near a stopped leader closes an error, 2 τ_χ' + 4 τ_d
+            (the complement of G26's slow-turner test), or that has no
+            ``response`` to say otherwise. None: the profile's (slot: on).
         safety: the safety layer (keep-out filter and go-around,
             docs/safety.md): a :class:`~flexfollow.safety.SafetyConfig`, False
             for none, or None for the profile's (slot:
