@@ -38,6 +38,8 @@ def test_run_writes_every_output(tmp_path: Path) -> None:
     follower = doc["variants"]["base"]["follower"]
     assert follower["duration"] == 60.0
     assert "follower" in res.output  # the metrics table
+    # the messages name the folder the user asked for, not the temporary one it was
+    assert ".partial" not in res.output and "time series and log" in res.output
 
 
 def test_variants_get_their_own_folders_and_an_overlay(tmp_path: Path) -> None:
@@ -51,6 +53,8 @@ def test_variants_get_their_own_folders_and_an_overlay(tmp_path: Path) -> None:
         assert (tmp_path / v / "timeseries.csv").exists()
         assert not (tmp_path / v / "run.mcap").exists()
     assert (tmp_path / "variants_follower.png").exists()
+    assert ".partial" not in res.output and "no-avoidance" in res.output
+    assert "and log" not in res.output  # --no-mcap: no log to announce
     doc = json.loads((tmp_path / "metrics.json").read_text())
     assert set(doc["variants"]) == {"no avoidance", "paper repulsion", "bounded repulsion"}
 

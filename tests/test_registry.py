@@ -101,6 +101,8 @@ def test_parameters_are_validated_by_name() -> None:
         ("nm_radius", 'must be a number, got "far"'),
         ("foo", "is not a parameter of this controller (it has: " + ", ".join(e.params) + ")"),
     ]
+    ((_, why),) = e.problems({"nm_radus": 5.0})  # a typo gets the closest name
+    assert why.startswith("is not a parameter of this controller; did you mean 'nm_radius'?")
     with pytest.raises(ValueError, match="controller 'flexfollow': parameter 'feedforward'"):
         make_factory("flexfollow", {"feedforward": "sideways"})
     with pytest.raises(ValueError, match="parameter 'offset_feedforward' must be one of"):

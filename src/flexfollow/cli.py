@@ -373,18 +373,21 @@ def run_scenario(
     mcap: bool = True,
     output_rate_hz: float | None = None,
     window: tuple[float, float] | None = None,
+    shown_as: Path | None = None,
 ) -> dict[str, Any]:
     """Run every variant of ``scenario`` into ``out``; returns the metrics written.
 
     ``output_rate_hz``: samples kept per second (default: :func:`output_every`);
     ``window``: the metrics' evaluation window [s] (default: ``[metrics]
-    window_s``, else each follower's default).
+    window_s``, else each follower's default); ``shown_as``: the folder the
+    messages name instead of ``out`` (where ``out`` is a temporary folder that
+    becomes it, :func:`_atomic_folder`).
     """
     out.mkdir(parents=True, exist_ok=True)
     # forked before the simulation: it imports the plotting library meanwhile
     helper = Helper.start(["flexfollow.plots", "flexfollow.logs"])
     try:
-        return _run_variants(scenario, out, helper, mcap, output_rate_hz, window)
+        return _run_variants(scenario, out, helper, mcap, output_rate_hz, window, shown_as)
     finally:
         if helper is not None:
             helper.close()
@@ -430,8 +433,10 @@ def _run_variants(
     mcap: bool,
     output_rate_hz: float | None,
     window: tuple[float, float] | None,
+    shown_as: Path | None = None,
 ) -> dict[str, Any]:
     names = scenario.variant_names()
+    shown = out if shown_as is None else shown_as
     all_metrics: dict[str, Any] = {}
     results: dict[str, SimResult] = {}
     for variant in names:
@@ -444,7 +449,8 @@ def _run_variants(
         )
         results[variant] = result
         if not err_console.is_terminal and wall > 1.0:
-            print(f"{sc.scenario.name} [{variant}]: writing outputs to {folder}", file=sys.stderr)
+            where = shown / folder.relative_to(out)
+            print(f"{sc.scenario.name} [{variant}]: writing outputs to {where}", file=sys.stderr)
         m = _follower_metrics(sc, result, win)
         args = (sc, result, folder, m, mcap, t0_ns)
         work = _output_jobs(*args)
@@ -459,8 +465,9 @@ def _run_variants(
         m["real_time_factor"] = round(sc.scenario.duration_s / wall, 1) if wall > 0 else None
         all_metrics[variant] = m
         console.print(_metrics_table(f"{sc.scenario.name} — {variant}", m))
+        logs = "time series and log" if mcap else "time series"
         console.print(
-            f"  {len(figs)} figures, time series and log in [bold]{folder}[/] "
+            f"  {len(figs)} figures, {logs} in [bold]{shown / folder.relative_to(out)}[/] "
             f"({sc.scenario.duration_s:.0f} s simulated in {wall:.1f} s)"
         )
     if len(names) > 1:
@@ -524,7 +531,9 @@ def run(
         raise typer.Exit(code=2) from None
     try:
         with _atomic_folder(out) as folder:
-            run_scenario(sc, folder, mcap=not no_mcap, output_rate_hz=output_rate, window=win)
+            run_scenario(
+                sc, folder, mcap=not no_mcap, output_rate_hz=output_rate, window=win, shown_as=out
+            )
     except (ScenarioError, SimulationError) as exc:
         _error(exc)
         raise typer.Exit(code=2) from None

@@ -57,6 +57,7 @@ from flexfollow.parameters import (
     Repulsion,
 )
 from flexfollow.scenario import behaviours
+from flexfollow.scenario.typetree import did_you_mean
 from flexfollow.state import Failsafe
 from flexfollow.vehicles.auv import remus100
 from flexfollow.vehicles.base import Vehicle
@@ -266,7 +267,8 @@ class Entry:
             spec = self.params.get(name)
             if spec is None:
                 known = ", ".join(self.params) or "none"
-                out.append((name, f"is not a parameter of this controller (it has: {known})"))
+                hint = did_you_mean(name, self.params)
+                out.append((name, f"is not a parameter of this controller{hint} (it has: {known})"))
                 continue
             why = spec.problem(value)
             if why is not None:

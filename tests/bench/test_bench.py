@@ -197,6 +197,8 @@ def test_verdicts_against_the_best_baseline_and_each_baseline() -> None:
     md = suite.markdown(bench)
     assert "| flexfollow | 3.00 ± 1.96 |" in md  # t(0.975, 4)·√2.5/√5 = 1.963
     assert "**2.70 ± " in md and "✗1" in md and "| *oracle (physical limit)* | — |" in md
+    # counts in words, in their number: the tally is 0 / 1 / 0
+    assert "per column: 0 wins, 1 tie, 0 losses" in md and "1 ties" not in md
     json.dumps(bench)  # machine-readable as is
 
 

@@ -443,9 +443,9 @@ def summary(bench: dict[str, Any]) -> list[str]:
         limit = f"; median ratio to the oracle {float(np.median(ratios)):.2f}" if ratios else ""
         collisions = sum(c["collisions"] for c in bench["cells"] if c["label"] == label)
         parts.append(
-            f"**{label}** against the best baseline per column: {t['win']} wins, "
-            f"{t['tie']} ties, {t['loss']} losses; best or within 5 % of the best in "
-            f"{v['within_5_percent']} of {n_cols}; {collisions} collisions in "
+            f"**{label}** against the best baseline per column: {_tally(t)}; best or "
+            f"within 5 % of the best in {v['within_5_percent']} of {n_cols}; "
+            f"{_count(collisions, 'collision', 'collisions')} in "
             f"{sum(len(c['seeds']) for c in bench['cells'] if c['label'] == label)} runs{limit}."
         )
     if oracle(bench["suite_version"]) is None:
@@ -635,14 +635,31 @@ def markdown(bench: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _count(n: int, one: str, many: str) -> str:
+    """``n`` and the noun in its number: "1 win", "2 wins"."""
+    return f"{n} {one if n == 1 else many}"
+
+
+def _tally(t: dict[str, int]) -> str:
+    """A win / tie / loss tally in words."""
+    return ", ".join(
+        _count(t[k], one, many)
+        for k, one, many in (
+            ("win", "win", "wins"),
+            ("tie", "tie", "ties"),
+            ("loss", "loss", "losses"),
+        )
+    )
+
+
 def _verdict_lines(bench: dict[str, Any]) -> list[str]:
     cells_by = {(c["label"], c["vehicle"], c["situation"]): c for c in bench["cells"]}
     lines = ["## Where flexfollow wins, ties and loses", ""]
     for label, v in bench["verdicts"].items():
         t = v["best_baseline"]["tally"]
         lines += [
-            f"**{label}** against the best baseline per column: {t['win']} wins, {t['tie']} "
-            f"ties, {t['loss']} losses (RMS error [m], mean ± 95 % half-width; Δ = paired "
+            f"**{label}** against the best baseline per column: {_tally(t)} "
+            f"(RMS error [m], mean ± 95 % half-width; Δ = paired "
             "mean difference and its 95 % interval; ÷ oracle = ratio to the physical limit).",
             "",
             "| vehicle | situation | flexfollow | ÷ oracle | best baseline | ÷ oracle | Δ [m] "
