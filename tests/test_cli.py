@@ -40,6 +40,7 @@ def test_run_writes_every_output(tmp_path: Path) -> None:
     assert "follower" in res.output  # the metrics table
     # the messages name the folder the user asked for, not the temporary one it was
     assert ".partial" not in res.output and "time series and log" in res.output
+    assert "[s]" in res.output and "[m]" in res.output  # the table's units, not markup
 
 
 def test_variants_get_their_own_folders_and_an_overlay(tmp_path: Path) -> None:

@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
@@ -334,7 +335,8 @@ def _metrics_table(title: str, rows: dict[str, Any]) -> Table:
     for col in ("follower", "parts", "assembly [s]", "in formation [%]", "RMS [m]",
                 "p95 [m]", "vertical RMS [m]", "dist RMS [m]", "bearing RMS [°]",
                 "min dist [m]", "ratio"):  # fmt: skip
-        table.add_column(col, justify="right" if col != "follower" else "left")
+        # escaped: "[s]" and "[m]" are markup to rich (strike-through), and vanished
+        table.add_column(escape(col), justify="right" if col != "follower" else "left")
 
     def fmt(value: Any, digits: int = 2) -> str:
         return "—" if value is None else f"{value:.{digits}f}"
