@@ -119,6 +119,16 @@ def test_a_scenario_names_the_bad_parameter() -> None:
     assert info.value.position("vehicles[follower].follow.params.pos_p") is not None
 
 
+def test_a_slot_option_on_the_paper_profile_says_which_profile_has_it() -> None:
+    option = "    go_around_intercept = true\n"
+    text = _scenario("flexfollow", "otter", option, '  profile = "paper"')
+    with pytest.raises(ScenarioError) as info:
+        loads(text)
+    why = dict(info.value.problems)["vehicles[follower].follow.params.go_around_intercept"]
+    assert why.startswith("is not a parameter of this controller")
+    assert why.endswith('it is an option of the slot profile (profile = "slot")')
+
+
 def test_flexfollow_keys_are_refused_for_a_baseline() -> None:
     text = _scenario("moos_trail", "otter", extra="  gains = { k0_m = 5.0 }")
     with pytest.raises(ScenarioError) as info:

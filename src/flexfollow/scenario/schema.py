@@ -392,6 +392,9 @@ class FollowConfig(Table):
             )
         spec = CONTROLLERS[self.entry_name]
         for name, why in spec.problems(self.params):
+            slot_option = name not in spec.params and name in CONTROLLERS["flexfollow"].params
+            if slot_option and self.entry_name == "flexfollow_paper":
+                why += '; it is an option of the slot profile (profile = "slot")'
             problems.append((("params", name), why))
         doubled = {**_AS_PARAMS, **{f"gains.{k}": v for k, v in _GAIN_PARAMS.items()}}
         for key, name in doubled.items():
