@@ -450,8 +450,8 @@ def _run_variants(
             sc, f"{sc.scenario.name} [{variant}]", output_rate_hz
         )
         results[variant] = result
+        where = shown / folder.relative_to(out)  # the folder the user will find
         if not err_console.is_terminal and wall > 1.0:
-            where = shown / folder.relative_to(out)
             print(f"{sc.scenario.name} [{variant}]: writing outputs to {where}", file=sys.stderr)
         m = _follower_metrics(sc, result, win)
         args = (sc, result, folder, m, mcap, t0_ns)
@@ -469,7 +469,7 @@ def _run_variants(
         console.print(_metrics_table(f"{sc.scenario.name} — {variant}", m))
         logs = "time series and log" if mcap else "time series"
         console.print(
-            f"  {len(figs)} figures, {logs} in [bold]{shown / folder.relative_to(out)}[/] "
+            f"  {len(figs)} figures, {logs} in [bold]{where}[/] "
             f"({sc.scenario.duration_s:.0f} s simulated in {wall:.1f} s)"
         )
     if len(names) > 1:

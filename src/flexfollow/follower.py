@@ -493,6 +493,7 @@ class Follower:
                 ),
                 reach=_reach(self.gains, self.formation),
             )
+        going_round = formation is not self.formation  # the aim is a go-around's
         # guidance() on inputs this class has already validated (own and the
         # estimate are finite and in range, the rest is its own state): the
         # public entry's checks would cost a third of the call.
@@ -519,10 +520,7 @@ class Follower:
             integral_offset=None if (integ is None or hold) else _vec3(self._c),
             turn_rate=w if self.feedforward is Feedforward.SLOT else None,
             # (G27): round the keep-out, the intercept course to the via point
-            intercept=(
-                self.intercept or (self._intercept_round and formation is not self.formation)
-            )
-            and along_slot,
+            intercept=(self.intercept or (self._intercept_round and going_round)) and along_slot,
             hold_direction=hold,
             hold_pursuit=self._hold_pursuit,
         )
@@ -545,14 +543,14 @@ class Follower:
             vx, vy, _ = nu.tolist()
             acc = np.array([-w * vy + sdot * tx, w * vx + sdot * ty, 0.0])
         if integ is not None:
-            if formation is not self.formation:  # a go-around: l is to the aim
+            if going_round:  # l is to the aim
                 self._prev_l = None
                 self._hold = math.inf  # afterwards, hold as after a reference change
             elif hold:  # a stopped leader (G23): the offset learnt at speed is frozen
                 self._prev_l = None
             else:
                 self._update_integral(integ, g, dt, status)
-        if hold and self._bow_hold and held is not None and formation is self.formation:
+        if hold and self._bow_hold and held is not None and not going_round:
             nu2 = self._no_astern(nu, g, own.position, est, held)  # (G26)
             if nu2 is not nu:
                 nu, acc = nu2, None

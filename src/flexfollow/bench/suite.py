@@ -642,14 +642,8 @@ def _count(n: int, one: str, many: str) -> str:
 
 def _tally(t: dict[str, int]) -> str:
     """A win / tie / loss tally in words."""
-    return ", ".join(
-        _count(t[k], one, many)
-        for k, one, many in (
-            ("win", "win", "wins"),
-            ("tie", "tie", "ties"),
-            ("loss", "loss", "losses"),
-        )
-    )
+    plural = (("win", "wins"), ("tie", "ties"), ("loss", "losses"))
+    return ", ".join(_count(t[one], one, many) for one, many in plural)
 
 
 def _verdict_lines(bench: dict[str, Any]) -> list[str]:
