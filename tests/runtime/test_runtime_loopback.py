@@ -12,6 +12,7 @@ node's own processing adds.
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import socket
@@ -156,14 +157,34 @@ def test_three_processes_reach_and_hold_the_formation(tmp_path: Path, message: s
     print(f"{message}: steady offset across processes {fig.steady[0]:.3f} m, in-process "
           f"{reference:.3f} m (at the node's rates {at_rate:.3f} m)")  # fmt: skip
     assert fig.time_to_tolerance < 100.0
-    # Measured (real time): 0.051-0.053 m with the leader as FOLLOW_TARGET, 0.077 m as
-    # GLOBAL_POSITION_INT (whose cm/s velocity turns the 30 m slot by up to 3 mrad),
-    # against 0.043 m in-process (0.044 at the node's 10 Hz and a 10 Hz link); at 2x
-    # 0.060 / 0.082 m, at 5x 0.088-0.094 / 0.10-0.12 m (docs/runtime.md).
+    # Measured (real time): 0.050-0.054 m with the leader as FOLLOW_TARGET, 0.069-0.073 m
+    # as GLOBAL_POSITION_INT (whose cm/s velocity turns the 30 m slot by up to 3 mrad),
+    # against 0.043 m in-process (0.044 at the node's 10 Hz and a 10 Hz link). While the
+    # node read its sockets only at its steps, one run in two or three measured
+    # 0.12-0.14 m: the streams' fixed waits in the sockets (docs/runtime.md).
     assert reference <= 0.1 and at_rate <= 0.1  # in-process: the slot held on the circle
-    # the issue's target, 2x, with the float velocity; 1.8x measured with cm/s
+    # the issue's target, 2x, with the float velocity; 1.7x measured with cm/s
     bound = 2.0 if message == "follow_target" else 2.5
     assert fig.steady[0] <= bound * reference
+    # What the law believed (its l = E − r_f as recorded) is what was measured: the
+    # own fix and the leader's reports are placed at their true times. With the own
+    # fix used 0-100 ms old it believed 0.054 m where 0.124 m was measured.
+    believed = _believed_steady(tmp_path / "node.mcap", end)
+    print(f"{message}: believed {believed:.3f} m")
+    assert abs(believed - fig.steady[0]) < 0.015
+
+
+def _believed_steady(path: Path, end: float) -> float:
+    """Mean horizontal |l| the node's law saw over the last STEADY s before ``end``."""
+    from flexfollow.runtime.record import read
+
+    errors = [
+        math.hypot(m["error"][0], m["error"][1])
+        for topic, m in read(path)
+        if topic == "/follow/command" and m["error"] is not None and m["t"] > end - STEADY
+    ]
+    assert errors, f"{path}: no /follow/command with an error in the last {STEADY} s"
+    return float(np.mean(errors))
 
 
 class _Wall:

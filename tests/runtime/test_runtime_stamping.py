@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import threading
+import time
+
 import numpy as np
 import pytest
 
@@ -22,8 +25,8 @@ def _stamping_errors(delays: np.ndarray, rate: float = 1.0, period: float = 0.1)
         for k, d in enumerate(delays):
             sent = period * k
             sent_node = OFFSET + rate * sent
-            node._batch.append((sent, pos, None, None))
-            (m,) = node._stamp_batch(sent_node + float(d))
+            node._batch.append((sent, sent_node + float(d), pos, None, None))
+            (m,) = node._stamp_batch()
             assert m.stamp <= sent_node + float(d)  # never later than it was read
             out.append(m.stamp - sent_node)
         return np.array(out)
@@ -50,18 +53,44 @@ def test_a_backlog_is_stamped_old_and_a_sender_restart_resynchronises() -> None:
     node, pos = rig.node, np.zeros(3)
     try:
         for k in range(100):  # 10 s of reports read 10 ms late
-            node._batch.append((0.1 * k, pos, None, None))
-            node._stamp_batch(0.1 * k + OFFSET + 0.01)
+            node._batch.append((0.1 * k, 0.1 * k + OFFSET + 0.01, pos, None, None))
+            node._stamp_batch()
         # the node was not scheduled for 3 s: 30 reports wait and are read together
         sent = [10.0 + 0.1 * j for j in range(30)]
         for t in sent:
-            node._batch.append((t, pos, None, None))
-        got = node._stamp_batch(sent[-1] + OFFSET + 0.01)
+            node._batch.append((t, sent[-1] + OFFSET + 0.01, pos, None, None))
+        got = node._stamp_batch()
         assert max(abs(m.stamp - (t + OFFSET)) for m, t in zip(got, sent, strict=True)) < 0.02
         # a sender that restarts: its clock jumps back by 50 s; the stamps follow it
         for k in range(130, 150):
-            node._batch.append((0.1 * k - 50.0, pos, None, None))
-            (m,) = node._stamp_batch(0.1 * k + OFFSET + 0.01)
+            node._batch.append((0.1 * k - 50.0, 0.1 * k + OFFSET + 0.01, pos, None, None))
+            (m,) = node._stamp_batch()
         assert abs(m.stamp - (0.1 * 149 + OFFSET)) < 0.02
+    finally:
+        rig.close()
+
+
+def test_between_steps_a_report_is_read_when_it_arrives() -> None:
+    """With the streams and the loop at the same rate (10 Hz: the sender's phase
+    locked to the node's) no envelope removes a wait in the socket: it is the
+    same for every report. So the node reads each report as it arrives
+    (FollowNode.wait_reading), not at its next step."""
+    rig = make_rig(make_config())
+    node = rig.node
+    try:
+        rig.run(3.0)  # own fixes and leader reports flowing
+        node.step()  # nothing left to read
+        assert rig.publisher is not None
+        start = node.clock.now()
+        sender = threading.Timer(0.03, rig.publisher.publish, args=(rig.sim.t + 0.1,))
+        sender.start()
+        node.wait_reading(time.monotonic() + 0.25)
+        end = node.clock.now()
+        sender.join()
+        reads = [entry[1] for entry in node._batch]
+        assert len(reads) == 1
+        # read 30 ms into the 250 ms wait (plus the scheduler), not at its end
+        assert reads[0] - start < 0.13
+        assert end - reads[0] > 0.1
     finally:
         rig.close()

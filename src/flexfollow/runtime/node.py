@@ -2,12 +2,16 @@
 
 One loop at ``node.rate_hz`` (in vehicle time):
 
-1. read every MAVLink message waiting on the vehicle link and the leader
-   link: the own vehicle's HEARTBEAT (mode, armed), GLOBAL_POSITION_INT
+1. the messages read on the vehicle link and the leader link since the last
+   step: the own vehicle's HEARTBEAT (mode, armed), GLOBAL_POSITION_INT
    (position, velocity), LOCAL_POSITION_NED (velocity), ATTITUDE (heading,
    yaw rate); the leader's GLOBAL_POSITION_INT or FOLLOW_TARGET from system
-   ``leader.sysid``, each stamped with its arrival time on the node clock
-   minus ``leader.latency_s``;
+   ``leader.sysid``, each stamped on the node clock from its sender time and
+   its arrival (:meth:`FollowNode._stamp_batch`) minus ``leader.latency_s``.
+   Between steps the node waits on the links' sockets and reads each message
+   as it arrives, so an arrival time is the arrival's, not the next step's
+   (with 10 Hz streams locked to a 10 Hz loop a wait of up to one period
+   would otherwise be a fixed, unknown part of every stamp);
 2. :meth:`flexfollow.Follower.update` (estimation, latency compensation,
    outlier gate, the law, the lost-leader failsafe);
 3. the geofence (outside the circle, the radial part of ν becomes a return)
@@ -34,9 +38,12 @@ recording is finished, the node exits with status 0.
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import logging
 import math
+import select
+import socket
 import threading
 import time
 from collections import deque
@@ -76,6 +83,8 @@ CLOCK_RESYNC_S = 1.0
 clocks moved (a sender restart, a node clock shift): the fit starts again."""
 FENCE_GAIN = 0.5
 """[1/s] return speed per metre outside the geofence."""
+OWN_AGE_MAX_S = 0.5
+"""[s] the oldest own fix carried forward to now (own_state); an older one is used as is."""
 STREAM_HZ = 10.0
 """Rate asked of the own vehicle's GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE."""
 
@@ -267,7 +276,10 @@ class FollowNode:
         self.counters = NodeCounters()
         self.reference: tuple[float, float, float] | None = None
         self.own = _Own()
-        self._batch: list[tuple[float | None, np.ndarray, np.ndarray | None, float | None]] = []
+        # (sender time [s] or None, read time [s], position, velocity, heading)
+        self._batch: list[
+            tuple[float | None, float, np.ndarray, np.ndarray | None, float | None]
+        ] = []
         # (sender time, read time − sender time) of the newest report of each step
         self._clock: deque[tuple[float, float]] = deque(maxlen=CLOCK_WINDOW)
         self._fit: tuple[float, float] | None = None
@@ -437,7 +449,7 @@ class FollowNode:
         sender_ms = msg.time_boot_ms if kind == "GLOBAL_POSITION_INT" else msg.timestamp
         pos = self._to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m)
         vel = None if fix.velocity is None else np.array(fix.velocity)
-        self._batch.append((float(sender_ms) * 1e-3, pos, vel, fix.heading))
+        self._batch.append((float(sender_ms) * 1e-3, self.clock.now(), pos, vel, fix.heading))
         self._leader_position = pos
         if vel is not None:
             self._leader_velocity = vel
@@ -460,7 +472,7 @@ class FollowNode:
             alt = self.reference[2] if fix.alt_m is None else fix.alt_m
             pos = self._to_ned(fix.lat_deg, fix.lon_deg, alt)
             vel = None if fix.velocity is None else np.array(fix.velocity)
-            self._batch.append((None, pos, vel, fix.heading))
+            self._batch.append((None, now, pos, vel, fix.heading))
             self._leader_position = pos
             if vel is not None:
                 self._leader_velocity = vel
@@ -483,13 +495,13 @@ class FollowNode:
             alt = self.reference[2] if fix.alt_m is None else fix.alt_m
             pos = self._to_ned(fix.lat_deg, fix.lon_deg, alt)
             vel = None if fix.velocity is None else np.array(fix.velocity)
-            self._batch.append((stamp, pos, vel, fix.heading))
+            self._batch.append((stamp, self.clock.now(), pos, vel, fix.heading))
             self._leader_position = pos
             if vel is not None:
                 self._leader_velocity = vel
             self._leader_heading = fix.heading
 
-    def _sender_offset(self, newest: float, now: float) -> tuple[float, float]:
+    def _sender_offset(self, newest: float, read: float) -> tuple[float, float]:
         """(a, b) with read − sender ≈ a + b·sender on the lower envelope: the sender
         clock's offset and rate against the node clock plus the least delay.
 
@@ -498,7 +510,7 @@ class FollowNode:
         fewer than two parts, the smallest value seen. A newest report that lies
         CLOCK_RESYNC_S above the line restarts the fit (the clocks moved).
         """
-        x = now - newest
+        x = read - newest
         hist = self._clock
         back_jump = hist and newest < hist[-1][0] - CLOCK_RESYNC_S  # the sender restarted
         if hist and (back_jump or x - self._offset_at(newest) > CLOCK_RESYNC_S):
@@ -531,38 +543,39 @@ class FollowNode:
             return min((v for _, v in self._clock), default=0.0)
         return fit[0] + fit[1] * sender_s
 
-    def _stamp_batch(self, now: float) -> list[LeaderMeasurement]:
-        """Stamp the leader reports read in this step on the sender's clock.
+    def _stamp_batch(self) -> list[LeaderMeasurement]:
+        """Stamp the leader reports read since the last step on the sender's clock.
 
         A report with a sender time (MAVLink ``time_boot_ms`` / ``timestamp``,
         Zenoh's stamp) is stamped ``sender + o(sender) − leader.latency_s``, with
         o the fitted lower envelope of (read time − sender time)
         (:meth:`_sender_offset`: the clocks' offset and rate plus the least
         delay), never later than its read time. So a report that waited in the
-        socket until the node's next step is stamped when it was sent, not when
-        it was read, and a backlog that built up while the node was not
-        scheduled is not mistaken for fresh data. A report without a sender
-        time (NMEA, AIS), or whose time is not plausible (more than
-        BATCH_SPAN_MAX before the newest of its step), is stamped with its read
-        time minus ``leader.latency_s``.
+        socket (a backlog that built up while the node was not scheduled) is
+        stamped when it was sent, not when it was read, and not mistaken for
+        fresh data. A report without a sender time (NMEA, AIS), or whose time
+        is not plausible (more than BATCH_SPAN_MAX before the newest of its
+        step), is stamped with its read time minus ``leader.latency_s``. The
+        read time is when :meth:`_poll` took the report off its link: between
+        steps, as it arrived (:meth:`wait_reading`).
         """
         batch, self._batch = self._batch, []
         if not batch:
             return []
-        times = [b[0] for b in batch if b[0] is not None]
-        newest = max(times) if times else 0.0
-        base = now - self.config.leader.latency_s
+        latency = self.config.leader.latency_s
+        timed = [(b[0], b[1]) for b in batch if b[0] is not None]
+        newest, newest_read = max(timed, default=(0.0, 0.0))
         a = b = 0.0
-        if times:
-            a, b = self._sender_offset(newest, now)
+        if timed:
+            a, b = self._sender_offset(newest, newest_read)
         out = []
-        for sender_s, pos, vel, heading in batch:
+        for sender_s, read_t, pos, vel, heading in batch:
             back = -1.0 if sender_s is None else newest - sender_s
             if sender_s is not None and 0.0 <= back <= BATCH_SPAN_MAX:
                 o = a + b * sender_s
-                stamp = min(sender_s + o - self.config.leader.latency_s, base)
+                stamp = min(sender_s + o, read_t) - latency
             else:
-                stamp = base
+                stamp = read_t - latency
             m = LeaderMeasurement(stamp=stamp, position=pos, velocity=vel, heading=heading)
             if not m.is_finite():
                 self.counters.leader_rejected += 1
@@ -608,13 +621,23 @@ class FollowNode:
         self.counters.own_published += 1
 
     def own_state(self) -> VehicleState | None:
+        """The own vehicle at the node's now: the newest fix carried forward by its
+        velocity over its age (at most OWN_AGE_MAX_S), as the leader's estimate is
+        carried to now (a 10 Hz stream read by a 10 Hz loop is 0-100 ms old, the
+        same every step once the two have locked)."""
         own = self.own
         if own.position is None or own.velocity is None:
             return None
+        now = self.clock.now()
         v = own.velocity
-        if own.lpn_velocity is not None and self.clock.now() - own.lpn_t < 0.5:
+        if own.lpn_velocity is not None and now - own.lpn_t < 0.5:
             v = own.lpn_velocity
-        return VehicleState(own.position, v, own.heading, own.yaw_rate)
+        position = own.position
+        if own.fix is not None:
+            age = now - own.fix[3]
+            if 0.0 < age <= OWN_AGE_MAX_S:
+                position = position + v * age
+        return VehicleState(position, v, own.heading, own.yaw_rate)
 
     # -- control -------------------------------------------------------------------
     def _update_formation(self) -> None:
@@ -669,7 +692,7 @@ class FollowNode:
             return None
         return math.atan2(q[1] - p[1], q[0] - p[0]) % (2 * math.pi)
 
-    def _send_setpoint(self, t: float, cmd: Command) -> None:
+    def _send_setpoint(self, t: float, cmd: Command, own: VehicleState) -> None:
         nu, clipped = self._geofence(np.asarray(cmd.velocity, dtype=np.float64))
         vmax = self.config.limits.max_vertical_speed_mps
         if vmax is not None:
@@ -714,9 +737,7 @@ class FollowNode:
                     "slot_velocity": None
                     if g is None or g.slot_velocity is None
                     else [float(x) for x in g.slot_velocity],
-                    "own_position": None
-                    if self.own.position is None
-                    else [float(x) for x in self.own.position],
+                    "own_position": [float(x) for x in own.position],
                     "safety": cmd.safety.name.lower(),
                 },
             )
@@ -793,7 +814,7 @@ class FollowNode:
         self._poll_text()
         self._poll_zenoh()
         t = self.clock.now()
-        reports = self._stamp_batch(t)
+        reports = self._stamp_batch()
         self.last_reports = reports
         self._publish_own()
         if t - self._last_heartbeat >= 1.0:
@@ -812,7 +833,7 @@ class FollowNode:
         cmd = self.follower.update(t, own, reports)
         if self._streaming_since is None:
             self._streaming_since = t
-        self._send_setpoint(t, cmd)
+        self._send_setpoint(t, cmd, own)
         self.last_command = cmd
         status = cmd.status
         self.counters.status[status.value] = self.counters.status.get(status.value, 0) + 1
@@ -855,14 +876,45 @@ class FollowNode:
                 if node.duration_s is not None and self.clock.now() - t_start >= node.duration_s:
                     break
                 next_wall += period
-                delay = next_wall - time.monotonic()
-                if delay > 0:
-                    self.stop_event.wait(delay)
+                if next_wall > time.monotonic():
+                    self.wait_reading(next_wall)
                 else:
                     next_wall = time.monotonic()
         finally:
             self.shutdown()
         return self.counters
+
+    def wait_reading(self, until: float) -> None:
+        """Until the wall time ``until`` (``time.monotonic``) or a stop: read each
+        message on the MAVLink links and the NMEA / AIS socket as it arrives.
+
+        So its read time (:meth:`_stamp_batch`, the own vehicle's clock, the
+        recording) is its arrival, within the scheduler's wake-up, not the next
+        step's; Zenoh's reports carry the sender's stamp and are read at the
+        step. Without a socket to wait on (a link object with no file
+        descriptor) it sleeps.
+        """
+        readers: dict[int, Callable[[], None]] = {}
+        for conn, link in ((self.vehicle, "vehicle"), (self.leader_link, "leader")):
+            fd = getattr(conn, "fd", None)
+            if isinstance(fd, int) and fd >= 0:
+                readers[fd] = functools.partial(self._poll, conn, link)
+        sock = getattr(self.text_link, "sock", None)
+        # text lines are read only once there is an own fix (a reference) to place
+        # them in; until then the step reads them, and waiting on them would spin
+        if isinstance(sock, socket.socket) and self.reference is not None:
+            readers[sock.fileno()] = self._poll_text
+        while not self.stop_event.is_set():
+            left = until - time.monotonic()
+            if left <= 0.0:
+                return
+            if not readers:
+                self.stop_event.wait(left)
+                return
+            # at most 50 ms at a time, so a stop (a signal) is seen promptly
+            ready, _, _ = select.select(list(readers), [], [], min(left, 0.05))
+            for fd in ready:
+                readers[fd]()
 
     def shutdown(self) -> None:
         """A stop set-point (unless handed back), the recording finished, the links closed."""
