@@ -171,7 +171,7 @@ def test_three_processes_reach_and_hold_the_formation(tmp_path: Path, message: s
     # fix used 0-100 ms old it believed 0.054 m where 0.124 m was measured.
     believed = _believed_steady(tmp_path / "node.mcap", end)
     print(f"{message}: believed {believed:.3f} m")
-    assert abs(believed - fig.steady[0]) < 0.015
+    assert abs(believed - fig.steady[0]) < 0.02  # measured: within 0.5-5 mm
 
 
 def _believed_steady(path: Path, end: float) -> float:

@@ -12,6 +12,9 @@ pytest.importorskip("pymavlink")
 
 from runtime_rig import make_config, make_rig
 
+from flexfollow.runtime import mav
+from flexfollow.runtime.node import OWN_AGE_MAX_S
+
 OFFSET = 100.0  # node clock − sender clock [s]
 
 
@@ -80,17 +83,54 @@ def test_between_steps_a_report_is_read_when_it_arrives() -> None:
     try:
         rig.run(3.0)  # own fixes and leader reports flowing
         node.step()  # nothing left to read
-        assert rig.publisher is not None
-        start = node.clock.now()
-        sender = threading.Timer(0.03, rig.publisher.publish, args=(rig.sim.t + 0.1,))
+        publisher = rig.publisher
+        assert publisher is not None
+        sent_at: list[float] = []
+
+        def send() -> None:
+            sent_at.append(time.monotonic())
+            publisher.publish(rig.sim.t + 0.1)
+
+        start_wall, start = time.monotonic(), node.clock.now()
+        sender = threading.Timer(0.03, send)
         sender.start()
-        node.wait_reading(time.monotonic() + 0.25)
-        end = node.clock.now()
+        node.wait_reading(start_wall + 0.3)
         sender.join()
         reads = [entry[1] for entry in node._batch]
-        assert len(reads) == 1
-        # read 30 ms into the 250 ms wait (plus the scheduler), not at its end
-        assert reads[0] - start < 0.13
-        assert end - reads[0] > 0.1
+        assert len(reads) == 1 and len(sent_at) == 1
+        # read within the scheduler's wake-up of its sending (node clock = wall
+        # clock here, 1x), well before the wait's end
+        assert (reads[0] - start) - (sent_at[0] - start_wall) < 0.05
+        assert reads[0] - start < 0.3 - 0.1 or sent_at[0] - start_wall > 0.15
+    finally:
+        rig.close()
+
+
+def test_the_own_fix_is_carried_forward_to_the_step() -> None:
+    """The law gets the own vehicle at the step's time: the newest fix plus its
+    velocity times its age, the age at most OWN_AGE_MAX_S (no jump back when
+    fixes are missing)."""
+    wall = [0.0]
+    rig = make_rig(make_config(), armed=True, mode=mav.Mode.GUIDED, wall=lambda: wall[0])
+    node = rig.node
+    try:
+        rig.run(20.0)  # the follower under way towards its slot
+        own = node.own
+        assert own.position is not None and own.velocity is not None and own.fix is not None
+        fix, v = own.position.copy(), own.velocity.copy()
+        assert float(np.hypot(v[0], v[1])) > 0.5
+        t_fix = own.fix[3]
+        for age, carried in ((0.0, 0.0), (0.08, 0.08), (0.3, 0.3), (0.9, OWN_AGE_MAX_S)):
+            wall[0] += age - (node.clock.now() - t_fix)
+            state = node.own_state()
+            assert state is not None
+            # by the velocity it reports (LOCAL_POSITION_NED's while fresh, else the fix's)
+            np.testing.assert_allclose(state.position, fix + state.velocity * carried, atol=1e-9)
+        # the step's law uses it: l = E − r_f with r_f the carried-forward position
+        cmd = node.step()
+        assert cmd is not None and cmd.guidance is not None
+        used = np.asarray(cmd.guidance.equilibrium) - np.asarray(cmd.guidance.error)
+        np.testing.assert_allclose(used[:2], state.position[:2], atol=1e-6)
+        assert float(np.linalg.norm(used[:2] - fix[:2])) > 0.2  # not the raw fix
     finally:
         rig.close()

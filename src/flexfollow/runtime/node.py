@@ -43,7 +43,6 @@ import json
 import logging
 import math
 import select
-import socket
 import threading
 import time
 from collections import deque
@@ -84,7 +83,8 @@ clocks moved (a sender restart, a node clock shift): the fit starts again."""
 FENCE_GAIN = 0.5
 """[1/s] return speed per metre outside the geofence."""
 OWN_AGE_MAX_S = 0.5
-"""[s] the oldest own fix carried forward to now (own_state); an older one is used as is."""
+"""[s] the most an own fix is carried forward (own_state): an older one is carried
+this far and no further, so a gap in the fixes does not make the position jump back."""
 STREAM_HZ = 10.0
 """Rate asked of the own vehicle's GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE."""
 
@@ -239,6 +239,7 @@ class FollowNode:
                 state_key(c.leader.zenoh_fleet, c.leader.zenoh_vehicle),
                 listen=c.leader.zenoh_listen,
                 connect=c.leader.zenoh_connect,
+                clock=wall,
             )
             self.leader_link = None
         elif c.leader.is_text:
@@ -360,11 +361,12 @@ class FollowNode:
         out: np.ndarray = geodesy.geodetic_to_ned(lat, lon, alt, self.reference)
         return out
 
-    def _poll(self, conn: Any, link: str) -> None:
-        for _ in range(2000):
+    def _poll(self, conn: Any, link: str) -> int:
+        """Read and handle what waits on ``conn`` (at most 2000); how many were read."""
+        for count in range(2000):
             msg = conn.recv_msg()
             if msg is None:
-                return
+                return count
             kind = msg.get_type()
             if kind == "BAD_DATA":
                 if link == "leader" or self.leader_link is None:
@@ -387,6 +389,7 @@ class FollowNode:
                 or (self.leader_link is None and self.text_link is None and self.zenoh_link is None)
             ):
                 self._leader_message(msg, kind)
+        return 2000
 
     def _own_message(self, msg: Any, kind: str) -> None:
         if msg.get_srcComponent() != self.config.vehicle.compid:
@@ -455,12 +458,14 @@ class FollowNode:
             self._leader_velocity = vel
         self._leader_heading = fix.heading
 
-    def _poll_text(self) -> None:
-        """NMEA / AIS lines: decoded, and stamped on arrival (no sender clock)."""
+    def _poll_text(self) -> int:
+        """NMEA / AIS lines: decoded, and stamped on arrival (no sender clock);
+        how many lines were read."""
         if self.text_link is None or self.reference is None:
-            return
+            return 0
         now = self.clock.now()
-        for line in self.text_link.lines():
+        lines = self.text_link.lines()
+        for line in lines:
             if self.recorder is not None:
                 self.recorder.write("/leader/text", {"t": now, "line": line})
             before = self.text_decoder.rejected
@@ -477,25 +482,29 @@ class FollowNode:
             if vel is not None:
                 self._leader_velocity = vel
             self._leader_heading = fix.heading
+        return len(lines)
 
     def _poll_zenoh(self) -> None:
-        """Zenoh states: the sender's stamp keeps the spacing within a batch."""
+        """Zenoh states, read at the step but placed at their arrival (the wall
+        clock zenoh's thread read when each came) on the node clock."""
         if self.zenoh_link is None:
             return
         before = self.zenoh_link.rejected
-        items = self.zenoh_link.poll()
+        items = self.zenoh_link.poll_arrivals()
         self.counters.leader_rejected += self.zenoh_link.rejected - before
         if self.reference is None:
             return
-        for stamp, fix in items:
+        now, wall = self.clock.now(), self.clock.wall()
+        for arrived, stamp, fix in items:
+            read_t = now - max(0.0, wall - arrived) * self.clock.speedup
             if self.recorder is not None:
                 self.recorder.write(
-                    "/leader/text", {"t": self.clock.now(), "zenoh": fix.__dict__, "stamp": stamp}
+                    "/leader/text", {"t": read_t, "zenoh": fix.__dict__, "stamp": stamp}
                 )
             alt = self.reference[2] if fix.alt_m is None else fix.alt_m
             pos = self._to_ned(fix.lat_deg, fix.lon_deg, alt)
             vel = None if fix.velocity is None else np.array(fix.velocity)
-            self._batch.append((stamp, self.clock.now(), pos, vel, fix.heading))
+            self._batch.append((stamp, read_t, pos, vel, fix.heading))
             self._leader_position = pos
             if vel is not None:
                 self._leader_velocity = vel
@@ -620,22 +629,23 @@ class FollowNode:
         self._published_stamp = stamp
         self.counters.own_published += 1
 
-    def own_state(self) -> VehicleState | None:
-        """The own vehicle at the node's now: the newest fix carried forward by its
-        velocity over its age (at most OWN_AGE_MAX_S), as the leader's estimate is
-        carried to now (a 10 Hz stream read by a 10 Hz loop is 0-100 ms old, the
-        same every step once the two have locked)."""
+    def own_state(self, now: float | None = None) -> VehicleState | None:
+        """The own vehicle at ``now`` (the node clock's, by default): the newest fix
+        carried forward by its velocity over its age, at most OWN_AGE_MAX_S of it,
+        as the leader's estimate is carried to now (a 10 Hz fix read by a 10 Hz
+        loop is 0-100 ms old at the step)."""
         own = self.own
         if own.position is None or own.velocity is None:
             return None
-        now = self.clock.now()
+        if now is None:
+            now = self.clock.now()
         v = own.velocity
         if own.lpn_velocity is not None and now - own.lpn_t < 0.5:
             v = own.lpn_velocity
         position = own.position
         if own.fix is not None:
-            age = now - own.fix[3]
-            if 0.0 < age <= OWN_AGE_MAX_S:
+            age = min(now - own.fix[3], OWN_AGE_MAX_S)
+            if age > 0.0:
                 position = position + v * age
         return VehicleState(position, v, own.heading, own.yaw_rate)
 
@@ -653,12 +663,13 @@ class FollowNode:
             f = self.follower.formation
             self.follower.set_formation(Formation(f.distance, want, f.elevation_deg))
 
-    def _geofence(self, nu: np.ndarray) -> tuple[np.ndarray, bool]:
+    def _geofence(self, nu: np.ndarray, position: np.ndarray) -> tuple[np.ndarray, bool]:
+        """ν with the fence applied at the own ``position`` (the law's, carried forward)."""
         gf = self.config.geofence
-        if gf is None or self._fence_center is None or self.own.position is None:
+        if gf is None or self._fence_center is None:
             return nu, False
         clipped = False
-        r = self.own.position - self._fence_center
+        r = position - self._fence_center
         r[2] = 0.0
         dist = float(np.hypot(r[0], r[1]))
         if dist > gf.radius_m:
@@ -670,13 +681,13 @@ class FollowNode:
             if radial > back:
                 nu = nu + (back - radial) * out
                 clipped = True
-        if gf.max_depth_m is not None and self.own.position[2] > gf.max_depth_m and nu[2] > 0.0:
+        if gf.max_depth_m is not None and position[2] > gf.max_depth_m and nu[2] > 0.0:
             nu = nu.copy()
             nu[2] = 0.0
             clipped = True
         return nu, clipped
 
-    def _yaw(self, cmd: Command) -> float | None:
+    def _yaw(self, cmd: Command, position: np.ndarray) -> float | None:
         mode = self.config.formation.yaw
         if mode is YawDemand.NONE:
             return None
@@ -687,13 +698,13 @@ class FollowNode:
                 return self._leader_heading
             v = self._leader_velocity
             return None if v is None else math.atan2(v[1], v[0]) % (2 * math.pi)
-        p, q = self.own.position, self._leader_position
-        if p is None or q is None:
+        p, q = position, self._leader_position
+        if q is None:
             return None
         return math.atan2(q[1] - p[1], q[0] - p[0]) % (2 * math.pi)
 
     def _send_setpoint(self, t: float, cmd: Command, own: VehicleState) -> None:
-        nu, clipped = self._geofence(np.asarray(cmd.velocity, dtype=np.float64))
+        nu, clipped = self._geofence(np.asarray(cmd.velocity, dtype=np.float64), own.position)
         vmax = self.config.limits.max_vertical_speed_mps
         if vmax is not None:
             nu = nu.copy()
@@ -705,7 +716,7 @@ class FollowNode:
             a = np.asarray(cmd.acceleration, dtype=np.float64)
             if np.all(np.isfinite(a)) and not clipped:
                 acc = (float(a[0]), float(a[1]), float(a[2]))
-        yaw = self._yaw(cmd)
+        yaw = self._yaw(cmd, own.position)
         velocity = (float(nu[0]), float(nu[1]), float(nu[2]))
         mask = mav.send_velocity_setpoint(
             self.vehicle,
@@ -826,7 +837,7 @@ class FollowNode:
             if self.autopilot is Autopilot.PX4 and self.own.mode == self._wanted_mode():
                 self._send_stop(t)
             return None
-        own = self.own_state()
+        own = self.own_state(t)
         if own is None:
             return None
         self._update_formation()
@@ -890,31 +901,50 @@ class FollowNode:
 
         So its read time (:meth:`_stamp_batch`, the own vehicle's clock, the
         recording) is its arrival, within the scheduler's wake-up, not the next
-        step's; Zenoh's reports carry the sender's stamp and are read at the
-        step. Without a socket to wait on (a link object with no file
-        descriptor) it sleeps.
+        step's. Zenoh's states are taken at the step, placed at the arrival
+        zenoh's thread noted; NMEA / AIS lines before the first own fix, and a
+        link with no socket to wait on, are read at the step. A socket that
+        reports data but yields none (a TCP peer gone) is left to the step for
+        the rest of this wait; a socket that fails (closed, replaced by a
+        reconnect) ends the wait in a sleep. A new own fix goes out on Zenoh
+        (``[publish]``) as it is read.
         """
-        readers: dict[int, Callable[[], None]] = {}
-        for conn, link in ((self.vehicle, "vehicle"), (self.leader_link, "leader")):
-            fd = getattr(conn, "fd", None)
-            if isinstance(fd, int) and fd >= 0:
-                readers[fd] = functools.partial(self._poll, conn, link)
-        sock = getattr(self.text_link, "sock", None)
-        # text lines are read only once there is an own fix (a reference) to place
-        # them in; until then the step reads them, and waiting on them would spin
-        if isinstance(sock, socket.socket) and self.reference is not None:
-            readers[sock.fileno()] = self._poll_text
+        quiet: set[int] = set()
         while not self.stop_event.is_set():
             left = until - time.monotonic()
             if left <= 0.0:
                 return
+            readers = {fd: r for fd, r in self._readers().items() if fd not in quiet}
             if not readers:
                 self.stop_event.wait(left)
                 return
-            # at most 50 ms at a time, so a stop (a signal) is seen promptly
-            ready, _, _ = select.select(list(readers), [], [], min(left, 0.05))
+            try:
+                # at most 50 ms at a time, so a stop (a signal) is seen promptly
+                ready, _, _ = select.select(list(readers), [], [], min(left, 0.05))
+            except (OSError, ValueError):
+                self.stop_event.wait(max(0.0, until - time.monotonic()))
+                return
             for fd in ready:
-                readers[fd]()
+                if readers[fd]() == 0:
+                    quiet.add(fd)
+            if ready:
+                self._publish_own()
+
+    def _readers(self) -> dict[int, Callable[[], int]]:
+        """File descriptor → its reader, for the links that have a socket now (a
+        reconnected TCP link has a new one)."""
+        readers: dict[int, Callable[[], int]] = {}
+        for conn, link in ((self.vehicle, "vehicle"), (self.leader_link, "leader")):
+            fd = _link_fd(conn)
+            if fd is not None:
+                readers[fd] = functools.partial(self._poll, conn, link)
+        # text lines are read only once there is an own fix (a reference) to place
+        # them in; until then the step reads them, and waiting on them would spin
+        if self.reference is not None:
+            fd = _link_fd(self.text_link, "sock")
+            if fd is not None:
+                readers[fd] = self._poll_text
+        return readers
 
     def shutdown(self) -> None:
         """A stop set-point (unless handed back), the recording finished, the links closed."""
@@ -933,6 +963,23 @@ class FollowNode:
                 # zenoh's own errors) does not keep the others open
                 with contextlib.suppress(Exception):
                     conn.close()
+
+
+def _link_fd(conn: Any, attr: str = "port") -> int | None:
+    """The file descriptor to wait on for ``conn``: its ``attr`` object's (a
+    pymavlink link's socket or serial port, which a TCP reconnect replaces),
+    else its ``fd``; None without one."""
+    if conn is None:
+        return None
+    obj = getattr(conn, attr, None)
+    fileno = getattr(obj, "fileno", None)
+    fd: Any = getattr(conn, "fd", None)
+    if callable(fileno):
+        try:
+            fd = fileno()
+        except (OSError, ValueError):
+            return None
+    return fd if isinstance(fd, int) and not isinstance(fd, bool) and fd >= 0 else None
 
 
 def _refuse_unsigned(mav_obj: Any, msg_id: int) -> bool:

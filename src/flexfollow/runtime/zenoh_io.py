@@ -21,7 +21,8 @@ from __future__ import annotations
 import json
 import math
 import queue
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from flexfollow.runtime.nmea import Fix
@@ -106,35 +107,53 @@ def session_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> A
 
 
 class ZenohLeader:
-    """Subscribes to a leader's state key; :meth:`poll` returns what arrived."""
+    """Subscribes to a leader's state key; :meth:`poll` returns what arrived.
 
-    def __init__(self, key: str, *, listen: Sequence[str] = (), connect: Sequence[str] = ()):
+    ``clock``: the wall clock [s] read when a sample arrives (on zenoh's
+    thread), so the node can place its arrival (:meth:`poll_arrivals`)."""
+
+    def __init__(
+        self,
+        key: str,
+        *,
+        listen: Sequence[str] = (),
+        connect: Sequence[str] = (),
+        clock: Callable[[], float] = time.monotonic,
+    ):
         import zenoh
 
         self.key = key
         self.rejected = 0
-        self._queue: queue.Queue[bytes] = queue.Queue(maxsize=10_000)
+        self.clock = clock
+        self._queue: queue.Queue[tuple[float, bytes]] = queue.Queue(maxsize=10_000)
         self.session = zenoh.open(session_config(listen, connect))
         self.subscriber = self.session.declare_subscriber(key, self._on_sample)
 
     def _on_sample(self, sample: Any) -> None:
         try:
-            self._queue.put_nowait(bytes(sample.payload.to_bytes()))
+            self._queue.put_nowait((self.clock(), bytes(sample.payload.to_bytes())))
         except queue.Full:
             self.rejected += 1
 
-    def poll(self, limit: int = 1000) -> list[tuple[float, Fix]]:
+    def poll_arrivals(self, limit: int = 1000) -> list[tuple[float, float, Fix]]:
+        """(arrival on ``clock`` [s], sender stamp [s], fix) of each state received."""
         out = []
         for _ in range(limit):
             try:
-                payload = self._queue.get_nowait()
+                arrived, payload = self._queue.get_nowait()
             except queue.Empty:
                 break
             try:
-                out.append(decode_state(payload))
+                stamp, fix = decode_state(payload)
             except ValueError:
                 self.rejected += 1
+                continue
+            out.append((arrived, stamp, fix))
         return out
+
+    def poll(self, limit: int = 1000) -> list[tuple[float, Fix]]:
+        """(sender stamp [s], fix) of each state received."""
+        return [(stamp, fix) for _, stamp, fix in self.poll_arrivals(limit)]
 
     def close(self) -> None:
         self.subscriber.undeclare()  # type: ignore[no-untyped-call]
