@@ -92,3 +92,37 @@ def test_a_10_s_outage_stops_the_follower_and_it_recovers() -> None:
         assert _slot_error(rig) < 3.0
     finally:
         rig.close()
+
+
+def test_an_own_fix_that_stops_coming_stops_the_vehicle_then_recovers() -> None:
+    """The vehicle's position stream falls silent (a one-way telemetry link): after
+    OWN_STALE_S the node sends the stop set-point instead of running the law on a
+    position that no longer moves; when fixes return it follows again."""
+    from flexfollow.runtime.node import OWN_STALE_S
+
+    wall = [0.0]
+    rig = make_rig(make_config(ALLOW), wall=lambda: wall[0])
+    node, sim = rig.node, rig.sim
+    try:
+        for _ in range(300):  # 30 s in lockstep, the wall clock with it
+            rig.run(0.1)
+            wall[0] += 0.1
+        assert node.last_command is not None and node.last_command.speed > 0.5
+        assert node.counters.own_stale_steps == 0
+        # no more own fixes (the simulated vehicle is not stepped); the node goes on
+        while wall[0] < 30.0 + OWN_STALE_S + 0.5:
+            wall[0] += 0.1
+            node.step()
+        sim.poll()  # what the node sent
+        assert node.counters.own_stale_steps >= 4
+        assert sim._setpoint == (0.0, 0.0, 0.0)  # the stop set-point
+        # fixes again: the law runs and commands motion
+        for _ in range(30):
+            rig.run(0.1)
+            wall[0] += 0.1
+        stale = node.counters.own_stale_steps
+        assert node.last_command is not None and node.last_command.speed > 0.5
+        rig.run(1.0)
+        assert node.counters.own_stale_steps == stale
+    finally:
+        rig.close()

@@ -82,6 +82,10 @@ CLOCK_RESYNC_S = 1.0
 clocks moved (a sender restart, a node clock shift): the fit starts again."""
 FENCE_GAIN = 0.5
 """[1/s] return speed per metre outside the geofence."""
+OWN_STALE_S = 1.0
+"""[s of vehicle time, on the wall clock × ``node.speedup``] an own fix this old
+stops the node commanding motion: it sends the stop set-point every step until
+fixes return (the node's clock, which follows the fixes, stalls without them)."""
 OWN_AGE_MAX_S = 0.5
 """[s] the most an own fix is carried forward (own_state): an older one is carried
 this far and no further, so a gap in the fixes does not make the position jump back."""
@@ -174,6 +178,8 @@ class NodeCounters:
     own_messages: int = 0
     own_published: int = 0
     """Own states published (``[publish]``)."""
+    own_stale_steps: int = 0
+    """Steps with the own fix older than OWN_STALE_S (stop set-points sent instead)."""
     geofence_clips: int = 0
     mode_requests: int = 0
     arm_requests: int = 0
@@ -186,6 +192,8 @@ class _Own:
     position: np.ndarray | None = None
     fix: tuple[float, float, float, float] | None = None
     """The newest GLOBAL_POSITION_INT: (lat°, lon°, alt m AMSL, node time [s] of its stamp)."""
+    fix_wall: float = -math.inf
+    """The wall clock [s] when the newest GLOBAL_POSITION_INT was read."""
     velocity: np.ndarray | None = None
     lpn_velocity: np.ndarray | None = None
     lpn_t: float = -math.inf
@@ -297,6 +305,7 @@ class FollowNode:
         self._last_status_log = -math.inf
         self._lost_since: float | None = None
         self._handback_sent = False
+        self._own_stale = False
         self._last_status: FollowerStatus | None = None
         self.last_command: Command | None = None
         path = c.record_path()
@@ -429,6 +438,7 @@ class FollowNode:
             own.position = self._to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m)
             # stamped now, on the clock's offset of now (a later reboot moves the offset)
             own.fix = (fix.lat_deg, fix.lon_deg, fix.alt_m, self.clock.at(int(msg.time_boot_ms)))
+            own.fix_wall = self.clock.wall()
             assert fix.velocity is not None
             own.velocity = np.array(fix.velocity)
         elif kind == "LOCAL_POSITION_NED":
@@ -762,6 +772,23 @@ class FollowNode:
             (0.0, 0.0, 0.0),
         )
 
+    def _own_fix_stale(self, t: float) -> bool:
+        """With the own fix older than OWN_STALE_S: the stop set-point, counted, and
+        an event when it starts and when fixes return. The law is not run on a
+        position that no longer moves with the vehicle."""
+        age = (self.clock.wall() - self.own.fix_wall) * self.clock.speedup
+        stale = age > OWN_STALE_S
+        if stale != self._own_stale:
+            self._own_stale = stale
+            if stale:
+                self.event("own_fix_stale", level=logging.WARNING, age_s=round(age, 2))
+            else:
+                self.event("own_fix_back", t=round(t, 2))
+        if stale:
+            self.counters.own_stale_steps += 1
+            self._send_stop(t)
+        return stale
+
     def _wanted_mode(self) -> int:
         mode = Mode.OFFBOARD if self.autopilot is Autopilot.PX4 else Mode.GUIDED
         return mav.mode_number(self.autopilot, self.frame, mode)
@@ -839,6 +866,8 @@ class FollowNode:
             return None
         own = self.own_state(t)
         if own is None:
+            return None
+        if self._own_fix_stale(t):
             return None
         self._update_formation()
         cmd = self.follower.update(t, own, reports)
@@ -1011,6 +1040,7 @@ def _summary(c: NodeCounters) -> dict[str, Any]:
         "leader_reports": c.leader_reports,
         "leader_rejected": c.leader_rejected,
         "own_published": c.own_published,
+        "own_stale_steps": c.own_stale_steps,
         "geofence_clips": c.geofence_clips,
         "status_counts": dict(c.status),
         "handed_back": c.handed_back,
