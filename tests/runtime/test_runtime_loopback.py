@@ -157,13 +157,13 @@ def test_three_processes_reach_and_hold_the_formation(tmp_path: Path, message: s
     print(f"{message}: steady offset across processes {fig.steady[0]:.3f} m, in-process "
           f"{reference:.3f} m (at the node's rates {at_rate:.3f} m)")  # fmt: skip
     assert fig.time_to_tolerance < 100.0
-    # Measured (real time): 0.050-0.054 m with the leader as FOLLOW_TARGET, 0.069-0.073 m
+    # Measured (real time): 0.050-0.055 m with the leader as FOLLOW_TARGET, 0.069-0.075 m
     # as GLOBAL_POSITION_INT (whose cm/s velocity turns the 30 m slot by up to 3 mrad),
     # against 0.043 m in-process (0.044 at the node's 10 Hz and a 10 Hz link). While the
     # node read its sockets only at its steps, one run in two or three measured
     # 0.12-0.14 m: the streams' fixed waits in the sockets (docs/runtime.md).
     assert reference <= 0.1 and at_rate <= 0.1  # in-process: the slot held on the circle
-    # the issue's target, 2x, with the float velocity; 1.7x measured with cm/s
+    # the issue's target, 2x, with the float velocity; 1.6-1.8x measured with cm/s
     bound = 2.0 if message == "follow_target" else 2.5
     assert fig.steady[0] <= bound * reference
     # What the law believed (its l = E − r_f as recorded) is what was measured: the
@@ -171,7 +171,7 @@ def test_three_processes_reach_and_hold_the_formation(tmp_path: Path, message: s
     # fix used 0-100 ms old it believed 0.054 m where 0.124 m was measured.
     believed = _believed_steady(tmp_path / "node.mcap", end)
     print(f"{message}: believed {believed:.3f} m")
-    assert abs(believed - fig.steady[0]) < 0.02  # measured: within 0.5-5 mm
+    assert abs(believed - fig.steady[0]) < 0.02  # measured: within 0.5-10 mm
 
 
 def _believed_steady(path: Path, end: float) -> float:
