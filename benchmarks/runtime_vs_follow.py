@@ -6,7 +6,10 @@ published as GLOBAL_POSITION_INT of system 2 at 10 Hz, clocked by the SITL.
 The follower's slot is 30 m to port; it starts 50 m behind the slot
 (leader start = follower home + (50, 30) m NED), speed cap 3 m/s (WP_SPEED
 for FOLLOW, limits.max_speed_mps for the node). FOLLOW uses FOLL_OFS_TYPE 1
-(offsets in the leader's heading frame), FOLL_OFS_Y = −30.
+(offsets in the leader's heading frame), FOLL_OFS_Y = −30. The node is told the
+boat's course response as identified on this SITL (benchmarks/boat_identify.py:
+dead time 0.35 s, time constant 0.50 s) in ``time_constant_s`` and
+``command_delay_s``, from which its gains and its lead in turns follow.
 
     .venv/bin/python benchmarks/runtime_vs_follow.py [--leg 200] [--speedup 5] [--only node|follow]
 
@@ -38,8 +41,8 @@ NODE_CONFIG = """
 [vehicle]
 url = "{url}"
 frame = "rover"
-time_constant_s = 1.25
-command_delay_s = 0.1
+time_constant_s = 0.5
+command_delay_s = 0.35
 max_speed_mps = 3.0
 allow_arm = true
 allow_mode_change = true
