@@ -279,7 +279,7 @@ class LeaderEstimator:
         sp = m.position_std if m.position_std is not None else cfg.position_std
         rp = sp * sp
         mp = m.position.tolist()
-        yp = [mp[i] - p[i] for i in range(3)]
+        yp = [mp[0] - p[0], mp[1] - p[1], mp[2] - p[2]]
         s_pp = ppp + rp
         bound = cfg.gate_sigma * math.sqrt(s_pp) + 0.5 * cfg.max_acceleration * tau * tau
         outlier = math.hypot(*yp) > bound  # hypot: no OverflowError for huge jumps
@@ -289,7 +289,7 @@ class LeaderEstimator:
             sv = m.velocity_std if m.velocity_std is not None else cfg.velocity_std
             rv = sv * sv
             mv = m.velocity.tolist()
-            yv = [mv[i] - v[i] for i in range(3)]
+            yv = [mv[0] - v[0], mv[1] - v[1], mv[2] - v[2]]
             jump = math.hypot(*yv)
             bound_v = cfg.gate_sigma * math.sqrt(pvv + rv) + cfg.max_acceleration * tau
             if jump > bound_v and not outlier and self._track_jumps:
@@ -319,13 +319,21 @@ class LeaderEstimator:
             ia, ib, id_ = d / det, -b / det, a / det
             k11, k12 = ppp * ia + ppv * ib, ppp * ib + ppv * id_
             k21, k22 = ppv * ia + pvv * ib, ppv * ib + pvv * id_
-            new_p = [p[i] + k11 * yp[i] + k12 * yv[i] for i in range(3)]
-            new_v = [v[i] + k21 * yp[i] + k22 * yv[i] for i in range(3)]
+            new_p = [
+                p[0] + k11 * yp[0] + k12 * yv[0],
+                p[1] + k11 * yp[1] + k12 * yv[1],
+                p[2] + k11 * yp[2] + k12 * yv[2],
+            ]
+            new_v = [
+                v[0] + k21 * yp[0] + k22 * yv[0],
+                v[1] + k21 * yp[1] + k22 * yv[1],
+                v[2] + k21 * yp[2] + k22 * yv[2],
+            ]
             n_pp = ppp - (k11 * ppp + k12 * ppv)
             n_pv = ppv - (k11 * ppv + k12 * pvv)
             n_vv = pvv - (k21 * ppv + k22 * pvv)
             new_P = _psd((n_pp, n_pv, n_vv))
-        if not all(math.isfinite(x) for x in (*new_p, *new_v, *new_P)):
+        if not all(map(math.isfinite, (*new_p, *new_v, *new_P))):
             return MeasurementVerdict.NON_FINITE  # overflow: keep the last good state
         self._rejections = 0
         self._p, self._v, self._P = new_p, new_v, new_P
@@ -440,7 +448,8 @@ class LeaderEstimator:
             ]
             v = [c * v0[0] - s * v0[1], s * v0[0] + c * v0[1], v0[2]]
         else:
-            p = [self._p[i] + tau * v0[i] for i in range(3)]
+            p0 = self._p
+            p = [p0[0] + tau * v0[0], p0[1] + tau * v0[1], p0[2] + tau * v0[2]]
             v = list(v0)
         # τ·τ·τ, not τ**3: a huge τ overflows to inf instead of raising OverflowError.
         n_pp = ppp + 2.0 * tau * ppv + tau * tau * pvv + q * tau * tau * tau / 3.0

@@ -535,10 +535,11 @@ class Follower:
             nu = _rotate_horizontal(nu, angle)
         sdot = est.speed_rate if self._uses_turn else 0.0
         tx, ty, tz = g.leader_direction.tolist()
-        if sdot != 0.0 and self._speed_lead > 0.0 and est.velocity @ est.velocity > 0.0:
+        if sdot != 0.0 and self._speed_lead > 0.0 and _moving(est.velocity):
             # (G17): lead a speed change by ṡ T_lead,u along the leader's direction
             k = sdot * self._speed_lead
-            nu = nu + np.array([k * tx, k * ty, 0.0 if self.planar else k * tz])
+            nx, ny, nz = nu.tolist()
+            nu = np.array([nx + k * tx, ny + k * ty, nz + (0.0 if self.planar else k * tz)])
         if self.acceleration_feedforward:  # (G18): a = ω ẑ × ν + ṡ t̂
             vx, vy, _ = nu.tolist()
             acc = np.array([-w * vy + sdot * tx, w * vx + sdot * ty, 0.0])
@@ -880,6 +881,12 @@ def _in_range(v: FloatArray, limit: float) -> bool:
     """All three entries within ±limit (False for NaN)."""
     x, y, z = v.tolist()
     return bool(-limit <= x <= limit and -limit <= y <= limit and -limit <= z <= limit)
+
+
+def _moving(v: FloatArray) -> bool:
+    """v·v > 0 (as the array product would say, a few µs sooner)."""
+    x, y, z = v.tolist()
+    return bool(x * x + y * y + z * z > 0.0)
 
 
 def _finite3(v: FloatArray) -> bool:

@@ -304,6 +304,8 @@ def _batch_in_range(where: str, value: ArrayLike, limit: float) -> FloatArray:
 
 
 def _neighbour_list(neighbours: ArrayLike | Sequence[ArrayLike]) -> list[Vec]:
+    if isinstance(neighbours, tuple) and not neighbours:  # the default: none, at once
+        return []
     arr = np.asarray(neighbours, dtype=np.float64)
     if arr.size == 0:
         return []

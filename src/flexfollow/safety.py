@@ -56,6 +56,15 @@ from flexfollow.state import Command, LeaderMeasurement, SafetyAction, VehicleSt
 FloatArray = _checks.FloatArray
 
 _TWO_PI = 2.0 * math.pi
+
+_N_GRID = 120
+"""Samples of the turn-rate check's time grid (hold + backup manoeuvre)."""
+
+_GRID_INDEX = np.arange(_N_GRID) + 1.0
+_GRID_INDEX.flags.writeable = False
+
+_NO_NEIGHBOURS = np.zeros((0, 3))
+_NO_NEIGHBOURS.flags.writeable = False
 Vec3 = tuple[float, float, float]
 _TOL = 1e-9
 """Feasibility tolerance of the projections [m/s]."""
@@ -708,24 +717,22 @@ class SafetyFilter:
         c = self.config
         tau, t_d = c.time_constant, c.turn_delay
         backup = min(math.pi / w_b, 120.0) + 3.0 * tau + t_d + 5.0
-        n_t = 120
-        step = (self.HOLD + backup) / n_t
-        t = (np.arange(n_t) + 1.0) * step
+        step = (self.HOLD + backup) / _N_GRID
+        t: FloatArray = np.multiply(_GRID_INDEX, step)  # (k + 1) step
         mid = t - 0.5 * step
         n_hold = int(np.count_nonzero(mid <= self.HOLD))
         m1 = mid[:n_hold]
-        lag1 = np.exp(-m1 / tau) if tau > 0.0 else np.zeros(n_hold)
+        lag1: FloatArray = np.exp(-m1 / tau) if tau > 0.0 else np.zeros(n_hold)
         tb = mid[n_hold:] - n_hold * step
-        lag2 = np.exp(-tb / tau) if tau > 0.0 else (tb <= 0.0).astype(np.float64)
-        arrays = [
-            np.asarray(a, dtype=np.float64)
-            for a in (t, np.maximum(m1 - t_d, 0.0), lag1, np.maximum(tb - t_d, 0.0), lag2)
-        ]
-        for a in arrays:
-            a.flags.writeable = False  # shared by every later call
-        a_t, a_m1, a_lag1, a_tb, a_lag2 = arrays
-        out = (step, a_t, n_hold, a_m1, a_lag1, a_tb, a_lag2)
-        if len(self._grids) < 64:  # w_b takes a few values (u_min, u_max at each ν_z)
+        lag2: FloatArray = np.exp(-tb / tau) if tau > 0.0 else (tb <= 0.0).astype(np.float64)
+        m1_turn: FloatArray = np.maximum(m1 - t_d, 0.0)
+        tb_turn: FloatArray = np.maximum(tb - t_d, 0.0)
+        out = (step, t, n_hold, m1_turn, lag1, tb_turn, lag2)
+        # w_b takes a few values on a planar vehicle (u_min, u_max); with a vertical
+        # rate it varies from step to step, and the grid is rebuilt (not kept)
+        if len(self._grids) < 64:
+            for a in (t, m1_turn, lag1, tb_turn, lag2):
+                a.flags.writeable = False  # shared by every later call
             self._grids[w_b] = out
         return out
 
@@ -822,7 +829,9 @@ class SafetyFilter:
 
         def margin_one(u_b: float) -> float:
             """:func:`margins` of the one candidate ``out`` (the step's common case):
-            the same arithmetic on 1-D arrays, without the candidate axis."""
+            the same element-wise arithmetic on 1-D arrays, without the candidate
+            axis, each trigonometric function taken once per sample, and the
+            obstacles' coordinates as floats (bit for bit the same numbers)."""
             w_b = c.rate_at(u_b)
             cx, cy = out[:2].tolist()
             spd = float(np.hypot(cx, cy))  # np.hypot, as margins(): math.hypot can differ
@@ -831,14 +840,24 @@ class SafetyFilter:
             if c.turn_radius is not None:
                 w1 = min(w1, max(spd, 1e-3) / c.turn_radius)
             step, t, n_hold, m1_turn, lag1, tb_turn, lag2 = self._time_grid(w_b)
+            n_t = t.shape[0]
+            head = np.empty(n_t)
+            speed_t = np.empty(n_t)
             d1 = (chi_c - chi0 + math.pi) % _TWO_PI - math.pi
             sign1 = 1.0 if d1 > 0.0 else (-1.0 if d1 < 0.0 else 0.0)
-            head1 = chi0 + sign1 * np.minimum(w1 * m1_turn, abs(d1))
-            sp1 = spd + (s0 - spd) * lag1
+            head1 = head[:n_hold]
+            np.multiply(sign1, np.minimum(w1 * m1_turn, abs(d1)), out=head1)
+            head1 += chi0
+            sp1 = speed_t[:n_hold]
+            np.multiply(s0 - spd, lag1, out=sp1)
+            sp1 += spd
+            cos_h, sin_h = np.empty(n_t), np.empty(n_t)  # the hold's part now, the rest below
+            np.cos(head1, out=cos_h[:n_hold])
+            np.sin(head1, out=sin_h[:n_hold])
             if n_hold:
                 chi_h, s_h = float(head1[-1]), float(sp1[-1])
-                dx_h = step * float((sp1 * np.cos(head1)).sum())
-                dy_h = step * float((sp1 * np.sin(head1)).sum())
+                dx_h = step * float(np.add.reduce(sp1 * cos_h[:n_hold]))
+                dy_h = step * float(np.add.reduce(sp1 * sin_h[:n_hold]))
             else:
                 chi_h, s_h, dx_h, dy_h = chi0, s0, 0.0, 0.0
             hold_time = n_hold * step
@@ -847,16 +866,26 @@ class SafetyFilter:
             chi_away = float(np.arctan2(np.array([ay]), np.array([ax]))[0])
             d2 = (chi_away - chi_h + math.pi) % _TWO_PI - math.pi
             sign2 = 1.0 if d2 > 0.0 else (-1.0 if d2 < 0.0 else 0.0)
-            head2 = chi_h + sign2 * np.minimum(w_b * tb_turn, abs(d2))
-            sp2 = u_b + (s_h - u_b) * lag2
-            head = np.concatenate([head1, head2])
-            speed_t = np.concatenate([sp1, sp2]) * step
-            disp_x = np.cumsum(speed_t * np.cos(head))
-            disp_y = np.cumsum(speed_t * np.sin(head))
-            rx = p0[:, 0, None] + disp_x[None, :] - vo[:, 0, None] * t
-            ry = p0[:, 1, None] + disp_y[None, :] - vo[:, 1, None] * t
-            h = np.sqrt(rx * rx + ry * ry) - reach
-            return float((h - np.minimum(0.0, h_now)[:, None]).min())
+            head2 = head[n_hold:]
+            np.multiply(sign2, np.minimum(w_b * tb_turn, abs(d2)), out=head2)
+            head2 += chi_h
+            sp2 = speed_t[n_hold:]
+            np.multiply(s_h - u_b, lag2, out=sp2)
+            sp2 += u_b
+            np.cos(head2, out=cos_h[n_hold:])
+            np.sin(head2, out=sin_h[n_hold:])
+            speed_t *= step
+            disp_x = np.cumsum(np.multiply(speed_t, cos_h, out=cos_h))
+            disp_y = np.cumsum(np.multiply(speed_t, sin_h, out=sin_h))
+            worst = []
+            rows = zip(p0.tolist(), vo.tolist(), h_now.tolist(), strict=True)
+            for (px, py), (wx, wy), h0 in rows:
+                rx = px + disp_x - wx * t
+                ry = py + disp_y - wy * t
+                h = np.sqrt(rx * rx + ry * ry) - reach
+                floor = h0 if not h0 > 0.0 else 0.0  # min(0, h now); NaN stays NaN
+                worst.append(float(np.minimum.reduce(h - floor)))
+            return worst[0] if len(worst) == 1 else float(np.minimum.reduce(worst))
 
         def best_backup(cand: FloatArray) -> FloatArray:
             # recoverable if the backup at full speed or at the slowest speed is
@@ -1290,7 +1319,11 @@ class SafetyLayer:
         neighbours: ArrayLike | Sequence[ArrayLike] = (),
     ) -> tuple[FloatArray, SafetyAction]:
         """Filter ν against the leader and the neighbours; record it for the prediction."""
-        nbs = np.asarray(neighbours, dtype=np.float64).reshape(-1, 3)
+        nbs = (
+            _NO_NEIGHBOURS
+            if isinstance(neighbours, tuple) and not neighbours
+            else np.asarray(neighbours, dtype=np.float64).reshape(-1, 3)
+        )
         if leader_position is None:
             self.go_around_shaper.reset()  # no leader, no arc around it
         pos_list: list[FloatArray] = []

@@ -135,6 +135,29 @@ class LeaderMeasurement:
                 )
             object.__setattr__(self, "velocity", vel)
 
+    @classmethod
+    def unchecked(
+        cls,
+        stamp: float,
+        position: FloatArray,
+        velocity: FloatArray | None,
+        position_std: float | None,
+        velocity_std: float | None,
+        heading: float | None,
+    ) -> LeaderMeasurement:
+        """Build without the shape checks (for the simulator's links, whose arrays
+        are float64 (3,) by construction); everything from outside is checked."""
+        obj = object.__new__(cls)
+        obj.__dict__.update(
+            stamp=float(stamp),
+            position=position,
+            velocity=velocity,
+            position_std=position_std,
+            velocity_std=velocity_std,
+            heading=heading,
+        )
+        return obj
+
     def is_finite(self) -> bool:
         """True when every number present is finite (and stds are positive)."""
         isfinite = math.isfinite
@@ -203,7 +226,10 @@ class Command:
             course = math.atan2(vy, vx) % (2.0 * math.pi)
             if course >= 2.0 * math.pi:  # -1e-17 % 2π rounds to 2π itself
                 course = 0.0
-        return cls(
+        # the fields set directly, as the frozen dataclass's __init__ would (a third
+        # of the cost: this runs once per controller step)
+        obj = object.__new__(cls)
+        obj.__dict__.update(
             t=float(t),
             velocity=np.array([vx, vy, vz]),
             speed=speed,
@@ -214,3 +240,4 @@ class Command:
             acceleration=acceleration,
             safety=safety,
         )
+        return obj

@@ -158,14 +158,7 @@ class LeaderLink:
                 vel = vel + self.velocity_noise_std * self._rng_vel.standard_normal(3)
                 vel_std = self.velocity_noise_std
         heading = float(state.heading) if self.include_heading else None
-        return LeaderMeasurement(
-            stamp=t,
-            position=pos,
-            velocity=vel,
-            position_std=pos_std,
-            velocity_std=vel_std,
-            heading=heading,
-        )
+        return LeaderMeasurement.unchecked(t, pos, vel, pos_std, vel_std, heading)
 
     def _push(self, arrival: float, msg: LeaderMeasurement) -> None:
         heapq.heappush(self._queue, (arrival, self._seq, msg))

@@ -857,7 +857,7 @@ class _Run:
             b = rt.body
             if b.vehicle is not None:
                 x = rt.x
-                if not math.isfinite(float(x.sum())):
+                if not all(map(math.isfinite, x.tolist())):
                     raise SimulationError(
                         f"body {b.name!r}: state became non-finite at t={t:.3f} s: {x.tolist()!r}"
                     )
