@@ -3,7 +3,10 @@
 The leader (2 m/s north, then an abrupt turn east) is published as
 GLOBAL_POSITION_INT of system 2, clocked by the SITL; the node takes GUIDED,
 arms, and must bring the boat into the slot 30 m to port and hold it, never
-closer than 0.8·D to the leader. The SITL runs 5× faster than real time.
+closer than 0.8·D to the leader. The SITL runs 5× faster than real time. The
+node is given the boat's course response as identified on this SITL
+(benchmarks/boat_identify.py: dead time 0.35 s, time constant 0.50 s), as
+benchmarks/runtime_vs_follow.py is.
 Skipped, saying so, where the ArduPilot SITL binary is absent
 (FLEXFOLLOW_SITL or FLEXFOLLOW_SHARED point at it; default ../shared).
 """
@@ -33,8 +36,8 @@ CONFIG = """
 [vehicle]
 url = "{url}"
 frame = "rover"
-time_constant_s = 1.25
-command_delay_s = 0.1
+time_constant_s = 0.5
+command_delay_s = 0.35
 max_speed_mps = 3.0
 allow_arm = true
 allow_mode_change = true
