@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import IntEnum, StrEnum
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
@@ -55,6 +55,19 @@ class SafetyAction(IntEnum):
     """The reference travels around the leader on an arc instead of cutting through."""
 
 
+T = TypeVar("T")
+
+
+def _unchecked(cls: type[T], **fields: Any) -> T:
+    """A frozen dataclass ``cls`` with ``fields`` (every one of them) set directly,
+    without ``__init__``'s per-field ``object.__setattr__`` and without
+    ``__post_init__``'s checks: for the per-step constructors of this module,
+    whose arguments are valid by construction (a third of the cost of ``cls(...)``)."""
+    obj = object.__new__(cls)
+    obj.__dict__.update(fields)
+    return obj
+
+
 @dataclass(frozen=True)
 class VehicleState:
     """What a vehicle's navigation system reports about itself.
@@ -87,12 +100,9 @@ class VehicleState:
         construction; the arrays are used as given (float64, shape (3,)).
         Everything that comes from outside goes through the checked constructor.
         """
-        obj = object.__new__(cls)
-        object.__setattr__(obj, "position", position)
-        object.__setattr__(obj, "velocity", velocity)
-        object.__setattr__(obj, "heading", heading)
-        object.__setattr__(obj, "yaw_rate", yaw_rate)
-        return obj
+        return _unchecked(
+            cls, position=position, velocity=velocity, heading=heading, yaw_rate=yaw_rate
+        )
 
 
 @dataclass(frozen=True)
@@ -147,8 +157,8 @@ class LeaderMeasurement:
     ) -> LeaderMeasurement:
         """Build without the shape checks (for the simulator's links, whose arrays
         are float64 (3,) by construction); everything from outside is checked."""
-        obj = object.__new__(cls)
-        obj.__dict__.update(
+        return _unchecked(
+            cls,
             stamp=float(stamp),
             position=position,
             velocity=velocity,
@@ -156,7 +166,6 @@ class LeaderMeasurement:
             velocity_std=velocity_std,
             heading=heading,
         )
-        return obj
 
     def is_finite(self) -> bool:
         """True when every number present is finite (and stds are positive)."""
@@ -226,10 +235,9 @@ class Command:
             course = math.atan2(vy, vx) % (2.0 * math.pi)
             if course >= 2.0 * math.pi:  # -1e-17 % 2π rounds to 2π itself
                 course = 0.0
-        # the fields set directly, as the frozen dataclass's __init__ would (a third
-        # of the cost: this runs once per controller step)
-        obj = object.__new__(cls)
-        obj.__dict__.update(
+        # this runs once per controller step: the fields set directly (_unchecked)
+        return _unchecked(
+            cls,
             t=float(t),
             velocity=np.array([vx, vy, vz]),
             speed=speed,
@@ -240,4 +248,3 @@ class Command:
             acceleration=acceleration,
             safety=safety,
         )
-        return obj
