@@ -38,7 +38,7 @@ import numpy as np
 from flexfollow import geodesy
 from flexfollow.runtime import mav
 from flexfollow.runtime.mav import MAV, Autopilot, Frame, Mode
-from flexfollow.sim.integrate import rk4_step
+from flexfollow.sim.integrate import stepper
 from flexfollow.state import Command, VehicleState
 from flexfollow.vehicles.base import CALM, Vehicle
 
@@ -139,6 +139,7 @@ class SimVehicle:
         self.frame = frame_of(config.model)
         self.vehicle: Vehicle = MODELS[config.model].factory(0.0)
         self.model = self.vehicle.model
+        self._step = stepper(self.model)
         self.autopilot = self.vehicle.make_autopilot()
         self.x = np.asarray(
             self.model.initial_state(
@@ -341,7 +342,7 @@ class SimVehicle:
             self.t, np.array(v), fallback_course=self._last_course % (2 * math.pi)
         )
         u = np.asarray(self.autopilot.command(self.t, dt, self.state, sp), dtype=np.float64)
-        self.x = rk4_step(self.model, self.t, self.x, u, CALM, dt)
+        self.x = self._step(self.t, self.x, u, CALM, dt)
         if not np.all(np.isfinite(self.x)):
             raise RuntimeError(f"sim-vehicle: the state became non-finite at t={self.t:.2f} s")
         self.t += dt

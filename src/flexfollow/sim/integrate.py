@@ -12,13 +12,21 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Generic, TypeVar
 
 import numpy as np
 
 from flexfollow import _checks
 from flexfollow.state import Command, VehicleState
-from flexfollow.vehicles.base import CALM, Autopilot, Environment, Vehicle, VehicleModel
+from flexfollow.vehicles.base import (
+    CALM,
+    Autopilot,
+    Environment,
+    FloatDerivative,
+    Vehicle,
+    VehicleModel,
+)
 
 FloatArray = _checks.FloatArray
 T = TypeVar("T")
@@ -35,6 +43,49 @@ def rk4_step(
     k3 = f(t + h2, x + h2 * k2, u, env)
     k4 = f(t + dt, x + dt * k3, u, env)
     return x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+
+
+Stepper = Callable[[float, FloatArray, FloatArray, Environment, float], FloatArray]
+"""``step(t, x, u, env, dt) -> x(t + dt)``: one RK4 step of one model (:func:`stepper`)."""
+
+
+def rk4_step_values(
+    model: FloatDerivative, t: float, x: FloatArray, u: FloatArray, env: Environment, dt: float
+) -> FloatArray:
+    """:func:`rk4_step` with the model's ẋ on floats (``derivative_values``): the
+    same operations in the same order on each element, so the same numbers to the
+    last bit, without the dozen array operations on a 6-11-element state (a third
+    of an Otter's step)."""
+    f = model.derivative_values
+    h2 = 0.5 * dt
+    xs = x.tolist()
+    us = u.tolist()
+    k1 = f(t, xs, us, env)
+    k2 = f(t + h2, [a + h2 * b for a, b in zip(xs, k1, strict=True)], us, env)
+    k3 = f(t + h2, [a + h2 * b for a, b in zip(xs, k2, strict=True)], us, env)
+    k4 = f(t + dt, [a + dt * b for a, b in zip(xs, k3, strict=True)], us, env)
+    c = dt / 6.0
+    return np.array(
+        [
+            a + c * (b1 + 2.0 * (b2 + b3) + b4)
+            for a, b1, b2, b3, b4 in zip(xs, k1, k2, k3, k4, strict=True)
+        ]
+    )
+
+
+def stepper(model: VehicleModel) -> Stepper:
+    """The RK4 step of ``model``, chosen once: on floats (:func:`rk4_step_values`)
+    when the class that defines its ``derivative`` also defines
+    ``derivative_values`` (:class:`~flexfollow.vehicles.base.FloatDerivative`),
+    else :func:`rk4_step` on arrays. A subclass or a wrapper that replaces
+    ``derivative`` alone is therefore stepped with its own ``derivative``, never
+    with a ``derivative_values`` it inherited or delegates to."""
+    owners = type(model).__mro__
+    arrays = next((k for k in owners if "derivative" in vars(k)), None)
+    floats = next((k for k in owners if "derivative_values" in vars(k)), None)
+    if floats is not None and floats is arrays and isinstance(model, FloatDerivative):
+        return partial(rk4_step_values, model)
+    return partial(rk4_step, model)
 
 
 class CommandDelay(Generic[T]):
@@ -100,6 +151,7 @@ def run_vehicle(
     dt = _checks.at_least("dt", dt, 0.0, strict=True)
     n_steps = round(_checks.at_least("duration", duration, 0.0) / dt)
     model = vehicle.model
+    step = stepper(model)
     pilot = autopilot if autopilot is not None else vehicle.make_autopilot()
     x = np.asarray(x0, dtype=np.float64).copy()
     n_u = len(model.input_names)
@@ -128,7 +180,7 @@ def run_vehicle(
             act_delay = CommandDelay(vehicle.actuator_delay, dt, u)
         u_applied = act_delay.push(u)
         cmds[k] = u_applied
-        x = rk4_step(model, t, x, u_applied, env, dt)
+        x = step(t, x, u_applied, env, dt)
     return VehicleRun(
         time=time,
         state=states,

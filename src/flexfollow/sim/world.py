@@ -15,7 +15,7 @@ One :class:`World` is one run. Each simulator step (fixed ``dt``, default
    velocity set-point, which reaches the autopilot after the vehicle's
    command delay; the autopilot's actuator commands pass the actuator delay;
 4. **integrate** — every model is advanced by one RK4 step
-   (:func:`~flexfollow.sim.integrate.rk4_step`) with its actuator command
+   (:func:`~flexfollow.sim.integrate.stepper`) with its actuator command
    and environment (current, wind, tow force) held over the step.
 
 On Linux with two or more cores a long run is split between two processes:
@@ -55,7 +55,7 @@ from flexfollow.controller import Controller, NeighbourAware
 from flexfollow.jobs import can_fork, die_with_parent
 from flexfollow.parameters import Formation
 from flexfollow.sim.disturbances import GnssNoise, OceanCurrent, Wind
-from flexfollow.sim.integrate import CommandDelay, rk4_step
+from flexfollow.sim.integrate import CommandDelay, Stepper, stepper
 from flexfollow.sim.leaders import Trajectory
 from flexfollow.sim.links import LeaderLink
 from flexfollow.sim.tow import (
@@ -300,7 +300,9 @@ class _Runtime:
         self.act_delay: CommandDelay[FloatArray] | None = None
         self.u: FloatArray = np.zeros(0)
         self.n_inputs = len(body.vehicle.model.input_names) if body.vehicle is not None else 0
+        self.step: Stepper | None = None
         if body.vehicle is not None:
+            self.step = stepper(body.vehicle.model)
             self.autopilot = body.vehicle.make_autopilot()
             self.x = np.asarray(
                 body.vehicle.model.initial_state(body.position, body.heading, body.speed),
@@ -988,13 +990,13 @@ class _Run:
         towed = bool(self.world.tows)
         for i in self.active:
             rt = self.rts[i]
-            if rt.body.vehicle is not None:
+            if rt.step is not None:
                 env_i = env
                 if towed:
                     env_i = Environment(
                         current=env.current, wind=env.wind, force=self.forces[i].copy()
                     )
-                rt.x = rk4_step(rt.body.vehicle.model, t, rt.x, rt.u, env_i, self.dt)
+                rt.x = rt.step(t, rt.x, rt.u, env_i, self.dt)
 
 
 def _apply_schedule(

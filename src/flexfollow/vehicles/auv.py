@@ -85,6 +85,7 @@ current) and q by a filtered difference.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -195,8 +196,16 @@ def auv_derivative(
 
     ``u`` = (n_c [rpm], δ_r,c [rad], δ_s,c [rad]), saturated here.
     """
-    _n, _e, _d, psi, th, us, r, q, rpm, dr, ds = x.tolist()
-    nc, drc, dsc = u.tolist()
+    return np.array(auv_derivative_values(t, x.tolist(), u.tolist(), env, p))
+
+
+def auv_derivative_values(
+    t: float, x: Sequence[float], u: Sequence[float], env: Environment, p: AUVParams
+) -> tuple[float, ...]:
+    """ẋ of :func:`auv_derivative` on plain floats: ``x`` and ``u`` as sequences
+    of floats, ẋ as a tuple (:func:`auv_derivative` is this as an array)."""
+    _n, _e, _d, psi, th, us, r, q, rpm, dr, ds = x
+    nc, drc, dsc = u
     if nc > p.rpm_max:
         nc = p.rpm_max
     elif nc < 0.0:
@@ -222,20 +231,18 @@ def auv_derivative(
     s = us / p.u_ref
     w = p.pitch_omega
     inv_tf = 1.0 / p.t_fin
-    return np.array(
-        [
-            us * cth * cps + cn,
-            us * cth * sps + ce,
-            -us * sth + cd,
-            r,
-            q,
-            (p.speed_per_rpm * rpm - us) / p.t_surge + fx / p.mass,
-            (p.nomoto_k * s * dr - r) / p.nomoto_t,
-            -2.0 * p.pitch_zeta * w * q - w * w * sth + p.plane_gain * s * abs(s) * ds,
-            (nc - rpm) / p.t_rpm,
-            (drc - dr) * inv_tf,
-            (dsc - ds) * inv_tf,
-        ]
+    return (
+        us * cth * cps + cn,
+        us * cth * sps + ce,
+        -us * sth + cd,
+        r,
+        q,
+        (p.speed_per_rpm * rpm - us) / p.t_surge + fx / p.mass,
+        (p.nomoto_k * s * dr - r) / p.nomoto_t,
+        -2.0 * p.pitch_zeta * w * q - w * w * sth + p.plane_gain * s * abs(s) * ds,
+        (nc - rpm) / p.t_rpm,
+        (drc - dr) * inv_tf,
+        (dsc - ds) * inv_tf,
     )
 
 
@@ -266,6 +273,13 @@ class AUVModel:
 
     def derivative(self, t: float, x: FloatArray, u: FloatArray, env: Environment) -> FloatArray:
         return auv_derivative(t, x, u, env, self.params)
+
+    def derivative_values(
+        self, t: float, x: Sequence[float], u: Sequence[float], env: Environment
+    ) -> tuple[float, ...]:
+        """ẋ on floats (:class:`~flexfollow.vehicles.base.FloatDerivative`):
+        :func:`auv_derivative_values`."""
+        return auv_derivative_values(t, x, u, env, self.params)
 
     def observe(self, x: FloatArray, env: Environment) -> VehicleState:
         n, e, d, psi, th, us, r, *_ = x.tolist()

@@ -4,7 +4,9 @@
   hidden state, no randomness. Actuator dynamics (time constants, rate
   limits) are states inside ``x``; saturation is applied to ``u`` inside f.
   Each model module exposes its f as a module-level function taking a frozen
-  parameter dataclass, and a :class:`VehicleModel` object wrapping it.
+  parameter dataclass, and a :class:`VehicleModel` object wrapping it. A
+  model may also offer f on plain floats (:class:`FloatDerivative`, the same
+  arithmetic without the array round trips), which the integrator then uses.
 * **Autopilot** — turns a velocity set-point (:class:`~flexfollow.state.Command`)
   into the model's actuator command vector ``u``. It is stateful (integrators,
   reference models) and runs once per simulator step.
@@ -20,9 +22,9 @@ The simulator (``flexfollow.sim``) owns integration (RK4, zero-order hold on
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -83,6 +85,27 @@ class VehicleModel(Protocol):
     ) -> FloatArray:
         """A state vector at ``position`` [m], ``heading`` [rad], forward ``speed`` [m/s]
         through the water, actuators trimmed for that speed where the model allows."""
+        ...
+
+
+@runtime_checkable
+class FloatDerivative(Protocol):
+    """The optional capability of a :class:`VehicleModel`: ẋ = f(t, x, u, env) on
+    plain floats, the same numbers as ``derivative`` bit for bit (each in-tree
+    model's ``derivative`` is this function's result as an array).
+
+    An RK4 step on floats (:func:`flexfollow.sim.integrate.stepper`) skips
+    the array arithmetic that costs a third of a step on these 6-11-state
+    models. The simulator looks for it once per body, and uses it only where
+    the class that defines ``derivative`` defines it too: a model without it,
+    or a subclass or wrapper that replaces ``derivative`` alone, is stepped with
+    ``derivative``.
+    """
+
+    def derivative_values(
+        self, t: float, x: Sequence[float], u: Sequence[float], env: Environment
+    ) -> tuple[float, ...]:
+        """ẋ as a tuple of floats for the state ``x`` and input ``u`` as floats."""
         ...
 
 

@@ -62,6 +62,7 @@ from docs/design (shared vehicle-models notes).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -180,8 +181,16 @@ def multirotor_derivative(
     ``x`` = (n, e, d, v_n, v_e, v_d, a_n, a_e, a_d, ψ, r); ``u`` = (a_n, a_e, a_d
     commanded [m/s²], r commanded [rad/s]), saturated here.
     """
-    _n, _e, _d, vn, ve, vd, an, ae, ad, _psi, r = x.tolist()
-    cn, ce, cd, rc = u.tolist()
+    return np.array(multirotor_derivative_values(t, x.tolist(), u.tolist(), env, p))
+
+
+def multirotor_derivative_values(
+    t: float, x: Sequence[float], u: Sequence[float], env: Environment, p: MultirotorParams
+) -> tuple[float, ...]:
+    """ẋ of :func:`multirotor_derivative` on plain floats: ``x`` and ``u`` as sequences
+    of floats, ẋ as a tuple (:func:`multirotor_derivative` is this as an array)."""
+    _n, _e, _d, vn, ve, vd, an, ae, ad, _psi, r = x
+    cn, ce, cd, rc = u
     # Actuator envelope (saturation inside f).
     h = math.hypot(cn, ce)
     amax = p.a_xy_max
@@ -206,20 +215,18 @@ def multirotor_derivative(
     inv_m = 1.0 / p.mass
     k = p.drag_coefficient * inv_m * math.sqrt(rn * rn + re * re + rd * rd)
     inv_tau = 1.0 / p.tau_att
-    return np.array(
-        [
-            vn,
-            ve,
-            vd,
-            an - k * rn + fn * inv_m,
-            ae - k * re + fe * inv_m,
-            ad - k * rd + fd * inv_m,
-            (cn - an) * inv_tau,
-            (ce - ae) * inv_tau,
-            (cd - ad) * inv_tau,
-            r,
-            (rc - r) / p.tau_yaw,
-        ]
+    return (
+        vn,
+        ve,
+        vd,
+        an - k * rn + fn * inv_m,
+        ae - k * re + fe * inv_m,
+        ad - k * rd + fd * inv_m,
+        (cn - an) * inv_tau,
+        (ce - ae) * inv_tau,
+        (cd - ad) * inv_tau,
+        r,
+        (rc - r) / p.tau_yaw,
     )
 
 
@@ -255,6 +262,13 @@ class MultirotorModel:
 
     def derivative(self, t: float, x: FloatArray, u: FloatArray, env: Environment) -> FloatArray:
         return multirotor_derivative(t, x, u, env, self.params)
+
+    def derivative_values(
+        self, t: float, x: Sequence[float], u: Sequence[float], env: Environment
+    ) -> tuple[float, ...]:
+        """ẋ on floats (:class:`~flexfollow.vehicles.base.FloatDerivative`):
+        :func:`multirotor_derivative_values`."""
+        return multirotor_derivative_values(t, x, u, env, self.params)
 
     def observe(self, x: FloatArray, env: Environment) -> VehicleState:
         v = x.tolist()

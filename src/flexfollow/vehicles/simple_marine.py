@@ -38,6 +38,7 @@ MAXTHRUST 100.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -125,8 +126,16 @@ def simple_marine_derivative(
 
     ``u`` = (thrust [%] in [0, 100], rudder [%] in [−100, 100]), saturated here.
     """
-    _n, _e, psi, us, th, rd = x.tolist()
-    tc, rc = u.tolist()
+    return np.array(simple_marine_derivative_values(t, x.tolist(), u.tolist(), env, p))
+
+
+def simple_marine_derivative_values(
+    t: float, x: Sequence[float], u: Sequence[float], env: Environment, p: SimpleMarineParams
+) -> tuple[float, ...]:
+    """ẋ of :func:`simple_marine_derivative` on plain floats: ``x`` and ``u`` as sequences
+    of floats, ẋ as a tuple (:func:`simple_marine_derivative` is this as an array)."""
+    _n, _e, psi, us, th, rd = x
+    tc, rc = u
     if tc > 100.0:
         tc = 100.0
     elif tc < 0.0:
@@ -147,15 +156,13 @@ def simple_marine_derivative(
         du = -p.max_decel
     du += (fn * cps + fe * sps) / p.mass
     r = rd * p.turn_rate * 0.01 * th * 0.02 * _DEG if us > 0.0 else 0.0
-    return np.array(
-        [
-            us * cps + cn,
-            us * sps + ce,
-            r,
-            du,
-            (tc - th) / p.tau_thrust,
-            (rc - rd) / p.tau_rudder,
-        ]
+    return (
+        us * cps + cn,
+        us * sps + ce,
+        r,
+        du,
+        (tc - th) / p.tau_thrust,
+        (rc - rd) / p.tau_rudder,
     )
 
 
@@ -186,6 +193,13 @@ class SimpleMarineModel:
 
     def derivative(self, t: float, x: FloatArray, u: FloatArray, env: Environment) -> FloatArray:
         return simple_marine_derivative(t, x, u, env, self.params)
+
+    def derivative_values(
+        self, t: float, x: Sequence[float], u: Sequence[float], env: Environment
+    ) -> tuple[float, ...]:
+        """ẋ on floats (:class:`~flexfollow.vehicles.base.FloatDerivative`):
+        :func:`simple_marine_derivative_values`."""
+        return simple_marine_derivative_values(t, x, u, env, self.params)
 
     def observe(self, x: FloatArray, env: Environment) -> VehicleState:
         n, e, psi, us, th, rd = x.tolist()

@@ -65,6 +65,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -318,6 +319,14 @@ def usv_derivative(
     Returns:
         (8,) time derivative. Pure: the arguments are not modified.
     """
+    return np.array(usv_derivative_values(t, x.tolist(), u.tolist(), env, p))
+
+
+def usv_derivative_values(
+    t: float, x: Sequence[float], u: Sequence[float], env: Environment, p: USVParams
+) -> tuple[float, ...]:
+    """ẋ of :func:`usv_derivative` on plain floats: ``x`` and ``u`` as sequences
+    of floats, ẋ as a tuple (:func:`usv_derivative` is this as an array)."""
     (
         m11,
         m22,
@@ -357,8 +366,8 @@ def usv_derivative(
         xt,
         yt,
     ) = p._k
-    _, _, psi, ur, vr, r, a1, a2 = x.tolist()
-    c1, c2 = u.tolist()
+    _, _, psi, ur, vr, r, a1, a2 = x
+    c1, c2 = u
     cn, ce, _ = env.current.tolist()
     fn, fe, _ = env.force.tolist()
 
@@ -417,17 +426,15 @@ def usv_derivative(
             f2 = 0.25 * w2 * q2 - vr * q2 / 3.0
             N -= ccf * (f2 - f1) / (r * r)
 
-    return np.array(
-        [
-            cpsi * ur - spsi * vr + cn,
-            spsi * ur + cpsi * vr + ce,
-            r,
-            X / m11,
-            (m33 * Y - m23 * N) * inv_det,
-            (m22 * N - m32 * Y) * inv_det,
-            d1,
-            d2,
-        ]
+    return (
+        cpsi * ur - spsi * vr + cn,
+        spsi * ur + cpsi * vr + ce,
+        r,
+        X / m11,
+        (m33 * Y - m23 * N) * inv_det,
+        (m22 * N - m32 * Y) * inv_det,
+        d1,
+        d2,
     )
 
 
@@ -507,6 +514,13 @@ class USVModel:
     def derivative(self, t: float, x: FloatArray, u: FloatArray, env: Environment) -> FloatArray:
         """ẋ = f(t, x, u, env): delegates to :func:`usv_derivative`."""
         return usv_derivative(t, x, u, env, self.params)
+
+    def derivative_values(
+        self, t: float, x: Sequence[float], u: Sequence[float], env: Environment
+    ) -> tuple[float, ...]:
+        """ẋ on floats (:class:`~flexfollow.vehicles.base.FloatDerivative`):
+        :func:`usv_derivative_values`."""
+        return usv_derivative_values(t, x, u, env, self.params)
 
     def observe(self, x: FloatArray, env: Environment) -> VehicleState:
         """True state: NED position (z = 0), velocity over ground R(ψ)ν_r + v_c
