@@ -92,26 +92,46 @@ position_ned_m = [-63.0, -20.0, 0.0]
 def command_run(repeat: int) -> float:
     """Wall time [s] of the command a user types, ``flexfollow run otter_pair.toml``:
     a fresh interpreter, its imports, loading and checking the file, the
-    simulation and every output (median of ``repeat``)."""
+    simulation and every output (median of ``repeat``).
+
+    Twice, alternating: with the package's bytecode cached, as Python runs an
+    installed package (``pip install`` compiles it; an editable install is
+    cached on its first import), and as this environment runs it when it sets
+    ``PYTHONDONTWRITEBYTECODE`` (every command compiles the package's ~70
+    modules again). The cache goes to a temporary folder
+    (``PYTHONPYCACHEPREFIX``), not into the source tree."""
+    import os
     import subprocess
     import sys
     import tempfile
     from pathlib import Path
 
-    walls = []
+    walls: dict[str, list[float]] = {"cached": [], "compiled": []}
     with tempfile.TemporaryDirectory() as tmp:
         scenario = Path(tmp) / "otter_pair.toml"
         scenario.write_text(OTTER_PAIR_TOML)
-        for k in range(repeat):
+        cached = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        cached["PYTHONPYCACHEPREFIX"] = str(Path(tmp) / "pycache")
+        compiled = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
+        compiled.pop("PYTHONPYCACHEPREFIX", None)
+
+        def once(env: dict[str, str], k: int) -> float:
             cmd = [sys.executable, "-c", "from flexfollow.cli import main; main()", "run",
                    str(scenario), "--out", str(Path(tmp) / f"out{k}")]  # fmt: skip
             t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, capture_output=True)
-            walls.append(time.perf_counter() - t0)
-    whole = statistics.median(walls)
+            subprocess.run(cmd, check=True, capture_output=True, env=env)
+            return time.perf_counter() - t0
+
+        once(cached, -1)  # fills the cache
+        for k in range(repeat):
+            walls["cached"].append(once(cached, 2 * k))
+            walls["compiled"].append(once(compiled, 2 * k + 1))
+    whole = statistics.median(walls["cached"])
+    again = statistics.median(walls["compiled"])
     print(f"the command `flexfollow run` on the Otter pair 600 s (a new process: imports, "
           f"file, simulation, outputs): {whole:.2f} s wall, {600.0 / whole:.0f}x real time "
-          f"(target ≥ 300x)")  # fmt: skip
+          f"(target ≥ 300x) with the bytecode cached; {again:.2f} s, {600.0 / again:.0f}x, "
+          f"compiling the package at every command (PYTHONDONTWRITEBYTECODE=1)")  # fmt: skip
     return whole
 
 
