@@ -129,9 +129,10 @@ def command_run(repeat: int) -> float:
     whole = statistics.median(walls["cached"])
     again = statistics.median(walls["compiled"])
     print(f"the command `flexfollow run` on the Otter pair 600 s (a new process: imports, "
-          f"file, simulation, outputs): {whole:.2f} s wall, {600.0 / whole:.0f}x real time "
-          f"(target ≥ 300x) with the bytecode cached; {again:.2f} s, {600.0 / again:.0f}x, "
-          f"compiling the package at every command (PYTHONDONTWRITEBYTECODE=1)")  # fmt: skip
+          f"file, simulation, outputs; target ≥ 300x): bytecode cached {whole:.2f} s wall, "
+          f"{600.0 / whole:.0f}x real time; compiling the package at every command "
+          f"(PYTHONDONTWRITEBYTECODE=1, as earlier releases measured it) {again:.2f} s, "
+          f"{600.0 / again:.0f}x")  # fmt: skip
     return whole
 
 

@@ -84,8 +84,9 @@ def test_the_float_step_is_fourth_order() -> None:
 
 
 def test_a_model_that_replaces_derivative_alone_is_stepped_with_it() -> None:
-    # A subclass overriding derivative (not derivative_values), and a wrapper
-    # delegating the rest, must not be stepped with the inherited float version.
+    # A subclass overriding derivative (not derivative_values), a wrapper
+    # delegating the rest, and an instance given its own derivative must not be
+    # stepped with the float version they inherit or reach.
     class Doubled(USVModel):
         def derivative(
             self, t: float, x: np.ndarray, u: np.ndarray, env: Environment
@@ -107,7 +108,9 @@ def test_a_model_that_replaces_derivative_alone_is_stepped_with_it() -> None:
     base = otter().model
     x = base.initial_state(np.zeros(3), 0.3, 1.5)
     u = np.array([30.0, 20.0])
-    for model in (Doubled(base.params), Wrapped()):
+    patched = otter().model  # an instance given its own derivative
+    patched.derivative = lambda t, x, u, env: 2.0 * base.derivative(t, x, u, env)  # type: ignore[method-assign]
+    for model in (Doubled(base.params), Wrapped(), patched):
         step = stepper(model)  # type: ignore[arg-type]
         assert step.func is rk4_step  # type: ignore[attr-defined]
         assert np.array_equal(step(0.0, x, u, CALM, 0.05), rk4_step(model, 0.0, x, u, CALM, 0.05))  # type: ignore[arg-type]

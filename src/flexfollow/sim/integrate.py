@@ -13,7 +13,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
-from typing import Generic, TypeVar
+from typing import Generic, TypeVar, cast
 
 import numpy as np
 
@@ -78,13 +78,16 @@ def stepper(model: VehicleModel) -> Stepper:
     when the class that defines its ``derivative`` also defines
     ``derivative_values`` (:class:`~flexfollow.vehicles.base.FloatDerivative`),
     else :func:`rk4_step` on arrays. A subclass or a wrapper that replaces
-    ``derivative`` alone is therefore stepped with its own ``derivative``, never
-    with a ``derivative_values`` it inherited or delegates to."""
+    ``derivative`` alone, or an instance given its own ``derivative``, is
+    therefore stepped with that ``derivative``, never with a
+    ``derivative_values`` it inherited or delegates to."""
+    if "derivative" in getattr(model, "__dict__", {}):
+        return partial(rk4_step, model)
     owners = type(model).__mro__
     arrays = next((k for k in owners if "derivative" in vars(k)), None)
     floats = next((k for k in owners if "derivative_values" in vars(k)), None)
-    if floats is not None and floats is arrays and isinstance(model, FloatDerivative):
-        return partial(rk4_step_values, model)
+    if floats is not None and floats is arrays:
+        return partial(rk4_step_values, cast(FloatDerivative, model))
     return partial(rk4_step, model)
 
 

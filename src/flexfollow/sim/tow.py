@@ -85,7 +85,7 @@ each with the ends advanced to its start).
 
 **Coupling with the vehicles.** The world computes the tow forces from the
 states at t and holds them over the step (``Environment.force``), then
-advances each vehicle with :func:`~flexfollow.sim.integrate.rk4_step` and
+advances each vehicle with :func:`~flexfollow.sim.integrate.stepper` and
 the line with :func:`cable_rk4_step`, whose end points move at constant
 velocity over the step. :func:`rk4_step_towed_pair` advances two vehicle
 models and the line as one RK4 system (the end forces re-evaluated at every
