@@ -612,3 +612,23 @@ def test_command_course_is_in_zero_two_pi_for_tiny_negative_east() -> None:
 
     c = Command.from_velocity(0.0, np.array([4.0, -1e-17, 0.0]))
     assert 0.0 <= c.course < 2.0 * math.pi
+
+
+@pytest.mark.parametrize("profile", ["slot", "paper"])
+@pytest.mark.parametrize("bad", [[[0.0, float("nan"), 0.0]], [[1.0, 2.0]], [[[0.0, 0.0, 0.0]]]])
+def test_bad_neighbours_are_refused_whatever_the_follower_state(profile: str, bad: list) -> None:
+    # One validation for the law and the safety layer: a NaN or misshapen
+    # neighbour list is a clear error while tracking and while lost alike, and
+    # the refused call changes nothing (the next good call sees the same state).
+    own = VehicleState([0.0, -30.0, 0.0], [1.0, 0.0, 0.0])
+    report = LeaderMeasurement(0.0, [0.0, 0.0, 0.0], [1.0, 0.0, 0.0])
+    twin = Follower(Formation(30.0, 270.0), Gains.paper(), L, profile=profile)
+    follower = Follower(Formation(30.0, 270.0), Gains.paper(), L, profile=profile)
+    for t, leader in ((0.0, report), (10.0, None)):  # tracking, then lost (3 s timeout)
+        with pytest.raises(ValueError, match="neighbours must"):
+            follower.update(t, own, leader, neighbours=bad)
+        expected = twin.update(t, own, leader)
+        got = follower.update(t, own, leader)
+        assert got.status is expected.status
+        assert np.array_equal(got.velocity, expected.velocity)
+    assert got.status is FollowerStatus.LOST

@@ -419,6 +419,11 @@ class Follower:
             own: the follower's own navigation state.
             leader: the leader reports that arrived since the last call (or None).
             neighbours: other vehicles' positions to repel from, (M, 3).
+
+        Raises:
+            ValueError: ``neighbours`` not of shape (M, 3) or not finite, whatever
+                the follower's state (tracking, predicting or lost); nothing of
+                the call is kept.
         """
         t = _checks.finite("Follower.update: t", t)
         if not isinstance(own, VehicleState):
@@ -427,6 +432,8 @@ class Follower:
             raise ValueError(
                 f"Follower.update: t must not decrease, got t={t!r} after t={self._last_t!r}"
             )
+        # one validation of the neighbours for the law and the safety layer alike
+        nbs = _neighbour_list(neighbours)
         dt = 0.0 if self._last_t is None else t - self._last_t
         self._last_t = t
         for m in _as_list(leader):
@@ -456,7 +463,7 @@ class Follower:
         if est is None or est.age > self.timeout:
             self._prev_d = None
             self._c = [0.0, 0.0, 0.0]
-            nu, action = self._safe(t, own, self._failsafe_velocity(), None, neighbours)
+            nu, action = self._safe(t, own, self._failsafe_velocity(), None, nbs)
             return self._emit(t, nu, FollowerStatus.LOST, None, safety=action)
         status = (
             FollowerStatus.PREDICTING if est.age > self.stale_after else FollowerStatus.TRACKING
@@ -509,7 +516,7 @@ class Follower:
             velocity_frame=self.frame is FrameKind.VELOCITY,
             repulsion=self.repulsion,
             leader_heading=est.heading,
-            neighbours=_neighbour_list(neighbours),
+            neighbours=nbs,
             last_direction=None if held is None else _vec(held),
             last_forward=None if self._last_fwd is None else _vec(self._last_fwd),
             equilibrium_velocity=None if v_e is None else _vec(v_e),
@@ -559,7 +566,7 @@ class Follower:
             nu2 = self._drop_back(nu, g, own.position, est, formation)
             if nu2 is not nu:
                 nu, acc = nu2, None
-        nu, action = self._safe(t, own, nu, est, neighbours)
+        nu, action = self._safe(t, own, nu, est, nbs)
         if action is not SafetyAction.NONE:
             acc = None  # the slot's acceleration no longer describes the filtered demand
         return self._emit(t, nu, status, g, acceleration=acc, safety=action)
@@ -777,7 +784,7 @@ class Follower:
         own: VehicleState,
         nu: FloatArray,
         est: LeaderEstimate | None,
-        neighbours: ArrayLike | Sequence[ArrayLike],
+        neighbours: list[tuple[float, float, float]],
     ) -> tuple[FloatArray, SafetyAction]:
         """The safety filter on ν (docs/safety.md); ν unchanged without a safety layer."""
         if self.safety is None:

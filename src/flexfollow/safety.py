@@ -1320,8 +1320,8 @@ class SafetyLayer:
     ) -> tuple[FloatArray, SafetyAction]:
         """Filter ν against the leader and the neighbours; record it for the prediction."""
         nbs = (
-            _NO_NEIGHBOURS
-            if isinstance(neighbours, tuple) and not neighbours
+            _NO_NEIGHBOURS  # none (the default, or a Follower's validated empty list)
+            if isinstance(neighbours, tuple | list) and not neighbours
             else np.asarray(neighbours, dtype=np.float64).reshape(-1, 3)
         )
         if leader_position is None:
