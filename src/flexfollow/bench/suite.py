@@ -714,14 +714,10 @@ def _reading() -> list[str]:
         "  equal; the intervals are over 5 seeds and widen where the runs scatter.",
         "- An `@tuned` row is one draw of the tuner, not a fixed property of the",
         "  controller: CMA-ES is seeded, but its path follows the objective to the last",
-        "  bit, and closed-loop runs amplify last-bit differences of the arithmetic.",
-        "  Between two releases whose default runs without a wrapper agreed to 2e-15 (a",
-        "  refactoring of shared arithmetic; the chaotic AUV runs wearing the safety",
-        "  filter moved by up to 3 %), flexfollow's tuned configuration changed on three of its",
-        "  four vehicles (e.g. simple_marine `straight` 1.91 → 1.07 m) and its tally",
-        "  against the best baseline from 12 / 10 / 22 to 12 / 13 / 19; the baselines'",
-        "  tuned configurations moved by 1e-14 only. The default rows do not depend on",
-        "  the tuner.",
+        "  bit, and closed-loop runs amplify last-bit differences of the arithmetic, so",
+        "  a code change that moves the default runs by 1e-15 can move a tuned",
+        "  configuration and its row (README, Performance, gives a measured case). The",
+        "  default rows do not depend on the tuner.",
         "",
     ]
 
