@@ -181,3 +181,30 @@ def test_outputs_split_between_two_processes_are_the_files_of_a_serial_run(
                 tmp_path / "serial" / name
             ).read_bytes()
             assert same, name
+
+
+def test_shared_wall_is_fair_sharing_of_two_cores() -> None:
+    from flexfollow.cli import shared_wall
+
+    # a <= b <= c on two cores: all three at 2/3 speed until a ends (1.5 a), then c - a alone
+    assert shared_wall([0.4, 0.37, 0.54]) == pytest.approx(0.54 + 0.37 / 2)
+    assert shared_wall([1.0, 1.0]) == pytest.approx(1.0)
+    assert shared_wall([1.0, 1.0, 1.0, 1.0]) == pytest.approx(2.0)
+    assert shared_wall([3.0, 0.0]) == pytest.approx(3.0)
+    assert shared_wall([]) == 0.0
+    assert shared_wall([1.0, 1.0, 1.0], cores=1) == pytest.approx(3.0)
+
+
+def test_the_helper_takes_the_figures_unless_the_logs_outweigh_them() -> None:
+    from flexfollow.cli import _helper_share
+    from flexfollow.jobs import Job
+
+    def jobs(log_s: float) -> list[Job]:
+        figs = [Job(f"{k}.png", c, lambda: None) for k, c in (("a", 0.3), ("b", 0.2), ("c", 0.2))]
+        logs = [Job("timeseries.csv", log_s, lambda: None), Job("run.mcap", log_s, lambda: None)]
+        return [*logs, *figs]
+
+    assert sorted(_helper_share(jobs(0.2))) == ["a.png", "b.png", "c.png"]
+    # two logs that outlast every figure: one of them goes to the helper (an even split)
+    heavy = _helper_share(jobs(2.0))
+    assert sum(label.endswith((".csv", ".mcap")) for label in heavy) == 1

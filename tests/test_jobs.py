@@ -89,7 +89,8 @@ def _failing_jobs(folder: str) -> list[Job]:
 @needs_fork
 def test_a_helper_forked_early_runs_its_share_of_jobs_sent_later(tmp_path: Path) -> None:
     """Helper: forked (and warmed with an import) before the work exists; each run
-    splits the jobs by label, the helper's share written in the helper."""
+    splits the jobs by label, the helper's share written by the helper and a fork
+    of it (one job each: two processes other than this one)."""
     with Helper(["json"]) as helper:
         for round_ in range(2):  # one helper serves several runs (a scenario's variants)
             folder = tmp_path / str(round_)
@@ -100,7 +101,7 @@ def test_a_helper_forked_early_runs_its_share_of_jobs_sent_later(tmp_path: Path)
             assert [texts[i][0] for i in range(4)] == ["0", "1", "2", "3"]
             assert {texts[i][-1] for i in (0, 2)} == {str(os.getpid())}
             there = {texts[i][-1] for i in (1, 3)}
-            assert len(there) == 1 and str(os.getpid()) not in there
+            assert len(there) == 2 and str(os.getpid()) not in there
 
 
 @needs_fork
@@ -114,6 +115,31 @@ def test_a_failure_in_the_early_helper_names_the_job(tmp_path: Path) -> None:
         assert (tmp_path / "here.txt").exists()  # this process's share was still written
     finally:
         helper.close()
+
+
+def _three_jobs_one_failing(folder: str) -> list[Job]:
+    def boom() -> None:
+        raise ValueError("the font cache is unreadable")
+
+    return [Job("here.txt", 1.0, lambda: _write(Path(folder) / "here.txt", "x")),
+            Job("big.png", 2.0, lambda: _write(Path(folder) / "big.png", "y")),
+            Job("small.png", 1.0, boom)]  # fmt: skip
+
+
+@needs_fork
+def test_a_failure_in_the_helpers_fork_names_the_job(tmp_path: Path) -> None:
+    """The helper keeps the costlier figure and forks for the other: the fork's
+    failure comes back with its label, and the other outputs are still written."""
+    folder = str(tmp_path)
+    with (
+        Helper() as helper,
+        pytest.raises(
+            RuntimeError, match=r"(?s)writing small\.png failed.*the font cache is unreadable"
+        ),
+    ):
+        helper.run(_three_jobs_one_failing, (folder,), _three_jobs_one_failing(folder),
+                   ["big.png", "small.png"])  # fmt: skip
+    assert (tmp_path / "here.txt").exists() and (tmp_path / "big.png").exists()
 
 
 @needs_fork

@@ -414,18 +414,40 @@ first figure costs this process beyond the drawing (the helper has it already)."
 
 
 def _helper_share(work: list[Job]) -> list[str]:
-    """The labels the warm helper draws: every figure, or an even split of every
+    """The labels the warm helper takes (it splits them with a fork of itself,
+    :class:`~flexfollow.jobs.Helper`): every figure, or an even split of every
     job when this process, paying :data:`PLOTS_IMPORT_S` for its first figure,
-    still finishes sooner that way (a run with many followers)."""
+    still finishes sooner that way (a run whose logs outweigh its figures).
+    Each way is timed by :func:`shared_wall` on two cores."""
     figures = [j for j in work if j.label.endswith(".png")]
     rest = [j for j in work if not j.label.endswith(".png")]
-    all_there = max(sum(j.cost for j in rest), sum(j.cost for j in figures))
     mine, theirs = split(work)
     cold = PLOTS_IMPORT_S if "flexfollow.plots" not in sys.modules else 0.0
     here = sum(j.cost for j in mine) + (cold if any(j.label.endswith(".png") for j in mine) else 0)
-    if all_there <= max(here, sum(j.cost for j in theirs)):
+    all_there = shared_wall([sum(j.cost for j in rest), *_halves(figures)])
+    even = shared_wall([here, *_halves(theirs)])
+    if all_there <= even:
         return [j.label for j in figures]
     return [j.label for j in theirs]
+
+
+def _halves(jobs: list[Job]) -> list[float]:
+    """The helper's two shares of ``jobs`` (it and its fork, :func:`split`)."""
+    return [sum(j.cost for j in share) for share in split(jobs) if share]
+
+
+def shared_wall(loads: list[float], cores: int = 2) -> float:
+    """Wall time [s] of processes with CPU ``loads`` [s] started together on
+    ``cores`` cores shared fairly (each runs at min(1, cores / n) of a core while n
+    run): e.g. loads a ≤ b ≤ c on two cores end after c + a / 2."""
+    left = sorted(x for x in loads if x > 0.0)
+    t = 0.0
+    while left:
+        speed = min(1.0, cores / len(left))
+        t += left[0] / speed
+        done = left[0]
+        left = [x - done for x in left[1:] if x - done > 0.0]
+    return t
 
 
 def _run_variants(

@@ -1,4 +1,4 @@
-"""The independent output jobs of one run (figures, logs) on up to two processes.
+"""The independent output jobs of one run (figures, logs) on up to three processes.
 
 Drawing a run's figures takes about as long as writing its CSV and MCAP log
 (docs/outputs.md), and neither needs the other, so after the simulation the
@@ -10,7 +10,9 @@ through ``fork``: nothing is copied or pickled); :class:`Helper` forks it
 second) on idle time of the second core while the simulation runs (at the
 SCHED_IDLE policy where it may come back from it, so it does not slow the
 simulation), and then receives the
-result pickled (a few ms for a 10-minute run). Either reports each failure
+result pickled (a few ms for a 10-minute run), and forks itself, warm, to
+share its jobs (:func:`_share_with_fork`: the figures outweigh the logs, so
+three processes finish sooner on two cores). Either reports each failure
 back, named; where ``fork`` is not available (not Linux), with one core, or
 inside a daemonic process, the jobs run one after the other in this process,
 with the same outputs.
@@ -49,11 +51,7 @@ def can_fork() -> bool:
         return False
     if multiprocessing.current_process().daemon:
         return False
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - Linux always has it
-        cores = os.cpu_count() or 1
-    return cores >= 2
+    return _cores() >= 2
 
 
 _PR_SET_PDEATHSIG = 1
@@ -103,6 +101,54 @@ def _helper(jobs: Sequence[Job], out: Connection, parent: int) -> None:
             os._exit(1)
     out.send(None)
     out.close()
+
+
+def _share_with_fork(jobs: Sequence[Job]) -> tuple[str, str] | None:
+    """In the early helper: run ``jobs``, split (:func:`split`) between itself and a
+    process forked from it now, warm (it inherits the imported plotting library);
+    returns the first failure as (label, traceback), None when every job succeeded.
+
+    The parent's outputs (the logs) and the helper's (the figures) are unequal:
+    the figures of a run cost about twice its logs, so the figures alone would be
+    the output stage's critical path. Three processes on two cores finish it
+    sooner; with one job, or one core, the jobs run here one after the other."""
+    if len(jobs) < 2 or _cores() < 2:
+        return _run_here(jobs)
+    mine, theirs = split(jobs)
+    ctx = multiprocessing.get_context("fork")
+    receive, send = ctx.Pipe(duplex=False)
+    me = os.getpid()
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child's coverage is not collected
+        receive.close()
+        _helper(theirs, send, me)  # reports (and on a failure ends the process)
+        os._exit(0)
+    send.close()
+    report = _run_here(mine)
+    try:
+        theirs_report = receive.recv()
+    except EOFError:
+        theirs_report = ("the helper's outputs", "its fork ended without a report")
+    receive.close()
+    os.waitpid(pid, 0)
+    return report if report is not None else theirs_report
+
+
+def _run_here(jobs: Sequence[Job]) -> tuple[str, str] | None:
+    """Run ``jobs`` in this process in order; the first failure as (label, traceback)."""
+    for job in jobs:
+        try:
+            job.action()
+        except Exception:
+            return job.label, traceback.format_exc()
+    return None
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - Linux always has it
+        return os.cpu_count() or 1
 
 
 def run_jobs(jobs: Sequence[Job], *, parallel: bool | None = None) -> None:
@@ -226,11 +272,11 @@ def _serve(
                 break
             factory, args, labels = task
             label = "the outputs"
-            for job in factory(*args):
-                label = job.label
-                if job.label in labels:
-                    job.action()
-            out.send(None)
+            report = _share_with_fork([j for j in factory(*args) if j.label in labels])
+            out.send(report)
+            if report is not None:
+                out.close()
+                os._exit(1)
     except BaseException:  # the failure goes back to the parent, named
         with contextlib.suppress(OSError):
             out.send((label, traceback.format_exc()))
