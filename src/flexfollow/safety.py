@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from flexfollow import _checks
+from flexfollow import _checks, defaults
 from flexfollow.angles import wrap_pi
 from flexfollow.controller import Controller, LeaderInput, NeighbourAware
 from flexfollow.guidance import DEFAULT_STOPPED_SPEED
@@ -119,7 +119,8 @@ class SafetyConfig:
         bow_length: [m], ≥ 0: length of the leader's bow line ahead of it that
             a path to the slot must not cross (0: no bow check).
         leader_timeout: [s], > 0: SafeController forgets a leader whose
-            newest report is older than this.
+            newest report is older than this (:data:`flexfollow.defaults.TIMEOUT`,
+            when the controllers report the leader lost).
     """
 
     radius: float
@@ -135,7 +136,7 @@ class SafetyConfig:
     go_around: bool = True
     clearance: float = 0.0
     bow_length: float = 0.0
-    leader_timeout: float = 3.0
+    leader_timeout: float = defaults.TIMEOUT
 
     def __post_init__(self) -> None:
         s = object.__setattr__

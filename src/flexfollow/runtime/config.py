@@ -16,6 +16,7 @@ from typing import Annotated, Any, Self
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from flexfollow import defaults
 from flexfollow.parameters import Gains, VehicleResponse
 from flexfollow.runtime.mav import Autopilot, Frame
 from flexfollow.state import Failsafe
@@ -276,8 +277,8 @@ class GeofenceSection(_Table):
 class FailsafeSection(_Table):
     """``[failsafe]``: what happens when the leader falls silent."""
 
-    timeout_s: Positive = 3.0
-    stale_after_s: NonNegative = 1.0
+    timeout_s: Positive = defaults.TIMEOUT
+    stale_after_s: NonNegative = defaults.STALE_AFTER
     action: Failsafe = Failsafe.STOP
     handback_after_s: Positive | None = None
     handback_mode: Handback = Handback.HOLD
