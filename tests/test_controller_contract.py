@@ -43,7 +43,7 @@ from flexfollow.baselines import (
     PX4FollowTarget,
     PX4FollowTargetParams,
 )
-from flexfollow.controller import Controller
+from flexfollow.controller import Controller, FormationKeeper
 from flexfollow.registry import CONTROLLERS as REGISTERED
 from flexfollow.registry import VEHICLES
 from flexfollow.safety import SafeController, SafetyConfig
@@ -310,6 +310,22 @@ CONTROLLERS += _registered()
 def test_every_registered_controller_is_exercised() -> None:
     ids = {p.id for p in CONTROLLERS}
     assert {f"registry-{name}-defaults" for name in REGISTERED} <= ids
+
+
+@pytest.mark.parametrize(
+    "factory",
+    [pytest.param(p.values[0], id=p.id) for p in CONTROLLERS if str(p.id).startswith("registry-")],
+)
+def test_every_registered_controller_holds_a_formation_a_schedule_can_change(
+    factory: Any,
+) -> None:
+    """The capability the simulator records the reference by and a scenario's
+    schedule changes it through (flexfollow.controller.FormationKeeper)."""
+    controller = factory()
+    assert isinstance(controller, FormationKeeper)
+    assert isinstance(controller.formation, Formation) and isinstance(controller.planar, bool)
+    controller.set_formation(Formation(35.0, 90.0))
+    assert controller.formation == Formation(35.0, 90.0)
 
 
 def _random_run(controller: Any, seed: int, steps: int = 400) -> list[tuple[float, Command]]:

@@ -13,6 +13,7 @@ from typing import Protocol, TypeAlias, runtime_checkable
 
 from numpy.typing import ArrayLike
 
+from flexfollow.parameters import Formation
 from flexfollow.state import Command, LeaderMeasurement, VehicleState
 
 LeaderInput: TypeAlias = LeaderMeasurement | Sequence[LeaderMeasurement] | None
@@ -55,3 +56,36 @@ class NeighbourAware(Protocol):
         *,
         neighbours: ArrayLike | Sequence[ArrayLike] = (),
     ) -> Command: ...
+
+
+@runtime_checkable
+class FormationKeeper(Protocol):
+    """A controller that holds a formation reference: the optional capability
+    the simulator looks for (once per body, at the start of a run) to record the
+    reference, to let a schedule change it, and to read whether the controller
+    works in the horizontal plane. :class:`~flexfollow.Follower`, every baseline
+    and :class:`~flexfollow.safety.SafeController` have it.
+    """
+
+    planar: bool
+
+    @property
+    def formation(self) -> Formation | None:
+        """The formation reference now (None: a wrapper around a controller without one)."""
+        ...
+
+    def set_formation(self, formation: Formation) -> None:
+        """Take a new formation reference (a schedule's change)."""
+        ...
+
+
+@runtime_checkable
+class OnRoute(Protocol):
+    """A controller that steers along a route of legs (a leader's waypoint route
+    or survey): the optional capability the simulator looks for to record the
+    leg and to time a schedule's ``leader_leg`` changes."""
+
+    @property
+    def active_leg(self) -> int | None:
+        """Index of the leg being followed now (None: not on a route)."""
+        ...

@@ -651,3 +651,12 @@ def test_a_follower_of_fixes_minutes_apart_holds_its_slot_without_weaving() -> N
     assert np.max(np.abs(diff[late])) < 10.0
     err = metrics.formation_error(result, "usv", window=(300.0, float(times[-1])))
     assert err.rms is not None and err.rms < 3.0
+
+
+def test_routes_have_the_leg_capability_the_world_records_and_schedules_by() -> None:
+    from flexfollow.controller import OnRoute
+
+    route = WaypointRoute(np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 100.0]]), 1.0, 10.0, 5.0)
+    assert isinstance(route, OnRoute) and route.active_leg == 0
+    survey = Lawnmower((0.0, 0.0), 0.0, 100.0, 20.0, 3, 1.0, lookahead=10.0, acceptance_radius=5.0)
+    assert isinstance(survey, OnRoute)

@@ -51,7 +51,7 @@ from multiprocessing.connection import Connection
 import numpy as np
 
 from flexfollow import _checks
-from flexfollow.controller import Controller, NeighbourAware
+from flexfollow.controller import Controller, FormationKeeper, NeighbourAware, OnRoute
 from flexfollow.jobs import can_fork, die_with_parent
 from flexfollow.parameters import Formation
 from flexfollow.sim.disturbances import GnssNoise, OceanCurrent, Wind
@@ -163,8 +163,12 @@ class Body:
         object.__setattr__(self, "speed", _checks.finite(f"{where}.speed", self.speed))
         object.__setattr__(self, "avoid", tuple(self.avoid))
         object.__setattr__(self, "schedule", tuple(self.schedule))
-        if self.schedule and not hasattr(self.controller, "set_formation"):
-            raise ValueError(f"{where}: a schedule needs a controller with set_formation")
+        if self.schedule and not isinstance(self.controller, FormationKeeper):
+            raise ValueError(
+                f"{where}: a schedule needs a controller that holds a formation "
+                f"(flexfollow.controller.FormationKeeper: formation, set_formation, planar), "
+                f"got {type(self.controller).__name__}"
+            )
         if any(c.leader_leg is not None for c in self.schedule) and self.leader is None:
             raise ValueError(f"{where}: a leader_leg schedule needs a leader")
 
@@ -427,7 +431,7 @@ class World:
                 helper.stop()
         if progress is not None:
             progress(1.0)
-        return run.rec.result(self, run.rts)
+        return run.rec.result(self, run.rts, run.keepers)
 
     def independent(self) -> tuple[int, ...]:
         """Indices of the bodies a helper process may step ahead (:meth:`run`):
@@ -534,8 +538,8 @@ class _Feed:
         row = self.states[self.row[i], k % AHEAD_RING].tolist()
         return VehicleState.unchecked(np.array(row[0:3]), np.array(row[3:6]), row[6], row[7])
 
-    def put_leg(self, i: int, k: int, controller: Controller | None) -> None:
-        leg = _leg_of(controller)
+    def put_leg(self, i: int, k: int, route: OnRoute | None) -> None:
+        leg = _leg_of(route)
         value = -1.0 if leg is None else float(leg)
         if k < 0:
             self.first_legs[self.row[i]] = value
@@ -548,9 +552,9 @@ class _Feed:
         return None if value < 0 else value
 
 
-def _leg_of(controller: Controller | None) -> int | None:
-    """A controller's ``active_leg`` (a route's), as an int; None without one."""
-    leg = getattr(controller, "active_leg", None)
+def _leg_of(route: OnRoute | None) -> int | None:
+    """A route's ``active_leg``, as an int; None without a route (or off it)."""
+    leg = None if route is None else route.active_leg
     return None if leg is None else int(leg)
 
 
@@ -726,12 +730,14 @@ class _Recorder:
         if x is not None:
             self.states[i][j] = x
 
-    def reference(self, i: int, j: int, controller: Controller) -> None:
+    def reference(
+        self, i: int, j: int, route: OnRoute | None, keeper: FormationKeeper | None
+    ) -> None:
         """The controller's route leg and formation reference as it starts the step."""
-        leg = _leg_of(controller)
+        leg = _leg_of(route)
         if leg is not None:
             self.legs[i, j] = leg
-        formation = getattr(controller, "formation", None)
+        formation = None if keeper is None else keeper.formation
         if isinstance(formation, Formation):
             self.ref[i, j] = (formation.distance, formation.bearing_deg, formation.elevation_deg)
 
@@ -751,11 +757,15 @@ class _Recorder:
         self.dvec[i, j] = g.formation_vector
         self.phase[i, j] = g.phase
 
-    def result(self, world: World, rts: Sequence[_Runtime]) -> SimResult:
+    def result(
+        self, world: World, rts: Sequence[_Runtime], keepers: Sequence[FormationKeeper | None]
+    ) -> SimResult:
         tracks = []
         for i, rt in enumerate(rts):
             b = rt.body
             model = b.vehicle.model if b.vehicle is not None else None
+            keeper = keepers[i]
+            planar = keeper.planar if keeper is not None else bool(b.vehicle and b.vehicle.planar)
             tracks.append(
                 VehicleTrack(
                     name=b.name,
@@ -777,9 +787,7 @@ class _Recorder:
                     state_names=tuple(model.state_names) if model else (),
                     actuator_names=tuple(model.input_names) if model else (),
                     leader=b.leader,
-                    planar=bool(
-                        getattr(b.controller, "planar", b.vehicle.planar if b.vehicle else False)
-                    ),
+                    planar=bool(planar),
                 )
             )
         counters = {
@@ -827,6 +835,14 @@ class _Run:
             b.controller if b.avoid and isinstance(b.controller, NeighbourAware) else None
             for b in world.bodies
         ]
+        # the optional capabilities of each body's controller (controller.py), likewise
+        self.keepers: list[FormationKeeper | None] = [
+            b.controller if isinstance(b.controller, FormationKeeper) else None
+            for b in world.bodies
+        ]
+        self.routes: list[OnRoute | None] = [
+            b.controller if isinstance(b.controller, OnRoute) else None for b in world.bodies
+        ]
         self.pending = [list(b.schedule) for b in world.bodies]
         nv = len(self.rts)
         self.true_states: list[VehicleState] = [
@@ -849,7 +865,7 @@ class _Run:
         self.publishing = True
         assert self.feed is not None
         for i in self.ahead:
-            self.feed.put_leg(i, -1, self.rts[i].body.controller)
+            self.feed.put_leg(i, -1, self.routes[i])
 
     # 1. Observe every body's true state.
     def observe(self, k: int, t: float, env: Environment, j: int) -> None:
@@ -930,9 +946,11 @@ class _Run:
                 continue
             assert b.controller is not None and rt.autopilot is not None
             if self.pending[i]:
-                _apply_schedule(self.pending[i], t, b.controller, self._leader_leg(li, i, k))
+                keeper = self.keepers[i]
+                assert keeper is not None  # Body refuses a schedule without one
+                _apply_schedule(self.pending[i], t, keeper, self._leader_leg(li, i, k))
             if j >= 0:
-                self.rec.reference(i, j, b.controller)
+                self.rec.reference(i, j, self.routes[i], self.keepers[i])
             own = ts[i]
             if b.navigation_noise is not None:
                 own = VehicleState.unchecked(
@@ -959,7 +977,7 @@ class _Run:
                 self.rec.command(i, j, c, rt.u)
             if self.publishing:
                 assert self.feed is not None
-                self.feed.put_leg(i, k, b.controller)
+                self.feed.put_leg(i, k, self.routes[i])
 
     def _leader_leg(self, li: int | None, i: int, k: int) -> int | None:
         """The leader's ``active_leg`` as body i sees it at step k: after the
@@ -968,7 +986,7 @@ class _Run:
             return None
         if self.feed is not None and li in self.feed.row:
             return self.feed.leg(li, k if li < i else k - 1)  # k − 1 = −1: before step 0
-        return _leg_of(self.rts[li].body.controller)
+        return _leg_of(self.routes[li])
 
     def _update(
         self,
@@ -1000,7 +1018,7 @@ class _Run:
 
 
 def _apply_schedule(
-    pending: list[FormationChange], t: float, controller: Controller, leader_leg: int | None
+    pending: list[FormationChange], t: float, keeper: FormationKeeper, leader_leg: int | None
 ) -> None:
     """Apply every due change at the head of ``pending`` (in order)."""
     while pending:
@@ -1015,7 +1033,7 @@ def _apply_schedule(
             )
         if not due:
             return
-        controller.set_formation(change.formation)  # type: ignore[attr-defined]
+        keeper.set_formation(change.formation)
         pending.pop(0)
 
 
