@@ -660,3 +660,12 @@ def test_routes_have_the_leg_capability_the_world_records_and_schedules_by() -> 
     assert isinstance(route, OnRoute) and route.active_leg == 0
     survey = Lawnmower((0.0, 0.0), 0.0, 100.0, 20.0, 3, 1.0, lookahead=10.0, acceptance_radius=5.0)
     assert isinstance(survey, OnRoute)
+
+
+def test_a_track_that_is_not_utf8_names_the_file_and_line(tmp_path: Path) -> None:
+    path = tmp_path / "latin1.csv"
+    path.write_bytes(b"t,x,y\n0,0,0\n# caf\xe9\n10,5,0\n")
+    with pytest.raises(TrackFormatError) as info:
+        RecordedTrack.from_csv(path)
+    assert info.value.line == 3 and info.value.path == str(path)
+    assert str(info.value).startswith(f"{path} line 3: not UTF-8 text: byte 0xe9 at column 6")

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import bisect
 import csv
+import io
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -869,13 +870,25 @@ class RecordedTrack:
 
         Raises:
             TrackFormatError: naming the file, line number and column, for a
-                missing or ambiguous header, a row with the wrong number of
-                fields, a value that is not a (finite) number, a latitude
+                missing or ambiguous header, bytes that are not UTF-8, a row
+                with the wrong number of fields, a value that is not a (finite) number, a latitude
                 outside [-90, 90], a time not after the previous row's, or
                 fewer than two data rows.
         """
         name = str(path)
-        with Path(path).open(newline="", encoding="utf-8") as fh:
+        data = Path(path).read_bytes()
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            line = data.count(b"\n", 0, exc.start) + 1
+            column = exc.start - (data.rfind(b"\n", 0, exc.start) + 1) + 1
+            raise TrackFormatError(
+                name,
+                f"not UTF-8 text: byte 0x{data[exc.start]:02x} at column {column} "
+                f"({exc.reason}); save the file as UTF-8",
+                line=line,
+            ) from None
+        with io.StringIO(text, newline="") as fh:
             reader = csv.reader(fh)
             header: list[str] | None = None
             header_line = 0
