@@ -93,10 +93,12 @@ def _slug(name: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-") or "run"
 
 
-def _error(exc: Exception) -> None:
-    """Print an error to stderr as written: no markup, no wrapping inside a key path."""
-    err_console.print("[bold red]error:[/]", end=" ")
-    err_console.print(str(exc), markup=False, highlight=False, soft_wrap=True)
+def print_error(exc: Exception | str, to: Console | None = None) -> None:
+    """Print an error to stderr (or ``to``) as written: no markup (a key path's
+    ``[follower]`` is text, not a style), no wrapping inside a key path."""
+    out = err_console if to is None else to
+    out.print("[bold red]error:[/]", end=" ")
+    out.print(str(exc), markup=False, highlight=False, soft_wrap=True)
 
 
 @contextmanager
@@ -126,7 +128,7 @@ def _load_or_exit(path: Path, overrides: list[str], seed: int | None) -> Scenari
     try:
         return load(path, overrides, seed=seed)
     except ScenarioError as exc:
-        _error(exc)
+        print_error(exc)
         raise typer.Exit(code=2) from None
 
 
@@ -551,7 +553,7 @@ def run(
         for variant in sc.variant_names():
             evaluation_window(sc.variant(variant), win)
     except ValueError as exc:
-        _error(ValueError(f"{path}: {exc}"))
+        print_error(ValueError(f"{path}: {exc}"))
         raise typer.Exit(code=2) from None
     try:
         with _atomic_folder(out) as folder:
@@ -559,7 +561,7 @@ def run(
                 sc, folder, mcap=not no_mcap, output_rate_hz=output_rate, window=win, shown_as=out
             )
     except (ScenarioError, SimulationError) as exc:
-        _error(exc)
+        print_error(exc)
         raise typer.Exit(code=2) from None
 
 
@@ -571,10 +573,7 @@ def _window_option(text: str | None) -> tuple[float, float] | None:
     except ValueError:
         a = b = math.nan
     if not (math.isfinite(a) and math.isfinite(b) and 0.0 <= a < b):
-        err_console.print(
-            f"[bold red]error:[/] --window must be START:END in seconds with 0 ≤ START < END, "
-            f"got {text!r}"
-        )
+        print_error(f"--window must be START:END in seconds with 0 ≤ START < END, got {text!r}")
         raise typer.Exit(code=2)
     return a, b
 
@@ -591,16 +590,19 @@ def validate(
         for variant in sc.variant_names():
             build_world(sc.variant(variant))
     except ScenarioError as exc:
-        _error(exc)
+        print_error(exc)
         raise typer.Exit(code=2) from None
     try:
         for variant in sc.variant_names():
             evaluation_window(sc.variant(variant), None)
     except ValueError as exc:  # [metrics] window_s past the run: run would refuse it
-        _error(ValueError(f"{path}: {exc}"))
+        print_error(ValueError(f"{path}: {exc}"))
         raise typer.Exit(code=2) from None
     n = len(sc.variant_names())
-    console.print(f"[green]ok[/] {path}: {sc.scenario.name}, {n} run{'s' if n > 1 else ''}")
+    console.print(
+        f"[green]ok[/] {escape(str(path))}: {escape(sc.scenario.name)}, "
+        f"{n} run{'s' if n > 1 else ''}"
+    )
 
 
 @app.command()
@@ -611,7 +613,10 @@ def demo(
     path = shipped_scenarios()[DEMO_SCENARIO]
     sc = _load_or_exit(path, [], None)
     run_scenario(sc, out)
-    console.print(f"\nFigures: [bold]{out}/summary_follower.png[/] and the other PNGs in {out}/")
+    console.print(
+        f"\nFigures: [bold]{escape(str(out))}/summary_follower.png[/] and the other PNGs in "
+        f"{escape(str(out))}/"
+    )
 
 
 @app.command()
@@ -646,7 +651,7 @@ def bench(
         + ", ".join(str(p) for p in written)
     )
     if failed:
-        err_console.print(f"[bold red]{len(failed)} runs failed[/]: " + failed[0]["error"])
+        print_error(f"{len(failed)} runs failed; the first: {failed[0]['error']}")
         raise typer.Exit(code=1)
 
 
@@ -673,9 +678,9 @@ def list_scenarios() -> None:
     for name, path in shipped_scenarios().items():
         try:
             sc = load(path)
-            console.print(f"[bold]{name}[/]  {sc.scenario.description}")
+            console.print(f"[bold]{escape(name)}[/]  {escape(sc.scenario.description)}")
         except ScenarioError as exc:  # a shipped file must load; say so loudly
-            err_console.print(f"[red]{name}: {exc}[/]")
+            print_error(f"{name}: {exc}")
 
 
 @app.callback(invoke_without_command=True)
@@ -694,10 +699,7 @@ def _resolve(scenario: Path) -> Path:
     name = scenario.name if scenario.name.endswith(".toml") else scenario.name + ".toml"
     if name in shipped:
         return shipped[name]
-    err_console.print(
-        f"[bold red]error:[/] no scenario file {str(scenario)!r}; shipped ones: "
-        + ", ".join(shipped)
-    )
+    print_error(f"no scenario file {str(scenario)!r}; shipped ones: " + ", ".join(shipped))
     raise typer.Exit(code=2)
 
 

@@ -221,3 +221,13 @@ def test_error_messages_are_not_wrapped_inside_a_path() -> None:
     )
     assert result.exit_code == 2
     assert "vehicles[follower].follow.distance_m: must be ≥ 0, got -1" in result.output
+
+
+@pytest.mark.parametrize("command", ["tune", "run", "validate"])
+def test_every_command_prints_the_key_path_as_written(command: str) -> None:
+    """Not as rich markup: ``[follower]`` would be read as a style and vanish."""
+    result = CliRunner().invoke(
+        cli.app, [command, str(FIG5), "--set", "vehicles.follower.follow.distance_m=-30"]
+    )
+    assert result.exit_code == 2
+    assert "vehicles[follower].follow.distance_m: must be ≥ 0, got -30" in result.stderr

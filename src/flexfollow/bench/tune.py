@@ -532,7 +532,9 @@ def command(
         report = tune_scenario(str(path), overrides, seeds=seeds, budget_per_parameter=budget,
                                processes=processes, progress=progress)  # fmt: skip
     except (ScenarioError, ValueError) as exc:
-        err_console.print(f"[bold red]error:[/] {exc}")
+        from flexfollow.cli import print_error
+
+        print_error(exc, err_console)
         raise typer.Exit(code=2) from None
     finally:
         progress.close()
