@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 from typer.testing import CliRunner
@@ -43,7 +44,20 @@ def test_run_writes_every_output(tmp_path: Path) -> None:
     assert "[s]" in res.output and "[m]" in res.output  # the table's units, not markup
 
 
-def test_variants_get_their_own_folders_and_an_overlay(tmp_path: Path) -> None:
+def test_variants_get_their_own_folders_and_an_overlay(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from flexfollow import plots
+
+    titles: dict[str, str] = {}
+    save = plots.save
+
+    def recording(fig: Any, path: Any, **kw: Any) -> Any:
+        texts = [fig.get_suptitle(), *(ax.get_title() for ax in fig.axes)]
+        titles[Path(path).name] = " ".join(t for t in texts if t)
+        return save(fig, path, **kw)
+
+    monkeypatch.setattr(plots, "save", recording)
     res = runner.invoke(
         app,
         ["run", "fig7_uav_avoidance", "--out", str(tmp_path), "--set", "scenario.duration_s=20",
@@ -58,6 +72,9 @@ def test_variants_get_their_own_folders_and_an_overlay(tmp_path: Path) -> None:
     assert "and log" not in res.output  # --no-mcap: no log to announce
     doc = json.loads((tmp_path / "metrics.json").read_text())
     assert set(doc["variants"]) == {"no avoidance", "paper repulsion", "bounded repulsion"}
+    # the overlays name the scenario and the vehicles, like every other figure
+    for name in ("variants_follower.png", "side_by_side_follower.png"):
+        assert "fig7_uav_avoidance: follower following leader" in titles[name], titles[name]
 
 
 def test_tow_scenario_writes_tow_outputs(tmp_path: Path) -> None:

@@ -101,10 +101,37 @@ def print_error(exc: Exception | str, to: Console | None = None) -> None:
     out.print(str(exc), markup=False, highlight=False, soft_wrap=True)
 
 
+RUN_FILES = frozenset({"metrics.json", "timeseries.csv", "tow.csv", "run.mcap"})
+"""The non-figure files a run writes into its folder (docs/outputs.md)."""
+RUN_FIGURES = ("summary_", "error_", "formation_", "tracks", "tow", "variants_", "side_by_side_")
+"""Name prefixes of the PNGs a run writes (docs/outputs.md)."""
+
+
+def _is_run_output(path: Path) -> bool:
+    """Whether ``path`` (in an output folder) is something a run writes: one of
+    its files or figures, or a variant's folder holding only those."""
+    if path.is_file():
+        name = path.name
+        return name in RUN_FILES or (name.endswith(".png") and name.startswith(RUN_FIGURES))
+    if path.is_dir() and not path.is_symlink():
+        entries = list(path.iterdir())
+        return bool(entries) and all(p.is_file() and _is_run_output(p) for p in entries)
+    return False
+
+
 @contextmanager
 def _atomic_folder(out: Path) -> Iterator[Path]:
-    """A temporary folder next to ``out`` that becomes ``out`` only when the
-    block succeeds: a failed run leaves no half-written output."""
+    """A temporary folder next to ``out`` whose contents go into ``out`` only when
+    the block succeeds: a failed run leaves no half-written output. A previous
+    run's outputs in ``out`` are replaced (none is left stale); anything else
+    there (another command's folder, such as the benchmark's ``out/bench``, or
+    the user's files) is kept.
+
+    Raises:
+        FileExistsError: ``out`` exists and is not a folder (before the block runs).
+    """
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"--out {out}: exists and is not a folder")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     umask = os.umask(0)
@@ -115,13 +142,17 @@ def _atomic_folder(out: Path) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    if out.exists():
-        old = tmp.with_suffix(".old")
-        out.rename(old)
+    if not out.exists():
         tmp.rename(out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        tmp.rename(out)
+        return
+    old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
+    for entry in out.iterdir():
+        if _is_run_output(entry):
+            entry.rename(old / entry.name)
+    for entry in tmp.iterdir():
+        entry.rename(out / entry.name)
+    tmp.rmdir()
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def _load_or_exit(path: Path, overrides: list[str], seed: int | None) -> Scenario:
@@ -500,9 +531,10 @@ def _run_variants(
         from flexfollow import plots
 
         for name, leader, _ in scenario.followers():
-            fig = plots.plot_variants(results, name, leader, title=scenario.scenario.name)
+            title = f"{scenario.scenario.name}: {name} following {leader}"
+            fig = plots.plot_variants(results, name, leader, title=f"{title}, every variant")
             plots.save(fig, out / f"variants_{_slug(name)}.png")
-            fig = plots.plot_side_by_side(results, name, leader, title=scenario.scenario.name)
+            fig = plots.plot_side_by_side(results, name, leader, title=f"{title}, one per variant")
             plots.save(fig, out / f"side_by_side_{_slug(name)}.png")
     document = {
         "scenario": scenario.scenario.name,
@@ -560,7 +592,7 @@ def run(
             run_scenario(
                 sc, folder, mcap=not no_mcap, output_rate_hz=output_rate, window=win, shown_as=out
             )
-    except (ScenarioError, SimulationError) as exc:
+    except (ScenarioError, SimulationError, FileExistsError) as exc:
         print_error(exc)
         raise typer.Exit(code=2) from None
 
@@ -612,7 +644,12 @@ def demo(
     """Run the paper's Fig. 5 scenario (stepwise reference changes) into OUT."""
     path = shipped_scenarios()[DEMO_SCENARIO]
     sc = _load_or_exit(path, [], None)
-    run_scenario(sc, out)
+    try:
+        with _atomic_folder(out) as folder:  # as `run`: a failure leaves no half-written folder
+            run_scenario(sc, folder, shown_as=out)
+    except (ScenarioError, SimulationError, FileExistsError) as exc:
+        print_error(exc)
+        raise typer.Exit(code=2) from None
     console.print(
         f"\nFigures: [bold]{escape(str(out))}/summary_follower.png[/] and the other PNGs in "
         f"{escape(str(out))}/"

@@ -199,20 +199,42 @@ def test_a_failed_run_leaves_no_output_folder(
     assert list(tmp_path.iterdir()) == []
 
 
-def test_a_run_replaces_the_output_folder_whole(
+def test_a_run_replaces_a_previous_runs_outputs_and_keeps_everything_else(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    """`run` and `bench` both default to ./out (the benchmark into out/bench): a run
+    replaced the whole folder, and deleted a benchmark's results with it."""
+
     def writing(scenario: object, out: Path, **options: object) -> None:
         (out / "metrics.json").write_text("{}")
+        (out / "summary_follower.png").write_bytes(b"new")
 
     monkeypatch.setattr(cli, "run_scenario", writing)
     out = tmp_path / "out"
-    out.mkdir()
-    (out / "stale.csv").write_text("old")
+    (out / "bench").mkdir(parents=True)
+    (out / "bench" / "benchmark.json").write_text("results")
+    (out / "notes.txt").write_text("mine")
+    (out / "timeseries.csv").write_text("a previous run's")  # stale: replaced
+    (out / "old-variant").mkdir()  # a previous run's variant folder: removed
+    (out / "old-variant" / "timeseries.csv").write_text("stale")
+    (out / "summary_follower.png").write_bytes(b"old")
+    for command in (["run", str(FIG5)], ["demo"]):
+        result = CliRunner().invoke(cli.app, [*command, "--out", str(out)])
+        assert result.exit_code == 0, result.output
+        names = sorted(p.name for p in out.iterdir())
+        assert names == ["bench", "metrics.json", "notes.txt", "summary_follower.png"], names
+        assert (out / "bench" / "benchmark.json").read_text() == "results"
+        assert (out / "summary_follower.png").read_bytes() == b"new"
+        assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no temporary folder left
+
+
+def test_an_output_path_that_is_a_file_is_refused_before_the_run(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    out.write_text("a file of mine")
     result = CliRunner().invoke(cli.app, ["run", str(FIG5), "--out", str(out)])
-    assert result.exit_code == 0, result.output
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json"]
-    assert [p.name for p in tmp_path.iterdir()] == ["out"]
+    assert result.exit_code == 2
+    assert f"--out {out}: exists and is not a folder" in result.output
+    assert out.read_text() == "a file of mine"
 
 
 def test_error_messages_are_not_wrapped_inside_a_path() -> None:
