@@ -280,3 +280,24 @@ def test_reentry_none_when_the_follower_can_keep_up() -> None:
         oracle.reentry_time(t, slot, np.zeros(2), np.zeros(2), v_max=3.0, radius=0.0)
     with pytest.raises(ValueError, match=r"start_position must be a finite \(2,\) vector"):
         oracle.reentry_time(t, slot, np.zeros(3), np.zeros(2), v_max=3.0, radius=1.0)
+
+
+def test_the_docs_tables_are_the_stored_oracle_s() -> None:
+    """docs/benchmark-oracle.md's envelope and values tables are generated from the
+    stored oracle of this suite version and the published benchmark (no suite-v1
+    figures left behind, none typed by hand)."""
+    docs = Path(__file__).resolve().parents[2] / "docs"
+    text = (docs / "benchmark-oracle.md").read_text(encoding="utf-8")
+    bench = json.loads((docs / "benchmark.json").read_text())
+    assert bench["suite_version"] == SUITE_VERSION
+    assert text == oracle.update_docs(text, oracle.stored(), bench), (
+        "python -m flexfollow.bench.oracle --docs docs/benchmark-oracle.md"
+    )
+    values = text.split("<!-- oracle:values -->\n", 1)[1].split("<!-- oracle:values end -->")[0]
+    assert values.count("\n|") == 2 + len(oracle.stored()) - 1
+    assert f"best in benchmark v{SUITE_VERSION}" in values
+
+
+def test_only_this_suite_version_s_oracle_is_shipped() -> None:
+    shipped = sorted(p.name for p in oracle.OUT.parent.glob("oracle_v*.json"))
+    assert shipped == [f"oracle_v{SUITE_VERSION}.json"]

@@ -42,6 +42,7 @@ the slot (:func:`chase`), or from the reference run's track if that fails.
 Regenerate the stored values for the current suite version::
 
     python -m flexfollow.bench.oracle            # all columns → oracle_v<SUITE_VERSION>.json
+    python -m flexfollow.bench.oracle --docs docs/benchmark-oracle.md   # its tables
     python -m flexfollow.bench.oracle --vehicle otter --situation sharp_turn
 """
 
@@ -925,6 +926,74 @@ def ratio(rms: float, oracle_rms: float, floor: float = RATIO_FLOOR) -> float | 
     return rms / oracle_rms if oracle_rms >= floor else None
 
 
+def envelope_table(columns: dict[str, dict[str, Any]]) -> str:
+    """The Markdown table of each vehicle's identified envelope (docs/benchmark-oracle.md)."""
+    lines = [
+        "| vehicle | w_max [m/s] | w_min [m/s] | a_acc [m/s²] | a_dec [m/s²] | a_lat [m/s²] "
+        "| ω_max [°/s] | a_max [m/s²] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    seen: dict[str, dict[str, Any]] = {}
+    for key, entry in columns.items():
+        seen.setdefault(key.split("/")[0], entry["envelope"])
+
+    def f(value: float | None, digits: int = 2) -> str:
+        return "—" if value is None else f"{value:.{digits}f}"
+
+    for vehicle, e in seen.items():
+        rate = None if e["turn_rate"] is None else math.degrees(e["turn_rate"])
+        lines.append(
+            f"| {vehicle} | {f(e['v_max'])} | {f(e['v_min'])} | {f(e['a_acc'])} "
+            f"| {f(e['a_dec'])} | {f(e['a_lat'])} | {f(rate, 1)} | {f(e['a_max'])} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def values_table(columns: dict[str, dict[str, Any]], benchmark: dict[str, Any]) -> str:
+    """The Markdown table of every column's oracle beside the best cell of the
+    published ``benchmark`` (benchmark.json of the same suite version): its mean
+    RMS over the seeds, its label and the ratio (:func:`ratio`)."""
+    best: dict[str, tuple[float, str]] = {}
+    for cell in benchmark["cells"]:
+        rms = cell["rms_error"]["mean"]
+        key = f"{cell['vehicle']}/{cell['situation']}"
+        if rms is not None and (key not in best or rms < best[key][0]):
+            best[key] = (rms, cell["label"])
+    version = benchmark["suite_version"]
+    lines = [
+        f"| column | oracle RMS [m] | p95 [m] | min sep. [m] | best in benchmark v{version} "
+        "(mean of its seeds) [m] | ratio | solve [s] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for key, e in columns.items():
+        if key in best:
+            rms, label = best[key]
+            r = ratio(rms, e["rms"])
+            shown, times = f"{rms:.2f} ({label})", "—" if r is None else f"{r:.1f}×"
+        else:
+            shown = times = "—"
+        lines.append(
+            f"| {key} | {e['rms']:.2f} | {e['p95']:.2f} | {e['min_separation']:.1f} | {shown} "
+            f"| {times} | {e['wall_time_s']:.0f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def update_docs(text: str, columns: dict[str, dict[str, Any]], benchmark: dict[str, Any]) -> str:
+    """``text`` (docs/benchmark-oracle.md) with its generated tables regenerated,
+    between ``<!-- oracle:NAME -->`` and ``<!-- oracle:NAME end -->``."""
+    tables = {
+        "envelopes": envelope_table(columns),
+        "values": values_table(columns, benchmark),
+    }
+    for name, table in tables.items():
+        begin, end = f"<!-- oracle:{name} -->\n", f"<!-- oracle:{name} end -->"
+        head, rest = text.split(begin, 1)
+        _, tail = rest.split(end, 1)
+        text = head + begin + table + end + tail
+    return text
+
+
 def _casadi_version() -> str:
     from importlib.metadata import version
 
@@ -947,7 +1016,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         action="store_true",
         help="also start from the reference track where the error is not zero",
     )
+    ap.add_argument(
+        "--docs",
+        type=Path,
+        metavar="MD",
+        help="only regenerate the tables of MD (docs/benchmark-oracle.md) from the stored "
+        "oracle (--out) and docs/benchmark.json, next to MD; solve nothing",
+    )
     args = ap.parse_args(argv)
+    if args.docs is not None:
+        bench = json.loads((args.docs.parent / "benchmark.json").read_text())
+        text = update_docs(args.docs.read_text(encoding="utf-8"), stored(args.out), bench)
+        args.docs.write_text(text, encoding="utf-8")
+        return 0
     kinds = [VehicleKind(v) for v in args.vehicle] if args.vehicle else list(VehicleKind)
     sits = [Situation(s) for s in args.situation] if args.situation else list(Situation)
     out: dict[str, Any] = {}
