@@ -226,7 +226,7 @@ class ReferenceChange(_ToDict):
         end: the last sample before the next change, or of the run [s].
         before, after: the old and new reference (m or deg; for a horizontal
             distance, D cos Φ).
-        step: after − before (bearing: wrapped to [−180, 180)).
+        step: after − before (bearing: wrapped to (−180, 180]).
         band: the settling band (m or deg).
         overshoot: largest excursion beyond ``after`` in the step's direction,
             as % of |step|; 0 if none.
@@ -525,7 +525,7 @@ def distance_error_series(
 def bearing_error_series(
     result: SimResult, follower: str, *, leader: str | None = None
 ) -> FloatArray:
-    """Bearing error [deg]: e_Ψ = wrap(ψ − Ψ) ∈ [−180, 180).
+    """Bearing error [deg]: e_Ψ = wrap(ψ − Ψ) ∈ (−180, 180].
 
     ψ is the follower's horizontal bearing from the leader, clockwise from
     the leader's course over ground (held while the leader is slower than
@@ -1019,7 +1019,7 @@ def reference_changes(
     each of D and Ψ that changed, with x the measured quantity (distance
     |r_f − r_l| — horizontal against D cos Φ with ``horizontal`` — or bearing ψ
     of :func:`~flexfollow.sim.world.relative_bearing`), x⁺ the new reference,
-    Δ = x⁺ − x⁻ the step (bearing wrapped to [−180, 180)) and e = x − x⁺
+    Δ = x⁺ − x⁻ the step (bearing wrapped to (−180, 180]) and e = x − x⁺
     (bearing wrapped):
 
     * band b = max(band_fraction·|Δ|, distance_band or bearing_band);

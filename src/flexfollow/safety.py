@@ -793,6 +793,11 @@ class SafetyFilter:
                 w1 = np.minimum(w1, np.maximum(spd, 1e-3) / c.turn_radius)
             step, t, n_hold, m1_turn, lag1, tb_turn, lag2 = self._time_grid(w_b)
             # the hold: turn towards the candidate's course at w1, speed settling with τ
+            # The turn to make, in [−π, π): written out rather than angles.wrap_pi
+            # (−π, π], the package's primitive for every reported angle. Here it is
+            # the backup check's arithmetic, and the two differ in the last bit
+            # inside the interval (this form rounds x + π), so the primitive would
+            # change the stored benchmark's numbers; margin_one repeats it exactly.
             d1 = np.remainder(chi_c - chi0 + math.pi, _TWO_PI) - math.pi
             head1 = chi0 + np.sign(d1)[:, None] * np.minimum(
                 w1[:, None] * m1_turn[None, :], np.abs(d1)[:, None]

@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from flexfollow import geodesy
+from flexfollow.angles import wrap_deg
 from flexfollow.follower import Follower
 from flexfollow.parameters import Formation, Limits
 from flexfollow.runtime import mav
@@ -669,7 +670,7 @@ class FollowNode:
             return
         course = math.degrees(math.atan2(v[1], v[0]))
         want = (self.config.formation.bearing_deg - course) % 360.0
-        if abs(((want - self.follower.formation.bearing_deg) + 180.0) % 360.0 - 180.0) > 0.5:
+        if abs(float(wrap_deg(want - self.follower.formation.bearing_deg))) > 0.5:
             f = self.follower.formation
             self.follower.set_formation(Formation(f.distance, want, f.elevation_deg))
 

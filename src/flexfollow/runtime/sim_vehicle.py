@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from flexfollow import geodesy
+from flexfollow.angles import wrap_pi
 from flexfollow.runtime import mav
 from flexfollow.runtime.mav import MAV, Autopilot, Frame, Mode
 from flexfollow.sim.integrate import stepper
@@ -317,7 +318,7 @@ class SimVehicle:
                 ms, float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]), float(v[2])
             )
         if self._due(att, self._intervals[att]):
-            yaw = math.atan2(math.sin(s.heading), math.cos(s.heading))
+            yaw = wrap_pi(s.heading)  # MAVLink's yaw in (−π, π]
             self.conn.mav.attitude_send(ms, 0.0, 0.0, yaw, 0.0, 0.0, s.yaw_rate)
 
     # -- the loop ------------------------------------------------------------
