@@ -50,3 +50,34 @@ def test_no_module_writes_the_figures_again() -> None:
         for m in pattern.finditer(path.read_text(encoding="utf-8"))
     ]
     assert [f for f in found if f not in allowed] == []
+
+
+def test_the_formation_tolerance_and_the_step_are_written_once() -> None:
+    import re
+    from pathlib import Path
+
+    import flexfollow
+    from flexfollow import Formation
+    from flexfollow.guidance import formation_tolerance
+    from flexfollow.runtime.sim_vehicle import SimVehicleConfig
+    from flexfollow.scenario.schema import ScenarioSection
+    from flexfollow.sim.integrate import run_vehicle
+    from flexfollow.sim.world import World
+
+    for d in (0.0, 10.0, 20.0, 30.0, 400.0):
+        assert formation_tolerance(Formation(d, 90.0)) == defaults.formation_tolerance(d)
+    assert defaults.formation_tolerance(10.0) == 1.0 and defaults.formation_tolerance(40.0) == 2.0
+    assert inspect.signature(World.__init__).parameters["dt"].default == defaults.STEP
+    assert inspect.signature(run_vehicle).parameters["dt"].default == defaults.STEP
+    assert ScenarioSection.model_fields["step_s"].default == defaults.STEP
+    assert SimVehicleConfig().dt == defaults.STEP
+    root = Path(flexfollow.__file__).parent
+    again = re.compile(
+        r"max\(1\.0, 0\.05|fmax\(1\.0, 0\.05|\bdt: float = 0\.05\b|step_s.*= 0\.05\b"
+    )
+    found = [
+        str(p.relative_to(root))
+        for p in sorted(root.rglob("*.py"))
+        if p.name != "defaults.py" and again.search(p.read_text(encoding="utf-8"))
+    ]
+    assert found == []

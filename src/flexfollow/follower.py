@@ -76,6 +76,26 @@ if TYPE_CHECKING:
 
 FloatArray = _checks.FloatArray
 
+
+def profile_defaults(profile: Profile) -> dict[str, Any]:
+    """The defaults of the Follower keywords that depend on the profile, written
+    once: the Follower takes them for an argument left None, the registry
+    (:mod:`flexfollow.registry`) shows and tunes around them. ``integral`` is
+    whether the cross-track integral action is on."""
+    slot = profile is Profile.SLOT
+    return {
+        "feedforward": Feedforward.SLOT if slot else Feedforward.LEADER,
+        "lookahead": LookAhead.SLOT if slot else LookAhead.LEADER,
+        "integral": slot,
+        "acceleration_feedforward": slot,
+        "intercept": False,
+        "drop_back": slot,
+        "crab": slot,
+        "no_astern": slot,
+        "go_around_intercept": slot,
+    }
+
+
 MAX_LEAD_ANGLE = 1.0
 """|ω T_lead| [rad] limit of the lead (G17), 57°: the inverse of a lag τ demands
 ω τ, which a sharp turn makes absurd for a slow heading loop (the AUV,
@@ -222,14 +242,15 @@ class Follower:
     ) -> None:
         self.profile = _checks.choice("Follower.profile", profile, Profile)
         slot = self.profile is Profile.SLOT
+        given = profile_defaults(self.profile)
         if feedforward is None:
-            feedforward = Feedforward.SLOT if slot else Feedforward.LEADER
+            feedforward = given["feedforward"]
         if lookahead is None:
-            lookahead = LookAhead.SLOT if slot else LookAhead.LEADER
+            lookahead = given["lookahead"]
         self.lookahead = _checks.choice("Follower.lookahead", lookahead, LookAhead)
-        self.intercept = _flag("intercept", intercept, False)
+        self.intercept = _flag("intercept", intercept, given["intercept"])
         if integral is None:
-            integral = slot
+            integral = given["integral"]
         if isinstance(integral, bool):
             integral = IntegralAction() if integral else None
         if not (integral is None or isinstance(integral, IntegralAction)):
@@ -238,7 +259,7 @@ class Follower:
             )
         self.integral: IntegralAction | None = integral
         self.acceleration_feedforward = _flag(
-            "acceleration_feedforward", acceleration_feedforward, slot
+            "acceleration_feedforward", acceleration_feedforward, given["acceleration_feedforward"]
         )
         if response is not None and not isinstance(response, VehicleResponse):
             raise TypeError(f"Follower: response must be a VehicleResponse, got {response!r}")
@@ -252,10 +273,12 @@ class Follower:
         # (G23) a vehicle that steers its heading keeps its bow along the held
         # course while the leader is stopped; one that moves any way pursues E
         self._hold_pursuit = response is None or response.course_time_constant is None
-        self.drop_back = _flag("drop_back", drop_back, slot)
-        self.crab = _flag("crab", crab, slot)
-        self.no_astern = _flag("no_astern", no_astern, slot)
-        self.go_around_intercept = _flag("go_around_intercept", go_around_intercept, slot)
+        self.drop_back = _flag("drop_back", drop_back, given["drop_back"])
+        self.crab = _flag("crab", crab, given["crab"])
+        self.no_astern = _flag("no_astern", no_astern, given["no_astern"])
+        self.go_around_intercept = _flag(
+            "go_around_intercept", go_around_intercept, given["go_around_intercept"]
+        )
         self._crab_on = self.crab and response is not None and response.steers_heading
         # T_180 (G24, G26): how long a follower that steers its course takes to turn round
         turn_180 = (

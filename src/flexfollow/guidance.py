@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from flexfollow import _checks
+from flexfollow import _checks, defaults
 from flexfollow.avoidance import repulsion_batch, repulsion_one
 from flexfollow.geometry import EPS, MAX_COORDINATE, MAX_VELOCITY, leader_frame, unit
 from flexfollow.parameters import Formation, FrameKind, Gains, Limits, LookAhead, Repulsion
@@ -101,8 +101,8 @@ class Guidance:
 
 
 def formation_tolerance(formation: Formation) -> float:
-    """ε_f default: max(1 m, 0.05 D) (step 9)."""
-    return max(1.0, 0.05 * formation.distance)
+    """ε_f default: max(1 m, 0.05 D) (step 9; :func:`flexfollow.defaults.formation_tolerance`)."""
+    return defaults.formation_tolerance(formation.distance)
 
 
 def guidance(

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from flexfollow import _checks, angles
+from flexfollow import _checks, angles, defaults
 from flexfollow.guidance import Phase
 from flexfollow.sim.world import SimResult, VehicleTrack, relative_bearing
 
@@ -498,7 +498,7 @@ def tolerance_series(result: SimResult, follower: str, eps: float | None = None)
     if eps is not None:
         return np.full(n, _checks.at_least("eps", eps, 0.0))
     d = reference_in_force(result, follower)[:, 0]
-    out: FloatArray = np.fmax(1.0, 0.05 * d)
+    out: FloatArray = np.fmax(defaults.TOLERANCE_FLOOR, defaults.TOLERANCE_FRACTION * d)
     return out
 
 

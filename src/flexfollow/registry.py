@@ -44,7 +44,7 @@ from flexfollow.baselines import (
 )
 from flexfollow.controller import Controller
 from flexfollow.estimation import EstimatorConfig
-from flexfollow.follower import Follower
+from flexfollow.follower import Follower, profile_defaults
 from flexfollow.parameters import (
     Feedforward,
     Formation,
@@ -395,6 +395,7 @@ def _flexfollow_params(profile: Profile) -> dict[str, Param]:
     Follower keyword whose default depends on the profile) are tuned there; the
     paper profile tunes only what the paper's law has."""
     slot = profile is Profile.SLOT
+    given = profile_defaults(profile)
     out = {
         "k0": Param(None, (1.0, 100.0), low=0.0, high=1.0e5, unit="m", doc="look-ahead far from E"),
         "kl": Param(None, (0.0, 100.0), low=0.0, high=1.0e5, unit="m", doc="look-ahead near E"),
@@ -403,7 +404,7 @@ def _flexfollow_params(profile: Profile) -> dict[str, Param]:
             None, (2.0, 60.0), low=1.0e-3, high=1.0e5, unit="m", doc="closing-speed saturation"
         ),
         "feedforward": Param(
-            (Feedforward.SLOT if slot else Feedforward.LEADER).value,
+            given["feedforward"].value,
             choices=tuple(f.value for f in Feedforward)
             if slot
             else (Feedforward.LEADER.value, Feedforward.EQUILIBRIUM.value),
@@ -436,11 +437,11 @@ def _flexfollow_params(profile: Profile) -> dict[str, Param]:
     if slot:
         out |= {
             "lookahead": Param(
-                LookAhead.SLOT.value,
+                given["lookahead"].value,
                 choices=tuple(f.value for f in LookAhead),
                 doc="F ahead of E along the leader's motion or the slot's own",
             ),
-            "integral": Param(True, choices=_FLAG, doc="cross-track integral action"),
+            "integral": Param(given["integral"], choices=_FLAG, doc="cross-track integral action"),
             "integral_time_factor": Param(
                 IntegralAction().time_factor,
                 (1.0, 8.0),
@@ -449,24 +450,30 @@ def _flexfollow_params(profile: Profile) -> dict[str, Param]:
                 doc="integrator time constant / loop time constant",
             ),
             "acceleration_feedforward": Param(
-                True, choices=_FLAG, doc="the slot's acceleration in the Command"
+                given["acceleration_feedforward"],
+                choices=_FLAG,
+                doc="the slot's acceleration in the Command",
             ),
-            "intercept": Param(False, choices=_FLAG, doc="aim at the slot's intercept point"),
+            "intercept": Param(
+                given["intercept"], choices=_FLAG, doc="aim at the slot's intercept point"
+            ),
             "drop_back": Param(
-                True, choices=_FLAG, doc="slow down rather than turn round when ahead of the slot"
+                given["drop_back"],
+                choices=_FLAG,
+                doc="slow down rather than turn round when ahead of the slot",
             ),
             "crab": Param(
-                True,
+                given["crab"],
                 choices=_FLAG,
                 doc="turn the set-point by the measured crab angle (heading-steered autopilots)",
             ),
             "no_astern": Param(
-                True,
+                given["no_astern"],
                 choices=_FLAG,
                 doc="no course against a stopped leader's (followers that can stop, slow to turn)",
             ),
             "go_around_intercept": Param(
-                True,
+                given["go_around_intercept"],
                 choices=_FLAG,
                 doc="a go-around's via point on an intercept course (followers quick to turn)",
             ),

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from flexfollow import defaults
 from flexfollow.bench.controllers import REGISTRY, make_factory
 from flexfollow.bench.situations import Situation, VehicleKind, build_case
 from flexfollow.controller import Controller
@@ -198,7 +199,7 @@ def score(
     if planar:
         rel = rel[:, :2]
     sep = float(np.min(np.linalg.norm(rel, axis=1)))
-    assembly = assembly_time(t, err, max(1.0, 0.05 * distance), event)
+    assembly = assembly_time(t, err, defaults.formation_tolerance(distance), event)
     dnu = np.linalg.norm(np.diff(fol.command, axis=0), axis=1) / result.dt
     dw = w[:-1] & np.isfinite(dnu)
     return {

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from flexfollow import geodesy
+from flexfollow import defaults, geodesy
 from flexfollow.angles import wrap_pi
 from flexfollow.runtime import mav
 from flexfollow.runtime.mav import MAV, Autopilot, Frame, Mode
@@ -96,7 +96,7 @@ class SimVehicleConfig:
     start: tuple[float, float, float] = (0.0, 0.0, 0.0)
     heading_deg: float = 0.0
     speedup: float = 1.0
-    dt: float = 0.05
+    dt: float = defaults.STEP
     stream_hz: float = 10.0
     setpoint_timeout: float = 3.0
     armed: bool = False

@@ -104,7 +104,7 @@ class ScenarioSection(Table):
     name: Annotated[str, Field(strict=True, min_length=1)]
     description: Text = ""
     duration_s: PositiveDuration
-    step_s: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0), _STEP] = 0.05
+    step_s: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0), _STEP] = defaults.STEP
     seed: Annotated[int, Field(strict=True, ge=0, le=2**63 - 1)] = 0
     start_utc: Text | None = None  # ISO 8601 instant of t = 0 (logs); see docs/outputs.md
 

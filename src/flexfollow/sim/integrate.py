@@ -17,7 +17,7 @@ from typing import Generic, TypeVar, cast
 
 import numpy as np
 
-from flexfollow import _checks
+from flexfollow import _checks, defaults
 from flexfollow.state import Command, VehicleState
 from flexfollow.vehicles.base import (
     CALM,
@@ -142,7 +142,7 @@ def run_vehicle(
     x0: FloatArray,
     setpoint: Callable[[float, VehicleState], Command],
     duration: float,
-    dt: float = 0.05,
+    dt: float = defaults.STEP,
     env: Environment = CALM,
     autopilot: Autopilot | None = None,
 ) -> VehicleRun:

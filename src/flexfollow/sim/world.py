@@ -50,7 +50,7 @@ from multiprocessing.connection import Connection
 
 import numpy as np
 
-from flexfollow import _checks
+from flexfollow import _checks, defaults
 from flexfollow.controller import Controller, FormationKeeper, NeighbourAware, OnRoute
 from flexfollow.jobs import can_fork, die_with_parent
 from flexfollow.parameters import Formation
@@ -331,7 +331,7 @@ class World:
         self,
         bodies: Sequence[Body],
         *,
-        dt: float = 0.05,
+        dt: float = defaults.STEP,
         current: OceanCurrent | None = None,
         wind: Wind | None = None,
         tows: Sequence[Tow] = (),
