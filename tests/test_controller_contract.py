@@ -43,7 +43,7 @@ from flexfollow.baselines import (
     PX4FollowTarget,
     PX4FollowTargetParams,
 )
-from flexfollow.controller import Controller, FormationKeeper
+from flexfollow.controller import Controller, FormationKeeper, Planar
 from flexfollow.registry import CONTROLLERS as REGISTERED
 from flexfollow.registry import VEHICLES
 from flexfollow.safety import SafeController, SafetyConfig
@@ -323,7 +323,8 @@ def test_every_registered_controller_holds_a_formation_a_schedule_can_change(
     schedule changes it through (flexfollow.controller.FormationKeeper)."""
     controller = factory()
     assert isinstance(controller, FormationKeeper)
-    assert isinstance(controller.formation, Formation) and isinstance(controller.planar, bool)
+    assert isinstance(controller.formation, Formation)
+    assert isinstance(controller, Planar) and isinstance(controller.planar, bool)
     controller.set_formation(Formation(35.0, 90.0))
     assert controller.formation == Formation(35.0, 90.0)
 

@@ -44,6 +44,7 @@ from rich.table import Table
 from flexfollow import __version__, metrics
 from flexfollow.jobs import Helper, Job, run_jobs, split
 from flexfollow.scenario import Scenario, ScenarioError, build_world, load
+from flexfollow.sim.leaders import RecordedTrack
 from flexfollow.sim.world import SimResult, SimulationError, World
 
 if TYPE_CHECKING:
@@ -182,9 +183,9 @@ def start_ns(scenario: Scenario, world: World) -> int:
     text = scenario.scenario.start_utc
     if text is None:
         for body in world.bodies:
-            ns = getattr(body.trajectory, "start_utc", None)
-            if isinstance(ns, int):
-                return ns
+            track = body.trajectory
+            if isinstance(track, RecordedTrack) and track.start_utc is not None:
+                return track.start_utc
         text = DEFAULT_START_UTC
     when = datetime.fromisoformat(text)
     if when.tzinfo is None:

@@ -62,12 +62,9 @@ class NeighbourAware(Protocol):
 class FormationKeeper(Protocol):
     """A controller that holds a formation reference: the optional capability
     the simulator looks for (once per body, at the start of a run) to record the
-    reference, to let a schedule change it, and to read whether the controller
-    works in the horizontal plane. :class:`~flexfollow.Follower`, every baseline
-    and :class:`~flexfollow.safety.SafeController` have it.
+    reference and to let a schedule change it. :class:`~flexfollow.Follower`,
+    every baseline and :class:`~flexfollow.safety.SafeController` have it.
     """
-
-    planar: bool
 
     @property
     def formation(self) -> Formation | None:
@@ -89,3 +86,13 @@ class OnRoute(Protocol):
     def active_leg(self) -> int | None:
         """Index of the leg being followed now (None: not on a route)."""
         ...
+
+
+@runtime_checkable
+class Planar(Protocol):
+    """A controller that says whether it holds its formation in the horizontal
+    plane only (a surface vehicle's): the optional capability the simulator reads
+    into each track's ``planar`` (the metrics judge such a follower on its
+    horizontal error); without it the vehicle's own flag is taken."""
+
+    planar: bool

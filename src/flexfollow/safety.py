@@ -41,14 +41,13 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from itertools import combinations
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from flexfollow import _checks, defaults
 from flexfollow.angles import wrap_pi
-from flexfollow.controller import Controller, LeaderInput, NeighbourAware
+from flexfollow.controller import Controller, FormationKeeper, LeaderInput, NeighbourAware
 from flexfollow.guidance import DEFAULT_STOPPED_SPEED
 from flexfollow.parameters import Formation, Limits, VehicleResponse
 from flexfollow.state import Command, LeaderMeasurement, SafetyAction, VehicleState
@@ -1453,6 +1452,9 @@ class SafeController:
         self._neighbour_aware: NeighbourAware | None = (
             controller if isinstance(controller, NeighbourAware) else None
         )
+        self._keeper: FormationKeeper | None = (
+            controller if isinstance(controller, FormationKeeper) else None
+        )
 
     @property
     def filtered(self) -> int:
@@ -1463,16 +1465,23 @@ class SafeController:
         return self.layer.infeasible
 
     @property
-    def formation(self) -> Any:
-        """The wrapped controller's formation reference (None if it has none)."""
-        return getattr(self.controller, "formation", None)
+    def formation(self) -> Formation | None:
+        """The wrapped controller's formation reference (None if it holds none:
+        not a :class:`~flexfollow.controller.FormationKeeper`)."""
+        return None if self._keeper is None else self._keeper.formation
 
     def set_formation(self, formation: Formation) -> None:
-        """Pass a reference change to the wrapped controller."""
-        setter = getattr(self.controller, "set_formation", None)
-        if setter is None:
-            raise TypeError(f"{type(self.controller).__name__} has no set_formation")
-        setter(formation)
+        """Pass a reference change to the wrapped controller.
+
+        Raises:
+            TypeError: the wrapped controller holds no formation reference.
+        """
+        if self._keeper is None:
+            raise TypeError(
+                f"SafeController: the wrapped {type(self.controller).__name__} holds no "
+                "formation (flexfollow.controller.FormationKeeper) to change"
+            )
+        self._keeper.set_formation(formation)
 
     def update(
         self,

@@ -51,7 +51,7 @@ from multiprocessing.connection import Connection
 import numpy as np
 
 from flexfollow import _checks, defaults
-from flexfollow.controller import Controller, FormationKeeper, NeighbourAware, OnRoute
+from flexfollow.controller import Controller, FormationKeeper, NeighbourAware, OnRoute, Planar
 from flexfollow.jobs import can_fork, die_with_parent
 from flexfollow.parameters import Formation
 from flexfollow.sim.disturbances import GnssNoise, OceanCurrent, Wind
@@ -166,7 +166,7 @@ class Body:
         if self.schedule and not isinstance(self.controller, FormationKeeper):
             raise ValueError(
                 f"{where}: a schedule needs a controller that holds a formation "
-                f"(flexfollow.controller.FormationKeeper: formation, set_formation, planar), "
+                f"(flexfollow.controller.FormationKeeper: formation, set_formation), "
                 f"got {type(self.controller).__name__}"
             )
         if any(c.leader_leg is not None for c in self.schedule) and self.leader is None:
@@ -431,7 +431,7 @@ class World:
                 helper.stop()
         if progress is not None:
             progress(1.0)
-        return run.rec.result(self, run.rts, run.keepers)
+        return run.rec.result(self, run.rts)
 
     def independent(self) -> tuple[int, ...]:
         """Indices of the bodies a helper process may step ahead (:meth:`run`):
@@ -757,15 +757,15 @@ class _Recorder:
         self.dvec[i, j] = g.formation_vector
         self.phase[i, j] = g.phase
 
-    def result(
-        self, world: World, rts: Sequence[_Runtime], keepers: Sequence[FormationKeeper | None]
-    ) -> SimResult:
+    def result(self, world: World, rts: Sequence[_Runtime]) -> SimResult:
         tracks = []
         for i, rt in enumerate(rts):
             b = rt.body
             model = b.vehicle.model if b.vehicle is not None else None
-            keeper = keepers[i]
-            planar = keeper.planar if keeper is not None else bool(b.vehicle and b.vehicle.planar)
+            if isinstance(b.controller, Planar):  # once per body, at the end
+                planar = b.controller.planar
+            else:
+                planar = bool(b.vehicle is not None and b.vehicle.planar)
             tracks.append(
                 VehicleTrack(
                     name=b.name,
