@@ -44,6 +44,12 @@ from rich.table import Table
 from flexfollow import __version__, metrics
 from flexfollow.jobs import Helper, Job, run_jobs, split
 from flexfollow.scenario import Scenario, ScenarioError, build_world, load
+from flexfollow.scenario.stability import (
+    DEFAULT_OUTPUT_RATE_HZ,
+    MAX_SAMPLES,
+    memory_problem,
+    output_every,
+)
 from flexfollow.sim.leaders import RecordedTrack
 from flexfollow.sim.world import SimResult, SimulationError, World
 
@@ -66,12 +72,6 @@ DEMO_SCENARIO = "fig5_reference_changes.toml"
 MCAP_RATE_HZ = 10.0
 """Rate of the MCAP log (the simulator steps faster; 10 Hz plays smoothly)."""
 
-DEFAULT_OUTPUT_RATE_HZ = 10.0
-"""Samples per second kept for the outputs (CSV, metrics, figures) by default."""
-
-MAX_SAMPLES = 200_000
-"""Most samples kept per vehicle by default (≈ 5.5 h at 10 Hz): longer runs
-get a lower output rate, so memory and file sizes stay bounded."""
 
 DEFAULT_START_UTC = "2024-01-01T00:00:00Z"
 """The instant of t = 0 in the logs when neither ``[scenario] start_utc`` nor
@@ -164,18 +164,6 @@ def _load_or_exit(path: Path, overrides: list[str], seed: int | None) -> Scenari
         raise typer.Exit(code=2) from None
 
 
-def output_every(step_s: float, duration_s: float, rate_hz: float | None) -> int:
-    """Steps per kept sample: ``rate_hz`` (default :data:`DEFAULT_OUTPUT_RATE_HZ`,
-    never faster than the step), and at most :data:`MAX_SAMPLES` samples
-    per vehicle when no rate is given."""
-    n_steps = max(1, round(duration_s / step_s))
-    rate = DEFAULT_OUTPUT_RATE_HZ if rate_hz is None else rate_hz
-    every = max(1, round(1.0 / (rate * step_s)))
-    if rate_hz is None:
-        every = max(every, math.ceil(n_steps / MAX_SAMPLES))
-    return every
-
-
 def start_ns(scenario: Scenario, world: World) -> int:
     """The UTC instant of t = 0 [ns since the Unix epoch]: ``[scenario]
     start_utc``, else the first recorded track's first fix (``utc`` column),
@@ -205,6 +193,12 @@ def _run_with_progress(
     world = build_world(scenario)
     t0_ns = start_ns(scenario, world)
     every = output_every(scenario.scenario.step_s, scenario.scenario.duration_s, rate_hz)
+    if rate_hz is not None:  # the file was checked at the default rate (validate)
+        n_steps = round(scenario.scenario.duration_s / scenario.scenario.step_s)
+        vehicles = [b.vehicle for b in world.bodies]
+        problem = memory_problem(n_steps, every, vehicles, len(world.tows))
+        if problem is not None:
+            raise ScenarioError("--output-rate", [("", problem + " or lower --output-rate")])
     start = time.perf_counter()
     progress: Progress | None = None
     task = None

@@ -17,7 +17,10 @@ from flexfollow.scenario.stability import (
     MEMORY_LIMIT_BYTES,
     STEP_MARGIN,
     jacobian_eigenvalues,
+    kept_samples,
     max_stable_step,
+    memory_problem,
+    output_every,
     rk4_limit,
     run_bytes,
 )
@@ -135,11 +138,23 @@ def test_an_unstable_step_is_refused_naming_the_vehicle() -> None:
     assert "stable RK4 step" in message
 
 
-def test_a_run_that_would_not_fit_in_memory_is_refused_with_the_figure() -> None:
-    problems = _problems(FIG5, ["scenario.duration_s=1e6", "scenario.step_s=0.01"])
-    message = problems["scenario.duration_s"]
-    assert "100,000,000 steps × 2 vehicles" in message and "GiB" in message
-    assert run_bytes(100_000_000, [None, None], 0) > MEMORY_LIMIT_BYTES
+def test_a_run_that_would_not_fit_in_memory_is_refused_with_the_figure(tmp_path: Path) -> None:
+    # 1e8 steps: at the default output rate (at most MAX_SAMPLES kept) it fits ...
+    long = ["scenario.duration_s=1e6", "scenario.step_s=0.01"]
+    assert load(FIG5, long).scenario.duration_s == 1e6  # no problem: it loads
+    assert output_every(0.01, 1e6, None) == 500 and kept_samples(100_000_000, 500) == 200_001
+    # ... kept at every step it would not, and an explicit --output-rate is checked too
+    message = memory_problem(100_000_000, 1, [None, None], 0)
+    assert message is not None and "100,000,001 samples × 2 vehicles" in message
+    assert "GiB, above the 2 GiB limit" in message
+    assert run_bytes(100_000_001, [None, None], 0) > MEMORY_LIMIT_BYTES
+    assert memory_problem(100_000_000, 500, [None, None], 0) is None
+    out = tmp_path / "out"
+    args = ["run", str(FIG5), "--out", str(out), "--output-rate", "100"]
+    result = CliRunner().invoke(cli.app, [*args, *(x for o in long for x in ("--set", o))])
+    assert result.exit_code == 2, result.output
+    assert "--output-rate" in result.output and "GiB" in result.output
+    assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
 # -- positions and encodings -----------------------------------------------------------------------

@@ -35,10 +35,10 @@ from flexfollow.scenario.errors import ScenarioError
 from flexfollow.scenario.fields import RESERVED_VARIANT
 from flexfollow.scenario.schema import FollowConfig, LinkConfig, Scenario, VehicleConfig
 from flexfollow.scenario.stability import (
-    MEMORY_LIMIT_BYTES,
     STEP_MARGIN,
     max_stable_step,
-    run_bytes,
+    memory_problem,
+    output_every,
 )
 from flexfollow.sim.disturbances import GnssNoise, OceanCurrent, Wind
 from flexfollow.sim.links import LeaderLink
@@ -368,13 +368,8 @@ def _check_run(
             )
     n_steps = round(sc.scenario.duration_s / step)
     bodies = [vehicles.get(v.name) for v in sc.vehicles]
-    need = run_bytes(n_steps, bodies, n_tows)
-    if need > MEMORY_LIMIT_BYTES:
-        problems.append(
-            (
-                "scenario.duration_s",
-                f"the run would record {n_steps:,} steps × {len(bodies)} vehicles ≈ "
-                f"{need / 1024**3:.3g} GiB, above the {MEMORY_LIMIT_BYTES / 1024**3:g} GiB "
-                "limit; shorten duration_s or raise step_s",
-            )
-        )
+    # at the output rate `flexfollow run` keeps by default (an explicit one is checked there)
+    every = output_every(step, sc.scenario.duration_s, None)
+    problem = memory_problem(n_steps, every, bodies, n_tows)
+    if problem is not None:
+        problems.append(("scenario.duration_s", problem))

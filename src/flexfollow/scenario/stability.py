@@ -15,10 +15,13 @@ Otter gave a distance RMS of 8.8e31 m before this check). The check is
 generic: it needs nothing of a model but its ``derivative``,
 ``initial_state`` and autopilot.
 
-**Memory.** A run records, per vehicle and step, :data:`RECORDED_FLOATS`
+**Memory.** A run records, per vehicle and kept sample, :data:`RECORDED_FLOATS`
 float64 series plus the model's state and input vectors and three small
-integer series; a tow records five more floats per step. :func:`run_bytes`
-is that figure, refused beyond :data:`MEMORY_LIMIT_BYTES`.
+integer series; a tow records five more floats per sample. :func:`run_bytes`
+is that figure, refused beyond :data:`MEMORY_LIMIT_BYTES`. The samples are
+those a run keeps (:func:`output_every`: ``flexfollow run`` keeps 10 Hz by
+default, at most :data:`MAX_SAMPLES` per vehicle), not its steps: a long run
+that decimates its outputs fits whatever its number of steps.
 """
 
 from __future__ import annotations
@@ -37,6 +40,13 @@ STEP_MARGIN = 0.8
 
 MEMORY_LIMIT_BYTES = 2 * 1024**3
 """2 GiB: the most a single run may record (docs/scenarios.md, "Ranges")."""
+
+DEFAULT_OUTPUT_RATE_HZ = 10.0
+"""Samples per second kept for the outputs (CSV, metrics, figures) by default."""
+
+MAX_SAMPLES = 200_000
+"""Most samples kept per vehicle by default (≈ 5.5 h at 10 Hz): longer runs
+get a lower output rate, so memory and file sizes stay bounded."""
 
 RECORDED_FLOATS = 24
 """float64 values recorded per vehicle and step besides state and input:
@@ -111,13 +121,47 @@ def max_stable_step(model_name: str, command_delay: float, speed: float) -> floa
     return STEP_MARGIN * _limit(model_name, float(command_delay), float(speed))
 
 
-def run_bytes(n_steps: int, vehicles: list[Vehicle | None], n_tows: int) -> int:
-    """Bytes a run of ``n_steps`` records for these bodies (None: a prescribed
-    trajectory, which records no state) and tows."""
+def output_every(step_s: float, duration_s: float, rate_hz: float | None) -> int:
+    """Steps per kept sample: ``rate_hz`` (default :data:`DEFAULT_OUTPUT_RATE_HZ`,
+    never faster than the step), and at most :data:`MAX_SAMPLES` samples
+    per vehicle when no rate is given."""
+    n_steps = max(1, round(duration_s / step_s))
+    rate = DEFAULT_OUTPUT_RATE_HZ if rate_hz is None else rate_hz
+    every = max(1, round(1.0 / (rate * step_s)))
+    if rate_hz is None:
+        every = max(every, math.ceil(n_steps / MAX_SAMPLES))
+    return every
+
+
+def kept_samples(n_steps: int, every: int) -> int:
+    """Samples a run of ``n_steps`` keeps at one every ``every`` steps: steps 0,
+    e, 2e, … and the final step (``World.run(output_every=)``)."""
+    return n_steps // every + 1 + (1 if n_steps % every else 0)
+
+
+def memory_problem(
+    n_steps: int, every: int, vehicles: list[Vehicle | None], n_tows: int
+) -> str | None:
+    """Why a run of ``n_steps`` keeping one sample every ``every`` steps would
+    record too much (:data:`MEMORY_LIMIT_BYTES`), or None when it fits."""
+    n = kept_samples(n_steps, every)
+    need = run_bytes(n, vehicles, n_tows)
+    if need <= MEMORY_LIMIT_BYTES:
+        return None
+    return (
+        f"the run would record {n:,} samples × {len(vehicles)} vehicles ≈ "
+        f"{need / 1024**3:.3g} GiB, above the {MEMORY_LIMIT_BYTES / 1024**3:g} GiB limit; "
+        "shorten duration_s or raise step_s"
+    )
+
+
+def run_bytes(n_samples: int, vehicles: list[Vehicle | None], n_tows: int) -> int:
+    """Bytes a run keeping ``n_samples`` samples records for these bodies (None: a
+    prescribed trajectory, which records no state) and tows."""
     per_step = 0
     for v in vehicles:
         per_step += RECORDED_FLOATS * 8 + RECORDED_SMALL_BYTES
         if v is not None:
             per_step += 8 * (len(v.model.state_names) + len(v.model.input_names))
     per_step += TOW_FLOATS * 8 * n_tows
-    return (n_steps + 1) * per_step
+    return n_samples * per_step
