@@ -229,3 +229,19 @@ def test_a_variant_can_compare_controllers() -> None:
     assert isinstance(build_world(sc).bodies[1].controller, Follower)
     other = build_world(sc.variant("px")).bodies[1].controller
     assert type(other).__name__ == "PurePursuit"
+
+
+def test_every_parameter_the_tuner_leaves_alone_says_why() -> None:
+    """Issue: every exposed option is in the tuning space, or the docs say why not."""
+    from flexfollow.bench import suite
+
+    fixed = [(n, k, p) for n, e in CONTROLLERS.items() for k, p in e.params.items()]
+    untuned = [(n, k, p) for n, k, p in fixed if not p.is_tuned]
+    assert untuned, "the timeouts at least are fixed"
+    assert [(n, k) for n, k, p in untuned if len(p.fixed) < 10] == []
+    listed = "\n".join(suite._fixed())
+    for n, k, p in untuned:
+        assert p.fixed in listed and (f"`{n}.{k}`" in listed or f"`{k}` of every" in listed)
+    for n, k, p in fixed:  # a tuned one has a space the tuner can search
+        if p.is_tuned:
+            assert p.tune is not None or len(p.choices) >= 2, (n, k)

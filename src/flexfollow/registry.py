@@ -152,6 +152,8 @@ class Param:
             makes low exclusive); None: unbounded on that side.
         unit: SI unit, for the docs.
         doc: one line for the docs.
+        fixed: why the tuner leaves it at its default (every parameter it
+            does not tune says why; the benchmark's docs list them).
     """
 
     default: ParamValue | None
@@ -164,6 +166,14 @@ class Param:
     low_open: bool = False
     unit: str = ""
     doc: str = ""
+    fixed: str = ""
+
+    @property
+    def is_tuned(self) -> bool:
+        """Whether the benchmark's tuner searches this parameter."""
+        if self.choices:
+            return self.tuned
+        return self.tune is not None
 
     def problem(self, value: Any) -> str | None:
         """Why ``value`` is not valid for this parameter (None when it is)."""
@@ -208,11 +218,25 @@ def _of(cls: type, name: str, **kw: Any) -> Param:
 
 
 _FLAG = (False, True)
+_JITTER = "ArduPilot's timing-jitter filter, upstream constants: link handling, not a gain"
+_MOOS_DECAY = "the helm's contact extrapolation over a silent link: link handling, not a gain"
+_SAME_LOSS = "the leader-loss timing is the same for every controller (flexfollow.defaults)"
 _TIMEOUT = Param(
-    _defaults.TIMEOUT, low=0.0, low_open=True, high=1.0e6, unit="s", doc="no data → lost"
+    _defaults.TIMEOUT,
+    low=0.0,
+    low_open=True,
+    high=1.0e6,
+    unit="s",
+    doc="no data → lost",
+    fixed=_SAME_LOSS,
 )
 _STALE = Param(
-    _defaults.STALE_AFTER, low=0.0, high=1.0e6, unit="s", doc="no data → status predicting"
+    _defaults.STALE_AFTER,
+    low=0.0,
+    high=1.0e6,
+    unit="s",
+    doc="no data → status predicting",
+    fixed=_SAME_LOSS,
 )
 
 
@@ -424,12 +448,14 @@ def _flexfollow_params(profile: Profile) -> dict[str, Param]:
             choices=tuple(f.value for f in FrameKind),
             tuned=False,
             doc="leader frame from its course or its velocity (what the formation means)",
+            fixed="it says what the formation means (the task), not how to hold it",
         ),
         "failsafe": _option(
             "failsafe",
             choices=tuple(f.value for f in Failsafe),
             tuned=False,
             doc="what to do when the leader is lost",
+            fixed="a policy the user chooses for a lost leader, not a gain",
         ),
         "timeout": _option("timeout", **_spec(_TIMEOUT)),
         "stale_after": _option("stale_after", **_spec(_STALE)),
@@ -507,7 +533,14 @@ def _common(cls: type) -> dict[str, Param]:
 
 
 def _spec(p: Param) -> dict[str, Any]:
-    return {"low": p.low, "low_open": p.low_open, "high": p.high, "unit": p.unit, "doc": p.doc}
+    return {
+        "low": p.low,
+        "low_open": p.low_open,
+        "high": p.high,
+        "unit": p.unit,
+        "doc": p.doc,
+        "fixed": p.fixed,
+    }
 
 
 def _pure_pursuit(
@@ -562,10 +595,22 @@ def _ardupilot_params(shaped: bool) -> dict[str, Param]:
         "pos_p": _of(
             a, "pos_p", tune=(0.02, 1.0), low=0.0, high=1.0e3, unit="1/s", doc="FOLL_POS_P"
         ),
-        "dist_max": _of(a, "dist_max", low=0.0, high=1.0e6, unit="m", doc="FOLL_DIST_MAX (0: off)"),
+        "dist_max": _of(
+            a,
+            "dist_max",
+            low=0.0,
+            high=1.0e6,
+            unit="m",
+            doc="FOLL_DIST_MAX (0: off)",
+            fixed="a range cut-off that stops following, not a gain",
+        ),
         "jitter_correction": _of(a, "jitter_correction", choices=_FLAG, doc="map report stamps"),
-        "jitter_max_lag": _of(a, "jitter_max_lag", low=0.0, high=1.0e3, unit="s", doc="lag cap"),
-        "jitter_window": _of(a, "jitter_window", integer=True, low=1, high=1.0e6, doc="samples"),
+        "jitter_max_lag": _of(
+            a, "jitter_max_lag", low=0.0, high=1.0e3, unit="s", doc="lag cap", fixed=_JITTER
+        ),
+        "jitter_window": _of(
+            a, "jitter_window", integer=True, low=1, high=1.0e6, doc="samples", fixed=_JITTER
+        ),
         **_common(a),
     }
     if shaped:
@@ -616,7 +661,13 @@ def _ardupilot_params(shaped: bool) -> dict[str, Param]:
         }
     else:
         out["turn_radius"] = _of(
-            a, "turn_radius", low=0.0, high=1.0e3, unit="m", doc="Rover's stop-rule radius"
+            a,
+            "turn_radius",
+            low=0.0,
+            high=1.0e3,
+            unit="m",
+            doc="Rover's stop-rule radius",
+            fixed="the Rover's own vehicle setting (its stop rule), not a follow gain",
         )
     return out
 
@@ -803,10 +854,22 @@ CONTROLLERS: dict[str, Entry] = {
                 doc="look-ahead of the closing objective",
             ),
             "decay_start": _of(
-                _MO, "decay_start", low=0.0, high=1e6, unit="s", doc="contact extrapolation"
+                _MO,
+                "decay_start",
+                low=0.0,
+                high=1e6,
+                unit="s",
+                doc="contact extrapolation",
+                fixed=_MOOS_DECAY,
             ),
             "decay_end": _of(
-                _MO, "decay_end", low=0.0, high=1e6, unit="s", doc="… decays to 0 by then"
+                _MO,
+                "decay_end",
+                low=0.0,
+                high=1e6,
+                unit="s",
+                doc="… decays to 0 by then",
+                fixed=_MOOS_DECAY,
             ),
             "depth_gain": _of(
                 _MO,

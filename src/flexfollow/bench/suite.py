@@ -5,7 +5,8 @@ Procedure (the same for every controller, so none gets more care):
 
 1. **Tuning**, per controller *and vehicle type*, by CMA-ES
    (:mod:`flexfollow.bench.tune`) over every exposed parameter and option of
-   the controller's registry entry, with a budget of 8 evaluations per
+   the controller's registry entry that the registry tunes (the others say why
+   they are fixed, ``Param.fixed``; the report lists them), with a budget of 8 evaluations per
    parameter, on the training set :data:`~flexfollow.bench.situations.TRAINING`
    (three situations, each with its own seed). The objective
    (:func:`objective`) is the mean over those runs of RMS formation error / D,
@@ -453,6 +454,25 @@ def summary(bench: dict[str, Any]) -> list[str]:
     return [" ".join(parts), ""]
 
 
+def _fixed() -> list[str]:
+    """The parameters no controller's tuning searches, grouped by the registry's reason."""
+    reasons: dict[str, dict[str, list[str]]] = {}
+    for name, entry in REGISTRY.items():
+        for key, p in entry.params.items():
+            if not p.is_tuned:
+                reasons.setdefault(p.fixed, {}).setdefault(key, []).append(name)
+    lines = ["Not tuned (at their defaults):"]
+    for why, keys in reasons.items():
+        shown = [
+            f"`{key}` of every controller"
+            if len(names) == len(REGISTRY)
+            else ", ".join(f"`{n}.{key}`" for n in names)
+            for key, names in keys.items()
+        ]
+        lines.append(f"- {'; '.join(shown)}: {why}.")
+    return lines
+
+
 def _method(bench: dict[str, Any]) -> list[str]:
     training = ", ".join(f"{s} (seed {k})" for s, k in bench["training"])
     seeds = ", ".join(str(s) for s in bench["evaluation_seeds"])
@@ -483,7 +503,9 @@ def _method(bench: dict[str, Any]) -> list[str]:
         f"situation's own mean flow. Every cell is evaluated on seeds {seeds}.",
         "",
         "**Tuning** (`flexfollow.bench.tune`). CMA-ES (the `cma` package) over every",
-        "parameter and option of each controller's registry entry, in the unit cube",
+        "parameter and option of each controller's registry entry that has a tuning",
+        'range or is a tuned option ("tuned over" in docs/scenarios.md; the rest, listed',
+        "below with the registry's reason, stay at their defaults), in the unit cube",
         "(log scale for ranges spanning a decade or more; a categorical option splits",
         "its coordinate into equal bins, one per choice, so the budget is not split",
         "between categories); σ₀ = 0.25, starting from the defaults, with",
@@ -496,6 +518,8 @@ def _method(bench: dict[str, Any]) -> list[str]:
         f"{training}; every other situation, and every evaluation seed, is held out.",
         "The tuned configuration is the best evaluated, the defaults included. The",
         "same tuner is `flexfollow tune SCENARIO`.",
+        "",
+        *_fixed(),
         "",
         "**Statistics** (`flexfollow.bench.stats`). Cells show the mean ± the half-width",
         "of the 95 % Student-t interval over the seeds (with 5 seeds a bootstrap has 126",
