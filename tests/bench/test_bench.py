@@ -251,3 +251,14 @@ def test_assembly_time_is_the_first_hold_of_the_band_before_the_event() -> None:
     err[t > 80.0] = 9.0  # leaving the band later (a turn) does not undo it
     assert runner.assembly_time(t, err, 1.0, None, hold=20.0) == pytest.approx(42.0)
     assert runner.assembly_time(t, np.full_like(t, np.nan), 1.0, None) is None
+
+
+def test_the_benchmark_s_vehicles_are_the_registry_s() -> None:
+    """One registry of vehicles: the suite picks four by name and builds them with
+    the registry's factories (a vehicle fixed in the registry is fixed here)."""
+    from flexfollow.bench.situations import PROFILES, VehicleKind
+    from flexfollow.registry import VEHICLES
+
+    assert set(PROFILES) == set(VehicleKind)
+    for kind, profile in PROFILES.items():
+        assert profile.factory is VEHICLES[kind.value].factory

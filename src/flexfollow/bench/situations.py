@@ -45,16 +45,13 @@ from numpy.typing import ArrayLike
 from flexfollow.controller import Controller
 from flexfollow.geometry import formation_vector, leader_frame
 from flexfollow.parameters import Formation, Limits
+from flexfollow.registry import VEHICLES
 from flexfollow.sim.disturbances import GnssNoise, OceanCurrent, Wind
 from flexfollow.sim.leaders import Circle, Lawnmower, Scripted, ScriptEntry, WaypointRoute
 from flexfollow.sim.links import LeaderLink
 from flexfollow.sim.world import Body, FormationChange, World
 from flexfollow.state import VehicleState
-from flexfollow.vehicles.auv import remus100
 from flexfollow.vehicles.base import Vehicle
-from flexfollow.vehicles.multirotor import multirotor
-from flexfollow.vehicles.simple_marine import simple_marine
-from flexfollow.vehicles.usv import otter
 
 SUITE_VERSION = "2"
 
@@ -66,6 +63,9 @@ vehicle (one chaotic AUV case aside), at half the cost (docs/benchmark.md)."""
 
 
 class VehicleKind(StrEnum):
+    """The benchmark's vehicle types: entries of :data:`flexfollow.registry.VEHICLES`
+    by name (the suite fixes which four, and each one's :class:`Profile`)."""
+
     OTTER = "otter"
     MULTIROTOR = "multirotor"
     AUV = "remus100"
@@ -91,7 +91,8 @@ class Profile:
     """How a vehicle type is asked to follow: cruise speed, limits, formation.
 
     Attributes:
-        factory: builds the vehicle (with ``command_delay``).
+        factory: builds the vehicle (with ``command_delay``): the registry's
+            (:data:`flexfollow.registry.VEHICLES`) entry of the same name.
         cruise: leader speed U [m/s].
         u_max, u_min: the follower's speed limits [m/s].
         distance: D [m]; bearing: Ψ [deg]; depth: z of both vehicles [m].
@@ -112,12 +113,22 @@ class Profile:
     lookahead: float
 
 
+def _vehicle(kind: VehicleKind) -> Callable[..., Vehicle]:
+    return VEHICLES[kind.value].factory
+
+
 PROFILES: dict[VehicleKind, Profile] = {
-    VehicleKind.OTTER: Profile(otter, 1.5, 3.0, 0.0, 30.0, 240.0, 0.0, 0.5, 3.0, 25.0),
-    VehicleKind.MULTIROTOR: Profile(multirotor, 5.0, 10.0, 0.0, 20.0, 240.0, -30.0, 0.1, 2.0, 30.0),
-    VehicleKind.AUV: Profile(remus100, 1.5, 2.5, 0.5, 20.0, 240.0, 20.0, 0.5, 3.0, 25.0),
+    VehicleKind.OTTER: Profile(
+        _vehicle(VehicleKind.OTTER), 1.5, 3.0, 0.0, 30.0, 240.0, 0.0, 0.5, 3.0, 25.0
+    ),
+    VehicleKind.MULTIROTOR: Profile(
+        _vehicle(VehicleKind.MULTIROTOR), 5.0, 10.0, 0.0, 20.0, 240.0, -30.0, 0.1, 2.0, 30.0
+    ),
+    VehicleKind.AUV: Profile(
+        _vehicle(VehicleKind.AUV), 1.5, 2.5, 0.5, 20.0, 240.0, 20.0, 0.5, 3.0, 25.0
+    ),
     VehicleKind.SIMPLE_MARINE: Profile(
-        simple_marine, 2.0, 4.0, 0.0, 30.0, 240.0, 0.0, 0.5, 3.0, 25.0
+        _vehicle(VehicleKind.SIMPLE_MARINE), 2.0, 4.0, 0.0, 30.0, 240.0, 0.0, 0.5, 3.0, 25.0
     ),
 }
 
