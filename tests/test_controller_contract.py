@@ -43,7 +43,7 @@ from flexfollow.baselines import (
     PX4FollowTarget,
     PX4FollowTargetParams,
 )
-from flexfollow.controller import Controller, FormationKeeper, Planar
+from flexfollow.controller import Controller, FormationKeeper, Planar, Reformable
 from flexfollow.registry import CONTROLLERS as REGISTERED
 from flexfollow.registry import VEHICLES
 from flexfollow.safety import SafeController, SafetyConfig
@@ -320,9 +320,9 @@ def test_every_registered_controller_holds_a_formation_a_schedule_can_change(
     factory: Any,
 ) -> None:
     """The capability the simulator records the reference by and a scenario's
-    schedule changes it through (flexfollow.controller.FormationKeeper)."""
+    schedule changes it through (flexfollow.controller.FormationKeeper, Reformable)."""
     controller = factory()
-    assert isinstance(controller, FormationKeeper)
+    assert isinstance(controller, FormationKeeper) and isinstance(controller, Reformable)
     assert isinstance(controller.formation, Formation)
     assert isinstance(controller, Planar) and isinstance(controller.planar, bool)
     controller.set_formation(Formation(35.0, 90.0))

@@ -126,6 +126,30 @@ def _three_jobs_one_failing(folder: str) -> list[Job]:
             Job("small.png", 1.0, boom)]  # fmt: skip
 
 
+def _one_dying_abruptly(folder: str) -> list[Job]:
+    def die() -> None:
+        os._exit(3)  # no report at all: a crash in native code, an OOM kill
+
+    return [Job("here.txt", 1.0, lambda: _write(Path(folder) / "here.txt", "x")),
+            Job("big.png", 2.0, lambda: _write(Path(folder) / "big.png", "y")),
+            Job("small.png", 1.0, die)]  # fmt: skip
+
+
+@needs_fork
+def test_a_fork_that_dies_without_a_report_is_named_with_its_exit_code(tmp_path: Path) -> None:
+    """The helper draws big.png and forks for small.png; the fork dies silently: the
+    helper says so, naming the fork's jobs and its exit code (before, the helper
+    itself died and the report named no file)."""
+    folder = str(tmp_path)
+    with Helper() as helper:
+        with pytest.raises(
+            RuntimeError, match=r"(?s)writing small\.png failed.*without a report \(exit 3\)"
+        ):
+            helper.run(_one_dying_abruptly, (folder,), _one_dying_abruptly(folder),
+                       ["big.png", "small.png"])  # fmt: skip
+        assert (tmp_path / "big.png").exists() and (tmp_path / "here.txt").exists()
+
+
 @needs_fork
 def test_a_failure_in_the_helpers_fork_names_the_job(tmp_path: Path) -> None:
     """The helper keeps the costlier figure and forks for the other: the fork's

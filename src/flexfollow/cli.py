@@ -102,39 +102,55 @@ def print_error(exc: Exception | str, to: Console | None = None) -> None:
     out.print(str(exc), markup=False, highlight=False, soft_wrap=True)
 
 
-RUN_FILES = frozenset({"metrics.json", "timeseries.csv", "tow.csv", "run.mcap"})
-"""The non-figure files a run writes into its folder (docs/outputs.md)."""
-RUN_FIGURES = ("summary_", "error_", "formation_", "tracks", "tow", "variants_", "side_by_side_")
-"""Name prefixes of the PNGs a run writes (docs/outputs.md)."""
+MANIFEST = ".flexfollow-run"
+"""The file in an output folder that lists what the run wrote there (one name a
+line): the next run into the folder replaces exactly those (docs/outputs.md)."""
 
 
-def _is_run_output(path: Path) -> bool:
-    """Whether ``path`` (in an output folder) is something a run writes: one of
-    its files or figures, or a variant's folder holding only those."""
-    if path.is_file():
-        name = path.name
-        return name in RUN_FILES or (name.endswith(".png") and name.startswith(RUN_FIGURES))
-    if path.is_dir() and not path.is_symlink():
-        entries = list(path.iterdir())
-        return bool(entries) and all(p.is_file() and _is_run_output(p) for p in entries)
-    return False
+def _listed(folder: Path) -> list[str]:
+    """The names a previous run's :data:`MANIFEST` in ``folder`` lists ([] without one)."""
+    try:
+        text = (folder / MANIFEST).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return []
+    names = [n for n in text.splitlines() if n and not n.startswith("#")]
+    return [n for n in names if "/" not in n and n not in (".", "..", MANIFEST)]
+
+
+def _manifest(names: list[str]) -> str:
+    return (
+        "# written by flexfollow run: the next run into this folder replaces these\n"
+        + "".join(f"{n}\n" for n in names)
+    )
 
 
 @contextmanager
 def _atomic_folder(out: Path) -> Iterator[Path]:
-    """A temporary folder next to ``out`` whose contents go into ``out`` only when
-    the block succeeds: a failed run leaves no half-written output. A previous
-    run's outputs in ``out`` are replaced (none is left stale); anything else
-    there (another command's folder, such as the benchmark's ``out/bench``, or
-    the user's files) is kept.
+    """A temporary folder whose contents go into ``out`` only when the block
+    succeeds: a failed run leaves no half-written output.
+
+    What a previous run wrote into ``out`` (its :data:`MANIFEST`) is replaced, so
+    nothing of it is left stale; a file of the same name as a new output is
+    overwritten; everything else there is kept (another command's folder, such as
+    the benchmark's ``out/bench``, or the user's files). When ``out`` exists the
+    temporary folders are made inside it (one filesystem, whatever is mounted
+    where).
 
     Raises:
-        FileExistsError: ``out`` exists and is not a folder (before the block runs).
+        FileExistsError: ``out`` exists and is not a folder (before the block
+            runs), or a new output's name is a folder there that no run wrote
+            (after it: the outputs are then left in the temporary folder, named).
+        OSError: moving the outputs failed (the message says where they are).
     """
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"--out {out}: exists and is not a folder")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    real = out.resolve()
+    existed = real.is_dir()
+    if existed:
+        tmp = Path(tempfile.mkdtemp(prefix=".flexfollow-partial-", dir=real))
+    else:
+        real.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{real.name}.", suffix=".partial", dir=real.parent))
     umask = os.umask(0)
     os.umask(umask)
     tmp.chmod(0o777 & ~umask)  # as mkdir would make it, not mkdtemp's 0700
@@ -143,17 +159,35 @@ def _atomic_folder(out: Path) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    if not out.exists():
-        tmp.rename(out)
+    new = sorted(p.name for p in tmp.iterdir())
+    if not existed:
+        (tmp / MANIFEST).write_text(_manifest(new), encoding="utf-8")
+        tmp.rename(real)
         return
-    old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
-    for entry in out.iterdir():
-        if _is_run_output(entry):
-            entry.rename(old / entry.name)
-    for entry in tmp.iterdir():
-        entry.rename(out / entry.name)
+    old = set(_listed(real))
+    for name in new:
+        there = real / name
+        if there.is_dir() and not there.is_symlink() and name not in old:
+            raise FileExistsError(
+                f"--out {out}: {name}/ is there and was not written by a run; "
+                f"the outputs are in {tmp}"
+            )
+    trash = Path(tempfile.mkdtemp(prefix=".flexfollow-old-", dir=real))
+    try:
+        for name in sorted(old | set(new)):
+            there = real / name
+            if there.exists() or there.is_symlink():
+                os.replace(there, trash / name)
+        for name in new:
+            os.replace(tmp / name, real / name)
+    except OSError as exc:
+        raise OSError(
+            f"--out {out}: moving the outputs failed ({exc}); the new ones are in {tmp}, "
+            f"the previous ones in {trash}"
+        ) from None
+    (real / MANIFEST).write_text(_manifest(new), encoding="utf-8")
     tmp.rmdir()
-    shutil.rmtree(old, ignore_errors=True)
+    shutil.rmtree(trash, ignore_errors=True)
 
 
 def _load_or_exit(path: Path, overrides: list[str], seed: int | None) -> Scenario:
@@ -193,12 +227,6 @@ def _run_with_progress(
     world = build_world(scenario)
     t0_ns = start_ns(scenario, world)
     every = output_every(scenario.scenario.step_s, scenario.scenario.duration_s, rate_hz)
-    if rate_hz is not None:  # the file was checked at the default rate (validate)
-        n_steps = round(scenario.scenario.duration_s / scenario.scenario.step_s)
-        vehicles = [b.vehicle for b in world.bodies]
-        problem = memory_problem(n_steps, every, vehicles, len(world.tows))
-        if problem is not None:
-            raise ScenarioError("--output-rate", [("", problem + " or lower --output-rate")])
     start = time.perf_counter()
     progress: Progress | None = None
     task = None
@@ -579,6 +607,8 @@ def run(
     try:
         for variant in sc.variant_names():
             evaluation_window(sc.variant(variant), win)
+            if output_rate is not None:  # the file was checked at the default rate
+                _check_output_rate(sc.variant(variant), output_rate)
     except ValueError as exc:
         print_error(ValueError(f"{path}: {exc}"))
         raise typer.Exit(code=2) from None
@@ -587,9 +617,27 @@ def run(
             run_scenario(
                 sc, folder, mcap=not no_mcap, output_rate_hz=output_rate, window=win, shown_as=out
             )
-    except (ScenarioError, SimulationError, FileExistsError) as exc:
+    except (ScenarioError, SimulationError, OSError) as exc:
         print_error(exc)
         raise typer.Exit(code=2) from None
+
+
+def _check_output_rate(scenario: Scenario, rate_hz: float) -> None:
+    """Refuse an ``--output-rate`` whose samples would not fit in memory (every
+    variant, before any runs).
+
+    Raises:
+        ValueError: naming the option, with the figure.
+    """
+    world = build_world(scenario)
+    n_steps = round(scenario.scenario.duration_s / scenario.scenario.step_s)
+    every = output_every(scenario.scenario.step_s, scenario.scenario.duration_s, rate_hz)
+    vehicles = [b.vehicle for b in world.bodies]
+    problem = memory_problem(
+        n_steps, every, vehicles, len(world.tows), "lower --output-rate or shorten duration_s"
+    )
+    if problem is not None:
+        raise ValueError(f"--output-rate {rate_hz:g}: {problem}")
 
 
 def _window_option(text: str | None) -> tuple[float, float] | None:
@@ -642,7 +690,7 @@ def demo(
     try:
         with _atomic_folder(out) as folder:  # as `run`: a failure leaves no half-written folder
             run_scenario(sc, folder, shown_as=out)
-    except (ScenarioError, SimulationError, FileExistsError) as exc:
+    except (ScenarioError, SimulationError, OSError) as exc:
         print_error(exc)
         raise typer.Exit(code=2) from None
     console.print(

@@ -62,7 +62,7 @@ class NeighbourAware(Protocol):
 class FormationKeeper(Protocol):
     """A controller that holds a formation reference: the optional capability
     the simulator looks for (once per body, at the start of a run) to record the
-    reference and to let a schedule change it. :class:`~flexfollow.Follower`,
+    reference beside the track (the metrics need it). :class:`~flexfollow.Follower`,
     every baseline and :class:`~flexfollow.safety.SafeController` have it.
     """
 
@@ -70,6 +70,13 @@ class FormationKeeper(Protocol):
     def formation(self) -> Formation | None:
         """The formation reference now (None: a wrapper around a controller without one)."""
         ...
+
+
+@runtime_checkable
+class Reformable(Protocol):
+    """A controller whose formation reference can change during a run: the
+    capability a body's schedule needs (``Body(schedule=...)`` refuses a
+    controller without it)."""
 
     def set_formation(self, formation: Formation) -> None:
         """Take a new formation reference (a schedule's change)."""

@@ -120,17 +120,33 @@ def _share_with_fork(jobs: Sequence[Job]) -> tuple[str, str] | None:
     me = os.getpid()
     pid = os.fork()
     if pid == 0:  # pragma: no cover - the child's coverage is not collected
-        receive.close()
-        _helper(theirs, send, me)  # reports (and on a failure ends the process)
-        os._exit(0)
+        # The child runs its jobs and ends here, whatever happens: it must never
+        # unwind into the helper's loop (which would answer the parent a second time).
+        code = 1
+        try:
+            receive.close()
+            _helper(theirs, send, me)  # reports; on a job's failure it ends the process
+            code = 0
+        finally:
+            os._exit(code)
     send.close()
-    report = _run_here(mine)
+    report: tuple[str, str] | None = None
     try:
-        theirs_report = receive.recv()
-    except EOFError:
-        theirs_report = ("the helper's outputs", "its fork ended without a report")
-    receive.close()
-    os.waitpid(pid, 0)
+        report = _run_here(mine)
+    finally:  # the fork is always heard and reaped, even when this side is interrupted
+        try:
+            theirs_report = receive.recv()
+        except EOFError:
+            theirs_report = None
+        receive.close()
+        _, status = os.waitpid(pid, 0)
+    if theirs_report is None and os.waitstatus_to_exitcode(status) != 0:
+        labels = ", ".join(j.label for j in theirs)
+        theirs_report = (
+            labels,
+            f"the helper's fork writing them ended without a report "
+            f"(exit {os.waitstatus_to_exitcode(status)})",
+        )
     return report if report is not None else theirs_report
 
 
@@ -139,7 +155,7 @@ def _run_here(jobs: Sequence[Job]) -> tuple[str, str] | None:
     for job in jobs:
         try:
             job.action()
-        except Exception:
+        except BaseException:  # SystemExit from a job too: reported, named
             return job.label, traceback.format_exc()
     return None
 

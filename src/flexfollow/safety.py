@@ -47,7 +47,13 @@ from numpy.typing import ArrayLike
 
 from flexfollow import _checks, defaults
 from flexfollow.angles import wrap_pi
-from flexfollow.controller import Controller, FormationKeeper, LeaderInput, NeighbourAware
+from flexfollow.controller import (
+    Controller,
+    FormationKeeper,
+    LeaderInput,
+    NeighbourAware,
+    Reformable,
+)
 from flexfollow.guidance import DEFAULT_STOPPED_SPEED
 from flexfollow.parameters import Formation, Limits, VehicleResponse
 from flexfollow.state import Command, LeaderMeasurement, SafetyAction, VehicleState
@@ -1455,6 +1461,9 @@ class SafeController:
         self._keeper: FormationKeeper | None = (
             controller if isinstance(controller, FormationKeeper) else None
         )
+        self._reformable: Reformable | None = (
+            controller if isinstance(controller, Reformable) else None
+        )
 
     @property
     def filtered(self) -> int:
@@ -1476,12 +1485,12 @@ class SafeController:
         Raises:
             TypeError: the wrapped controller holds no formation reference.
         """
-        if self._keeper is None:
+        if self._reformable is None:
             raise TypeError(
-                f"SafeController: the wrapped {type(self.controller).__name__} holds no "
-                "formation (flexfollow.controller.FormationKeeper) to change"
+                f"SafeController: the wrapped {type(self.controller).__name__} has no "
+                "formation reference to change (flexfollow.controller.Reformable)"
             )
-        self._keeper.set_formation(formation)
+        self._reformable.set_formation(formation)
 
     def update(
         self,

@@ -144,11 +144,11 @@ def test_a_run_that_would_not_fit_in_memory_is_refused_with_the_figure(tmp_path:
     assert load(FIG5, long).scenario.duration_s == 1e6  # no problem: it loads
     assert output_every(0.01, 1e6, None) == 500 and kept_samples(100_000_000, 500) == 200_001
     # ... kept at every step it would not, and an explicit --output-rate is checked too
-    message = memory_problem(100_000_000, 1, [None, None], 0)
+    message = memory_problem(100_000_000, 1, [None, None], 0, "do less")
     assert message is not None and "100,000,001 samples × 2 vehicles" in message
-    assert "GiB, above the 2 GiB limit" in message
+    assert message.endswith("GiB, above the 2 GiB limit; do less")
     assert run_bytes(100_000_001, [None, None], 0) > MEMORY_LIMIT_BYTES
-    assert memory_problem(100_000_000, 500, [None, None], 0) is None
+    assert memory_problem(100_000_000, 500, [None, None], 0, "do less") is None
     out = tmp_path / "out"
     args = ["run", str(FIG5), "--out", str(out), "--output-rate", "100"]
     result = CliRunner().invoke(cli.app, [*args, *(x for o in long for x in ("--set", o))])
@@ -214,33 +214,63 @@ def test_a_failed_run_leaves_no_output_folder(
     assert list(tmp_path.iterdir()) == []
 
 
+def _writer(*files: str) -> object:
+    """A stand-in for run_scenario that writes ``files`` (a/b: b in a sub-folder a)."""
+
+    def writing(scenario: object, out: Path, **options: object) -> None:
+        for name in files:
+            (out / name).parent.mkdir(parents=True, exist_ok=True)
+            (out / name).write_text("new")
+
+    return writing
+
+
 def test_a_run_replaces_a_previous_runs_outputs_and_keeps_everything_else(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """`run` and `bench` both default to ./out (the benchmark into out/bench): a run
     replaced the whole folder, and deleted a benchmark's results with it."""
-
-    def writing(scenario: object, out: Path, **options: object) -> None:
-        (out / "metrics.json").write_text("{}")
-        (out / "summary_follower.png").write_bytes(b"new")
-
-    monkeypatch.setattr(cli, "run_scenario", writing)
     out = tmp_path / "out"
     (out / "bench").mkdir(parents=True)
     (out / "bench" / "benchmark.json").write_text("results")
     (out / "notes.txt").write_text("mine")
-    (out / "timeseries.csv").write_text("a previous run's")  # stale: replaced
-    (out / "old-variant").mkdir()  # a previous run's variant folder: removed
-    (out / "old-variant" / "timeseries.csv").write_text("stale")
-    (out / "summary_follower.png").write_bytes(b"old")
+    (out / "tower.png").write_text("mine too")
+    (out / "metrics.json").write_text("a file of the same name: overwritten")
+    # a previous run with a variant: its files are listed in the folder's manifest
+    monkeypatch.setattr(cli, "run_scenario", _writer("metrics.json", "timeseries.csv", "v1/a.csv"))
+    assert CliRunner().invoke(cli.app, ["run", str(FIG5), "--out", str(out)]).exit_code == 0
+    assert (out / "v1" / "a.csv").exists() and (out / cli.MANIFEST).exists()
     for command in (["run", str(FIG5)], ["demo"]):
+        monkeypatch.setattr(cli, "run_scenario", _writer("metrics.json", "summary_follower.png"))
         result = CliRunner().invoke(cli.app, [*command, "--out", str(out)])
         assert result.exit_code == 0, result.output
         names = sorted(p.name for p in out.iterdir())
-        assert names == ["bench", "metrics.json", "notes.txt", "summary_follower.png"], names
+        kept = ["bench", "notes.txt", "tower.png"]  # timeseries.csv and v1/ were the run's
+        assert names == sorted([cli.MANIFEST, "metrics.json", "summary_follower.png", *kept])
         assert (out / "bench" / "benchmark.json").read_text() == "results"
-        assert (out / "summary_follower.png").read_bytes() == b"new"
+        assert (out / "metrics.json").read_text() == "new"
         assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no temporary folder left
+
+
+def test_output_into_the_current_folder_and_a_folder_name_that_is_the_user_s(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    work = tmp_path / "work"
+    (work / "v1").mkdir(parents=True)
+    (work / "v1" / "thesis.tex").write_text("mine")
+    monkeypatch.chdir(work)
+    monkeypatch.setattr(cli, "run_scenario", _writer("metrics.json"))
+    result = CliRunner().invoke(cli.app, ["run", str(FIG5), "--out", "."])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in work.iterdir()) == [cli.MANIFEST, "metrics.json", "v1"]
+    # a variant folder whose name is the user's own folder: refused, nothing lost
+    monkeypatch.setattr(cli, "run_scenario", _writer("metrics.json", "v1/a.csv"))
+    result = CliRunner().invoke(cli.app, ["run", str(FIG5), "--out", "."])
+    assert result.exit_code == 2
+    assert "v1/ is there and was not written by a run; the outputs are in" in result.output
+    assert (work / "v1" / "thesis.tex").read_text() == "mine"
+    kept = [p for p in work.iterdir() if p.name.startswith(".flexfollow-partial-")]
+    assert len(kept) == 1 and (kept[0] / "v1" / "a.csv").exists()
 
 
 def test_an_output_path_that_is_a_file_is_refused_before_the_run(tmp_path: Path) -> None:

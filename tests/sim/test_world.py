@@ -496,3 +496,18 @@ def test_the_helper_ends_when_its_parent_is_killed(tmp_path: Path) -> None:
             os.kill(helper, signal.SIGKILL)
             raise AssertionError("the helper outlived its killed parent")
         time.sleep(0.05)
+
+
+def test_a_run_that_would_not_fit_in_memory_is_refused_before_it_allocates() -> None:
+    """The library's own guard (the scenario check covers the command's default
+    output rate only): a World run keeps every step unless told otherwise."""
+    from flexfollow.sim.leaders import ConstantVelocity
+
+    def world() -> World:
+        leader = Body("leader", trajectory=ConstantVelocity((0.0, 0.0, 0.0), (1.0, 0.0, 0.0)))
+        return World([leader], dt=0.05)
+
+    with pytest.raises(ValueError, match=r"World.run: the run would record 2,000,000,001 samples"):
+        world().run(1e8)
+    with pytest.raises(ValueError, match=r"keep fewer samples \(output_every\)"):
+        world().run(1e8, output_every=2)

@@ -370,6 +370,8 @@ def _check_run(
     bodies = [vehicles.get(v.name) for v in sc.vehicles]
     # at the output rate `flexfollow run` keeps by default (an explicit one is checked there)
     every = output_every(step, sc.scenario.duration_s, None)
-    problem = memory_problem(n_steps, every, bodies, n_tows)
+    problem = memory_problem(
+        n_steps, every, bodies, n_tows, "shorten duration_s or keep fewer vehicles"
+    )
     if problem is not None:
         problems.append(("scenario.duration_s", problem))

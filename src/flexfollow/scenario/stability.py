@@ -15,10 +15,9 @@ Otter gave a distance RMS of 8.8e31 m before this check). The check is
 generic: it needs nothing of a model but its ``derivative``,
 ``initial_state`` and autopilot.
 
-**Memory.** A run records, per vehicle and kept sample, :data:`RECORDED_FLOATS`
-float64 series plus the model's state and input vectors and three small
-integer series; a tow records five more floats per sample. :func:`run_bytes`
-is that figure, refused beyond :data:`MEMORY_LIMIT_BYTES`. The samples are
+**Memory** (:mod:`flexfollow.sim.recording`, which ``World.run`` checks too).
+A run's time series take :func:`run_bytes`, refused beyond
+:data:`MEMORY_LIMIT_BYTES`. The samples are
 those a run keeps (:func:`output_every`: ``flexfollow run`` keeps 10 Hz by
 default, at most :data:`MAX_SAMPLES` per vehicle), not its steps: a long run
 that decimates its outputs fits whatever its number of steps.
@@ -32,14 +31,31 @@ from functools import lru_cache
 import numpy as np
 
 from flexfollow.registry import VEHICLES
+from flexfollow.sim.recording import (
+    MEMORY_LIMIT_BYTES,
+    kept_samples,
+    memory_problem,
+    run_bytes,
+)
 from flexfollow.state import Command
 from flexfollow.vehicles.base import CALM, Vehicle
 
+__all__ = [
+    "DEFAULT_OUTPUT_RATE_HZ",
+    "MAX_SAMPLES",
+    "MEMORY_LIMIT_BYTES",
+    "STEP_MARGIN",
+    "jacobian_eigenvalues",
+    "kept_samples",
+    "max_stable_step",
+    "memory_problem",
+    "output_every",
+    "rk4_limit",
+    "run_bytes",
+]
+
 STEP_MARGIN = 0.8
 """The largest step allowed is this fraction of the RK4 stability limit."""
-
-MEMORY_LIMIT_BYTES = 2 * 1024**3
-"""2 GiB: the most a single run may record (docs/scenarios.md, "Ranges")."""
 
 DEFAULT_OUTPUT_RATE_HZ = 10.0
 """Samples per second kept for the outputs (CSV, metrics, figures) by default."""
@@ -47,15 +63,6 @@ DEFAULT_OUTPUT_RATE_HZ = 10.0
 MAX_SAMPLES = 200_000
 """Most samples kept per vehicle by default (≈ 5.5 h at 10 Hz): longer runs
 get a lower output rate, so memory and file sizes stay bounded."""
-
-RECORDED_FLOATS = 24
-"""float64 values recorded per vehicle and step besides state and input:
-position, velocity, command, error, equilibrium, formation vector and
-reference (3 each), heading, yaw rate and look-ahead (1 each)."""
-RECORDED_SMALL_BYTES = 4
-"""Bytes of integer series per vehicle and step: status, phase (int8) and leg (int16)."""
-TOW_FLOATS = 5
-"""float64 values recorded per tow and step."""
 
 
 def _rk4_stable(z: complex) -> bool:
@@ -131,37 +138,3 @@ def output_every(step_s: float, duration_s: float, rate_hz: float | None) -> int
     if rate_hz is None:
         every = max(every, math.ceil(n_steps / MAX_SAMPLES))
     return every
-
-
-def kept_samples(n_steps: int, every: int) -> int:
-    """Samples a run of ``n_steps`` keeps at one every ``every`` steps: steps 0,
-    e, 2e, … and the final step (``World.run(output_every=)``)."""
-    return n_steps // every + 1 + (1 if n_steps % every else 0)
-
-
-def memory_problem(
-    n_steps: int, every: int, vehicles: list[Vehicle | None], n_tows: int
-) -> str | None:
-    """Why a run of ``n_steps`` keeping one sample every ``every`` steps would
-    record too much (:data:`MEMORY_LIMIT_BYTES`), or None when it fits."""
-    n = kept_samples(n_steps, every)
-    need = run_bytes(n, vehicles, n_tows)
-    if need <= MEMORY_LIMIT_BYTES:
-        return None
-    return (
-        f"the run would record {n:,} samples × {len(vehicles)} vehicles ≈ "
-        f"{need / 1024**3:.3g} GiB, above the {MEMORY_LIMIT_BYTES / 1024**3:g} GiB limit; "
-        "shorten duration_s or raise step_s"
-    )
-
-
-def run_bytes(n_samples: int, vehicles: list[Vehicle | None], n_tows: int) -> int:
-    """Bytes a run keeping ``n_samples`` samples records for these bodies (None: a
-    prescribed trajectory, which records no state) and tows."""
-    per_step = 0
-    for v in vehicles:
-        per_step += RECORDED_FLOATS * 8 + RECORDED_SMALL_BYTES
-        if v is not None:
-            per_step += 8 * (len(v.model.state_names) + len(v.model.input_names))
-    per_step += TOW_FLOATS * 8 * n_tows
-    return n_samples * per_step

@@ -51,13 +51,21 @@ from multiprocessing.connection import Connection
 import numpy as np
 
 from flexfollow import _checks, defaults
-from flexfollow.controller import Controller, FormationKeeper, NeighbourAware, OnRoute, Planar
+from flexfollow.controller import (
+    Controller,
+    FormationKeeper,
+    NeighbourAware,
+    OnRoute,
+    Planar,
+    Reformable,
+)
 from flexfollow.jobs import can_fork, die_with_parent
 from flexfollow.parameters import Formation
 from flexfollow.sim.disturbances import GnssNoise, OceanCurrent, Wind
 from flexfollow.sim.integrate import CommandDelay, Stepper, stepper
 from flexfollow.sim.leaders import Trajectory
 from flexfollow.sim.links import LeaderLink
+from flexfollow.sim.recording import memory_problem
 from flexfollow.sim.tow import (
     SweepCable,
     cable_forces,
@@ -163,10 +171,10 @@ class Body:
         object.__setattr__(self, "speed", _checks.finite(f"{where}.speed", self.speed))
         object.__setattr__(self, "avoid", tuple(self.avoid))
         object.__setattr__(self, "schedule", tuple(self.schedule))
-        if self.schedule and not isinstance(self.controller, FormationKeeper):
+        if self.schedule and not isinstance(self.controller, Reformable):
             raise ValueError(
                 f"{where}: a schedule needs a controller that holds a formation "
-                f"(flexfollow.controller.FormationKeeper: formation, set_formation), "
+                f"whose reference can change (flexfollow.controller.Reformable: set_formation), "
                 f"got {type(self.controller).__name__}"
             )
         if any(c.leader_leg is not None for c in self.schedule) and self.leader is None:
@@ -417,6 +425,12 @@ class World:
                 f"World.run duration ({duration!r} s) must be at least one step "
                 f"(dt = {self.dt!r} s)"
             )
+        problem = memory_problem(
+            n_steps, output_every, [b.vehicle for b in self.bodies], len(self.tows),
+            "keep fewer samples (output_every) or shorten the run",
+        )  # fmt: skip
+        if problem is not None:  # before anything is allocated
+            raise ValueError(f"World.run: {problem}")
         self._ran = True
         use = can_fork() if parallel is None else bool(parallel)
         ahead = self.independent() if use and n_steps >= AHEAD_MIN_STEPS else ()
@@ -840,6 +854,10 @@ class _Run:
             b.controller if isinstance(b.controller, FormationKeeper) else None
             for b in world.bodies
         ]
+        self.reformable: list[Reformable | None] = [
+            b.controller if b.schedule and isinstance(b.controller, Reformable) else None
+            for b in world.bodies
+        ]
         self.routes: list[OnRoute | None] = [
             b.controller if isinstance(b.controller, OnRoute) else None for b in world.bodies
         ]
@@ -946,9 +964,9 @@ class _Run:
                 continue
             assert b.controller is not None and rt.autopilot is not None
             if self.pending[i]:
-                keeper = self.keepers[i]
-                assert keeper is not None  # Body refuses a schedule without one
-                _apply_schedule(self.pending[i], t, keeper, self._leader_leg(li, i, k))
+                target = self.reformable[i]
+                assert target is not None  # Body refuses a schedule without one
+                _apply_schedule(self.pending[i], t, target, self._leader_leg(li, i, k))
             if j >= 0:
                 self.rec.reference(i, j, self.routes[i], self.keepers[i])
             own = ts[i]
@@ -1018,7 +1036,7 @@ class _Run:
 
 
 def _apply_schedule(
-    pending: list[FormationChange], t: float, keeper: FormationKeeper, leader_leg: int | None
+    pending: list[FormationChange], t: float, target: Reformable, leader_leg: int | None
 ) -> None:
     """Apply every due change at the head of ``pending`` (in order)."""
     while pending:
@@ -1033,7 +1051,7 @@ def _apply_schedule(
             )
         if not due:
             return
-        keeper.set_formation(change.formation)
+        target.set_formation(change.formation)
         pending.pop(0)
 
 
