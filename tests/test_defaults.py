@@ -39,7 +39,7 @@ def test_no_module_writes_the_figures_again() -> None:
 
     import flexfollow
 
-    pattern = re.compile(r"\b(\w*(?:timeout|stale)\w*)\s*(?::[^=\n]*)?=\s*(3|1)(?:\.0*)?\b")
+    pattern = re.compile(r"\b(\w*(?:timeout|stale)\w*)\s*(?::[^=\n]*)?=\s*(3|1)(?:\.0*)?(?![\d.])")
     # a simulated autopilot's own set-point timeout (ArduPilot's GUID_TIMEOUT), not the leader's
     allowed = {("runtime/sim_vehicle.py", "setpoint_timeout")}
     root = Path(flexfollow.__file__).parent

@@ -242,6 +242,6 @@ def test_every_parameter_the_tuner_leaves_alone_says_why() -> None:
     listed = "\n".join(suite._fixed())
     for n, k, p in untuned:
         assert p.fixed in listed and (f"`{n}.{k}`" in listed or f"`{k}` of every" in listed)
-    for n, k, p in fixed:  # a tuned one has a space the tuner can search
-        if p.is_tuned:
-            assert p.tune is not None or len(p.choices) >= 2, (n, k)
+    for n, k, p in fixed:  # is_tuned says what the tuner's space holds
+        entry = CONTROLLERS[n]
+        assert p.is_tuned == (k in entry.space or k in entry.choices), (n, k)
