@@ -118,9 +118,8 @@ def _listed(folder: Path) -> list[str]:
 
 
 def _manifest(names: list[str]) -> str:
-    return (
-        "# written by flexfollow run: the next run into this folder replaces these\n"
-        + "".join(f"{n}\n" for n in names)
+    return "# written by flexfollow run: the next run into this folder replaces these\n" + "".join(
+        f"{n}\n" for n in names
     )
 
 

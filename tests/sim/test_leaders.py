@@ -669,3 +669,7 @@ def test_a_track_that_is_not_utf8_names_the_file_and_line(tmp_path: Path) -> Non
         RecordedTrack.from_csv(path)
     assert info.value.line == 3 and info.value.path == str(path)
     assert str(info.value).startswith(f"{path} line 3: not UTF-8 text: byte 0xe9 at column 6")
+    # the column counts characters: "é" (two bytes in UTF-8) before the bad byte is one
+    path.write_bytes("t,x,y\n0,0,0\n# é ".encode() + b"\xff\n10,5,0\n")
+    with pytest.raises(TrackFormatError, match="byte 0xff at column 5"):
+        RecordedTrack.from_csv(path)

@@ -64,7 +64,8 @@ def load(
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         line = data.count(b"\n", 0, exc.start) + 1
-        column = exc.start - (data.rfind(b"\n", 0, exc.start) + 1) + 1
+        start = data.rfind(b"\n", 0, exc.start) + 1  # the column in characters
+        column = len(data[start : exc.start].decode("utf-8", "replace")) + 1
         raise ScenarioError(
             str(p),
             [

@@ -881,7 +881,8 @@ class RecordedTrack:
             text = data.decode("utf-8")
         except UnicodeDecodeError as exc:
             line = data.count(b"\n", 0, exc.start) + 1
-            column = exc.start - (data.rfind(b"\n", 0, exc.start) + 1) + 1
+            start = data.rfind(b"\n", 0, exc.start) + 1  # the column in characters
+            column = len(data[start : exc.start].decode("utf-8", "replace")) + 1
             raise TrackFormatError(
                 name,
                 f"not UTF-8 text: byte 0x{data[exc.start]:02x} at column {column} "
