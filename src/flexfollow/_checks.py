@@ -87,3 +87,35 @@ def choice(where: str, value: Any, enum_type: Any) -> Any:
     except ValueError:
         allowed = ", ".join(repr(m.value) for m in enum_type)
         raise ValueError(f"{where} must be one of {allowed}, got {value!r}") from None
+
+
+class NotUtf8(ValueError):
+    """Bytes that are not UTF-8 text, located: 1-based ``line`` and ``column``
+    (in characters) of the first bad byte, the byte and the codec's reason."""
+
+    def __init__(self, line: int, column: int, byte: int, reason: str) -> None:
+        self.line, self.column, self.byte, self.reason = line, column, byte, reason
+        super().__init__(self.describe())
+
+    def describe(self, *, line: bool = True) -> str:
+        """The message; without the line where the caller names it itself."""
+        where = f"line {self.line}, column {self.column}" if line else f"column {self.column}"
+        return (
+            f"not UTF-8 text: byte 0x{self.byte:02x} at {where} ({self.reason}); "
+            "save the file as UTF-8"
+        )
+
+
+def utf8_text(data: bytes) -> str:
+    """``data`` decoded as UTF-8 (a file's contents).
+
+    Raises:
+        NotUtf8: where the first byte that is not UTF-8 is.
+    """
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        start = data.rfind(b"\n", 0, exc.start) + 1
+        column = len(data[start : exc.start].decode("utf-8", "replace")) + 1
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise NotUtf8(line, column, data[exc.start], exc.reason) from None

@@ -22,6 +22,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from flexfollow import _checks
 from flexfollow.scenario.building import build_world, source_name
 from flexfollow.scenario.errors import (
     Loc,
@@ -61,21 +62,9 @@ def load(
             str(p), [("", f"cannot read the file: {exc.strerror or exc}")]
         ) from None
     try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        line = data.count(b"\n", 0, exc.start) + 1
-        start = data.rfind(b"\n", 0, exc.start) + 1  # the column in characters
-        column = len(data[start : exc.start].decode("utf-8", "replace")) + 1
-        raise ScenarioError(
-            str(p),
-            [
-                (
-                    "",
-                    f"not UTF-8 text: byte 0x{data[exc.start]:02x} at line {line}, column "
-                    f"{column} ({exc.reason}); save the file as UTF-8",
-                )
-            ],
-        ) from None
+        text = _checks.utf8_text(data)
+    except _checks.NotUtf8 as exc:
+        raise ScenarioError(str(p), [("", str(exc))]) from None
     return _load_text(text, str(p), p.resolve(), p.parent.resolve(), overrides, seed)
 
 

@@ -878,17 +878,9 @@ class RecordedTrack:
         name = str(path)
         data = Path(path).read_bytes()
         try:
-            text = data.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            line = data.count(b"\n", 0, exc.start) + 1
-            start = data.rfind(b"\n", 0, exc.start) + 1  # the column in characters
-            column = len(data[start : exc.start].decode("utf-8", "replace")) + 1
-            raise TrackFormatError(
-                name,
-                f"not UTF-8 text: byte 0x{data[exc.start]:02x} at column {column} "
-                f"({exc.reason}); save the file as UTF-8",
-                line=line,
-            ) from None
+            text = _checks.utf8_text(data)
+        except _checks.NotUtf8 as exc:
+            raise TrackFormatError(name, exc.describe(line=False), line=exc.line) from None
         with io.StringIO(text, newline="") as fh:
             reader = csv.reader(fh)
             header: list[str] | None = None
