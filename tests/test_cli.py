@@ -272,3 +272,16 @@ position_ned_m = [0.0, -30.0, 0.0]
     assert start_ns(sc, build_world(sc)) == ns("2030-02-03T04:05:06+00:00")
     sc = load(shipped_scenarios()["fig5_reference_changes.toml"])
     assert start_ns(sc, build_world(sc)) == ns(DEFAULT_START_UTC.replace("Z", "+00:00"))
+
+
+def test_variants_that_fit_one_by_one_but_not_together_are_refused_before_any_runs(
+    tmp_path: Path,
+) -> None:
+    """The command keeps every variant's result for the overlay figures: three
+    variants of about 0.8 GiB each would hold 2.4 GiB."""
+    out = tmp_path / "out"
+    args = ["run", "fig7_uav_avoidance", "--out", str(out), "--output-rate", "20"]
+    res = runner.invoke(app, [*args, "--set", "scenario.duration_s=68000"])
+    assert res.exit_code == 2, res.output
+    assert "--output-rate 20: the 3 variants would record ≈ 2.4 GiB together" in res.output
+    assert not out.exists()

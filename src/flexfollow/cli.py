@@ -47,8 +47,11 @@ from flexfollow.scenario import Scenario, ScenarioError, build_world, load
 from flexfollow.scenario.stability import (
     DEFAULT_OUTPUT_RATE_HZ,
     MAX_SAMPLES,
+    MEMORY_LIMIT_BYTES,
+    kept_samples,
     memory_problem,
     output_every,
+    run_bytes,
 )
 from flexfollow.sim.leaders import RecordedTrack
 from flexfollow.sim.world import SimResult, SimulationError, World
@@ -606,8 +609,7 @@ def run(
     try:
         for variant in sc.variant_names():
             evaluation_window(sc.variant(variant), win)
-            if output_rate is not None:  # the file was checked at the default rate
-                _check_output_rate(sc.variant(variant), output_rate)
+        _check_memory(sc, output_rate)
     except ValueError as exc:
         print_error(ValueError(f"{path}: {exc}"))
         raise typer.Exit(code=2) from None
@@ -621,22 +623,38 @@ def run(
         raise typer.Exit(code=2) from None
 
 
-def _check_output_rate(scenario: Scenario, rate_hz: float) -> None:
-    """Refuse an ``--output-rate`` whose samples would not fit in memory (every
-    variant, before any runs).
+def _check_memory(scenario: Scenario, rate_hz: float | None) -> None:
+    """Refuse a run whose kept samples would not fit in memory, before any variant
+    runs: each variant at ``rate_hz`` (``validate`` checked the default rate), and
+    all of them together, since the command keeps every variant's result for the
+    overlay figures.
 
     Raises:
-        ValueError: naming the option, with the figure.
+        ValueError: with the figure and what would help.
     """
-    world = build_world(scenario)
-    n_steps = round(scenario.scenario.duration_s / scenario.scenario.step_s)
-    every = output_every(scenario.scenario.step_s, scenario.scenario.duration_s, rate_hz)
-    vehicles = [b.vehicle for b in world.bodies]
-    problem = memory_problem(
-        n_steps, every, vehicles, len(world.tows), "lower --output-rate or shorten duration_s"
+    names = scenario.variant_names()
+    option = "" if rate_hz is None else f"--output-rate {rate_hz:g}: "
+    advice = ("lower --output-rate" if rate_hz is not None else "pass a lower --output-rate") + (
+        " or shorten duration_s"
     )
-    if problem is not None:
-        raise ValueError(f"--output-rate {rate_hz:g}: {problem}")
+    total = 0
+    for name in names:
+        sc = scenario.variant(name)
+        world = build_world(sc)
+        n_steps = round(sc.scenario.duration_s / sc.scenario.step_s)
+        every = output_every(sc.scenario.step_s, sc.scenario.duration_s, rate_hz)
+        vehicles = [b.vehicle for b in world.bodies]
+        problem = memory_problem(n_steps, every, vehicles, len(world.tows), advice)
+        if problem is not None:
+            raise ValueError(option + problem)
+        total += run_bytes(kept_samples(n_steps, every), vehicles, len(world.tows))
+    if len(names) > 1 and total > MEMORY_LIMIT_BYTES:
+        raise ValueError(
+            f"{option}the {len(names)} variants would record ≈ {total / 1024**3:.3g} GiB "
+            f"together (each is kept for the overlay figures), above the "
+            f"{MEMORY_LIMIT_BYTES / 1024**3:g} GiB limit; {advice}, or put the variants in "
+            "files of their own"
+        )
 
 
 def _window_option(text: str | None) -> tuple[float, float] | None:
