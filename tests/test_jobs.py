@@ -117,22 +117,20 @@ def test_a_failure_in_the_early_helper_names_the_job(tmp_path: Path) -> None:
         helper.close()
 
 
-def _three_jobs_one_failing(folder: str) -> list[Job]:
-    def boom() -> None:
+def _three_jobs_one_failing(folder: str, how: str) -> list[Job]:
+    """here.txt for this process, big.png and small.png for the helper, which keeps
+    the costlier and forks for the other; small.png notes its pid, then fails:
+    ``how`` = "raise" (an exception) or "exit" (dies without a report)."""
+
+    def fail() -> None:
+        _write(Path(folder) / "small.pid", "small")
+        if how == "exit":
+            os._exit(3)  # no report at all: a crash in native code, an OOM kill
         raise ValueError("the font cache is unreadable")
 
     return [Job("here.txt", 1.0, lambda: _write(Path(folder) / "here.txt", "x")),
             Job("big.png", 2.0, lambda: _write(Path(folder) / "big.png", "y")),
-            Job("small.png", 1.0, boom)]  # fmt: skip
-
-
-def _one_dying_abruptly(folder: str) -> list[Job]:
-    def die() -> None:
-        os._exit(3)  # no report at all: a crash in native code, an OOM kill
-
-    return [Job("here.txt", 1.0, lambda: _write(Path(folder) / "here.txt", "x")),
-            Job("big.png", 2.0, lambda: _write(Path(folder) / "big.png", "y")),
-            Job("small.png", 1.0, die)]  # fmt: skip
+            Job("small.png", 1.0, fail)]  # fmt: skip
 
 
 @needs_fork
@@ -145,7 +143,8 @@ def test_a_fork_that_dies_without_a_report_is_named_with_its_exit_code(tmp_path:
         with pytest.raises(
             RuntimeError, match=r"(?s)writing small\.png failed.*without a report \(exit 3\)"
         ):
-            helper.run(_one_dying_abruptly, (folder,), _one_dying_abruptly(folder),
+            args = (folder, "exit")
+            helper.run(_three_jobs_one_failing, args, _three_jobs_one_failing(*args),
                        ["big.png", "small.png"])  # fmt: skip
         assert (tmp_path / "big.png").exists() and (tmp_path / "here.txt").exists()
 
@@ -153,17 +152,20 @@ def test_a_fork_that_dies_without_a_report_is_named_with_its_exit_code(tmp_path:
 @needs_fork
 def test_a_failure_in_the_helpers_fork_names_the_job(tmp_path: Path) -> None:
     """The helper keeps the costlier figure and forks for the other: the fork's
-    failure comes back with its label, and the other outputs are still written."""
+    failure comes back with its label, and the other outputs are still written,
+    each of the three jobs in its own process."""
     folder = str(tmp_path)
+    args = (folder, "raise")
     with (
         Helper() as helper,
         pytest.raises(
             RuntimeError, match=r"(?s)writing small\.png failed.*the font cache is unreadable"
         ),
     ):
-        helper.run(_three_jobs_one_failing, (folder,), _three_jobs_one_failing(folder),
+        helper.run(_three_jobs_one_failing, args, _three_jobs_one_failing(*args),
                    ["big.png", "small.png"])  # fmt: skip
-    assert (tmp_path / "here.txt").exists() and (tmp_path / "big.png").exists()
+    pids = {n: (tmp_path / n).read_text().split()[-1] for n in ("here.txt", "big.png", "small.pid")}
+    assert len(set(pids.values())) == 3, pids
 
 
 @needs_fork

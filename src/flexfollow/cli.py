@@ -644,10 +644,12 @@ def _check_memory(scenario: Scenario, rate_hz: float | None) -> None:
         n_steps = round(sc.scenario.duration_s / sc.scenario.step_s)
         every = output_every(sc.scenario.step_s, sc.scenario.duration_s, rate_hz)
         vehicles = [b.vehicle for b in world.bodies]
-        problem = memory_problem(n_steps, every, vehicles, len(world.tows), advice)
-        if problem is not None:
-            raise ValueError(option + problem)
-        total += run_bytes(kept_samples(n_steps, every), vehicles, len(world.tows))
+        need = run_bytes(kept_samples(n_steps, every), vehicles, len(world.tows))
+        if need > MEMORY_LIMIT_BYTES:  # the message with its figure
+            raise ValueError(
+                option + str(memory_problem(n_steps, every, vehicles, len(world.tows), advice))
+            )
+        total += need
     if len(names) > 1 and total > MEMORY_LIMIT_BYTES:
         raise ValueError(
             f"{option}the {len(names)} variants would record ≈ {total / 1024**3:.3g} GiB "

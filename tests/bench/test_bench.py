@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from flexfollow.bench import runner, suite
+from flexfollow.bench import runner, situations, suite
 from flexfollow.bench.controllers import REGISTRY, make_factory
 from flexfollow.bench.runner import Outcome, Spec, grid, run_many, run_spec, true_formation_error
 from flexfollow.bench.situations import (
@@ -262,3 +263,7 @@ def test_the_benchmark_s_vehicles_are_the_registry_s() -> None:
     assert set(PROFILES) == set(VehicleKind)
     for kind, profile in PROFILES.items():
         assert profile.factory is VEHICLES[kind.value].factory
+    # and it names them only through the registry: no model module of its own
+    source = Path(situations.__file__).read_text(encoding="utf-8")
+    models = [m for m in ("usv", "auv", "multirotor", "simple_marine") if f"vehicles.{m}" in source]
+    assert models == []
