@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from flexfollow.bench import runner, situations, suite
+from flexfollow.bench import runner, situations, suite, tune
 from flexfollow.bench.controllers import REGISTRY, make_factory
 from flexfollow.bench.runner import Outcome, Spec, grid, run_many, run_spec, true_formation_error
 from flexfollow.bench.situations import (
@@ -18,6 +19,7 @@ from flexfollow.bench.situations import (
     SUITE_VERSION,
     TRAINING,
     TRAINING_QUICK,
+    TUNING_SITUATIONS,
     Situation,
     VehicleKind,
     build_case,
@@ -141,9 +143,43 @@ def test_objective_penalises_collisions_and_failures() -> None:
     good = Outcome(**base, vehicle="otter", rms_error=3.0)  # D = 30 m → 0.1
     hit = Outcome(**base, vehicle="otter", rms_error=3.0, collided=True)
     fail = Outcome(**base, vehicle="otter", error="boom")
-    assert suite.objective([good]) == pytest.approx(0.1)
-    assert suite.objective([hit]) == pytest.approx(5.1)
-    assert suite.objective([fail]) == pytest.approx(10.0)
+    floor = tune.OBJECTIVE_FLOOR
+    assert suite.objective([good]) == pytest.approx(math.log(floor + 0.1))
+    assert suite.objective([hit]) == pytest.approx(math.log(floor + 5.1))
+    assert suite.objective([fail]) == pytest.approx(math.log(floor + 10.0))
+    assert suite.objective([good]) < suite.objective([hit]) < suite.objective([fail])
+    assert suite.objective([]) == math.inf
+
+
+def test_objective_rates_a_relative_improvement_the_same_in_every_run() -> None:
+    """Halving a steady run's 0.3 m error is worth as much as halving a transient's
+    30 m (up to the floor): a plain mean of RMS / D would value the first ~100
+    times less, and the tuner would trade steady-state precision away."""
+    base = {"controller": "x", "label": "x", "seed": 0, "vehicle": "otter"}
+
+    def runs(steady: float, transient: float) -> list[Outcome]:
+        return [
+            Outcome(**base, situation="cross_current", rms_error=steady),
+            Outcome(**base, situation="sharp_turn", rms_error=transient),
+        ]
+
+    start = suite.objective(runs(0.3, 30.0))
+    steady_gain = start - suite.objective(runs(0.15, 30.0))
+    transient_gain = start - suite.objective(runs(0.3, 15.0))
+    f = tune.OBJECTIVE_FLOOR  # D = 30 m: 0.01 D → 0.005 D, 1 D → 0.5 D
+    assert steady_gain == pytest.approx(0.5 * math.log((f + 0.01) / (f + 0.005)))
+    assert transient_gain == pytest.approx(0.5 * math.log((f + 1.0) / (f + 0.5)))
+    assert steady_gain > 0.85 * transient_gain  # a plain mean of RMS / D: 0.01 times
+    # a trade that halves the transient at the price of a steady state 3 times worse loses
+    assert suite.objective(runs(0.9, 15.0)) > start
+
+
+def test_the_training_set_holds_a_steady_state_situation() -> None:
+    """A tuning set of transients only lets the tuner give up steady precision
+    (suite v2's first run); a straight, a sustained turn or a cross current is in it."""
+    steady = {Situation.STRAIGHT, Situation.SUSTAINED_TURN, Situation.CROSS_CURRENT}
+    assert steady & {s for s, _ in TRAINING}
+    assert tuple(TUNING_SITUATIONS) == tuple(dict.fromkeys(s for s, _ in TRAINING))
 
 
 def test_grid_pairs_controllers_with_vehicles_they_suit_over_every_seed() -> None:

@@ -171,11 +171,13 @@ TRAINING: tuple[tuple[Situation, int], ...] = (
     (Situation.SHARP_TURN, 1001),
     (Situation.STEPS, 1002),
     (Situation.DEGRADED_LINK, 1003),
+    (Situation.CROSS_CURRENT, 1004),
 )
-"""The tuning set: (situation, seed) pairs. A turn, reference changes and a
-lossy link, each with a seed of its own, disjoint from
-:data:`EVALUATION_SEEDS`; every other situation is held out, and every
-evaluation seed is."""
+"""The tuning set: (situation, seed) pairs. A turn, reference changes, a
+lossy link and a steady run in a cross current, each with a seed of its own,
+disjoint from :data:`EVALUATION_SEEDS`; every other situation is held out, and
+every evaluation seed is. Without a steady-state run the tuner trades steady
+precision for transients it is never shown (docs/benchmark.md, "Tuning")."""
 
 TRAINING_QUICK: tuple[tuple[Situation, int], ...] = ((Situation.SHARP_TURN, 1001),)
 """The ``--quick`` tuning set."""

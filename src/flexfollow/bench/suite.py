@@ -8,9 +8,10 @@ Procedure (the same for every controller, so none gets more care):
    the controller's registry entry that the registry tunes (the others say why
    they are fixed, ``Param.fixed``; the report lists them), with a budget of 8 evaluations per
    parameter, on the training set :data:`~flexfollow.bench.situations.TRAINING`
-   (three situations, each with its own seed). The objective
-   (:func:`objective`) is the mean over those runs of RMS formation error / D,
-   plus 5 per collision and 10 per failed or unscored run.
+   (four situations, each with its own seed). The objective
+   (:func:`objective`, :func:`flexfollow.bench.tune.objective`) is the mean
+   over those runs of ln(10⁻³ + s), s = RMS formation error / D, plus 5 for a
+   collision; s = 10 for a failed or unscored run.
 2. **Evaluation**: the defaults and the tuned configuration (and, per
    baseline, each wrapper of :data:`~flexfollow.bench.runner.WRAPPERS`) on
    every situation and vehicle over the evaluation seeds
@@ -51,9 +52,6 @@ from flexfollow.bench.situations import (
 )
 from flexfollow.parameters import Limits
 
-COLLISION_PENALTY = 5.0
-FAILURE_PENALTY = 10.0
-
 PhaseProgress = Callable[[str, int, int], None]
 """``progress(phase, done, total)`` with phase ``"tuning"`` or ``"evaluation"``."""
 
@@ -64,16 +62,17 @@ def is_subject(name: str) -> bool:
     return name.startswith("flexfollow")
 
 
+def score(o: Outcome) -> float:
+    """A run's score (:func:`flexfollow.bench.tune.run_score`): RMS error / D of
+    its vehicle type, +5 if it collided; 10 if it failed."""
+    d = PROFILES[VehicleKind(o.vehicle)].distance
+    return tune.run_score(o.rms_error, d, collided=o.collided, failed=o.error is not None)
+
+
 def objective(outcomes: Iterable[Outcome]) -> float:
-    """Mean of RMS error / D (+5 per collision, +10 per failed run)."""
-    scores = []
-    for o in outcomes:
-        d = PROFILES[VehicleKind(o.vehicle)].distance
-        if o.error is not None or o.rms_error is None or not math.isfinite(o.rms_error):
-            scores.append(FAILURE_PENALTY)
-            continue
-        scores.append(o.rms_error / d + (COLLISION_PENALTY if o.collided else 0.0))
-    return float(np.mean(scores)) if scores else math.inf
+    """The tuning objective of these runs: the mean of ln(10⁻³ + :func:`score`)
+    (:func:`flexfollow.bench.tune.objective`)."""
+    return tune.objective([score(o) for o in outcomes])
 
 
 def _params(p: dict[str, Any]) -> tuple[tuple[str, Any], ...]:
@@ -513,9 +512,15 @@ def _method(bench: dict[str, Any]) -> list[str]:
         "CMA-ES generations). CMA-ES needs no gradient, tolerates the non-smooth",
         "objective of a closed-loop simulation and is invariant to the scaling of the",
         "ranges; Optuna's TPE would spend its first ten trials on random sampling, most",
-        "of an 8·n budget for a one- or two-parameter baseline. Objective: the mean of",
-        "RMS error / D (+5 per collision, +10 per failed run) over the training set",
-        f"{training}; every other situation, and every evaluation seed, is held out.",
+        "of an 8·n budget for a one- or two-parameter baseline. Objective: the mean",
+        "over the training set of ln(10⁻³ + s), s = RMS error / D (+5 per collision;",
+        "10 for a failed run): the log of the geometric mean, so that the same relative",
+        "improvement counts the same in every training run, as the verdicts, which",
+        "compare within a column, count it. A plain mean of s lets the largest-error run",
+        "decide: with it (this suite's first run, on three transient situations) tuned",
+        "flexfollow was 3-4 times worse than its defaults in the steady-state columns.",
+        f"Training set: {training}; every other situation, and every evaluation seed, is",
+        "held out.",
         "The tuned configuration is the best evaluated, the defaults included. The",
         "same tuner is `flexfollow tune SCENARIO`.",
         "",
@@ -778,7 +783,7 @@ def write(bench: dict[str, Any], out_dir: Path) -> list[Path]:
 
 def figure(bench: dict[str, Any]) -> Any:
     """Bars: mean RMS error / D over the held-out situations, per controller and vehicle
-    (collisions and failures count as in the tuning objective)."""
+    (collisions and failures scored as in the tuning, :func:`score`)."""
     from matplotlib.figure import Figure
 
     held_out = [s for s in bench["situations"] if s not in bench["tuning_situations"]]
@@ -797,7 +802,7 @@ def figure(bench: dict[str, Any]) -> Any:
                 and o["vehicle"] == vehicle
                 and (o["situation"] in held_out or not held_out)
             ]
-            values.append(objective(rows) if rows else np.nan)
+            values.append(float(np.mean([score(o) for o in rows])) if rows else np.nan)
         x = np.arange(len(labels)) + (j - (len(vehicles) - 1) / 2) * width
         ax.bar(x, values, width, label=vehicle)
     ax.set_xticks(np.arange(len(labels)), labels, rotation=30, ha="right")

@@ -19,6 +19,19 @@ search runs in two coordinates, the second ignored, as ``cma`` needs two) until 
 are reached, the last generation completed (so at most λ − 1 more). The
 result is the best configuration evaluated, the defaults included: tuning
 never reports a configuration worse on its own objective than the defaults.
+
+**Objective** (:func:`objective`). Each run scores s = RMS error / D, plus
+:data:`COLLISION_PENALTY` when the follower entered the keep-out, or
+:data:`FAILURE_PENALTY` for a failed or unscored run (:func:`run_score`). The
+objective is the mean of ln(s₀ + s) over the training runs, s₀ =
+:data:`OBJECTIVE_FLOOR`: the log of the geometric mean. A mean of s would let
+the largest-error run decide, so a 0.3 m steady state next to a 10 m transient
+counts for nothing and the tuner trades it away (suite v2's first run: tuned
+flexfollow 3-4 times worse than its defaults on the straight, sustained-turn and
+cross-current columns, better in 3 of 44). The mean of logs rates the same
+relative improvement equally in every run, as the report's verdicts, which
+compare within a column, rate it; s₀ (3 cm at D = 30 m) keeps a run already
+at the noise floor from dominating instead.
 """
 
 from __future__ import annotations
@@ -39,6 +52,32 @@ BUDGET_PER_PARAMETER = 8
 
 SIGMA0 = 0.25
 """CMA-ES initial step size in the unit cube."""
+
+COLLISION_PENALTY = 5.0
+"""Added to a run's RMS error / D when the follower entered the keep-out."""
+
+FAILURE_PENALTY = 10.0
+"""The score of a run that failed or could not be scored."""
+
+OBJECTIVE_FLOOR = 1e-3
+"""s₀ of :func:`objective`: RMS error / D below which a run counts as perfect."""
+
+
+def run_score(rms_error: float | None, distance: float, *, collided: bool, failed: bool) -> float:
+    """One run's score: RMS error / D [-], +:data:`COLLISION_PENALTY` if it
+    collided; :data:`FAILURE_PENALTY` if it failed or its RMS is missing or not
+    finite."""
+    if failed or rms_error is None or not math.isfinite(rms_error):
+        return FAILURE_PENALTY
+    return rms_error / distance + (COLLISION_PENALTY if collided else 0.0)
+
+
+def objective(scores: Sequence[float]) -> float:
+    """The tuning objective of runs scored by :func:`run_score`: the mean of
+    ln(:data:`OBJECTIVE_FLOOR` + s) (module docstring); +inf for no runs."""
+    if not scores:
+        return math.inf
+    return math.fsum(math.log(OBJECTIVE_FLOOR + s) for s in scores) / len(scores)
 
 
 @dataclass(frozen=True)
@@ -362,9 +401,11 @@ def run_scenario_task(task: ScenarioTask) -> dict[str, Any]:
 
 
 def _score_of(outcome: Mapping[str, Any], distance: float) -> float:
-    if outcome["error"] is not None or outcome["rms_error"] is None:
-        return 10.0
-    return float(outcome["rms_error"]) / distance + (5.0 if outcome["collided"] else 0.0)
+    rms = outcome["rms_error"]
+    failed = outcome["error"] is not None
+    collided = bool(outcome["collided"])
+    value = None if rms is None else float(rms)
+    return run_score(value, distance, collided=collided, failed=failed)
 
 
 @dataclass(frozen=True)
@@ -429,11 +470,11 @@ def tune_scenario(
 ) -> TuneReport:
     """Tune the one follower of a scenario file (``flexfollow tune``).
 
-    The objective is the bench's (:func:`flexfollow.bench.suite.objective`)
-    over ``seeds`` runs with seeds scenario seed + 1 … + ``seeds``: RMS of the
-    true formation error over [``window_start``, end] / D (default start:
-    20 % of the run), +5 when the follower came within ``keep_out`` of its
-    leader (default 0.1·D), +10 for a failed run. The before/after scores are
+    The objective is the bench's (:func:`objective`, the mean of ln(s₀ + s))
+    over ``seeds`` runs with seeds scenario seed + 1 … + ``seeds``, each scored
+    s = RMS of the true formation error over [``window_start``, end] / D
+    (default start: 20 % of the run), +5 when the follower came within
+    ``keep_out`` of its leader (default 0.1·D); 10 for a failed run. The before/after scores are
     of the scenario's own seed, which the tuning never sees.
 
     Raises:
@@ -499,7 +540,7 @@ def tune_scenario(
             done += len(tasks)
             k = len(train)
             return [
-                float(np.mean([_score_of(o, follow.distance_m) for o in outs[i * k : (i + 1) * k]]))
+                objective([_score_of(o, follow.distance_m) for o in outs[i * k : (i + 1) * k]])
                 for i in range(len(requests))
             ]
 
