@@ -303,3 +303,37 @@ def test_the_benchmark_s_vehicles_are_the_registry_s() -> None:
     source = Path(situations.__file__).read_text(encoding="utf-8")
     models = [m for m in ("usv", "auv", "multirotor", "simple_marine") if f"vehicles.{m}" in source]
     assert models == []
+
+
+def test_tuning_tallies_count_tuned_against_defaults_in_training_and_held_out_columns() -> None:
+    """Synthetic: the tuned row is better on every seed of the held-out column,
+    worse on every seed of the training column, equal in the third column."""
+    outcomes, cells = [], []
+    errors = {"sharp_turn": (1.0, 1.5), "straight": (1.0, 0.5), "survey": (2.0, 2.0)}
+    for sit, (default, tuned) in errors.items():
+        for label, base in (("x", default), ("x@tuned", tuned)):
+            cells.append({"label": label, "controller": "x", "vehicle": "otter", "situation": sit})
+            for seed in range(5):
+                jitter = 0.01 * seed  # the same per seed in both rows: a paired design
+                outcomes.append(
+                    {
+                        "label": label,
+                        "vehicle": "otter",
+                        "situation": sit,
+                        "seed": seed,
+                        "collided": False,
+                        "rms_error": base + jitter,
+                    }
+                )
+    bench = {
+        "cells": cells,
+        "outcomes": outcomes,
+        "vehicles": ["otter"],
+        "situations": list(errors),
+        "tuning_situations": ["sharp_turn"],
+    }
+    t = suite.tuning_tallies(bench)["x"]
+    assert t["training"] == {"win": 0, "tie": 0, "loss": 1}
+    assert t["held_out"] == {"win": 1, "tie": 1, "loss": 0}
+    text = "\n".join(suite._tuning_lines(bench))
+    assert "| x | 0 / 0 / 1 | 1 / 1 / 0 |" in text

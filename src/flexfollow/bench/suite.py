@@ -396,6 +396,48 @@ def verdicts(bench: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def tuning_tallies(bench: dict[str, Any]) -> dict[str, dict[str, dict[str, int]]]:
+    """Per controller with a tuned row: its ``@tuned`` configuration against its
+    defaults (:func:`compare`, paired over the seeds) in the training situations'
+    columns (``"training"``: held-out seeds only) and in the held-out situations'
+    (``"held_out"``). A tuner that generalises wins or ties in the held-out columns."""
+    labels = set(dict.fromkeys(c["label"] for c in bench["cells"]))
+    out: dict[str, dict[str, dict[str, int]]] = {}
+    for name in dict.fromkeys(c["controller"] for c in bench["cells"]):
+        if f"{name}@tuned" not in labels or name not in labels:
+            continue
+        t = {k: {"win": 0, "tie": 0, "loss": 0} for k in ("training", "held_out")}
+        for vehicle in bench["vehicles"]:
+            for sit in bench["situations"]:
+                if not _per_seed(bench, name, vehicle, sit):
+                    continue
+                v = compare(bench, f"{name}@tuned", name, vehicle, sit)["verdict"]
+                t["training" if sit in bench["tuning_situations"] else "held_out"][v] += 1
+        out[name] = t
+    return out
+
+
+def _tuning_lines(bench: dict[str, Any]) -> list[str]:
+    lines = [
+        "## Does the tuning generalise?",
+        "",
+        "Each controller's tuned configuration against its own defaults, paired over the",
+        "evaluation seeds (the verdict rule above): in the columns of the training",
+        "situations (†, on seeds the tuner never saw) and in the held-out situations.",
+        "",
+        "| controller | training situations: wins / ties / losses "
+        "| held out: wins / ties / losses |",
+        "|---|---|---|",
+    ]
+    for name, t in tuning_tallies(bench).items():
+        a, b = (
+            " / ".join(str(t[k][v]) for v in ("win", "tie", "loss"))
+            for k in ("training", "held_out")
+        )
+        lines.append(f"| {name} | {a} | {b} |")
+    return [*lines, ""]
+
+
 def _head(label: str) -> str:
     """A row label without its configuration tag: ``px4+safe@tuned`` → ``px4+safe``."""
     return label.split("@", 1)[0]
@@ -659,6 +701,7 @@ def markdown(bench: dict[str, Any]) -> str:
                 lines.append("| *oracle (physical limit)* | " + " | ".join(refs) + " |")
             lines.append("")
     lines += _verdict_lines(bench)
+    lines += _tuning_lines(bench)
     lines += _reading()
     lines += _controllers(bench)
     return "\n".join(lines)
