@@ -337,3 +337,27 @@ def test_tuning_tallies_count_tuned_against_defaults_in_training_and_held_out_co
     assert t["held_out"] == {"win": 1, "tie": 1, "loss": 0}
     text = "\n".join(suite._tuning_lines(bench))
     assert "| x | 0 / 0 / 1 | 1 / 1 / 0 |" in text
+
+
+@pytest.mark.parametrize("kind", list(VehicleKind))
+def test_every_situations_leader_is_a_scenario_behaviour_of_the_leaders_registry(
+    kind: VehicleKind,
+) -> None:
+    """The bench's leaders come from the registry a scenario file uses: each is an
+    instance of its LEADERS entry's table, survives a round trip through that
+    table's validation (as a file's ``behaviour`` would) and builds the leader."""
+    from flexfollow.registry import LEADERS
+    from flexfollow.scenario.behaviours import steered
+
+    for sit in Situation:
+        sc = situations._scene(sit, kind, 0, False)
+        beh = sc.behaviour
+        entry = LEADERS[beh.kind]
+        assert isinstance(beh, entry.table)
+        assert entry.table.model_validate(beh.model_dump()) == beh
+        body = sc.leader()
+        if entry.prescribed:
+            assert body.trajectory is not None and body.vehicle is None
+        else:
+            assert body.controller is not None
+            assert type(body.controller) is type(steered(beh))

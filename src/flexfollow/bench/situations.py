@@ -38,6 +38,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -45,9 +47,9 @@ from numpy.typing import ArrayLike
 from flexfollow.controller import Controller
 from flexfollow.geometry import formation_vector, leader_frame
 from flexfollow.parameters import Formation, Limits
-from flexfollow.registry import VEHICLES
+from flexfollow.registry import LEADERS, VEHICLES
+from flexfollow.scenario.behaviours import steered, trajectory
 from flexfollow.sim.disturbances import GnssNoise, OceanCurrent, Wind
-from flexfollow.sim.leaders import Circle, Lawnmower, Scripted, ScriptEntry, WaypointRoute
 from flexfollow.sim.links import LeaderLink
 from flexfollow.sim.world import Body, FormationChange, World
 from flexfollow.state import VehicleState
@@ -255,6 +257,9 @@ class _Scene:
 
     leader: Callable[[], Body]
     """Builds a fresh leader body (controllers hold state)."""
+    behaviour: Any
+    """The leader's behaviour as a scenario file gives it: an instance of its
+    :data:`flexfollow.registry.LEADERS` entry's table, which builds the leader."""
     formation: Formation
     schedule: tuple[FormationChange, ...]
     link: Callable[[], LeaderLink | None]
@@ -285,19 +290,28 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
     nav: Callable[[], GnssNoise | None] = lambda: None  # noqa: E731
     event: float | None = None
 
-    def pts(waypoints: list[tuple[float, float]]) -> np.ndarray:
-        return np.array([[n, e, z] for n, e in waypoints]) if not planar else np.array(waypoints)
+    def behaviour(kind: str, **fields: Any) -> Any:
+        """The leader's behaviour table, validated as a scenario file's would be."""
+        return LEADERS[kind].table.model_validate({"kind": kind, **fields})
 
-    def route(
-        waypoints: list[tuple[float, float]], lookahead: float = p.lookahead
-    ) -> Callable[[], Body]:
+    def steering(beh: Any) -> Callable[[], Body]:
+        """A leader vehicle of the follower's type that the behaviour steers."""
+
         def make() -> Body:
-            ctrl = WaypointRoute(pts(waypoints), u, lookahead, max(5.0, 0.4 * lookahead))
-            return Body("leader", p.factory(), ctrl, position=np.array([0.0, 0.0, z]), speed=u)
+            position = np.array([0.0, 0.0, z])
+            return Body("leader", p.factory(), steered(beh), position=position, speed=u)
 
         return make
 
-    leader = route([(0.0, 0.0), (length, 0.0)])
+    def route(
+        waypoints: list[tuple[float, float]], lookahead: float = p.lookahead
+    ) -> tuple[Callable[[], Body], Any]:
+        wps = [(n, e) if planar else (n, e, z) for n, e in waypoints]
+        beh = behaviour("route", waypoints_ned_m=wps, speed_mps=u, lookahead_m=lookahead,
+                        acceptance_radius_m=max(5.0, 0.4 * lookahead))  # fmt: skip
+        return steering(beh), beh
+
+    leader, leader_behaviour = route([(0.0, 0.0), (length, 0.0)])
     if situation is Situation.STRAIGHT:
         duration = 250.0
     elif situation is Situation.STEPS:
@@ -310,7 +324,11 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
         )
     elif situation is Situation.SUSTAINED_TURN:
         radius = 5.0 * dist
-        circle = Circle((radius, 0.0, z), radius, u, clockwise=True, start_angle_deg=180.0)
+        leader_behaviour = behaviour(
+            "circle", centre_ned_m=(radius, 0.0, z), radius_m=radius, speed_mps=u,
+            clockwise=True, start_angle_deg=180.0,
+        )  # fmt: skip
+        circle = trajectory(leader_behaviour, (0.0, 0.0, z), Path)
 
         def leader() -> Body:
             return Body("leader", trajectory=circle)
@@ -319,7 +337,9 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
     elif situation is Situation.SHARP_TURN:
         event = 170.0
         turn_at = u * event
-        leader = route([(0.0, 0.0), (turn_at, 0.0), (turn_at, length)], 0.5 * p.lookahead)
+        leader, leader_behaviour = route(
+            [(0.0, 0.0), (turn_at, 0.0), (turn_at, length)], 0.5 * p.lookahead
+        )
         duration = 350.0
     elif situation is Situation.RECKLESS_BEARING:
         duration = 300.0
@@ -329,13 +349,12 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
     elif situation is Situation.STOP_RESTART:
         event = stop = 150.0
 
-        def leader() -> Body:
-            script = Scripted([
-                ScriptEntry(0.0, 0.0, u, depth=z if not planar else None),
-                ScriptEntry(stop, 0.0, 0.0),
-                ScriptEntry(250.0, 0.0, u),
-            ])  # fmt: skip
-            return Body("leader", p.factory(), script, position=np.array([0.0, 0.0, z]), speed=u)
+        leader_behaviour = behaviour("scripted", orders=[
+            {"t_s": 0.0, "course_deg": 0.0, "speed_mps": u, "depth_m": None if planar else z},
+            {"t_s": stop, "course_deg": 0.0, "speed_mps": 0.0},
+            {"t_s": 250.0, "course_deg": 0.0, "speed_mps": u},
+        ])  # fmt: skip
+        leader = steering(leader_behaviour)
 
         duration = 400.0
     elif situation is Situation.DEGRADED_LINK:
@@ -344,7 +363,7 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
         )
         event = 200.0
         turn_at = u * event
-        leader = route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)])
+        leader, leader_behaviour = route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)])
         duration = 400.0
     elif situation is Situation.CROSS_CURRENT:
         flow = np.array([0.0, 0.3 * u, 0.0]) * (2.0 if kind is VehicleKind.MULTIROTOR else 1.0)
@@ -357,7 +376,7 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
         nav = lambda: GnssNoise(1.5, 3.0, seed=seed_of(seed, "nav"), time_constant=20.0)  # noqa: E731
         event = 200.0
         turn_at = u * event
-        leader = route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)])
+        leader, leader_behaviour = route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)])
         duration = 350.0
     elif situation is Situation.MOOS_TURN:
         # The MOOS-IvP BHV_Trail example: 2 m/s north for 400 m, a 90° right
@@ -366,7 +385,7 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
         formation = Formation(dist, 270.0)
         event = 200.0
         leg = u * event
-        leader = route([(0.0, 0.0), (leg, 0.0), (leg, leg)], 0.5 * p.lookahead)
+        leader, leader_behaviour = route([(0.0, 0.0), (leg, 0.0), (leg, leg)], 0.5 * p.lookahead)
         duration = 2.0 * event
     elif situation is Situation.SURVEY:
         # A lawnmower survey: legs of 130 s at U, 3·D apart, turning to starboard;
@@ -374,11 +393,12 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
         event = 130.0
         spacing = 3.0 * dist
 
-        def leader() -> Body:
-            origin = (0.0, 0.0, z) if not planar else (0.0, 0.0)
-            mower = Lawnmower(origin, 0.0, u * event, spacing, 3, u, lookahead=p.lookahead,
-                              acceptance_radius=max(5.0, 0.4 * p.lookahead))  # fmt: skip
-            return Body("leader", p.factory(), mower, position=np.array([0.0, 0.0, z]), speed=u)
+        leader_behaviour = behaviour(
+            "lawnmower", origin_ned_m=(0.0, 0.0, z) if not planar else (0.0, 0.0),
+            heading_deg=0.0, leg_length_m=u * event, spacing_m=spacing, legs=3, speed_mps=u,
+            lookahead_m=p.lookahead, acceptance_radius_m=max(5.0, 0.4 * p.lookahead),
+        )  # fmt: skip
+        leader = steering(leader_behaviour)
 
         duration = 400.0
     else:  # pragma: no cover - every member is handled above
@@ -409,7 +429,8 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
 
     if quick:
         duration = ASSEMBLE + 0.5 * (duration - ASSEMBLE)
-    return _Scene(leader, formation, schedule, link, current, wind, nav, duration, event, planar)
+    return _Scene(leader, leader_behaviour, formation, schedule, link, current, wind, nav,
+                  duration, event, planar)  # fmt: skip
 
 
 @functools.lru_cache(maxsize=256)
