@@ -823,3 +823,31 @@ def test_the_single_candidate_turn_check_matches_the_grid_version(seed: int) -> 
         assert np.array_equal(a, b) and act_a is act_b, k
         changed += act_a is SafetyAction.FILTERED
     assert 10 < changed < 290  # both outcomes occur
+
+
+def test_a_wrapper_is_reformable_exactly_when_what_it_wraps_is() -> None:
+    """A schedule around a SafeController whose controller holds no formation is
+    refused when the body is built (it used to fail with TypeError at the first
+    change, mid-run); around a reformable one the change reaches the controller."""
+    from flexfollow.controller import Reformable
+    from flexfollow.sim.world import Body, FormationChange
+    from flexfollow.vehicles.multirotor import MultirotorModel
+
+    class Fixed:  # a Controller with no formation reference
+        def update(self, t: float, own: VehicleState, leader: LeaderInput) -> Command:
+            return Command.from_velocity(t, np.zeros(3))
+
+    cfg, lim = SafetyConfig(radius=5.0), Limits(3.0)
+    plain = SafeController(Fixed(), cfg, lim)
+    assert not isinstance(plain, Reformable) and not hasattr(plain, "set_formation")
+    schedule = (FormationChange(Formation(20.0, 90.0), time=10.0),)
+    with pytest.raises(ValueError, match="schedule needs a controller"):
+        Body("f", MultirotorModel(), plain, leader="l", schedule=schedule)
+
+    inner = Reckless(20.0, 3.0)
+    wrapped = SafeController(inner, cfg, lim)
+    assert isinstance(wrapped, Reformable) and isinstance(wrapped, SafeController)
+    Body("f", MultirotorModel(), wrapped, leader="l", schedule=schedule)
+    wrapped.set_formation(Formation(25.0, 45.0))
+    assert inner.formation == Formation(25.0, 45.0)
+    assert wrapped.formation == Formation(25.0, 45.0)

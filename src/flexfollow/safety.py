@@ -41,6 +41,7 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from itertools import combinations
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -1435,9 +1436,23 @@ class SafeController:
         planar: surface vehicle.
 
     Attributes ``filtered``, ``infeasible`` count steps.
+
+    The wrapper is :class:`~flexfollow.controller.Reformable` (has
+    ``set_formation``, which a body's schedule needs) exactly when the wrapped
+    controller is: constructing it around one returns a
+    :class:`ReformableSafeController`, so ``Body(schedule=...)`` refuses a
+    wrapper it could not reform when the body is built, not at the first change.
     """
 
     accepts_neighbours = True
+
+    def __new__(cls, controller: Controller, *args: Any, **kwargs: Any) -> SafeController:
+        chosen = (
+            ReformableSafeController
+            if cls is SafeController and isinstance(controller, Reformable)
+            else cls
+        )
+        return super().__new__(chosen)
 
     def __init__(
         self, controller: Controller, config: SafetyConfig, limits: Limits, *, planar: bool = False
@@ -1479,19 +1494,6 @@ class SafeController:
         not a :class:`~flexfollow.controller.FormationKeeper`)."""
         return None if self._keeper is None else self._keeper.formation
 
-    def set_formation(self, formation: Formation) -> None:
-        """Pass a reference change to the wrapped controller.
-
-        Raises:
-            TypeError: the wrapped controller holds no formation reference.
-        """
-        if self._reformable is None:
-            raise TypeError(
-                f"SafeController: the wrapped {type(self.controller).__name__} has no "
-                "formation reference to change (flexfollow.controller.Reformable)"
-            )
-        self._reformable.set_formation(formation)
-
     def update(
         self,
         t: float,
@@ -1528,3 +1530,14 @@ class SafeController:
             cmd.t, out, status=cmd.status, guidance=cmd.guidance,
             fallback_course=cmd.course, acceleration=acc, safety=action,
         )  # fmt: skip
+
+
+class ReformableSafeController(SafeController):
+    """A :class:`SafeController` around a :class:`~flexfollow.controller.Reformable`
+    controller (what ``SafeController(...)`` returns for one): it passes a
+    schedule's reference changes on."""
+
+    def set_formation(self, formation: Formation) -> None:
+        """Pass a reference change to the wrapped controller."""
+        assert self._reformable is not None  # chosen by SafeController.__new__
+        self._reformable.set_formation(formation)
