@@ -597,8 +597,9 @@ def command(
     console.print(table)
     r = report.result
     console.print(
-        f"objective {r.default_score:.4f} → {r.score:.4f} over training seeds "
-        f"{', '.join(map(str, report.training_seeds))} ({len(r.trials)} evaluations)"
+        f"objective {r.default_score:.4f} → {r.score:.4f} (mean ln(0.001 + RMS/D), lower is "
+        f"better) over training seeds {', '.join(map(str, report.training_seeds))} "
+        f"({len(r.trials)} evaluations)"
     )
     console.print("\nPaste into the scenario file:\n")
     console.print(report.snippet(), markup=False, highlight=False)
