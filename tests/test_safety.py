@@ -851,3 +851,25 @@ def test_a_wrapper_is_reformable_exactly_when_what_it_wraps_is() -> None:
     wrapped.set_formation(Formation(25.0, 45.0))
     assert inner.formation == Formation(25.0, 45.0)
     assert wrapped.formation == Formation(25.0, 45.0)
+
+
+def test_both_wrappers_copy_and_pickle_and_the_reformable_one_needs_a_reformable_inner() -> None:
+    import copy
+    import pickle
+
+    from flexfollow.safety import ReformableSafeController
+
+    cfg, lim = SafetyConfig(radius=5.0), Limits(3.0)
+    for inner in (Reckless(20.0, 3.0), Follower(Formation(20.0, 90.0), Gains.paper(), lim)):
+        w = SafeController(inner, cfg, lim)
+        for twin in (copy.copy(w), copy.deepcopy(w), pickle.loads(pickle.dumps(w))):
+            assert type(twin) is type(w) is ReformableSafeController
+            twin.set_formation(Formation(22.0, 80.0))
+            assert twin.formation == Formation(22.0, 80.0)
+    with pytest.raises(TypeError, match="no formation reference"):
+        ReformableSafeController(_Still(), cfg, lim)
+
+
+class _Still:
+    def update(self, t: float, own: VehicleState, leader: LeaderInput) -> Command:
+        return Command.from_velocity(t, np.zeros(3))

@@ -1442,11 +1442,15 @@ class SafeController:
     controller is: constructing it around one returns a
     :class:`ReformableSafeController`, so ``Body(schedule=...)`` refuses a
     wrapper it could not reform when the body is built, not at the first change.
+    A subclass of this class is what it is: derive from
+    :class:`ReformableSafeController` for a reformable one.
     """
 
     accepts_neighbours = True
 
-    def __new__(cls, controller: Controller, *args: Any, **kwargs: Any) -> SafeController:
+    def __new__(cls, *args: Any, **kwargs: Any) -> SafeController:
+        # copy and pickle call cls.__new__(cls) with no arguments: the class is kept
+        controller = args[0] if args else kwargs.get("controller")
         chosen = (
             ReformableSafeController
             if cls is SafeController and isinstance(controller, Reformable)
@@ -1475,9 +1479,6 @@ class SafeController:
         )
         self._keeper: FormationKeeper | None = (
             controller if isinstance(controller, FormationKeeper) else None
-        )
-        self._reformable: Reformable | None = (
-            controller if isinstance(controller, Reformable) else None
         )
 
     @property
@@ -1537,7 +1538,18 @@ class ReformableSafeController(SafeController):
     controller (what ``SafeController(...)`` returns for one): it passes a
     schedule's reference changes on."""
 
+    def __init__(
+        self, controller: Controller, config: SafetyConfig, limits: Limits, *, planar: bool = False
+    ) -> None:
+        if not isinstance(controller, Reformable):
+            raise TypeError(
+                f"ReformableSafeController: the wrapped {type(controller).__name__} has no "
+                "formation reference to change (flexfollow.controller.Reformable: "
+                "set_formation); wrap it in a SafeController"
+            )
+        super().__init__(controller, config, limits, planar=planar)
+        self._target: Reformable = controller
+
     def set_formation(self, formation: Formation) -> None:
         """Pass a reference change to the wrapped controller."""
-        assert self._reformable is not None  # chosen by SafeController.__new__
-        self._reformable.set_formation(formation)
+        self._target.set_formation(formation)

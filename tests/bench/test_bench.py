@@ -143,12 +143,36 @@ def test_objective_penalises_collisions_and_failures() -> None:
     good = Outcome(**base, vehicle="otter", rms_error=3.0)  # D = 30 m → 0.1
     hit = Outcome(**base, vehicle="otter", rms_error=3.0, collided=True)
     fail = Outcome(**base, vehicle="otter", error="boom")
-    floor = tune.OBJECTIVE_FLOOR
-    assert suite.objective([good]) == pytest.approx(math.log(floor + 0.1))
-    assert suite.objective([hit]) == pytest.approx(math.log(floor + 5.1))
-    assert suite.objective([fail]) == pytest.approx(math.log(floor + 10.0))
+
+    def squash(rms_over_d: float) -> float:
+        m = math.log1p(rms_over_d / tune.OBJECTIVE_FLOOR)
+        return m / (1.0 + m)
+
+    assert suite.objective([good]) == pytest.approx(squash(0.1))
+    assert suite.objective([hit]) == pytest.approx(1.0 + squash(0.1))
+    assert suite.objective([fail]) == pytest.approx(1.0 + squash(10.0))
     assert suite.objective([good]) < suite.objective([hit]) < suite.objective([fail])
     assert suite.objective([]) == math.inf
+    # the report's figure keeps the plain score: RMS / D, +5 per collision, 10 failed
+    assert [suite.score(o) for o in (good, hit, fail)] == pytest.approx([0.1, 5.1, 10.0])
+
+
+def test_no_tracking_gain_in_the_other_runs_buys_a_collision() -> None:
+    """Four training runs: one collision with the other three perfect is worse
+    than no collision with those three at 1 D; one collision is better than two."""
+    base = {"controller": "x", "label": "x", "seed": 0, "vehicle": "otter"}
+    d = PROFILES[VehicleKind.OTTER].distance
+
+    def run(rms_over_d: float, collided: bool = False) -> Outcome:
+        return Outcome(**base, situation="straight", rms_error=rms_over_d * d, collided=collided)
+
+    colliding = [run(0.1, collided=True), run(0.0), run(0.0), run(0.0)]
+    clean_but_poor = [run(0.1), run(1.0), run(1.0), run(1.0)]
+    assert suite.objective(clean_but_poor) < suite.objective(colliding)
+    twice = [run(0.0, collided=True), run(0.0, collided=True), run(0.0), run(0.0)]
+    assert suite.objective(colliding) < suite.objective(twice)
+    failed = Outcome(**base, situation="straight", error="boom")
+    assert suite.objective([run(5.0, collided=True)]) < suite.objective([failed]) < 2.0
 
 
 def test_objective_rates_a_relative_improvement_the_same_in_every_run() -> None:
@@ -163,15 +187,19 @@ def test_objective_rates_a_relative_improvement_the_same_in_every_run() -> None:
             Outcome(**base, situation="sharp_turn", rms_error=transient),
         ]
 
-    start = suite.objective(runs(0.3, 30.0))
-    steady_gain = start - suite.objective(runs(0.15, 30.0))
-    transient_gain = start - suite.objective(runs(0.3, 15.0))
+    def mean_log(rows: list[Outcome]) -> float:  # undo the squash m / (1 + m)
+        q = suite.objective(rows)
+        return q / (1.0 - q)
+
+    start = mean_log(runs(0.3, 30.0))
+    steady_gain = start - mean_log(runs(0.15, 30.0))
+    transient_gain = start - mean_log(runs(0.3, 15.0))
     f = tune.OBJECTIVE_FLOOR  # D = 30 m: 0.01 D → 0.005 D, 1 D → 0.5 D
     assert steady_gain == pytest.approx(0.5 * math.log((f + 0.01) / (f + 0.005)))
     assert transient_gain == pytest.approx(0.5 * math.log((f + 1.0) / (f + 0.5)))
     assert steady_gain > 0.85 * transient_gain  # a plain mean of RMS / D: 0.01 times
     # a trade that halves the transient at the price of a steady state 3 times worse loses
-    assert suite.objective(runs(0.9, 15.0)) > start
+    assert suite.objective(runs(0.9, 15.0)) > suite.objective(runs(0.3, 30.0))
 
 
 def test_the_training_set_holds_a_steady_state_situation() -> None:

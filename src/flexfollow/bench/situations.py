@@ -275,6 +275,11 @@ ASSEMBLE = 100.0
 """The evaluation window opens this long after the start [s]."""
 
 
+def _no_files(name: str) -> Path:
+    """The ``resolve`` of a bench behaviour: no situation reads a file."""
+    raise ValueError(f"a benchmark situation reads no files, asked for {name!r}")
+
+
 def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _Scene:
     p = PROFILES[kind]
     u, dist = p.cruise, p.distance
@@ -328,7 +333,7 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
             "circle", centre_ned_m=(radius, 0.0, z), radius_m=radius, speed_mps=u,
             clockwise=True, start_angle_deg=180.0,
         )  # fmt: skip
-        circle = trajectory(leader_behaviour, (0.0, 0.0, z), Path)
+        circle = trajectory(leader_behaviour, (0.0, 0.0, z), _no_files)
 
         def leader() -> Body:
             return Body("leader", trajectory=circle)

@@ -10,8 +10,8 @@ Procedure (the same for every controller, so none gets more care):
    parameter, on the training set :data:`~flexfollow.bench.situations.TRAINING`
    (four situations, each with its own seed). The objective
    (:func:`objective`, :func:`flexfollow.bench.tune.objective`) is the mean
-   over those runs of ln(10⁻³ + s), s = RMS formation error / D, plus 5 for a
-   collision; s = 10 for a failed or unscored run.
+   number of those runs that collided or failed, then (breaking ties) the
+   mean of ln(1 + RMS formation error / (10⁻³ D)).
 2. **Evaluation**: the defaults and the tuned configuration (and, per
    baseline, each wrapper of :data:`~flexfollow.bench.runner.WRAPPERS`) on
    every situation and vehicle over the evaluation seeds
@@ -63,16 +63,21 @@ def is_subject(name: str) -> bool:
 
 
 def score(o: Outcome) -> float:
-    """A run's score (:func:`flexfollow.bench.tune.run_score`): RMS error / D of
-    its vehicle type, +5 if it collided; 10 if it failed."""
+    """A run's plain score (:func:`flexfollow.bench.tune.run_score`, the report's
+    figure): RMS error / D of its vehicle type, +5 if it collided; 10 if it failed."""
     d = PROFILES[VehicleKind(o.vehicle)].distance
     return tune.run_score(o.rms_error, d, collided=o.collided, failed=o.error is not None)
 
 
 def objective(outcomes: Iterable[Outcome]) -> float:
-    """The tuning objective of these runs: the mean of ln(10⁻³ + :func:`score`)
-    (:func:`flexfollow.bench.tune.objective`)."""
-    return tune.objective([score(o) for o in outcomes])
+    """The tuning objective of these runs (:func:`flexfollow.bench.tune.objective`):
+    the number that collided or failed, then the mean of ln(1 + RMS error / (10⁻³ D))."""
+    values = []
+    for o in outcomes:
+        d = PROFILES[VehicleKind(o.vehicle)].distance
+        values.append(tune.run_value(o.rms_error, d, collided=o.collided,
+                                     failed=o.error is not None))  # fmt: skip
+    return tune.objective(values)
 
 
 def _params(p: dict[str, Any]) -> tuple[tuple[str, Any], ...]:
@@ -211,6 +216,7 @@ def run_suite(
         "training": [[str(s), k] for s, k in training],
         "tuning_situations": list(dict.fromkeys(str(s) for s, _ in training)),
         "budget_per_parameter": factor,
+        "objective": tune.OBJECTIVE_TEXT,
         "nominal_link": NOMINAL_LINK,
         "situations": [str(s) for s in situations],
         "vehicles": [str(v) for v in vehicles],
@@ -554,15 +560,21 @@ def _method(bench: dict[str, Any]) -> list[str]:
         "CMA-ES generations). CMA-ES needs no gradient, tolerates the non-smooth",
         "objective of a closed-loop simulation and is invariant to the scaling of the",
         "ranges; Optuna's TPE would spend its first ten trials on random sampling, most",
-        "of an 8·n budget for a one- or two-parameter baseline. Objective: the mean",
-        "over the training set of ln(10⁻³ + s), s = RMS error / D (+5 per collision;",
-        "10 for a failed run): the log of the geometric mean, so that the same relative",
-        "improvement counts the same in every training run, as the verdicts, which",
-        "compare within a column, count it. A plain mean of s lets the largest-error run",
-        "decide: with it (this suite's first run, on three transient situations) tuned",
-        "flexfollow was 3-4 times worse than its defaults in the steady-state columns.",
-        f"Training set: {training}; every other situation, and every evaluation seed, is",
-        "held out.",
+        "of an 8·n budget for a one- or two-parameter baseline. Objective: the",
+        f"{bench.get('objective', 'mean RMS/D over the training runs, +5 per collision')}.",
+        "No tracking gain buys a collision; the log (of the geometric mean) makes the",
+        "same relative improvement count the same in every training run, as the",
+        "verdicts, which compare within a column, count it. Training set:",
+        f"{training}; every other situation, and every evaluation seed, is held out.",
+        "Until 2026-12-18 the objective was the plain mean of RMS / D (+5 per collision)",
+        "over sharp_turn, steps and degraded_link: the largest-error run decided, and",
+        "tuned flexfollow came out 3-4 times worse than its defaults in the steady-state",
+        "columns (straight, sustained turn, cross current), better than them in 3 of 44",
+        "columns and worse in 22, while every baseline's tuning won more columns than it",
+        "lost. cross_current joined the training set then, chosen because of that",
+        'result, and so left the held-out columns; the table "Does the tuning',
+        "generalise?\" below shows every controller's tuned configuration against its",
+        "defaults under this rule. The earlier run's tables are in git history.",
         "The tuned configuration is the best evaluated, the defaults included. The",
         "same tuner is `flexfollow tune SCENARIO`.",
         "",

@@ -20,18 +20,20 @@ are reached, the last generation completed (so at most λ − 1 more). The
 result is the best configuration evaluated, the defaults included: tuning
 never reports a configuration worse on its own objective than the defaults.
 
-**Objective** (:func:`objective`). Each run scores s = RMS error / D, plus
-:data:`COLLISION_PENALTY` when the follower entered the keep-out, or
-:data:`FAILURE_PENALTY` for a failed or unscored run (:func:`run_score`). The
-objective is the mean of ln(s₀ + s) over the training runs, s₀ =
-:data:`OBJECTIVE_FLOOR`: the log of the geometric mean. A mean of s would let
-the largest-error run decide, so a 0.3 m steady state next to a 10 m transient
-counts for nothing and the tuner trades it away (suite v2's first run: tuned
-flexfollow 3-4 times worse than its defaults on the straight, sustained-turn and
-cross-current columns, better in 3 of 44). The mean of logs rates the same
-relative improvement equally in every run, as the report's verdicts, which
-compare within a column, rate it; s₀ (3 cm at D = 30 m) keeps a run already
-at the noise floor from dominating instead.
+**Objective** (:func:`objective`). Lexicographic: first the number of
+training runs that collided (the follower entered the keep-out) or failed;
+then, among configurations with as many, the mean over the runs of
+ln(1 + RMS error / (s₀ D)) (:func:`run_value`, s₀ = :data:`OBJECTIVE_FLOOR`; a
+failed run at RMS / D = 10), squashed by m ↦ m / (1 + m) into [0, 1) so that it
+only breaks ties. No tracking gain elsewhere buys a collision. The mean of logs
+is the log of the geometric mean of the errors: it rates the same relative
+improvement alike in every run, as the report's verdicts, which compare within
+a column, rate it. A plain mean of RMS / D lets the largest-error run decide,
+so a 0.3 m steady state next to a 10 m transient counts for nothing and the
+tuner trades it away (suite v2's first run: tuned flexfollow 3-4 times worse
+than its defaults in the straight, sustained-turn and cross-current columns,
+better in 3 of 44). s₀ (3 cm at D = 30 m) keeps a run at the noise floor from
+dominating instead. CMA-ES uses only the ranking of the objective's values.
 """
 
 from __future__ import annotations
@@ -54,17 +56,18 @@ SIGMA0 = 0.25
 """CMA-ES initial step size in the unit cube."""
 
 COLLISION_PENALTY = 5.0
-"""Added to a run's RMS error / D when the follower entered the keep-out."""
+"""Added to a run's RMS error / D in its plain score (:func:`run_score`, the
+report's figure) when the follower entered the keep-out."""
 
 FAILURE_PENALTY = 10.0
-"""The score of a run that failed or could not be scored."""
+"""The plain score of a run that failed or could not be scored."""
 
 OBJECTIVE_FLOOR = 1e-3
-"""s₀ of :func:`objective`: RMS error / D below which a run counts as perfect."""
+"""s₀ of :func:`run_value`: RMS error / D below which a run counts as perfect."""
 
 
 def run_score(rms_error: float | None, distance: float, *, collided: bool, failed: bool) -> float:
-    """One run's score: RMS error / D [-], +:data:`COLLISION_PENALTY` if it
+    """One run's plain score: RMS error / D [-], +:data:`COLLISION_PENALTY` if it
     collided; :data:`FAILURE_PENALTY` if it failed or its RMS is missing or not
     finite."""
     if failed or rms_error is None or not math.isfinite(rms_error):
@@ -72,12 +75,38 @@ def run_score(rms_error: float | None, distance: float, *, collided: bool, faile
     return rms_error / distance + (COLLISION_PENALTY if collided else 0.0)
 
 
-def objective(scores: Sequence[float]) -> float:
-    """The tuning objective of runs scored by :func:`run_score`: the mean of
-    ln(:data:`OBJECTIVE_FLOOR` + s) (module docstring); +inf for no runs."""
-    if not scores:
+RunValue = tuple[float, bool]
+"""A run's part of the tuning objective: (ln(1 + RMS / (s₀ D)), collided or failed)."""
+
+
+def run_value(
+    rms_error: float | None, distance: float, *, collided: bool, failed: bool
+) -> RunValue:
+    """One run's term of the tuning objective (module docstring):
+    (ln(1 + RMS error / (:data:`OBJECTIVE_FLOOR` D)), whether it collided or
+    failed); a failed run, or a missing or non-finite RMS, at RMS / D =
+    :data:`FAILURE_PENALTY`."""
+    if failed or rms_error is None or not math.isfinite(rms_error):
+        return math.log1p(FAILURE_PENALTY / OBJECTIVE_FLOOR), True
+    return math.log1p(rms_error / distance / OBJECTIVE_FLOOR), bool(collided)
+
+
+def objective(values: Sequence[RunValue]) -> float:
+    """The tuning objective of runs valued by :func:`run_value`: the number that
+    collided or failed, plus m / (1 + m) of the mean m of their log terms (which
+    only breaks ties: module docstring); +inf for no runs."""
+    if not values:
         return math.inf
-    return math.fsum(math.log(OBJECTIVE_FLOOR + s) for s in scores) / len(scores)
+    m = math.fsum(v for v, _ in values) / len(values)
+    return sum(bad for _, bad in values) + m / (1.0 + m)
+
+
+OBJECTIVE_TEXT = (
+    "the number of training runs that collided or failed, then (breaking ties) the mean "
+    f"over the runs of ln(1 + RMS/({OBJECTIVE_FLOOR:g} D)), a failed run at RMS/D = "
+    f"{FAILURE_PENALTY:g}, squashed by m/(1 + m)"
+)
+"""The objective in words, as the reports state it."""
 
 
 @dataclass(frozen=True)
@@ -400,12 +429,12 @@ def run_scenario_task(task: ScenarioTask) -> dict[str, Any]:
     return out
 
 
-def _score_of(outcome: Mapping[str, Any], distance: float) -> float:
+def _value_of(outcome: Mapping[str, Any], distance: float) -> RunValue:
     rms = outcome["rms_error"]
     failed = outcome["error"] is not None
     collided = bool(outcome["collided"])
     value = None if rms is None else float(rms)
-    return run_score(value, distance, collided=collided, failed=failed)
+    return run_value(value, distance, collided=collided, failed=failed)
 
 
 @dataclass(frozen=True)
@@ -470,11 +499,12 @@ def tune_scenario(
 ) -> TuneReport:
     """Tune the one follower of a scenario file (``flexfollow tune``).
 
-    The objective is the bench's (:func:`objective`, the mean of ln(s₀ + s))
-    over ``seeds`` runs with seeds scenario seed + 1 … + ``seeds``, each scored
-    s = RMS of the true formation error over [``window_start``, end] / D
-    (default start: 20 % of the run), +5 when the follower came within
-    ``keep_out`` of its leader (default 0.1·D); 10 for a failed run. The before/after scores are
+    The objective is the bench's (:func:`objective`: the mean of each run's
+    :func:`run_value`, ln(10⁻³ + RMS / D), +10 for a collision) over ``seeds``
+    runs with seeds scenario seed + 1 … + ``seeds``; RMS of the true formation
+    error over [``window_start``, end] (default start: 20 % of the run), a
+    collision when the follower came within ``keep_out`` of its leader
+    (default 0.1·D). The before/after scores are
     of the scenario's own seed, which the tuning never sees.
 
     Raises:
@@ -540,7 +570,7 @@ def tune_scenario(
             done += len(tasks)
             k = len(train)
             return [
-                objective([_score_of(o, follow.distance_m) for o in outs[i * k : (i + 1) * k]])
+                objective([_value_of(o, follow.distance_m) for o in outs[i * k : (i + 1) * k]])
                 for i in range(len(requests))
             ]
 
@@ -597,8 +627,8 @@ def command(
     console.print(table)
     r = report.result
     console.print(
-        f"objective {r.default_score:.4f} → {r.score:.4f} (mean ln(0.001 + RMS/D), lower is "
-        f"better) over training seeds {', '.join(map(str, report.training_seeds))} "
+        f"objective {r.default_score:.4f} → {r.score:.4f} ({OBJECTIVE_TEXT}; lower is better) "
+        f"over training seeds {', '.join(map(str, report.training_seeds))} "
         f"({len(r.trials)} evaluations)"
     )
     console.print("\nPaste into the scenario file:\n")
