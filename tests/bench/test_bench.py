@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -375,7 +376,6 @@ def test_every_situations_leader_is_a_scenario_behaviour_of_the_leaders_registry
     instance of its LEADERS entry's table, survives a round trip through that
     table's validation (as a file's ``behaviour`` would) and builds the leader."""
     from flexfollow.registry import LEADERS
-    from flexfollow.scenario.behaviours import steered
 
     for sit in Situation:
         sc = situations._scene(sit, kind, 0, False)
@@ -386,6 +386,55 @@ def test_every_situations_leader_is_a_scenario_behaviour_of_the_leaders_registry
         body = sc.leader()
         if entry.prescribed:
             assert body.trajectory is not None and body.vehicle is None
-        else:
-            assert body.controller is not None
-            assert type(body.controller) is type(steered(beh))
+        else:  # a vehicle the behaviour steers (what it builds: the test below)
+            assert body.controller is not None and body.vehicle is not None
+
+
+def _direct_leader(sit: Situation, kind: VehicleKind) -> Any:
+    """The leader of ``sit`` built from the sim.leaders classes directly (how the
+    bench built it before it used the registry's tables): the cross-check."""
+    from flexfollow.sim.leaders import Circle, Lawnmower, Scripted, ScriptEntry, WaypointRoute
+    from flexfollow.sim.world import Body
+
+    p = PROFILES[kind]
+    u, d, z = p.cruise, p.distance, p.depth
+    planar = p.factory().planar
+
+    def route(wps: list[tuple[float, float]], look: float = p.lookahead) -> Any:
+        pts = np.array(wps) if planar else np.array([[n, e, z] for n, e in wps])
+        return WaypointRoute(pts, u, look, max(5.0, 0.4 * look))
+
+    ctrl: Any
+    if sit is Situation.SUSTAINED_TURN:
+        circle = Circle((5.0 * d, 0.0, z), 5.0 * d, u, clockwise=True, start_angle_deg=180.0)
+        return Body("leader", trajectory=circle)
+    if sit is Situation.SHARP_TURN:
+        ctrl = route([(0.0, 0.0), (170.0 * u, 0.0), (170.0 * u, 10_000.0)], 0.5 * p.lookahead)
+    elif sit in (Situation.DEGRADED_LINK, Situation.GNSS_NOISE):
+        a = 200.0 * u
+        ctrl = route([(0.0, 0.0), (a, 0.0), (a + 1000.0, 1000.0)])
+    elif sit is Situation.MOOS_TURN:
+        a = 200.0 * u
+        ctrl = route([(0.0, 0.0), (a, 0.0), (a, a)], 0.5 * p.lookahead)
+    elif sit is Situation.STOP_RESTART:
+        ctrl = Scripted([ScriptEntry(0.0, 0.0, u, depth=None if planar else z),
+                         ScriptEntry(150.0, 0.0, 0.0), ScriptEntry(250.0, 0.0, u)])  # fmt: skip
+    elif sit is Situation.SURVEY:
+        origin = (0.0, 0.0) if planar else (0.0, 0.0, z)
+        ctrl = Lawnmower(origin, 0.0, 130.0 * u, 3.0 * d, 3, u, lookahead=p.lookahead,
+                         acceptance_radius=max(5.0, 0.4 * p.lookahead))  # fmt: skip
+    else:
+        ctrl = route([(0.0, 0.0), (10_000.0, 0.0)])
+    return Body("leader", p.factory(), ctrl, position=np.array([0.0, 0.0, z]), speed=u)
+
+
+@pytest.mark.parametrize("kind", [VehicleKind.OTTER, VehicleKind.AUV])
+def test_the_registry_built_leaders_move_as_the_directly_built_ones(kind: VehicleKind) -> None:
+    from flexfollow.sim.world import World
+
+    for sit in Situation:
+        sc = situations._scene(sit, kind, 0, False)
+        ours = World([sc.leader()], dt=situations.DT).run(80.0)["leader"]
+        theirs = World([_direct_leader(sit, kind)], dt=situations.DT).run(80.0)["leader"]
+        assert np.array_equal(ours.position, theirs.position), sit
+        assert np.array_equal(ours.velocity, theirs.velocity), sit
