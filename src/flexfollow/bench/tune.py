@@ -31,9 +31,10 @@ improvement alike in every run, as the report's verdicts, which compare within
 a column, rate it. A plain mean of RMS / D lets the largest-error run decide,
 so a 0.3 m steady state next to a 10 m transient counts for nothing and the
 tuner trades it away (suite v2's first run: tuned flexfollow 3-4 times worse
-than its defaults in the straight, sustained-turn and cross-current columns,
-better in 3 of 44). s₀ (3 cm at D = 30 m) keeps a run at the noise floor from
-dominating instead. CMA-ES uses only the ranking of the objective's values.
+than its defaults in the straight, sustained-turn and cross-current columns;
+against its defaults it won 5 of 44 columns and lost 21). s₀ (3 cm at
+D = 30 m) keeps a run at the noise floor from dominating instead. CMA-ES uses
+only the ranking of the objective's values.
 """
 
 from __future__ import annotations
