@@ -125,3 +125,20 @@ def test_every_registry_entry_has_a_space_holding_its_defaults() -> None:
                     assert v == pytest.approx(float(defaults[k]), rel=1e-9, abs=1e-9), (name, k)
                 else:
                     assert v == defaults[k], (name, k)
+
+
+def test_explain_recovers_the_collisions_and_the_geometric_mean_error() -> None:
+    """Three runs at 0.3, 3 and 30 m RMS (D = 30 m), one of them collided: the
+    objective says 1 collided run and a geometric mean of RMS + 0.03 m of
+    ((0.33)(3.03)(30.03))^(1/3) m."""
+    d = 30.0
+    runs = [tune.run_value(r, d, collided=c, failed=False)
+            for r, c in ((0.3, False), (3.0, True), (30.0, False))]  # fmt: skip
+    bad, gm = tune.explain(tune.objective(runs), d)
+    floor = tune.OBJECTIVE_FLOOR * d
+    assert bad == 1
+    assert gm == pytest.approx(((0.3 + floor) * (3.0 + floor) * (30.0 + floor)) ** (1 / 3))
+    assert tune.explain(
+        tune.objective([tune.run_value(0.0, d, collided=False, failed=False)]), d
+    ) == (0, pytest.approx(floor))
+    assert tune.explain(math.inf, d) == (0, math.inf)

@@ -92,6 +92,18 @@ def run_value(
     return math.log1p(rms_error / distance / OBJECTIVE_FLOOR), bool(collided)
 
 
+def explain(value: float, distance: float) -> tuple[int, float]:
+    """An :func:`objective` value in a user's terms: (runs that collided or
+    failed, the geometric mean over the runs of RMS + s₀ D [m]), s₀ =
+    :data:`OBJECTIVE_FLOOR`, D = ``distance`` [m]."""
+    if not math.isfinite(value):
+        return 0, math.inf
+    bad = math.floor(value)
+    q = value - bad  # m / (1 + m)
+    m = q / (1.0 - q) if q < 1.0 else math.inf
+    return bad, OBJECTIVE_FLOOR * distance * math.exp(m)
+
+
 def objective(values: Sequence[RunValue]) -> float:
     """The tuning objective of runs valued by :func:`run_value`: the number that
     collided or failed, plus m / (1 + m) of the mean m of their log terms (which
@@ -449,6 +461,7 @@ class TuneReport:
         initial, tuned: the parameters.
         result: the optimiser's result (trials, objectives).
         training_seeds: the seeds the tuning ran on.
+        distance: the formation distance D the objective divides by [m].
     """
 
     controller: str
@@ -459,6 +472,7 @@ class TuneReport:
     tuned: Params
     result: Result
     training_seeds: tuple[int, ...]
+    distance: float
 
     def overrides(self) -> list[str]:
         """The tuned parameters as ``--set`` overrides."""
@@ -579,7 +593,8 @@ def tune_scenario(
         before, after = pool.imap(
             run_scenario_task, [task(initial, base), task(result.params, base)]
         )
-    return TuneReport(name, vcfg.name, before, after, initial, result.params, result, train)
+    return TuneReport(name, vcfg.name, before, after, initial, result.params, result, train,
+                      follow.distance_m)  # fmt: skip
 
 
 def command(
@@ -627,11 +642,15 @@ def command(
                       "yes" if o["collided"] else "no")  # fmt: skip
     console.print(table)
     r = report.result
+    (bad0, gm0), (bad1, gm1) = (explain(v, report.distance) for v in (r.default_score, r.score))
+    floor = OBJECTIVE_FLOOR * report.distance
     console.print(
-        f"objective {r.default_score:.4f} → {r.score:.4f} ({OBJECTIVE_TEXT}; lower is better) "
-        f"over training seeds {', '.join(map(str, report.training_seeds))} "
-        f"({len(r.trials)} evaluations)"
-    )
+        f"objective {r.default_score:.4f} → {r.score:.4f} over training seeds "
+        f"{', '.join(map(str, report.training_seeds))} ({len(r.trials)} evaluations): "
+        f"runs collided or failed {bad0} → {bad1}; geometric mean of RMS + {floor:.2g} m "
+        f"{gm0:.3g} → {gm1:.3g} m (lower is better; {OBJECTIVE_TEXT})",
+        markup=False, highlight=False,
+    )  # fmt: skip
     console.print("\nPaste into the scenario file:\n")
     console.print(report.snippet(), markup=False, highlight=False)
     console.print("or run with:", " ".join(f"--set {o}" for o in report.overrides()),
