@@ -82,3 +82,5 @@ def test_tune_command_shows_before_and_after(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert "before" in res.output and "after" in res.output
     assert "[vehicles.follow]" in res.output and "gains = {" in res.output
+    text = " ".join(res.output.split())  # the console wraps at its width
+    assert "runs collided or failed 0 → 0" in text and "geometric mean of RMS + " in text
