@@ -299,24 +299,12 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
         """The leader's behaviour table, validated as a scenario file's would be."""
         return LEADERS[kind].table.model_validate({"kind": kind, **fields})
 
-    def steering(beh: Any) -> Callable[[], Body]:
-        """A leader vehicle of the follower's type that the behaviour steers."""
-
-        def make() -> Body:
-            position = np.array([0.0, 0.0, z])
-            return Body("leader", p.factory(), steered(beh), position=position, speed=u)
-
-        return make
-
-    def route(
-        waypoints: list[tuple[float, float]], lookahead: float = p.lookahead
-    ) -> tuple[Callable[[], Body], Any]:
+    def route(waypoints: list[tuple[float, float]], lookahead: float = p.lookahead) -> Any:
         wps = [(n, e) if planar else (n, e, z) for n, e in waypoints]
-        beh = behaviour("route", waypoints_ned_m=wps, speed_mps=u, lookahead_m=lookahead,
-                        acceptance_radius_m=max(5.0, 0.4 * lookahead))  # fmt: skip
-        return steering(beh), beh
+        return behaviour("route", waypoints_ned_m=wps, speed_mps=u, lookahead_m=lookahead,
+                         acceptance_radius_m=max(5.0, 0.4 * lookahead))  # fmt: skip
 
-    leader, leader_behaviour = route([(0.0, 0.0), (length, 0.0)])
+    leader_behaviour = route([(0.0, 0.0), (length, 0.0)])
     if situation is Situation.STRAIGHT:
         duration = 250.0
     elif situation is Situation.STEPS:
@@ -333,18 +321,12 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
             "circle", centre_ned_m=(radius, 0.0, z), radius_m=radius, speed_mps=u,
             clockwise=True, start_angle_deg=180.0,
         )  # fmt: skip
-        circle = trajectory(leader_behaviour, (0.0, 0.0, z), _no_files)
-
-        def leader() -> Body:
-            return Body("leader", trajectory=circle)
 
         duration = 350.0
     elif situation is Situation.SHARP_TURN:
         event = 170.0
         turn_at = u * event
-        leader, leader_behaviour = route(
-            [(0.0, 0.0), (turn_at, 0.0), (turn_at, length)], 0.5 * p.lookahead
-        )
+        leader_behaviour = route([(0.0, 0.0), (turn_at, 0.0), (turn_at, length)], 0.5 * p.lookahead)
         duration = 350.0
     elif situation is Situation.RECKLESS_BEARING:
         duration = 300.0
@@ -359,7 +341,6 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
             {"t_s": stop, "course_deg": 0.0, "speed_mps": 0.0},
             {"t_s": 250.0, "course_deg": 0.0, "speed_mps": u},
         ])  # fmt: skip
-        leader = steering(leader_behaviour)
 
         duration = 400.0
     elif situation is Situation.DEGRADED_LINK:
@@ -368,7 +349,7 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
         )
         event = 200.0
         turn_at = u * event
-        leader, leader_behaviour = route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)])
+        leader_behaviour = route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)])
         duration = 400.0
     elif situation is Situation.CROSS_CURRENT:
         flow = np.array([0.0, 0.3 * u, 0.0]) * (2.0 if kind is VehicleKind.MULTIROTOR else 1.0)
@@ -381,7 +362,7 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
         nav = lambda: GnssNoise(1.5, 3.0, seed=seed_of(seed, "nav"), time_constant=20.0)  # noqa: E731
         event = 200.0
         turn_at = u * event
-        leader, leader_behaviour = route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)])
+        leader_behaviour = route([(0.0, 0.0), (turn_at, 0.0), (turn_at + 1000.0, 1000.0)])
         duration = 350.0
     elif situation is Situation.MOOS_TURN:
         # The MOOS-IvP BHV_Trail example: 2 m/s north for 400 m, a 90° right
@@ -390,7 +371,7 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
         formation = Formation(dist, 270.0)
         event = 200.0
         leg = u * event
-        leader, leader_behaviour = route([(0.0, 0.0), (leg, 0.0), (leg, leg)], 0.5 * p.lookahead)
+        leader_behaviour = route([(0.0, 0.0), (leg, 0.0), (leg, leg)], 0.5 * p.lookahead)
         duration = 2.0 * event
     elif situation is Situation.SURVEY:
         # A lawnmower survey: legs of 130 s at U, 3·D apart, turning to starboard;
@@ -403,7 +384,6 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
             heading_deg=0.0, leg_length_m=u * event, spacing_m=spacing, legs=3, speed_mps=u,
             lookahead_m=p.lookahead, acceptance_radius_m=max(5.0, 0.4 * p.lookahead),
         )  # fmt: skip
-        leader = steering(leader_behaviour)
 
         duration = 400.0
     else:  # pragma: no cover - every member is handled above
@@ -434,6 +414,18 @@ def _scene(situation: Situation, kind: VehicleKind, seed: int, quick: bool) -> _
 
     if quick:
         duration = ASSEMBLE + 0.5 * (duration - ASSEMBLE)
+    if LEADERS[leader_behaviour.kind].prescribed:  # exact kinematics, no vehicle
+        path = trajectory(leader_behaviour, (0.0, 0.0, z), _no_files)
+
+        def leader() -> Body:
+            return Body("leader", trajectory=path)
+    else:  # a vehicle of the follower's type that the behaviour steers
+
+        def leader() -> Body:
+            position = np.array([0.0, 0.0, z])
+            return Body("leader", p.factory(), steered(leader_behaviour), position=position,
+                        speed=u)  # fmt: skip
+
     return _Scene(leader, leader_behaviour, formation, schedule, link, current, wind, nav,
                   duration, event, planar)  # fmt: skip
 
