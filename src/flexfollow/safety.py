@@ -41,7 +41,7 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from itertools import combinations
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -1548,8 +1548,7 @@ class ReformableSafeController(SafeController):
                 "set_formation); wrap it in a SafeController"
             )
         super().__init__(controller, config, limits, planar=planar)
-        self._target: Reformable = controller
 
     def set_formation(self, formation: Formation) -> None:
         """Pass a reference change to the wrapped controller."""
-        self._target.set_formation(formation)
+        cast(Reformable, self.controller).set_formation(formation)  # checked in __init__

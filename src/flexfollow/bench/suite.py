@@ -9,7 +9,7 @@ Procedure (the same for every controller, so none gets more care):
    they are fixed, ``Param.fixed``; the report lists them), with a budget of 8 evaluations per
    parameter, on the training set :data:`~flexfollow.bench.situations.TRAINING`
    (four situations, each with its own seed). The objective
-   (:func:`objective`, :func:`flexfollow.bench.tune.objective`) is the mean
+   (:func:`objective`, :func:`flexfollow.bench.tune.objective`) is the
    number of those runs that collided or failed, then (breaking ties) the
    mean of ln(1 + RMS formation error / (10⁻³ D)).
 2. **Evaluation**: the defaults and the tuned configuration (and, per
@@ -407,7 +407,7 @@ def tuning_tallies(bench: dict[str, Any]) -> dict[str, dict[str, dict[str, int]]
     defaults (:func:`compare`, paired over the seeds) in the training situations'
     columns (``"training"``: held-out seeds only) and in the held-out situations'
     (``"held_out"``). A tuner that generalises wins or ties in the held-out columns."""
-    labels = set(dict.fromkeys(c["label"] for c in bench["cells"]))
+    labels = {c["label"] for c in bench["cells"]}
     out: dict[str, dict[str, dict[str, int]]] = {}
     for name in dict.fromkeys(c["controller"] for c in bench["cells"]):
         if f"{name}@tuned" not in labels or name not in labels:

@@ -514,8 +514,8 @@ def tune_scenario(
 ) -> TuneReport:
     """Tune the one follower of a scenario file (``flexfollow tune``).
 
-    The objective is the bench's (:func:`objective`: the mean of each run's
-    :func:`run_value`, ln(10⁻³ + RMS / D), +10 for a collision) over ``seeds``
+    The objective is the bench's (:func:`objective`: the number of runs that
+    collided or failed, then the mean of ln(1 + RMS / (10⁻³ D))) over ``seeds``
     runs with seeds scenario seed + 1 … + ``seeds``; RMS of the true formation
     error over [``window_start``, end] (default start: 20 % of the run), a
     collision when the follower came within ``keep_out`` of its leader
