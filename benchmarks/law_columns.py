@@ -21,11 +21,23 @@ A column counts when the law's mean RMS is at most 5 % above the best (or
 within 5 mm of it) and none of its runs collided. The baselines' means are
 over the seeds ``docs/benchmark.json`` holds (0-4), whatever ``--seeds`` says.
 
+What-ifs (docs/guidance-law.md §8.8): ``--link`` replaces fields of the
+nominal leader link (:data:`flexfollow.bench.situations.NOMINAL_LINK`, the link
+of every situation that has none of its own) for this run, e.g. without the
+leader's velocity noise; ``--config LABEL`` runs a configuration stored in
+``docs/benchmark.json`` (``constant_bearing@tuned``: its parameters per vehicle
+and its wrapper) instead of the law. The baselines' figures the columns are
+compared with stay those of the stored run, on the nominal link.
+
 Run::
 
     nice -n 10 .venv/bin/python benchmarks/law_columns.py            # default profile
     nice -n 10 .venv/bin/python benchmarks/law_columns.py --profile paper --paper-gains
     .venv/bin/python benchmarks/law_columns.py --kw '{"integral": false}' --markdown
+    .venv/bin/python benchmarks/law_columns.py --link '{"velocity_std": 0.001}' \
+        --vehicles otter --situations straight,cross_current
+    .venv/bin/python benchmarks/law_columns.py --config constant_bearing@tuned \
+        --link '{"velocity_std": 0.001}' --vehicles otter --situations straight
 
 About 4 minutes on 2 idle cores (220 runs).
 """
@@ -46,7 +58,13 @@ from typing import Any
 from flexfollow import Follower, Formation, Gains, Limits
 from flexfollow.bench import runner
 from flexfollow.bench.runner import Outcome
-from flexfollow.bench.situations import EVALUATION_SEEDS, PROFILES, Situation, VehicleKind
+from flexfollow.bench.situations import (
+    EVALUATION_SEEDS,
+    NOMINAL_LINK,
+    PROFILES,
+    Situation,
+    VehicleKind,
+)
 from flexfollow.controller import Controller
 from flexfollow.vehicles.base import Vehicle
 
@@ -111,6 +129,43 @@ def best_baselines(
     return best
 
 
+def link_override(text: str) -> dict[str, float]:
+    """``--link``: a JSON object of :data:`NOMINAL_LINK` fields and their new
+    values (numbers ≥ 0); a clear error for any other key or value."""
+    given = json.loads(text)
+    if not isinstance(given, dict):
+        raise SystemExit(f"--link must be a JSON object, got {text!r}")
+    out: dict[str, float] = {}
+    for key, value in given.items():
+        if key not in NOMINAL_LINK:
+            raise SystemExit(f"--link: unknown field {key!r}; known: {', '.join(NOMINAL_LINK)}")
+        if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0.0:
+            raise SystemExit(f"--link: {key} must be a number >= 0, got {value!r}")
+        out[key] = float(value)
+    return out
+
+
+StoredConfig = tuple[str, tuple[tuple[str, Any], ...], str]
+"""(controller, params, wrapper) of a stored configuration on one vehicle."""
+
+
+def stored_config(path: Path, label: str) -> dict[str, StoredConfig]:
+    """``--config``: vehicle → (controller, params, wrapper) of the configuration
+    ``label`` in the stored benchmark (the same in every column of a vehicle)."""
+    data = json.loads(path.read_text())
+    out: dict[str, StoredConfig] = {}
+    for o in data["outcomes"]:
+        if o["label"] != label:
+            continue
+        cfg = (o["controller"], tuple(sorted(o["params"].items())), o["wrapper"] or "")
+        if out.setdefault(o["vehicle"], cfg) != cfg:
+            raise SystemExit(f"--config {label}: its parameters differ between columns")
+    if not out:
+        labels = sorted({o["label"] for o in data["outcomes"]})
+        raise SystemExit(f"--config: no configuration {label!r} in {path}; known: {labels}")
+    return out
+
+
 def _wins(rms: float, collided: bool, best: Best | None) -> bool:
     if collided or math.isnan(rms):
         return False
@@ -128,7 +183,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", default=",".join(str(s) for s in EVALUATION_SEEDS))
     ap.add_argument("--markdown", action="store_true", help="print the table as markdown")
     ap.add_argument("--json", type=Path, default=None, help="write the outcomes here")
+    ap.add_argument("--link", default="{}", help="NOMINAL_LINK fields to replace, as JSON")
+    ap.add_argument("--config", default=None, help="run this stored configuration, not the law")
     args = ap.parse_args(argv)
+    bench = ROOT / "docs" / "benchmark.json"
+    link = link_override(args.link)
+    NOMINAL_LINK.update(link)  # read by the situations' builders, in forked workers too
+    config = None if args.config is None else stored_config(bench, args.config)
     _OPTIONS.clear()
     _OPTIONS.update(json.loads(args.kw))
     _OPTIONS["profile"] = args.profile
@@ -137,21 +198,27 @@ def main(argv: list[str] | None = None) -> int:
     kinds = [VehicleKind(v) for v in args.vehicles.split(",")]
     sits = [Situation(s) for s in args.situations.split(",")]
     seeds = [int(x) for x in args.seeds.split(",")]
-    specs = [
-        runner.Spec(NAME, (), s, k, seed, False, NAME)
-        for k in kinds
-        for s in sits
-        for seed in seeds
-    ]
+
+    def spec(k: VehicleKind, s: Situation, seed: int) -> runner.Spec:
+        if config is None:
+            return runner.Spec(NAME, (), s, k, seed, False, NAME)
+        if k.value not in config:
+            raise SystemExit(f"--config {args.config}: no runs on {k.value}")
+        name, params, wrapper = config[k.value]
+        return runner.Spec(name, params, s, k, seed, False, args.config, wrapper=wrapper)
+
+    specs = [spec(k, s, seed) for k in kinds for s in sits for seed in seeds]
     outcomes = runner.run_many(specs, processes=args.processes)
-    bench = ROOT / "docs" / "benchmark.json"
     keep_out = {k.value: 0.4 * PROFILES[k].distance for k in VehicleKind}
     best = best_baselines(bench)
     best_safe = best_baselines(bench, keep_out)
     per: dict[tuple[str, str], list[Outcome]] = defaultdict(list)
     for o in outcomes:
         per[(o.vehicle, o.situation)].append(o)
-    print(f"options: {_OPTIONS}; seeds {seeds}")
+    what = f"configuration {args.config}" if config is not None else f"options: {_OPTIONS}"
+    print(f"{what}; seeds {seeds}")
+    if link:
+        print(f"what-if: leader link {link} (the baselines' figures: the stored run's link)")
     if args.markdown:
         print(
             "| vehicle | situation | flexfollow RMS [m] | best baseline [m] | best baseline "
@@ -160,7 +227,8 @@ def main(argv: list[str] | None = None) -> int:
         print("|---|---|---|---|---|---|---|---|")
     else:
         print(
-            f"{'vehicle':14s} {'situation':17s} {'law':>7s} {'best':>7s} {'best R_s':>8s}"
+            f"{'vehicle':14s} {'situation':17s} {'law' if config is None else 'config':>7s} "
+            f"{'best':>7s} {'best R_s':>8s}"
             "  min_sep  verdict  best baseline"
         )
     tally = tally_safe = collisions = 0
