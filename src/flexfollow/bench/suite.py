@@ -803,6 +803,12 @@ def _reading() -> list[str]:
         "  a code change that moves the default runs by 1e-15 can move a tuned",
         "  configuration and its row (README, Performance, gives a measured case). The",
         "  default rows do not depend on the tuner.",
+        "- The evaluation seeds are held out from every controller's tuning, but not",
+        "  from the development of flexfollow's law: each rule of the slot profile was",
+        "  kept or dropped by its effect on these seeds (`benchmarks/law_columns.py`,",
+        "  docs/guidance-law.md §8). [benchmark-fresh-seeds.md](benchmark-fresh-seeds.md)",
+        "  (`benchmarks/fresh_seeds.py`) runs every configuration above again, as",
+        "  stored, on seeds nothing had used: read its figures as the unbiased ones.",
         "",
     ]
 
