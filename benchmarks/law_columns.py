@@ -47,6 +47,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing
 import statistics
 import sys
 from collections import defaultdict
@@ -188,8 +189,28 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     bench = ROOT / "docs" / "benchmark.json"
     link = link_override(args.link)
-    NOMINAL_LINK.update(link)  # read by the situations' builders, in forked workers too
     config = None if args.config is None else stored_config(bench, args.config)
+    if config is not None and (args.kw != "{}" or args.profile != "slot" or args.paper_gains):
+        raise SystemExit("--config runs a stored configuration: --kw, --profile and "
+                         "--paper-gains do not apply")  # fmt: skip
+    if link and args.processes > 1 and multiprocessing.get_start_method() != "fork":
+        # the workers must inherit the replaced NOMINAL_LINK (and runner.make_factory)
+        raise SystemExit("--link needs worker processes started by fork; use --processes 1")
+    saved_link = dict(NOMINAL_LINK)
+    NOMINAL_LINK.update(link)  # read by the situations' builders, in forked workers too
+    try:
+        return _run(args, bench, link, config)
+    finally:
+        NOMINAL_LINK.clear()
+        NOMINAL_LINK.update(saved_link)
+
+
+def _run(
+    args: argparse.Namespace,
+    bench: Path,
+    link: dict[str, float],
+    config: dict[str, StoredConfig] | None,
+) -> int:
     _OPTIONS.clear()
     _OPTIONS.update(json.loads(args.kw))
     _OPTIONS["profile"] = args.profile
@@ -199,14 +220,19 @@ def main(argv: list[str] | None = None) -> int:
     sits = [Situation(s) for s in args.situations.split(",")]
     seeds = [int(x) for x in args.seeds.split(",")]
 
+    quick = bool(json.loads(bench.read_text())["quick"])
+
     def spec(k: VehicleKind, s: Situation, seed: int) -> runner.Spec:
         if config is None:
             return runner.Spec(NAME, (), s, k, seed, False, NAME)
-        if k.value not in config:
-            raise SystemExit(f"--config {args.config}: no runs on {k.value}")
         name, params, wrapper = config[k.value]
-        return runner.Spec(name, params, s, k, seed, False, args.config, wrapper=wrapper)
+        return runner.Spec(name, params, s, k, seed, quick, args.config, wrapper=wrapper)
 
+    if config is not None:  # a configuration runs on the vehicles its controller supports
+        skipped = [k.value for k in kinds if k.value not in config]
+        kinds = [k for k in kinds if k.value in config]
+        if skipped:
+            print(f"--config {args.config}: not run on {', '.join(skipped)}")
     specs = [spec(k, s, seed) for k in kinds for s in sits for seed in seeds]
     outcomes = runner.run_many(specs, processes=args.processes)
     keep_out = {k.value: 0.4 * PROFILES[k].distance for k in VehicleKind}
@@ -221,7 +247,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"what-if: leader link {link} (the baselines' figures: the stored run's link)")
     if args.markdown:
         print(
-            "| vehicle | situation | flexfollow RMS [m] | best baseline [m] | best baseline "
+            f"| vehicle | situation | {'flexfollow' if config is None else args.config} RMS [m] "
+            "| best baseline [m] | best baseline "
             "| best respecting R_s [m] | min separation [m] | verdict |"
         )
         print("|---|---|---|---|---|---|---|---|")

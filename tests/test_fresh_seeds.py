@@ -126,7 +126,7 @@ def test_the_committed_report_is_of_the_committed_benchmark(fresh: Any) -> None:
     docs = PATH.parents[1] / "docs"
     stored = json.loads((docs / "benchmark.json").read_text())
     saved = json.loads((docs / "benchmark-fresh-seeds.json").read_text())
-    assert fresh.signature(saved["outcomes"]) == fresh.signature(stored["outcomes"])
+    assert fresh.same_suite(saved, stored)
     seeds = {o["seed"] for o in saved["outcomes"]}
     assert seeds == set(saved["seeds"]) and len(seeds) >= 5
     assert not seeds & set(stored["evaluation_seeds"])
