@@ -38,6 +38,8 @@ Run::
         --vehicles otter --situations straight,cross_current
     .venv/bin/python benchmarks/law_columns.py --config constant_bearing@tuned \
         --link '{"velocity_std": 0.001}' --vehicles otter --situations straight
+    .venv/bin/python benchmarks/law_columns.py --estimator '{"adapt_noise": true}' \
+        --situations degraded_link --seeds 300,301,302,303,304
 
 About 4 minutes on 2 idle cores (220 runs).
 """
@@ -56,7 +58,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from flexfollow import Follower, Formation, Gains, Limits
+from flexfollow import EstimatorConfig, Follower, Formation, Gains, Limits
 from flexfollow.bench import runner
 from flexfollow.bench.runner import Outcome
 from flexfollow.bench.situations import (
@@ -77,6 +79,8 @@ _OPTIONS: dict[str, Any] = {}
 def build(formation: Formation, limits: Limits, vehicle: Vehicle) -> Controller:
     """The controller under test, from the options given on the command line."""
     kw = dict(_OPTIONS)
+    if "estimator" in kw:  # --estimator: EstimatorConfig fields
+        kw["estimator"] = EstimatorConfig(**kw["estimator"])
     if kw.pop("paper_gains", False):
         kw.setdefault("planar", vehicle.planar)
         return Follower(formation, Gains.paper(), limits, **kw)
@@ -178,6 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profile", default="slot")
     ap.add_argument("--paper-gains", action="store_true")
     ap.add_argument("--kw", default="{}", help="extra Follower keywords as JSON")
+    ap.add_argument("--estimator", default=None, help="EstimatorConfig fields as JSON")
     ap.add_argument("--processes", type=int, default=2)
     ap.add_argument("--vehicles", default=",".join(v.value for v in VehicleKind))
     ap.add_argument("--situations", default=",".join(s.value for s in Situation))
@@ -190,9 +195,11 @@ def main(argv: list[str] | None = None) -> int:
     bench = ROOT / "docs" / "benchmark.json"
     link = link_override(args.link)
     config = None if args.config is None else stored_config(bench, args.config)
-    if config is not None and (args.kw != "{}" or args.profile != "slot" or args.paper_gains):
-        raise SystemExit("--config runs a stored configuration: --kw, --profile and "
-                         "--paper-gains do not apply")  # fmt: skip
+    if config is not None and (
+        args.kw != "{}" or args.profile != "slot" or args.paper_gains or args.estimator
+    ):
+        raise SystemExit("--config runs a stored configuration: --kw, --profile, "
+                         "--estimator and --paper-gains do not apply")  # fmt: skip
     if link and args.processes > 1 and multiprocessing.get_start_method() != "fork":
         # the workers must inherit the replaced NOMINAL_LINK (and runner.make_factory)
         raise SystemExit("--link needs worker processes started by fork; use --processes 1")
@@ -214,6 +221,8 @@ def _run(
     _OPTIONS.clear()
     _OPTIONS.update(json.loads(args.kw))
     _OPTIONS["profile"] = args.profile
+    if args.estimator is not None:
+        _OPTIONS["estimator"] = json.loads(args.estimator)
     if args.paper_gains:
         _OPTIONS["paper_gains"] = True
     kinds = [VehicleKind(v) for v in args.vehicles.split(",")]

@@ -568,6 +568,9 @@ def test_a_manoeuvre_at_max_acceleration_during_a_dropout_is_accepted(with_veloc
         ("max_rejections", math.nan),
         ("restart_gap", 0.0),
         ("restart_gap", -3.0),
+        ("adapt_noise", 1),
+        ("noise_memory", 1.0),
+        ("noise_memory", math.nan),
     ],
 )
 def test_config_rejects_bad_values_naming_the_field(field: str, value: object) -> None:
@@ -579,3 +582,107 @@ def test_config_accepts_edges_and_normalises_types() -> None:
     cfg = EstimatorConfig(process_noise=0, max_acceleration=0, max_rejections=2.0)  # type: ignore[arg-type]
     assert cfg.process_noise == 0.0 and isinstance(cfg.max_rejections, int)
     assert cfg.max_rejections == 2
+
+
+# -- adapt_noise: the noise of reports without a σ, learnt ---------------------
+
+
+def _feed(
+    est: LeaderEstimator,
+    rng: np.random.Generator,
+    sigma_p: float,
+    sigma_v: float,
+    n: int = 400,
+    loss: float = 0.0,
+) -> tuple[float, float]:
+    """A leader turning at 0.02 rad/s and 1 m/s, reported at 1 Hz (a share
+    ``loss`` of the reports lost) with white noise of σ_p, σ_v but no σ;
+    (RMS position error, RMS velocity error) per axis over the last half."""
+    ep, ev = [], []
+    w, r = 0.02, 50.0
+    for k in range(n):
+        if loss and rng.uniform() < loss:
+            continue
+        t = float(k)
+        truth = np.array([r * math.sin(w * t), r * (1.0 - math.cos(w * t)), 0.0])
+        v = np.array([r * w * math.cos(w * t), r * w * math.sin(w * t), 0.0])
+        z = truth + rng.normal(0.0, sigma_p, 3) if sigma_p > 0 else truth
+        zv = v + rng.normal(0.0, sigma_v, 3) if sigma_v > 0 else v
+        est.add(LeaderMeasurement(t, z, zv))
+        if k >= n // 2:
+            e = _estimate(est, t)
+            ep.append(e.position - truth)
+            ev.append(e.velocity - v)
+    return float(np.sqrt(np.mean(np.square(ep)))), float(np.sqrt(np.mean(np.square(ev))))
+
+
+def _learnt(est: LeaderEstimator) -> tuple[float, float]:
+    probe = LeaderMeasurement(0.0, np.zeros(3), np.zeros(3))
+    return (
+        math.sqrt(est._position_variance(probe)),
+        math.sqrt(est._velocity_variance(probe)),
+    )
+
+
+@pytest.mark.parametrize(
+    ("sigma_p", "sigma_v", "loss"), [(0.2, 0.05, 0.0), (4.0, 0.8, 0.0), (1.0, 0.2, 0.2)]
+)
+def test_adapt_noise_learns_the_noise_of_reports_without_sigma(
+    sigma_p: float, sigma_v: float, loss: float
+) -> None:
+    """The learnt σ_p and σ_v of unreported white noise, below and above the
+    defaults (1.5 m, 0.3 m/s), with and without lost reports, over a turning
+    leader. Measured at writing (seed 5): within 10 % of the truth; the bound is
+    25 %, the spread of a 50-report running mean."""
+    est = LeaderEstimator(EstimatorConfig(adapt_noise=True, noise_memory=50.0))
+    _feed(est, np.random.default_rng(5), sigma_p, sigma_v, loss=loss)
+    learnt_p, learnt_v = _learnt(est)
+    assert learnt_p == pytest.approx(sigma_p, rel=0.25)
+    assert learnt_v == pytest.approx(sigma_v, rel=0.25)
+
+
+def test_adapt_noise_on_an_exact_feed_reaches_the_floors_and_follows_it() -> None:
+    """An exact feed without σ: the defaults smooth it as if it were 1.5 m /
+    0.3 m/s noisy; learnt, the variances fall to the floors within 100 reports,
+    and the estimate follows the turning leader several times more closely."""
+    from flexfollow.estimation import MIN_LEARNT_POSITION_STD, MIN_LEARNT_VELOCITY_STD
+
+    plain = LeaderEstimator(EstimatorConfig())
+    learnt = LeaderEstimator(EstimatorConfig(adapt_noise=True))
+    err_plain = _feed(plain, np.random.default_rng(2), 0.0, 0.0, n=200)
+    err_learnt = _feed(learnt, np.random.default_rng(2), 0.0, 0.0, n=200)
+    lp, lv = _learnt(learnt)
+    assert lp < 2.0 * MIN_LEARNT_POSITION_STD and lv < 2.0 * MIN_LEARNT_VELOCITY_STD
+    assert _learnt(plain) == (CFG.position_std, CFG.velocity_std)
+    assert err_learnt[0] < 0.25 * err_plain[0]
+    assert err_learnt[1] < 0.25 * err_plain[1]
+
+
+def test_reports_with_a_sigma_or_without_velocity_are_unchanged_by_adapt_noise() -> None:
+    """Reports that carry σ use it, position-only ones keep ``position_std``: the
+    estimates with and without adapt_noise agree to the last bit."""
+    rng = np.random.default_rng(8)
+    a = LeaderEstimator(EstimatorConfig())
+    b = LeaderEstimator(EstimatorConfig(adapt_noise=True))
+    for k in range(200):
+        t = 0.5 * k
+        z = np.array([t, 0.5 * t, 0.0]) + rng.normal(0.0, 0.4, 3)
+        if k < 100:
+            zv = np.array([1.0, 0.5, 0.0]) + rng.normal(0.0, 0.1, 3)
+            m = LeaderMeasurement(t, z, zv, position_std=0.4, velocity_std=0.1)
+        else:
+            m = LeaderMeasurement(t, z)
+        assert a.add(m) is b.add(m)
+        ea, eb = _estimate(a, t + 0.2), _estimate(b, t + 0.2)
+        assert np.array_equal(ea.position, eb.position)
+        assert np.array_equal(ea.velocity, eb.velocity)
+        assert ea.turn_rate == eb.turn_rate
+    assert _learnt(b) == (CFG.position_std, CFG.velocity_std)
+
+
+def test_reset_forgets_the_learnt_noise() -> None:
+    est = LeaderEstimator(EstimatorConfig(adapt_noise=True))
+    _feed(est, np.random.default_rng(3), 0.0, 0.0, n=60)
+    assert _learnt(est)[0] < CFG.position_std
+    est.reset()
+    assert _learnt(est) == (CFG.position_std, CFG.velocity_std)

@@ -46,6 +46,27 @@ also propagated along the arc (velocity rotated by ω τ), which removes the
 constant-velocity model's lag in turns; without it the position filter is
 exactly the constant-velocity filter above.
 
+Reports without a σ (``adapt_noise``, off by default). Many feeds carry no
+accuracy (MAVLink's GLOBAL_POSITION_INT has none), and the defaults σ_p = 1.5
+m, σ_v = 0.3 m/s then over-smooth an exact or RTK-grade track. With
+``adapt_noise`` the filter learns σ_v and σ_p of reports that carry a velocity
+but no σ from the reports themselves, with differences that cancel the
+leader's motion up to a constant acceleration, so that neither its manoeuvres
+nor the filter's own q enter (difference-based variance estimation, as Gasser,
+Sroka & Jennen-Steinmetz 1986, *Biometrika* 73(3), estimate a regression's
+noise from three neighbouring points). For three consecutive fused reports at
+spacings h₀, h₁:
+
+    d_v = (v₂ − v₁)/h₁ − (v₁ − v₀)/h₀,         E[d_v²] = σ_v² (1/h₀² + (1/h₀ + 1/h₁)² + 1/h₁²),
+    d_p = p₂ − p₁ − h₁ (v₂ + v₁)/2,            E[d_p²] = 2 σ_p² + h₁² σ_v²/2,
+
+per axis (both vanish for a leader at constant acceleration). Running means
+over ``noise_memory`` reports of
+these, solved for σ², started at the defaults, give the variances used for
+such reports, at least :data:`MIN_LEARNT_POSITION_STD` and
+:data:`MIN_LEARNT_VELOCITY_STD`. Reports that carry a σ use it and are not
+learnt from; position-only reports keep ``position_std``.
+
 Recorded tracks (``track_jumps``): a report whose position agrees with the
 prediction but whose velocity jumps (the corner of a piecewise-linear replay)
 is fused, its velocity trusted, rather than counted as an outlier; a
@@ -120,6 +141,11 @@ class EstimatorConfig:
         track_jumps: fuse velocity jumps whose position agrees and restart a
             position-only track after a gap with the chord velocity; None as
             for ``turn_model``.
+        adapt_noise: learn σ_p and σ_v of reports that carry a velocity but no
+            σ from the reports (module docs), instead of using ``position_std``
+            and ``velocity_std`` for them throughout.
+        noise_memory: [reports] ≥ 2, how many reports the learnt variances
+            average over (α = 1/noise_memory).
     """
 
     process_noise: float = 0.5
@@ -136,6 +162,8 @@ class EstimatorConfig:
     max_turn_rate: float = 0.5
     turn_model: bool | None = None
     track_jumps: bool | None = None
+    adapt_noise: bool = False
+    noise_memory: float = 20.0
 
     def __post_init__(self) -> None:
         c = _checks
@@ -151,6 +179,13 @@ class EstimatorConfig:
             value = getattr(self, name)
             if value is not None and not isinstance(value, bool):
                 raise TypeError(f"EstimatorConfig.{name} must be a bool or None, got {value!r}")
+        if not isinstance(self.adapt_noise, bool):
+            raise TypeError(f"EstimatorConfig.adapt_noise must be a bool, got {self.adapt_noise!r}")
+        object.__setattr__(
+            self,
+            "noise_memory",
+            c.between("EstimatorConfig.noise_memory", self.noise_memory, 2.0, 1.0e6),
+        )
         object.__setattr__(
             self,
             "process_noise",
@@ -229,6 +264,7 @@ class LeaderEstimator:
         self._heading: float | None = None
         self._rejections = 0
         self._reset_turn()
+        self._noise = _NoiseLearner(self.config) if self.config.adapt_noise else None
 
     def _reset_turn(self) -> None:
         self._chi: float | None = None  # course [rad]; None: the turn filter is not running
@@ -276,8 +312,7 @@ class LeaderEstimator:
             return MeasurementVerdict.DUPLICATE
         tau = m.stamp - self._stamp
         p, v, (ppp, ppv, pvv) = self._predicted(tau)
-        sp = m.position_std if m.position_std is not None else cfg.position_std
-        rp = sp * sp
+        rp = self._position_variance(m)
         mp = m.position.tolist()
         yp = [mp[0] - p[0], mp[1] - p[1], mp[2] - p[2]]
         s_pp = ppp + rp
@@ -286,8 +321,7 @@ class LeaderEstimator:
         yv: list[float] | None = None
         rv = 0.0
         if m.velocity is not None:
-            sv = m.velocity_std if m.velocity_std is not None else cfg.velocity_std
-            rv = sv * sv
+            rv = self._velocity_variance(m)
             mv = m.velocity.tolist()
             yv = [mv[0] - v[0], mv[1] - v[1], mv[2] - v[2]]
             jump = math.hypot(*yv)
@@ -335,6 +369,8 @@ class LeaderEstimator:
             new_P = _psd((n_pp, n_pv, n_vv))
         if not all(map(math.isfinite, (*new_p, *new_v, *new_P))):
             return MeasurementVerdict.NON_FINITE  # overflow: keep the last good state
+        if self._noise is not None:
+            self._noise.add(m)
         self._rejections = 0
         self._p, self._v, self._P = new_p, new_v, new_P
         self._update_turn(m, tau)
@@ -345,11 +381,11 @@ class LeaderEstimator:
 
     def _start(self, m: LeaderMeasurement) -> None:
         cfg = self.config
-        sp = m.position_std if m.position_std is not None else cfg.position_std
+        sp = math.sqrt(self._position_variance(m))
         prev_p, prev_stamp = self._p, self._stamp
         self._p = m.position.tolist()
         if m.velocity is not None:
-            sv = m.velocity_std if m.velocity_std is not None else cfg.velocity_std
+            sv = math.sqrt(self._velocity_variance(m))
             self._v = m.velocity.tolist()
         elif self._track_jumps and prev_stamp is not None and m.stamp > prev_stamp:
             # A sparse track: the chord from the last fix is the best velocity we have.
@@ -366,6 +402,8 @@ class LeaderEstimator:
             self._heading = m.heading
         self._rejections = 0
         self._reset_turn()
+        if self._noise is not None:
+            self._noise.restart(m)
         self._update_turn(m, 0.0)
 
     def _update_turn(self, m: LeaderMeasurement, tau: float) -> None:
@@ -373,7 +411,7 @@ class LeaderEstimator:
         cfg = self.config
         if m.velocity is not None:
             vn, ve, _ = m.velocity.tolist()
-            sv = m.velocity_std if m.velocity_std is not None else cfg.velocity_std
+            sv = math.sqrt(self._velocity_variance(m))
         else:
             vn, ve = self._v[0], self._v[1]
             sv = math.sqrt(self._P[2])
@@ -408,6 +446,23 @@ class LeaderEstimator:
             self._chi, self._omega, self._C = None, 0.0, (0.0, 0.0, 0.0)
             return
         self._chi, self._omega, self._C = wrap_pi(chi), omega, c_new
+
+    def _position_variance(self, m: LeaderMeasurement) -> float:
+        """σ_p² of a report [m²]: its own, else the learnt one (``adapt_noise``),
+        else ``position_std``²."""
+        if m.position_std is not None:
+            return m.position_std * m.position_std
+        if self._noise is not None and m.velocity is not None:
+            return self._noise.position_variance
+        return self.config.position_std * self.config.position_std
+
+    def _velocity_variance(self, m: LeaderMeasurement) -> float:
+        """σ_v² of a report with a velocity [m²/s²] (as :meth:`_position_variance`)."""
+        if m.velocity_std is not None:
+            return m.velocity_std * m.velocity_std
+        if self._noise is not None:
+            return self._noise.velocity_variance
+        return self.config.velocity_std * self.config.velocity_std
 
     def _update_speed(self, speed: float, r: float, tau: float) -> None:
         """One step of the filter on [s, ṡ] (the same model as the course filter)."""
@@ -487,6 +542,48 @@ class LeaderEstimator:
             turn_rate_std=w_std,
             speed_rate=self._sdot,
         )
+
+
+MIN_LEARNT_POSITION_STD = 0.01
+"""[m] the smallest σ_p ``adapt_noise`` learns (an exact feed: MAVLink's 1e-7°
+of latitude is 0.011 m)."""
+MIN_LEARNT_VELOCITY_STD = 0.005
+"""[m/s] the smallest σ_v ``adapt_noise`` learns (MAVLink sends velocities in cm/s)."""
+
+
+class _NoiseLearner:
+    """σ_p², σ_v² of reports with a velocity and no σ, from the reports'
+    differences (``adapt_noise``, module docs)."""
+
+    def __init__(self, config: EstimatorConfig) -> None:
+        self.alpha = 1.0 / config.noise_memory
+        self.velocity_variance = config.velocity_std * config.velocity_std
+        self.position_variance = config.position_std * config.position_std
+        self._last: list[tuple[float, list[float], list[float]]] = []
+
+    def restart(self, m: LeaderMeasurement) -> None:
+        """A (re)started track: differences never span the restart."""
+        self._last = []
+        self.add(m)
+
+    def add(self, m: LeaderMeasurement) -> None:
+        if m.velocity is None or m.velocity_std is not None or m.position_std is not None:
+            self._last = []  # the differences need three like reports in a row
+            return
+        self._last = [*self._last[-2:], (m.stamp, m.position.tolist(), m.velocity.tolist())]
+        if len(self._last) < 3:
+            return
+        (t0, _, v0), (t1, p1, v1), (t2, p2, v2) = self._last
+        h0, h1 = t1 - t0, t2 - t1
+        a = self.alpha
+        w = 1.0 / (h0 * h0) + (1.0 / h0 + 1.0 / h1) ** 2 + 1.0 / (h1 * h1)
+        dv = sum(((v2[i] - v1[i]) / h1 - (v1[i] - v0[i]) / h0) ** 2 for i in range(3)) / 3.0
+        vv = (1.0 - a) * self.velocity_variance + a * dv / w
+        dp = sum((p2[i] - p1[i] - 0.5 * h1 * (v2[i] + v1[i])) ** 2 for i in range(3)) / 3.0
+        pp = (1.0 - a) * self.position_variance + a * 0.5 * (dp - 0.5 * h1 * h1 * vv)
+        if math.isfinite(vv) and math.isfinite(pp):
+            self.velocity_variance = max(vv, MIN_LEARNT_VELOCITY_STD**2)
+            self.position_variance = max(pp, MIN_LEARNT_POSITION_STD**2)
 
 
 def _variances_usable(m: LeaderMeasurement) -> bool:

@@ -159,6 +159,24 @@ def test_the_follower_gets_the_file_s_parameters(write: Write) -> None:
     assert world.bodies[1].vehicle is not None and world.bodies[1].vehicle.command_delay == 0.0
 
 
+def test_the_estimator_table_reaches_the_follower_s_filter(write: Write) -> None:
+    text = MINIMAL.replace(
+        "bearing_deg = 270.0",
+        "bearing_deg = 270.0\n  [vehicles.follow.estimator]\n  process_noise_m2ps3 = 0.1\n"
+        "  velocity_std_mps = 0.2\n  adapt_noise = true\n  noise_memory = 50.0",
+    )
+    follower = build_world(load(write(text))).bodies[1].controller
+    assert isinstance(follower, Follower)
+    cfg = follower.estimator.config
+    assert (cfg.process_noise, cfg.velocity_std) == (0.1, 0.2)
+    assert cfg.adapt_noise is True and cfg.noise_memory == 50.0
+    # without the table: the EstimatorConfig defaults, adapt_noise off
+    plain = build_world(load(write(MINIMAL))).bodies[1].controller
+    assert isinstance(plain, Follower)
+    assert plain.estimator.config.adapt_noise is False
+    assert plain.estimator.config.noise_memory == 20.0
+
+
 def test_u_max_defaults_to_the_vehicle_s_max_speed(write: Write) -> None:
     sc = load(write(MINIMAL))
     follower = build_world(sc).bodies[1].controller

@@ -219,6 +219,18 @@ def test_every_error_is_listed_not_just_the_first(write: Write) -> None:
             "vehicles[leader].behaviour.waypoints_ned_m",
             "same length",
         ),
+        (
+            'leader = "leader"',
+            'leader = "leader"\n  estimator = { noise_memory = 1.0 }',
+            "vehicles[follower].follow.estimator.noise_memory",
+            "a difference needs 2",
+        ),
+        (
+            'leader = "leader"',
+            'leader = "leader"\n  estimator = { adapt_noise = 1 }',
+            "vehicles[follower].follow.estimator.adapt_noise",
+            "must be true or false, got 1",
+        ),
     ],
 )
 def test_wrong_types_and_bad_values(

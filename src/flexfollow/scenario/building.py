@@ -342,6 +342,8 @@ def controller_for(f: FollowConfig, vehicle: Vehicle) -> Controller:
             gate_sigma=est.gate_sigma,
             max_acceleration=est.max_acceleration_mps2,
             restart_gap=f.timeout_s,
+            adapt_noise=est.adapt_noise,
+            noise_memory=est.noise_memory,
         ),
         tolerance=f.tolerance_m,
     )

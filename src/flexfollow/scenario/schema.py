@@ -210,6 +210,12 @@ class EstimatorTable(Table):
     max_acceleration_mps2: Annotated[
         float, Field(strict=True, allow_inf_nan=False, ge=0.0), limit(1.0e3, "about 100 g")
     ] = 5.0
+    adapt_noise: Bool = False
+    noise_memory: Annotated[
+        float,
+        Field(strict=True, allow_inf_nan=False),
+        limit(1.0e6, "longer than any run's reports", low=2.0, low_reason="a difference needs 2"),
+    ] = 20.0
 
 
 class RepulsionConfig(Table):
