@@ -617,11 +617,15 @@ def _feed(
 
 
 def _learnt(est: LeaderEstimator) -> tuple[float, float]:
+    """σ_p, σ_v used for a report with a velocity and no σ, asked two ways: the
+    public ``assumed_noise`` and the variances the update itself uses."""
     probe = LeaderMeasurement(0.0, np.zeros(3), np.zeros(3))
-    return (
+    used = (
         math.sqrt(est._position_variance(probe)),
         math.sqrt(est._velocity_variance(probe)),
     )
+    assert est.assumed_noise == pytest.approx(used, rel=1e-12)
+    return used
 
 
 @pytest.mark.parametrize(

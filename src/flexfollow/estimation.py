@@ -289,6 +289,18 @@ class LeaderEstimator:
         return self._stamp
 
     @property
+    def assumed_noise(self) -> tuple[float, float]:
+        """(σ_p [m], σ_v [m/s]) the filter uses for a report with a velocity but
+        no σ: learnt from such reports with ``adapt_noise``, else the config's
+        ``position_std`` and ``velocity_std``."""
+        if self._noise is not None:
+            return (
+                math.sqrt(self._noise.position_variance),
+                math.sqrt(self._noise.velocity_variance),
+            )
+        return self.config.position_std, self.config.velocity_std
+
+    @property
     def turn_rate(self) -> float:
         """ω [rad/s] at the newest stamp (0 when unknown)."""
         return self._omega
