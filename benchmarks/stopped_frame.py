@@ -11,16 +11,29 @@ sin(Δ/2) off its slot for the whole stop. For each seed this prints the held
 course, the leader's heading, Δ, that offset and the law's mean scored error
 during the stop (the slot profile, the benchmark's own case).
 
+With ``--configs`` it instead runs every configuration stored in
+``docs/benchmark.json`` in ``stop_restart`` and scores each run both ways: as
+the benchmark does, and with the slot held in the leader's *heading* while it is
+slower than 0.3 m/s. It prints each vehicle's mean RMS per configuration under
+both, and the best baseline under each: what a change of convention would do
+to every controller, before anyone decides on it.
+
 Run::
 
     .venv/bin/python benchmarks/stopped_frame.py --vehicle otter --seeds 0,1,2,3,4,100,103
+    .venv/bin/python benchmarks/stopped_frame.py --configs --seeds 0,1,2,3,4   # ~3 min
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import statistics
 import sys
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -28,18 +41,110 @@ from flexfollow import Follower
 from flexfollow.angles import wrap_pi
 from flexfollow.bench import runner
 from flexfollow.bench.situations import PROFILES, Situation, VehicleKind, build_case
-from flexfollow.metrics import held_course
+from flexfollow.metrics import COURSE_HOLD_SPEED, held_course
+
+ROOT = Path(__file__).resolve().parents[1]
 
 STOP = (160.0, 250.0)
 """[s] the part of the stop scored here: from 10 s after the leader's order to
 stop (its speed is below 0.3 m/s by then) to its order to go again."""
 
 
+def heading_frame_error(res: Any, planar: bool) -> np.ndarray:
+    """|E − r_f| with the formation frame of the true leader's course over
+    ground while it moves at 0.3 m/s or more, and of its heading below that
+    (:func:`flexfollow.metrics.error_vector` otherwise)."""
+    lead, fol = res["leader"], res["follower"]
+    speed = np.hypot(lead.velocity[:, 0], lead.velocity[:, 1])
+    course = np.where(
+        speed >= COURSE_HOLD_SPEED,
+        np.arctan2(lead.velocity[:, 1], lead.velocity[:, 0]),
+        lead.heading,
+    )
+    ref = fol.reference
+    psi, phi, d = np.radians(ref[:, 1]), np.radians(ref[:, 2]), ref[:, 0]
+    c, s = np.cos(course), np.sin(course)
+    a = d * np.cos(phi) * np.cos(psi)
+    b = d * np.cos(phi) * np.sin(psi)
+    eq = lead.position + np.stack([a * c - b * s, a * s + b * c, -d * np.sin(phi)], axis=1)
+    err = eq - fol.position
+    out: np.ndarray = np.linalg.norm(err[:, :2] if planar else err, axis=1)
+    return out
+
+
+def _both(spec: runner.Spec) -> tuple[str, str, int, float, float, bool]:
+    """(label, vehicle, seed, RMS as scored, RMS in the heading frame, collided)."""
+    case = build_case(spec.situation, spec.vehicle, runner._factory(spec), spec.seed)
+    res = case.world.run(case.duration)
+    planar = spec.vehicle is not VehicleKind.MULTIROTOR
+    t = res.time
+    w = (t >= case.window[0]) & (t <= case.window[1])
+    now = runner.true_formation_error(res, planar)
+    alt = heading_frame_error(res, planar)
+    rel = res["follower"].position - res["leader"].position
+    sep = float(np.min(np.linalg.norm(rel[:, :2] if planar else rel, axis=1)))
+
+    def rms(e: np.ndarray) -> float:
+        k = w & np.isfinite(e)
+        return float(np.sqrt(np.mean(e[k] ** 2)))
+
+    return (
+        spec.label,
+        spec.vehicle.value,
+        spec.seed,
+        rms(now),
+        rms(alt),
+        sep < case.collision_radius,
+    )
+
+
+def configs(seeds: list[int]) -> int:
+    """``--configs`` (module docstring)."""
+    stored = json.loads((ROOT / "docs" / "benchmark.json").read_text())
+    seen: dict[tuple[str, str], runner.Spec] = {}
+    for o in stored["outcomes"]:
+        if o["situation"] != Situation.STOP_RESTART.value:
+            continue
+        seen.setdefault(
+            (o["label"], o["vehicle"]),
+            runner.Spec(o["controller"], tuple(sorted(o["params"].items())),
+                        Situation.STOP_RESTART, VehicleKind(o["vehicle"]), 0, False,
+                        o["label"], o["wrapper"] or ""),
+        )  # fmt: skip
+    specs = [replace(s, seed=k) for s in seen.values() for k in seeds]
+    with runner.Workers() as pool:
+        rows = pool.imap(_both, specs)
+    table: dict[tuple[str, str], list[tuple[float, float, bool]]] = {}
+    for label, vehicle, _, now, alt, bad in rows:
+        table.setdefault((vehicle, label), []).append((now, alt, bad))
+    print(f"stop_restart, seeds {seeds}: mean RMS [m] as scored | heading frame while stopped")
+    for vehicle in dict.fromkeys(v for v, _ in table):
+        print(f"\n{vehicle}")
+        best: dict[str, tuple[float, str]] = {}
+        for (v, label), runs in sorted(table.items()):
+            if v != vehicle:
+                continue
+            now = statistics.fmean(r[0] for r in runs)
+            alt = statistics.fmean(r[1] for r in runs)
+            collided = any(r[2] for r in runs)
+            print(f"  {label:32s} {now:7.2f} | {alt:7.2f}{'  collided' if collided else ''}")
+            if not label.startswith("flexfollow") and not collided:
+                for key, value in (("scored", now), ("heading", alt)):
+                    if key not in best or value < best[key][0]:
+                        best[key] = (value, label)
+        for key, (value, label) in best.items():
+            print(f"  best baseline, {key:7s}: {value:.2f} ({label})")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--vehicle", default="otter", choices=[v.value for v in VehicleKind])
     ap.add_argument("--seeds", default="0,1,2,3,4")
+    ap.add_argument("--configs", action="store_true", help="every stored configuration, both ways")
     args = ap.parse_args(argv)
+    if args.configs:
+        return configs([int(s) for s in args.seeds.split(",")])
     kind = VehicleKind(args.vehicle)
     dist = PROFILES[kind].distance
     print(
