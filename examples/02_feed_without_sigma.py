@@ -1,8 +1,10 @@
 """A leader feed that says nothing of its accuracy: the estimator's defaults, and learnt.
 
-Many leader feeds carry no σ (MAVLink's GLOBAL_POSITION_INT, a recorded
-track). The leader filter then assumes 1.5 m and 0.3 m/s of noise, and
-smooths an exact feed as if it were that noisy. Here an Otter follows an
+Many leader feeds carry no σ. The leader filter then assumes 1.5 m and
+0.3 m/s of noise, and smooths an exact feed as if it were that noisy. (For a
+feed whose errors are correlated over seconds, an EKF's output or raw GNSS,
+leave ``adapt_noise`` off: it would learn them too small; docs/guidance-law.md
+§5.) Here an Otter follows an
 Otter 30 m to port over a 1 Hz link with 0.5 s of latency and 20 % loss,
 whose reports are exact but carry no σ, through a 45° turn, twice: with the
 defaults, and with ``[vehicles.follow.estimator] adapt_noise = true``, which

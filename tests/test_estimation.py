@@ -690,3 +690,95 @@ def test_reset_forgets_the_learnt_noise() -> None:
     assert _learnt(est)[0] < CFG.position_std
     est.reset()
     assert _learnt(est) == (CFG.position_std, CFG.velocity_std)
+
+
+def _exact_accelerating(est: LeaderEstimator, n: int, h: float = 1.0) -> None:
+    """An exact feed (no σ) of a leader accelerating at 0.3 m/s² north and
+    decelerating at 0.1 m/s² east, every h seconds."""
+    a, v0 = np.array([0.3, -0.1, 0.0]), np.array([1.0, 4.0, 0.0])
+    for k in range(n):
+        t = h * k
+        est.add(LeaderMeasurement(t, v0 * t + 0.5 * a * t * t, v0 + a * t))
+
+
+def test_adapt_noise_does_not_read_a_constant_acceleration_as_noise() -> None:
+    """The differences vanish for a constant acceleration: an exact feed of an
+    accelerating leader is learnt at the floors, within 40 reports."""
+    from flexfollow.estimation import MIN_LEARNT_POSITION_STD, MIN_LEARNT_VELOCITY_STD
+
+    est = LeaderEstimator(
+        EstimatorConfig(adapt_noise=True, max_acceleration=5.0, process_noise=0.5)
+    )
+    _exact_accelerating(est, 40)
+    lp, lv = _learnt(est)
+    assert lp == pytest.approx(MIN_LEARNT_POSITION_STD, rel=1e-6)
+    assert lv == pytest.approx(MIN_LEARNT_VELOCITY_STD, rel=1e-6)
+
+
+def test_adapt_noise_separates_the_velocity_term_of_the_position_difference() -> None:
+    """At 0.5 Hz the reported velocity's noise is half of E[d_p²] (h²σ_v²/2 =
+    2σ_p² for σ_p = σ_v = 0.3): leaving that term out would learn σ_p ≈ 0.42 m."""
+    est = LeaderEstimator(EstimatorConfig(adapt_noise=True, noise_memory=100.0))
+    rng = np.random.default_rng(12)
+    for k in range(600):
+        t = 2.0 * k
+        truth, v = np.array([1.5 * t, 0.0, 0.0]), np.array([1.5, 0.0, 0.0])
+        est.add(LeaderMeasurement(t, truth + rng.normal(0, 0.3, 3), v + rng.normal(0, 0.3, 3)))
+    lp, lv = _learnt(est)
+    assert lp == pytest.approx(0.3, rel=0.15)
+    assert lv == pytest.approx(0.3, rel=0.15)
+
+
+def test_adapt_noise_learns_only_from_three_like_reports_in_a_row() -> None:
+    """Reports with a σ, or without a velocity, break the window: a feed that
+    alternates them with σ-less ones is never differenced, and a restart is
+    never differenced across (the leader 500 m away after a 10 s gap)."""
+    est = LeaderEstimator(EstimatorConfig(adapt_noise=True))
+    for k in range(60):
+        t = float(k)
+        p, v = np.array([2.0 * t, 0.0, 0.0]), np.array([2.0, 0.0, 0.0])
+        if k % 2:
+            est.add(LeaderMeasurement(t, p + 3.0 * (k % 4 - 2), v, position_std=1.0))
+        else:
+            est.add(LeaderMeasurement(t, p, v if k % 3 else None))
+    assert _learnt(est) == (CFG.position_std, CFG.velocity_std)
+    est = LeaderEstimator(EstimatorConfig(adapt_noise=True))
+    _exact_accelerating(est, 30)
+    before = _learnt(est)
+    for k in range(3):  # restarted far away, then exact again
+        t = 40.0 + k
+        est.add(LeaderMeasurement(t, np.array([500.0 + 2.0 * k, 0.0, 0.0]), np.array([2.0, 0, 0])))
+    assert _learnt(est) == pytest.approx(before)
+
+
+def test_adapt_noise_follows_a_feed_that_turns_noisy() -> None:
+    """Exact for 100 s, then 2 m / 0.2 m/s of white noise at 10 Hz: the gate
+    keeps the defaults' width, so the noisy reports are fused, the learnt σ
+    rises to the truth, and the filter does not lose the leader over and over."""
+    est = LeaderEstimator(EstimatorConfig(adapt_noise=True))
+    rng = np.random.default_rng(4)
+    v = np.array([1.5, 0.5, 0.0])
+    for k in range(4000):
+        t = 0.1 * k
+        noisy = t >= 100.0
+        z = v * t + (rng.normal(0, 2.0, 3) if noisy else 0.0)
+        zv = v + (rng.normal(0, 0.2, 3) if noisy else 0.0)
+        est.add(LeaderMeasurement(t, z, zv))
+        if k == 999:
+            assert _learnt(est)[0] < 0.02
+    lp, lv = _learnt(est)
+    assert lp == pytest.approx(2.0, rel=0.25)
+    assert lv == pytest.approx(0.2, rel=0.25)
+    assert est.counts[V.RESET] == 0
+    assert est.counts[V.OUTLIER] < 20
+
+
+def test_adapt_noise_survives_reports_a_hair_apart() -> None:
+    """Stamps 1e-160 s apart (1/h² overflows a float) are not differenced."""
+    est = LeaderEstimator(EstimatorConfig(adapt_noise=True))
+    for k in range(10):
+        m = LeaderMeasurement(1.0 + k * 1e-160, np.array([1.0, 2.0, 0.0]), np.ones(3))
+        est.add(m)
+        est.add(LeaderMeasurement(2.0 + k, np.array([1.0 + k, 2.0, 0.0]), np.ones(3)))
+    e = _estimate(est, 20.0)
+    assert np.all(np.isfinite(e.position)) and all(map(math.isfinite, _learnt(est)))

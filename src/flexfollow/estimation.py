@@ -46,26 +46,31 @@ also propagated along the arc (velocity rotated by ω τ), which removes the
 constant-velocity model's lag in turns; without it the position filter is
 exactly the constant-velocity filter above.
 
-Reports without a σ (``adapt_noise``, off by default). Many feeds carry no
-accuracy (MAVLink's GLOBAL_POSITION_INT has none), and the defaults σ_p = 1.5
-m, σ_v = 0.3 m/s then over-smooth an exact or RTK-grade track. With
-``adapt_noise`` the filter learns σ_v and σ_p of reports that carry a velocity
-but no σ from the reports themselves, with differences that cancel the
-leader's motion up to a constant acceleration, so that neither its manoeuvres
-nor the filter's own q enter (difference-based variance estimation, as Gasser,
-Sroka & Jennen-Steinmetz 1986, *Biometrika* 73(3), estimate a regression's
-noise from three neighbouring points). For three consecutive fused reports at
-spacings h₀, h₁:
+Reports without a σ (``adapt_noise``, off by default). A feed that carries no
+accuracy gets the defaults σ_p = 1.5 m, σ_v = 0.3 m/s, and an exact or RTK-grade
+track is then smoothed as if it were that noisy. With ``adapt_noise`` the
+filter learns σ_v and σ_p of reports that carry a velocity and neither σ from
+differences of the reports themselves, which vanish for a leader at constant
+acceleration (difference-based variance estimation: Gasser, Sroka &
+Jennen-Steinmetz 1986, *Biometrika* 73(3), estimate a regression's noise from
+three neighbouring points; d_p below is the same idea with the reported
+velocity). For three consecutive fused reports at spacings h₀, h₁, per
+horizontal axis (a surface leader's exact z would bias a 3-D mean):
 
     d_v = (v₂ − v₁)/h₁ − (v₁ − v₀)/h₀,         E[d_v²] = σ_v² (1/h₀² + (1/h₀ + 1/h₁)² + 1/h₁²),
-    d_p = p₂ − p₁ − h₁ (v₂ + v₁)/2,            E[d_p²] = 2 σ_p² + h₁² σ_v²/2,
+    d_p = p₂ − p₁ − h₁ (v₂ + v₁)/2,            E[d_p²] = 2 σ_p² + h₁² σ_v²/2.
 
-per axis (both vanish for a leader at constant acceleration). Running means
-over ``noise_memory`` reports of
-these, solved for σ², started at the defaults, give the variances used for
-such reports, at least :data:`MIN_LEARNT_POSITION_STD` and
-:data:`MIN_LEARNT_VELOCITY_STD`. Reports that carry a σ use it and are not
-learnt from; position-only reports keep ``position_std``.
+Running means of these, solved for σ² (equal weights over the first
+``noise_memory`` differences, then the last ``noise_memory``), replace the
+defaults for such reports, at least :data:`MIN_LEARNT_POSITION_STD` and
+:data:`MIN_LEARNT_VELOCITY_STD`; a σ a report lacks is the learnt one. The gate
+keeps the defaults' width, so that a feed that turns noisier is still fused,
+and learnt from. It assumes white errors. Errors correlated over seconds (an
+EKF's output, raw GNSS) are seen only in their fast part and learnt too small
+(1.5 m of 20 s-correlated error as about 0.35 m at 1 Hz), and the filter then
+trusts such a feed too much. The leader's own manoeuvres beyond a constant
+acceleration add to the learnt σ_v: a steady turn about ω⁴ u² h⁴/18, the
+corner of a piecewise-linear track a spike.
 
 Recorded tracks (``track_jumps``): a report whose position agrees with the
 prediction but whose velocity jumps (the corner of a piecewise-linear replay)
@@ -143,7 +148,8 @@ class EstimatorConfig:
             for ``turn_model``.
         adapt_noise: learn σ_p and σ_v of reports that carry a velocity but no
             σ from the reports (module docs), instead of using ``position_std``
-            and ``velocity_std`` for them throughout.
+            and ``velocity_std`` for them throughout. For white errors only:
+            errors correlated over seconds (an EKF's output) are learnt too small.
         noise_memory: [reports] ≥ 2, how many reports the learnt variances
             average over (α = 1/noise_memory).
     """
@@ -328,7 +334,10 @@ class LeaderEstimator:
         mp = m.position.tolist()
         yp = [mp[0] - p[0], mp[1] - p[1], mp[2] - p[2]]
         s_pp = ppp + rp
-        bound = cfg.gate_sigma * math.sqrt(s_pp) + 0.5 * cfg.max_acceleration * tau * tau
+        # a learnt σ (adapt_noise) never narrows the gate below the default's: a
+        # feed that gets noisier must still reach the learner
+        g_pp = s_pp if self._noise is None else ppp + max(rp, cfg.position_std**2)
+        bound = cfg.gate_sigma * math.sqrt(g_pp) + 0.5 * cfg.max_acceleration * tau * tau
         outlier = math.hypot(*yp) > bound  # hypot: no OverflowError for huge jumps
         yv: list[float] | None = None
         rv = 0.0
@@ -337,7 +346,8 @@ class LeaderEstimator:
             mv = m.velocity.tolist()
             yv = [mv[0] - v[0], mv[1] - v[1], mv[2] - v[2]]
             jump = math.hypot(*yv)
-            bound_v = cfg.gate_sigma * math.sqrt(pvv + rv) + cfg.max_acceleration * tau
+            g_vv = rv if self._noise is None else max(rv, cfg.velocity_std**2)
+            bound_v = cfg.gate_sigma * math.sqrt(pvv + g_vv) + cfg.max_acceleration * tau
             if jump > bound_v and not outlier and self._track_jumps:
                 # The position agrees: a corner of the track, not a corrupt report.
                 # Widen the velocity prior so the reported velocity is believed.
@@ -563,14 +573,20 @@ MIN_LEARNT_VELOCITY_STD = 0.005
 """[m/s] the smallest σ_v ``adapt_noise`` learns (MAVLink sends velocities in cm/s)."""
 
 
+MIN_NOISE_SPACING = 1.0e-3
+"""[s] reports closer together than this are not differenced (``adapt_noise``):
+their differences say nothing a longer spacing does not, and 1/h² overflows."""
+
+
 class _NoiseLearner:
     """σ_p², σ_v² of reports with a velocity and no σ, from the reports'
     differences (``adapt_noise``, module docs)."""
 
     def __init__(self, config: EstimatorConfig) -> None:
-        self.alpha = 1.0 / config.noise_memory
+        self.memory = config.noise_memory
         self.velocity_variance = config.velocity_std * config.velocity_std
         self.position_variance = config.position_std * config.position_std
+        self._n = 0  # differences learnt from
         self._last: list[tuple[float, list[float], list[float]]] = []
 
     def restart(self, m: LeaderMeasurement) -> None:
@@ -587,15 +603,24 @@ class _NoiseLearner:
             return
         (t0, _, v0), (t1, p1, v1), (t2, p2, v2) = self._last
         h0, h1 = t1 - t0, t2 - t1
-        a = self.alpha
-        w = 1.0 / (h0 * h0) + (1.0 / h0 + 1.0 / h1) ** 2 + 1.0 / (h1 * h1)
-        dv = sum(((v2[i] - v1[i]) / h1 - (v1[i] - v0[i]) / h0) ** 2 for i in range(3)) / 3.0
+        if not (h0 >= MIN_NOISE_SPACING and h1 >= MIN_NOISE_SPACING):
+            return
+        # the first differences average equally, then over the last noise_memory
+        a = max(1.0 / (self._n + 1), 1.0 / self.memory)
+        i0, i1 = 1.0 / h0, 1.0 / h1
+        w = i0 * i0 + (i0 + i1) * (i0 + i1) + i1 * i1
+        dv = dp = 0.0
+        for i in range(2):  # the horizontal axes: a surface leader's z is exact
+            e = (v2[i] - v1[i]) * i1 - (v1[i] - v0[i]) * i0
+            dv += 0.5 * e * e
+            e = p2[i] - p1[i] - 0.5 * h1 * (v2[i] + v1[i])
+            dp += 0.5 * e * e
         vv = (1.0 - a) * self.velocity_variance + a * dv / w
-        dp = sum((p2[i] - p1[i] - 0.5 * h1 * (v2[i] + v1[i])) ** 2 for i in range(3)) / 3.0
         pp = (1.0 - a) * self.position_variance + a * 0.5 * (dp - 0.5 * h1 * h1 * vv)
         if math.isfinite(vv) and math.isfinite(pp):
-            self.velocity_variance = max(vv, MIN_LEARNT_VELOCITY_STD**2)
-            self.position_variance = max(pp, MIN_LEARNT_POSITION_STD**2)
+            self._n += 1
+            self.velocity_variance = max(vv, MIN_LEARNT_VELOCITY_STD * MIN_LEARNT_VELOCITY_STD)
+            self.position_variance = max(pp, MIN_LEARNT_POSITION_STD * MIN_LEARNT_POSITION_STD)
 
 
 def _variances_usable(m: LeaderMeasurement) -> bool:
