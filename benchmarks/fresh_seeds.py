@@ -175,6 +175,20 @@ def report(
             f"| **{v['within_5_percent']} of {n}** | {coll(stored, label)} "
             f"| **{coll(fresh, label)}** |"
         )
+    default = "flexfollow"
+    if default in fresh["verdicts"]:
+        lines += [
+            "",
+            f"`{default}` against each baseline on its own (its best configuration per "
+            "column, with and without the safety filter counted apart), win / tie / loss:",
+            "",
+            "| baseline | seeds 0-4 | **fresh seeds** |",
+            "|---|---|---|",
+        ]
+        old_per = stored["verdicts"].get(default, {}).get("per_baseline", {})
+        for base, t in fresh["verdicts"][default]["per_baseline"].items():
+            before = _tally(old_per[base]) if base in old_per else "-"
+            lines.append(f"| {base} | {before} | **{_tally(t)}** |")
     won_old, of_old = law_count(stored)
     won_new, of_new = law_count(fresh)
     pooled_count = ""
