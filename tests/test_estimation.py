@@ -620,11 +620,8 @@ def _learnt(est: LeaderEstimator) -> tuple[float, float]:
     """σ_p, σ_v used for a report with a velocity and no σ, asked two ways: the
     public ``assumed_noise`` and the variances the update itself uses."""
     probe = LeaderMeasurement(0.0, np.zeros(3), np.zeros(3))
-    used = (
-        math.sqrt(est._position_variance(probe)),
-        math.sqrt(est._velocity_variance(probe)),
-    )
-    assert est.assumed_noise == pytest.approx(used, rel=1e-12)
+    used = (est._position_std(probe), est._velocity_std(probe))
+    assert est.assumed_noise == used
     return used
 
 

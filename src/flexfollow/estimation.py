@@ -299,12 +299,8 @@ class LeaderEstimator:
         """(σ_p [m], σ_v [m/s]) the filter uses for a report with a velocity but
         no σ: learnt from such reports with ``adapt_noise``, else the config's
         ``position_std`` and ``velocity_std``."""
-        if self._noise is not None:
-            return (
-                math.sqrt(self._noise.position_variance),
-                math.sqrt(self._noise.velocity_variance),
-            )
-        return self.config.position_std, self.config.velocity_std
+        probe = _NO_SIGMA
+        return self._position_std(probe), self._velocity_std(probe)
 
     @property
     def turn_rate(self) -> float:
@@ -330,7 +326,8 @@ class LeaderEstimator:
             return MeasurementVerdict.DUPLICATE
         tau = m.stamp - self._stamp
         p, v, (ppp, ppv, pvv) = self._predicted(tau)
-        rp = self._position_variance(m)
+        sp = self._position_std(m)
+        rp = sp * sp
         mp = m.position.tolist()
         yp = [mp[0] - p[0], mp[1] - p[1], mp[2] - p[2]]
         s_pp = ppp + rp
@@ -342,7 +339,8 @@ class LeaderEstimator:
         yv: list[float] | None = None
         rv = 0.0
         if m.velocity is not None:
-            rv = self._velocity_variance(m)
+            sv = self._velocity_std(m)
+            rv = sv * sv
             mv = m.velocity.tolist()
             yv = [mv[0] - v[0], mv[1] - v[1], mv[2] - v[2]]
             jump = math.hypot(*yv)
@@ -403,11 +401,11 @@ class LeaderEstimator:
 
     def _start(self, m: LeaderMeasurement) -> None:
         cfg = self.config
-        sp = math.sqrt(self._position_variance(m))
+        sp = self._position_std(m)
         prev_p, prev_stamp = self._p, self._stamp
         self._p = m.position.tolist()
         if m.velocity is not None:
-            sv = math.sqrt(self._velocity_variance(m))
+            sv = self._velocity_std(m)
             self._v = m.velocity.tolist()
         elif self._track_jumps and prev_stamp is not None and m.stamp > prev_stamp:
             # A sparse track: the chord from the last fix is the best velocity we have.
@@ -433,7 +431,7 @@ class LeaderEstimator:
         cfg = self.config
         if m.velocity is not None:
             vn, ve, _ = m.velocity.tolist()
-            sv = math.sqrt(self._velocity_variance(m))
+            sv = self._velocity_std(m)
         else:
             vn, ve = self._v[0], self._v[1]
             sv = math.sqrt(self._P[2])
@@ -469,22 +467,22 @@ class LeaderEstimator:
             return
         self._chi, self._omega, self._C = wrap_pi(chi), omega, c_new
 
-    def _position_variance(self, m: LeaderMeasurement) -> float:
-        """σ_p² of a report [m²]: its own, else the learnt one (``adapt_noise``),
-        else ``position_std``²."""
+    def _position_std(self, m: LeaderMeasurement) -> float:
+        """σ_p of a report [m]: its own, else the learnt one (``adapt_noise``, a
+        report with a velocity), else ``position_std``."""
         if m.position_std is not None:
-            return m.position_std * m.position_std
+            return m.position_std
         if self._noise is not None and m.velocity is not None:
-            return self._noise.position_variance
-        return self.config.position_std * self.config.position_std
+            return math.sqrt(self._noise.position_variance)
+        return self.config.position_std
 
-    def _velocity_variance(self, m: LeaderMeasurement) -> float:
-        """σ_v² of a report with a velocity [m²/s²] (as :meth:`_position_variance`)."""
+    def _velocity_std(self, m: LeaderMeasurement) -> float:
+        """σ_v of a report with a velocity [m/s] (as :meth:`_position_std`)."""
         if m.velocity_std is not None:
-            return m.velocity_std * m.velocity_std
+            return m.velocity_std
         if self._noise is not None:
-            return self._noise.velocity_variance
-        return self.config.velocity_std * self.config.velocity_std
+            return math.sqrt(self._noise.velocity_variance)
+        return self.config.velocity_std
 
     def _update_speed(self, speed: float, r: float, tau: float) -> None:
         """One step of the filter on [s, ṡ] (the same model as the course filter)."""
@@ -565,6 +563,9 @@ class LeaderEstimator:
             speed_rate=self._sdot,
         )
 
+
+_NO_SIGMA = LeaderMeasurement.unchecked(0.0, np.zeros(3), np.zeros(3), None, None, None)
+"""A report with a velocity and neither σ, for :attr:`LeaderEstimator.assumed_noise`."""
 
 MIN_LEARNT_POSITION_STD = 0.01
 """[m] the smallest σ_p ``adapt_noise`` learns (an exact feed: MAVLink's 1e-7°
