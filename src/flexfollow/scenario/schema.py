@@ -31,6 +31,7 @@ from typing import Annotated, Any, Literal, Self
 from pydantic import Field, PrivateAttr, ValidationInfo, field_validator, model_validator
 
 from flexfollow import defaults
+from flexfollow.estimation import EstimatorConfig
 from flexfollow.registry import CONTROLLERS, LEADERS, VEHICLES, ParamValue
 from flexfollow.scenario.behaviours import (
     Behaviour,
@@ -195,27 +196,33 @@ class GainsConfig(Table):
     ks_m: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0), _TINY] | None = None
 
 
+_EST = EstimatorConfig()
+"""The estimator's defaults, written once there."""
+
+
 class EstimatorTable(Table):
     """``[vehicles.follow.estimator]``: the leader filter's tuning
-    (:class:`flexfollow.estimation.EstimatorConfig`); defaults as there."""
+    (:class:`flexfollow.estimation.EstimatorConfig`); defaults from there."""
 
-    process_noise_m2ps3: NonNegative = 0.5
-    position_std_m: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0), _TINY] = 1.5
+    process_noise_m2ps3: NonNegative = _EST.process_noise
+    position_std_m: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0), _TINY] = (
+        _EST.position_std
+    )
     velocity_std_mps: Annotated[
         float, Field(strict=True, allow_inf_nan=False, gt=0.0), limit(1.0e3, "faster than any")
-    ] = 0.3
+    ] = _EST.velocity_std
     gate_sigma: Annotated[
         float, Field(strict=True, allow_inf_nan=False, gt=0.0), limit(1.0e3, "wider than any gate")
-    ] = 5.0
+    ] = _EST.gate_sigma
     max_acceleration_mps2: Annotated[
         float, Field(strict=True, allow_inf_nan=False, ge=0.0), limit(1.0e3, "about 100 g")
-    ] = 5.0
-    adapt_noise: Bool = False
+    ] = _EST.max_acceleration
+    adapt_noise: Bool = _EST.adapt_noise
     noise_memory: Annotated[
         float,
         Field(strict=True, allow_inf_nan=False),
         limit(1.0e6, "longer than any run's reports", low=2.0, low_reason="a difference needs 2"),
-    ] = 20.0
+    ] = _EST.noise_memory
 
 
 class RepulsionConfig(Table):
