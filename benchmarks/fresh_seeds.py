@@ -55,7 +55,7 @@ from pathlib import Path
 from typing import Any
 
 from flexfollow.bench import runner, suite
-from flexfollow.bench.situations import EVALUATION_SEEDS, TRAINING, Situation, VehicleKind
+from flexfollow.bench.situations import EVALUATION_SEEDS, TRAINING, Situation
 
 ROOT = Path(__file__).resolve().parents[1]
 FRESH_SEEDS = (100, 101, 102, 103, 104)
@@ -76,16 +76,7 @@ def configurations(bench: dict[str, Any], only: set[str] | None) -> list[runner.
         key = (o["label"], o["vehicle"], o["situation"])
         if key in seen:
             continue
-        seen[key] = runner.Spec(
-            o["controller"],
-            tuple(sorted(o["params"].items())),
-            Situation(o["situation"]),
-            VehicleKind(o["vehicle"]),
-            0,
-            bool(bench["quick"]),
-            o["label"],
-            o["wrapper"] or "",
-        )
+        seen[key] = runner.Outcome(**o).spec(0, quick=bool(bench["quick"]))
     return list(seen.values())
 
 

@@ -54,7 +54,7 @@ import statistics
 import sys
 from collections import defaultdict
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -150,20 +150,22 @@ def link_override(text: str) -> dict[str, float]:
     return out
 
 
-StoredConfig = tuple[str, tuple[tuple[str, Any], ...], str]
-"""(controller, params, wrapper) of a stored configuration on one vehicle."""
-
-
-def stored_config(path: Path, label: str) -> dict[str, StoredConfig]:
-    """``--config``: vehicle → (controller, params, wrapper) of the configuration
-    ``label`` in the stored benchmark (the same in every column of a vehicle)."""
+def stored_config(path: Path, label: str) -> dict[str, runner.Spec]:
+    """``--config``: vehicle → the run of the configuration ``label`` in the
+    stored benchmark (:meth:`~flexfollow.bench.runner.Outcome.spec`; its
+    controller, parameters and wrapper are the same in every column of a vehicle)."""
     data = json.loads(path.read_text())
-    out: dict[str, StoredConfig] = {}
+    out: dict[str, runner.Spec] = {}
     for o in data["outcomes"]:
         if o["label"] != label:
             continue
-        cfg = (o["controller"], tuple(sorted(o["params"].items())), o["wrapper"] or "")
-        if out.setdefault(o["vehicle"], cfg) != cfg:
+        run = runner.Outcome(**o).spec(0, quick=bool(data["quick"]))
+        first = out.setdefault(o["vehicle"], run)
+        if (first.controller, first.params, first.wrapper) != (
+            run.controller,
+            run.params,
+            run.wrapper,
+        ):
             raise SystemExit(f"--config {label}: its parameters differ between columns")
     if not out:
         labels = sorted({o["label"] for o in data["outcomes"]})
@@ -216,7 +218,7 @@ def _run(
     args: argparse.Namespace,
     bench: Path,
     link: dict[str, float],
-    config: dict[str, StoredConfig] | None,
+    config: dict[str, runner.Spec] | None,
 ) -> int:
     _OPTIONS.clear()
     _OPTIONS.update(json.loads(args.kw))
@@ -229,13 +231,10 @@ def _run(
     sits = [Situation(s) for s in args.situations.split(",")]
     seeds = [int(x) for x in args.seeds.split(",")]
 
-    quick = bool(json.loads(bench.read_text())["quick"])
-
     def spec(k: VehicleKind, s: Situation, seed: int) -> runner.Spec:
         if config is None:
             return runner.Spec(NAME, (), s, k, seed, False, NAME)
-        name, params, wrapper = config[k.value]
-        return runner.Spec(name, params, s, k, seed, quick, args.config, wrapper=wrapper)
+        return replace(config[k.value], situation=s, seed=seed)
 
     if config is not None:  # a configuration runs on the vehicles its controller supports
         skipped = [k.value for k in kinds if k.value not in config]

@@ -41,7 +41,7 @@ from flexfollow import Follower
 from flexfollow.angles import wrap_pi
 from flexfollow.bench import runner
 from flexfollow.bench.situations import PROFILES, Situation, VehicleKind, build_case
-from flexfollow.metrics import COURSE_HOLD_SPEED, held_course
+from flexfollow.metrics import COURSE_HOLD_SPEED, error_vector, held_course
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -53,21 +53,13 @@ stop (its speed is below 0.3 m/s by then) to its order to go again."""
 def heading_frame_error(res: Any, planar: bool) -> np.ndarray:
     """|E − r_f| with the formation frame of the true leader's course over
     ground while it moves at 0.3 m/s or more, and of its heading below that
-    (:func:`flexfollow.metrics.error_vector` otherwise)."""
-    lead, fol = res["leader"], res["follower"]
+    (:func:`flexfollow.metrics.error_vector` with that ``course``)."""
+    lead = res["leader"]
     speed = np.hypot(lead.velocity[:, 0], lead.velocity[:, 1])
-    course = np.where(
-        speed >= COURSE_HOLD_SPEED,
-        np.arctan2(lead.velocity[:, 1], lead.velocity[:, 0]),
-        lead.heading,
+    moving = np.arctan2(lead.velocity[:, 1], lead.velocity[:, 0])
+    err = error_vector(
+        res, "follower", course=np.where(speed >= COURSE_HOLD_SPEED, moving, lead.heading)
     )
-    ref = fol.reference
-    psi, phi, d = np.radians(ref[:, 1]), np.radians(ref[:, 2]), ref[:, 0]
-    c, s = np.cos(course), np.sin(course)
-    a = d * np.cos(phi) * np.cos(psi)
-    b = d * np.cos(phi) * np.sin(psi)
-    eq = lead.position + np.stack([a * c - b * s, a * s + b * c, -d * np.sin(phi)], axis=1)
-    err = eq - fol.position
     out: np.ndarray = np.linalg.norm(err[:, :2] if planar else err, axis=1)
     return out
 
@@ -77,25 +69,12 @@ def _both(spec: runner.Spec) -> tuple[str, str, int, float, float, bool]:
     case = build_case(spec.situation, spec.vehicle, runner._factory(spec), spec.seed)
     res = case.world.run(case.duration)
     planar = spec.vehicle is not VehicleKind.MULTIROTOR
-    t = res.time
-    w = (t >= case.window[0]) & (t <= case.window[1])
-    now = runner.true_formation_error(res, planar)
-    alt = heading_frame_error(res, planar)
-    rel = res["follower"].position - res["leader"].position
-    sep = float(np.min(np.linalg.norm(rel[:, :2] if planar else rel, axis=1)))
-
-    def rms(e: np.ndarray) -> float:
-        k = w & np.isfinite(e)
-        return float(np.sqrt(np.mean(e[k] ** 2)))
-
-    return (
-        spec.label,
-        spec.vehicle.value,
-        spec.seed,
-        rms(now),
-        rms(alt),
-        sep < case.collision_radius,
-    )
+    scored = runner.score(res, planar, case.window, case.distance, case.event)
+    t, alt = res.time, heading_frame_error(res, planar)
+    w = (t >= case.window[0]) & (t <= case.window[1]) & np.isfinite(alt)
+    collided = scored["min_separation"] < case.collision_radius
+    return (spec.label, spec.vehicle.value, spec.seed, scored["rms_error"],
+            float(np.sqrt(np.mean(alt[w] ** 2))), collided)  # fmt: skip
 
 
 def configs(seeds: list[int]) -> int:
@@ -105,12 +84,7 @@ def configs(seeds: list[int]) -> int:
     for o in stored["outcomes"]:
         if o["situation"] != Situation.STOP_RESTART.value:
             continue
-        seen.setdefault(
-            (o["label"], o["vehicle"]),
-            runner.Spec(o["controller"], tuple(sorted(o["params"].items())),
-                        Situation.STOP_RESTART, VehicleKind(o["vehicle"]), 0, False,
-                        o["label"], o["wrapper"] or ""),
-        )  # fmt: skip
+        seen.setdefault((o["label"], o["vehicle"]), runner.Outcome(**o).spec(0))
     specs = [replace(s, seed=k) for s in seen.values() for k in seeds]
     with runner.Workers() as pool:
         rows = pool.imap(_both, specs)

@@ -240,6 +240,21 @@ def test_formation_error_is_measured_from_the_true_leader() -> None:
     assert formation_error(empty, "follower").rms is None
 
 
+def test_error_vector_takes_another_frame_when_asked() -> None:
+    """``course`` replaces the held course over ground: the same course gives the
+    same error, the opposite course moves the slot through the leader, 2 D away."""
+    from flexfollow.metrics import error_vector, held_course
+
+    t = _times(10.0, 0.1)
+    r = _pair(t, 30.0, 90.0, _reference(t, 30.0, 90.0))
+    own = error_vector(r, "follower")
+    same = error_vector(r, "follower", course=held_course(r["leader"].velocity))
+    assert np.array_equal(own, same, equal_nan=True)
+    flipped = error_vector(r, "follower", course=np.full(t.size, math.pi))
+    ok = np.isfinite(own[:, 0])
+    assert np.allclose(np.linalg.norm(flipped[ok] - own[ok], axis=1), 60.0)
+
+
 def test_horizontal_distance_uses_d_cos_phi() -> None:
     t = _times(10.0, 0.5)
     D, phi = 20.0, 30.0

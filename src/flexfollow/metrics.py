@@ -441,7 +441,13 @@ def held_course(velocity: FloatArray) -> FloatArray:
     return out
 
 
-def error_vector(result: SimResult, follower: str, *, leader: str | None = None) -> FloatArray:
+def error_vector(
+    result: SimResult,
+    follower: str,
+    *,
+    leader: str | None = None,
+    course: FloatArray | None = None,
+) -> FloatArray:
     """(T, 3) formation error E_true − r_f [m] (NED) from the *true* leader state.
 
     E_true = r_l + 𝐃(D, Ψ, Φ) with the reference in force at each sample and
@@ -450,11 +456,14 @@ def error_vector(result: SimResult, follower: str, *, leader: str | None = None)
     leader is slower than 0.3 m/s). NaN where no reference is recorded. This
     never uses the controller's own estimate (its ``error`` l is a
     diagnostic), so a controller cannot look good by mis-estimating its leader.
+    ``course`` [rad] per sample replaces that frame (a what-if of the scoring
+    convention, ``benchmarks/stopped_frame.py``).
     """
     lead_name = _leader_name(result, follower, leader)
     lead, fol = result[lead_name], result[follower]
     ref = fol.reference
-    course = held_course(lead.velocity)
+    if course is None:
+        course = held_course(lead.velocity)
     psi, phi, d = np.radians(ref[:, 1]), np.radians(ref[:, 2]), ref[:, 0]
     c, s = np.cos(course), np.sin(course)
     a = d * np.cos(phi) * np.cos(psi)  # along x̂ = (c, s, 0)

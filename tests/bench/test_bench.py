@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -108,6 +109,19 @@ def test_run_spec_scores_a_run_and_reports_failures() -> None:
     assert bad.error is not None and "nope" in bad.error and bad.rms_error is None
     wrapped = run_spec(Spec("flexfollow", (), Situation.STRAIGHT, VehicleKind.OTTER, wrapper="x"))
     assert wrapped.error is not None and "unknown wrapper 'x'" in wrapped.error
+
+
+def test_an_outcome_names_the_run_that_gave_it() -> None:
+    """Outcome.spec, also from a stored row (Outcome(**row)), is the spec that ran,
+    on another seed when asked: the stored benchmark's runs can be repeated."""
+    spec = Spec("moos_trail", (("radius", 4.0), ("nm", 2.0)), Situation.STEPS,
+                VehicleKind.OTTER, 3, False, "moos_trail+safe@tuned", "safe")  # fmt: skip
+    row = Outcome(controller="moos_trail", label=spec.label, situation="steps",
+                  vehicle="otter", seed=3, params={"radius": 4.0, "nm": 2.0},
+                  wrapper="safe").to_dict()  # fmt: skip
+    assert Outcome(**row).spec() == replace(spec, params=(("nm", 2.0), ("radius", 4.0)))
+    assert Outcome(**row).spec(7, quick=True).seed == 7
+    assert Outcome(**row).spec(7, quick=True).quick
 
 
 def test_a_registered_wrapper_wraps_the_baselines_rows(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -118,6 +118,20 @@ class Outcome:
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
+    def spec(self, seed: int | None = None, *, quick: bool = False) -> Spec:
+        """The run that gave this outcome (on ``seed`` instead of its own): its
+        controller, parameters, wrapper, situation, vehicle and label."""
+        return Spec(
+            self.controller,
+            tuple(sorted(self.params.items())),
+            Situation(self.situation),
+            VehicleKind(self.vehicle),
+            self.seed if seed is None else seed,
+            quick,
+            self.label,
+            self.wrapper or "",
+        )
+
 
 METRICS = ("rms_error", "p95_error", "assembly_time", "min_separation", "effort")
 """The numeric scores of an :class:`Outcome`, in report order (plus ``collided``)."""
