@@ -16,7 +16,8 @@ With ``--configs`` it instead runs every configuration stored in
 the benchmark does, and with the slot held in the leader's *heading* while it is
 slower than 0.3 m/s. It prints each vehicle's mean RMS per configuration under
 both, and the best baseline under each: what a change of convention would do
-to every controller, before anyone decides on it.
+to every controller. The scorer keeps the held course (README, "Which
+profile": one frame for every column, the course over ground).
 
 Run::
 
