@@ -96,23 +96,20 @@ def law_count(bench: dict[str, Any]) -> tuple[int, int]:
     above the best mean of a baseline configuration none of whose runs collided,
     on the same seeds, and none of its own runs collided. (``law_columns.py
     --seeds`` compares with the stored run's baselines on seeds 0-4 instead.)"""
-    runs: dict[tuple[str, str, str], list[dict[str, Any]]] = defaultdict(list)
-    for o in bench["outcomes"]:
-        if o["situation"] in V1_SITUATIONS:
-            runs[(o["label"], o["vehicle"], o["situation"])].append(o)
-    best: dict[tuple[str, str], float] = {}
-    law: dict[tuple[str, str], float] = {}
-    for (label, v, s), rows in runs.items():
-        bad = any(o["collided"] or o["rms_error"] is None for o in rows)
-        mean = math.inf if bad else statistics.fmean(o["rms_error"] for o in rows)
-        if label == "flexfollow":
-            law[(v, s)] = mean
-        elif not suite.is_subject(rows[0]["controller"]) and not bad:
-            best[(v, s)] = min(best.get((v, s), math.inf), mean)
-    won = sum(
-        math.isfinite(m) and m <= 1.05 * best.get(col, math.inf) + 0.005 for col, m in law.items()
-    )
-    return won, len(law)
+    v1 = [o for o in bench["outcomes"] if o["situation"] in V1_SITUATIONS]
+    best = suite.best_baselines(v1)
+    runs: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    for o in v1:
+        if o["label"] == "flexfollow":
+            runs[(o["vehicle"], o["situation"])].append(o)
+    won = 0
+    for col, rows in runs.items():
+        if any(o["collided"] or o["rms_error"] is None for o in rows):
+            continue
+        b = best.get(col)
+        mean = statistics.fmean(o["rms_error"] for o in rows)
+        won += b is None or suite.within_reach(mean, b.rms)
+    return won, len(runs)
 
 
 def _tally(t: dict[str, int]) -> str:
@@ -146,7 +143,8 @@ def report(
         "of its seeds are the ones the law was developed on.",
         "",
         "| configuration | against the best baseline: win / tie / loss, seeds 0-4 "
-        "| **fresh seeds** | pooled | within 5 % of the best, seeds 0-4 | **fresh seeds** "
+        "| **fresh seeds** | pooled | within 5 % (or 5 mm) of the best, seeds 0-4 "
+        "| **fresh seeds** "
         "| collisions, seeds 0-4 | **fresh seeds** |",
         "|---|---|---|---|---|---|---|---|",
     ]

@@ -18,7 +18,8 @@ Two counts:
   flexfollow's keep-out radius R_s = 0.4 D (what flexfollow itself is held to).
 
 A column counts when the law's mean RMS is at most 5 % above the best (or
-within 5 mm of it) and none of its runs collided. The baselines' means are
+within 5 mm of it: :func:`flexfollow.bench.suite.within_reach`, the report's
+rule too) and none of its runs collided. The baselines' means are
 over the seeds ``docs/benchmark.json`` holds (0-4), whatever ``--seeds`` says.
 
 What-ifs (docs/guidance-law.md §8.8): ``--link`` replaces fields of the
@@ -54,12 +55,12 @@ import statistics
 import sys
 from collections import defaultdict
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from flexfollow import EstimatorConfig, Follower, Formation, Gains, Limits
-from flexfollow.bench import runner
+from flexfollow.bench import runner, suite
 from flexfollow.bench.runner import Outcome
 from flexfollow.bench.situations import (
     EVALUATION_SEEDS,
@@ -97,41 +98,12 @@ _registry_factory = runner.make_factory
 runner.make_factory = _make_factory  # type: ignore[assignment]
 
 
-@dataclass(frozen=True)
-class Best:
-    """The best baseline configuration of one column."""
-
-    rms: float
-    label: str
-
-
 def best_baselines(
     path: Path, keep_out: dict[str, float] | None = None
-) -> dict[tuple[str, str], Best]:
-    """(vehicle, situation) → the best mean RMS over the non-flexfollow
-    configurations with no collision in that column (and, with ``keep_out``
-    per vehicle, whose minimum separation stayed at or above it)."""
-    data = json.loads(path.read_text())
-    runs: dict[tuple[str, str, str], list[float]] = defaultdict(list)
-    bad: set[tuple[str, str, str]] = set()
-    for o in data["outcomes"]:
-        if o["label"].startswith("flexfollow"):
-            continue
-        key = (o["vehicle"], o["situation"], o["label"])
-        if o["rms_error"] is None or o["collided"]:
-            bad.add(key)
-            continue
-        if keep_out is not None and o["min_separation"] < keep_out[o["vehicle"]]:
-            bad.add(key)
-        runs[key].append(o["rms_error"])
-    best: dict[tuple[str, str], Best] = {}
-    for (v, s, label), xs in runs.items():
-        if (v, s, label) in bad:
-            continue
-        m = statistics.fmean(xs)
-        if (v, s) not in best or m < best[(v, s)].rms:
-            best[(v, s)] = Best(m, label)
-    return best
+) -> dict[tuple[str, str], suite.BestBaseline]:
+    """(vehicle, situation) → the best baseline configuration of the benchmark
+    stored at ``path`` (:func:`flexfollow.bench.suite.best_baselines`)."""
+    return suite.best_baselines(json.loads(path.read_text())["outcomes"], keep_out)
 
 
 def link_override(text: str) -> dict[str, float]:
@@ -173,10 +145,10 @@ def stored_config(path: Path, label: str) -> dict[str, runner.Spec]:
     return out
 
 
-def _wins(rms: float, collided: bool, best: Best | None) -> bool:
+def _wins(rms: float, collided: bool, best: suite.BestBaseline | None) -> bool:
     if collided or math.isnan(rms):
         return False
-    return best is None or rms <= 1.05 * best.rms + 0.005
+    return best is None or suite.within_reach(rms, best.rms)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -452,3 +452,48 @@ def test_the_registry_built_leaders_move_as_the_directly_built_ones(kind: Vehicl
         theirs = World([_direct_leader(sit, kind)], dt=situations.DT).run(80.0)["leader"]
         assert np.array_equal(ours.position, theirs.position), sit
         assert np.array_equal(ours.velocity, theirs.velocity), sit
+
+
+def test_within_reach_is_five_percent_or_five_millimetres() -> None:
+    assert suite.within_reach(1.05, 1.0)  # 5 %, well above 5 mm
+    assert suite.within_reach(1.0549, 1.0)  # 5 % + 5 mm
+    assert not suite.within_reach(1.0551, 1.0)
+    assert suite.within_reach(0.0149, 0.01)  # 5 mm where 5 % is 0.5 mm
+    assert not suite.within_reach(0.0157, 0.01)
+    assert suite.within_reach(0.5, 1.0)  # better than the best
+    assert not suite.within_reach(math.nan, 1.0)
+    assert not suite.within_reach(math.inf, math.inf)
+
+
+def _stored(label: str, controller: str, rms: float | None, **kw: Any) -> dict[str, Any]:
+    row = {
+        "label": label,
+        "controller": controller,
+        "vehicle": "otter",
+        "situation": "straight",
+        "rms_error": rms,
+        "collided": False,
+        "min_separation": 20.0,
+    }
+    return row | kw
+
+
+def test_best_baselines_skips_subjects_collisions_failures_and_keep_out_breaches() -> None:
+    rows = [_stored("flexfollow", "flexfollow", 0.01) for _ in range(5)]
+    rows += [_stored("constant_bearing", "constant_bearing", x) for x in (0.4, 0.6)]  # mean 0.5
+    # better means, each disqualified by one run
+    rows += [
+        _stored("pure_pursuit", "pure_pursuit", 0.1),
+        _stored("pure_pursuit", "pure_pursuit", 0.1, collided=True),
+    ]
+    rows += [_stored("px4", "px4", 0.2), _stored("px4", "px4", None)]
+    rows += [
+        _stored("moos_trail", "moos_trail", 0.3),
+        _stored("moos_trail", "moos_trail", 0.3, min_separation=5.0),
+    ]
+    best = suite.best_baselines(rows)
+    assert best[("otter", "straight")] == suite.BestBaseline(0.3, "moos_trail")
+    best = suite.best_baselines(rows, keep_out={"otter": 12.0})
+    assert best[("otter", "straight")].label == "constant_bearing"
+    assert best[("otter", "straight")].rms == pytest.approx(0.5)
+    assert suite.best_baselines(rows[:5]) == {}  # subjects only: no baseline

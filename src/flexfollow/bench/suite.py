@@ -26,8 +26,10 @@ from __future__ import annotations
 
 import json
 import math
+import statistics
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -60,6 +62,62 @@ def is_subject(name: str) -> bool:
     """Whether a registry entry is the project's own law (a ``flexfollow*`` entry)
     rather than a baseline: the verdicts compare subjects against baselines."""
     return name.startswith("flexfollow")
+
+
+WITHIN_FRACTION = 0.05
+"""A subject's mean RMS error is *within reach* of the best baseline's when it is
+at most this fraction above it (:func:`within_reach`) ..."""
+WITHIN_METRES = 0.005
+"""... or at most this many metres above it [m]: on a centimetre-level column
+(a straight leg, 0.1-0.3 m) 5 % is a few millimetres, below what five seeds
+resolve."""
+
+
+def within_reach(value: float, best: float) -> bool:
+    """Whether a mean RMS error ``value`` [m] is best or within reach of ``best`` [m]:
+    ``value ≤ (1 + WITHIN_FRACTION)·best + WITHIN_METRES``; never for a
+    non-finite ``value``. The one rule behind every "within 5 %" count (the
+    report's, ``benchmarks/law_columns.py``'s and ``benchmarks/fresh_seeds.py``'s)."""
+    return math.isfinite(value) and value <= (1.0 + WITHIN_FRACTION) * best + WITHIN_METRES
+
+
+@dataclass(frozen=True)
+class BestBaseline:
+    """The best baseline configuration of one column: its mean RMS error [m] and label."""
+
+    rms: float
+    label: str
+
+
+def best_baselines(
+    outcomes: Iterable[Mapping[str, Any]],
+    keep_out: Mapping[str, float] | None = None,
+) -> dict[tuple[str, str], BestBaseline]:
+    """(vehicle, situation) → the baseline configuration (label) with the lowest
+    mean RMS error over its runs in that column, among those none of whose runs
+    collided or failed, and with ``keep_out`` [m] per vehicle also none of whose
+    runs came closer to the leader than that. ``outcomes`` are stored
+    :class:`~flexfollow.bench.runner.Outcome` dicts; subjects' rows are skipped."""
+    runs: dict[tuple[str, str, str], list[float]] = {}
+    bad: set[tuple[str, str, str]] = set()
+    for o in outcomes:
+        if is_subject(o["controller"]):
+            continue
+        key = (o["vehicle"], o["situation"], o["label"])
+        runs.setdefault(key, [])
+        too_close = keep_out is not None and o["min_separation"] < keep_out[o["vehicle"]]
+        if o["rms_error"] is None or o["collided"] or too_close:
+            bad.add(key)
+        else:
+            runs[key].append(float(o["rms_error"]))
+    best: dict[tuple[str, str], BestBaseline] = {}
+    for (v, s, label), xs in runs.items():
+        if (v, s, label) in bad:
+            continue
+        m = statistics.fmean(xs)
+        if (v, s) not in best or m < best[(v, s)].rms:
+            best[(v, s)] = BestBaseline(m, label)
+    return best
 
 
 def score(o: Outcome) -> float:
@@ -358,7 +416,8 @@ def compare(bench: dict[str, Any], a: str, b: str, vehicle: str, sit: str) -> di
 def verdicts(bench: dict[str, Any]) -> dict[str, Any]:
     """Per subject label (flexfollow's rows): against the single best baseline
     configuration per column, and against each baseline (its best configuration
-    per column); plus how many columns are within 5 % of the best baseline."""
+    per column); plus how many columns are best or within reach of the best
+    baseline (:func:`within_reach`)."""
     by_col: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for c in bench["cells"]:
         by_col.setdefault((c["vehicle"], c["situation"]), []).append(c)
@@ -379,11 +438,7 @@ def verdicts(bench: dict[str, Any]) -> dict[str, Any]:
                     continue
                 best = min(base, key=_cell_value)
                 res = compare(bench, label, best["label"], vehicle, sit)
-                if (
-                    _cell_value(mine) <= 1.05 * _cell_value(best)
-                    and not mine["collisions"]
-                    and math.isfinite(_cell_value(mine))
-                ):
+                if within_reach(_cell_value(mine), _cell_value(best)) and not mine["collisions"]:
                     within += 1
                 rows.append({"vehicle": vehicle, "situation": sit, "best": best["label"], **res})
                 for ctrl in dict.fromkeys(_head(c["label"]) for c in base):
@@ -492,7 +547,7 @@ def summary(bench: dict[str, Any]) -> list[str]:
         collisions = sum(c["collisions"] for c in bench["cells"] if c["label"] == label)
         parts.append(
             f"**{label}** against the best baseline per column: {_tally(t)}; best or "
-            f"within 5 % of the best in {v['within_5_percent']} of {n_cols}; "
+            f"within 5 % (or 5 mm) of the best in {v['within_5_percent']} of {n_cols}; "
             f"{_count(collisions, 'collision', 'collisions')} in "
             f"{sum(len(c['seeds']) for c in bench['cells'] if c['label'] == label)} runs{limit}."
         )
