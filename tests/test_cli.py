@@ -274,6 +274,69 @@ position_ned_m = [0.0, -30.0, 0.0]
     assert start_ns(sc, build_world(sc)) == ns(DEFAULT_START_UTC.replace("Z", "+00:00"))
 
 
+_TRACK_PAIR = """[scenario]
+name = "utc"
+duration_s = 10.0
+
+[[vehicles]]
+name = "ship"
+  [vehicles.behaviour]
+  kind = "track"
+  csv = "ship.csv"
+
+[[vehicles]]
+name = "usv"
+model = "otter"
+position_ned_m = [0.0, -30.0, 0.0]
+  [vehicles.follow]
+  leader = "ship"
+  distance_m = 30.0
+  bearing_deg = 270.0
+"""
+
+
+@pytest.mark.parametrize(
+    ("first_fix", "start_utc", "duration", "says"),
+    [
+        # the file's start_utc: before 1970, past ROS 2's int32 seconds, or a run ending past them
+        ("2025-06-01T08:30:00Z", "0001-01-01T00:00:00Z", 10.0, "scenario.start_utc"),
+        ("2025-06-01T08:30:00Z", "2600-01-01T00:00:00Z", 10.0, "scenario.start_utc"),
+        ("2025-06-01T08:30:00Z", "2038-01-19T03:14:00Z", 10.0, "scenario.start_utc"),
+        # a recorded track's fixes out of range, or its run ending past the range
+        ("1969-12-31T23:59:00Z", None, 10.0, "line 2, column 'utc'"),
+        ("2038-01-19T03:14:00Z", None, 10.0, "scenario.duration_s"),
+    ],
+)
+def test_a_run_the_logs_cannot_stamp_is_refused_by_validate_and_run_alike(
+    tmp_path: Path, first_fix: str, start_utc: str | None, duration: float, says: str
+) -> None:
+    from datetime import datetime, timedelta
+
+    t0 = datetime.fromisoformat(first_fix)
+    fixes = [(t0 + timedelta(seconds=2 * k)).isoformat().replace("+00:00", "Z") for k in range(3)]
+    (tmp_path / "ship.csv").write_text(
+        "utc,x,y\n" + "".join(f"{f},{3 * k},0\n" for k, f in enumerate(fixes))
+    )
+    text = _TRACK_PAIR.replace("duration_s = 10.0", f"duration_s = {duration}")
+    if start_utc is not None:
+        text = text.replace("[scenario]", f'[scenario]\nstart_utc = "{start_utc}"')
+    path = tmp_path / "pair.toml"
+    path.write_text(text)
+    for args in (["validate", str(path)], ["run", str(path), "--out", str(tmp_path / "out")]):
+        res = runner.invoke(app, args)
+        assert res.exit_code == 2, res.output
+        assert res.exception is None or isinstance(res.exception, SystemExit), res.exception
+        assert says in res.output and "2038-01-19T03:14:07Z" in res.output, res.output
+    assert not (tmp_path / "out").exists()
+    # the edge of the range is accepted
+    ok = text.replace(f"duration_s = {duration}", "duration_s = 5.0")
+    if start_utc is not None or first_fix.startswith("1969"):
+        return
+    path.write_text(ok)
+    res = runner.invoke(app, ["validate", str(path)])
+    assert res.exit_code == 0, res.output
+
+
 def test_variants_that_fit_one_by_one_but_not_together_are_refused_before_any_runs(
     tmp_path: Path,
 ) -> None:
@@ -285,3 +348,37 @@ def test_variants_that_fit_one_by_one_but_not_together_are_refused_before_any_ru
     assert res.exit_code == 2, res.output
     assert "--output-rate 20: the 3 variants would record ≈ 2.4 GiB together" in res.output
     assert not out.exists()
+
+
+def test_names_that_reduce_to_the_same_file_name_get_distinct_ones() -> None:
+    from flexfollow.cli import _slugs
+
+    got = _slugs(["Sec ond", "sec-ond", "第二", "二号", "run", "usv-2", "USV 2"])
+    assert got == {
+        "Sec ond": "sec-ond",
+        "sec-ond": "sec-ond-2",
+        "第二": "run",
+        "二号": "run-2",
+        "run": "run-3",
+        "usv-2": "usv-2",
+        "USV 2": "usv-2-2",
+    }
+    assert len(set(got.values())) == len(got)
+
+
+def test_two_followers_with_colliding_names_each_get_their_figures(tmp_path: Path) -> None:
+    text = shipped_scenarios()["chain.toml"].read_text(encoding="utf-8")
+    assert text.count('name = "') >= 3
+    names = [line.split('"')[1] for line in text.splitlines() if line.startswith('name = "')]
+    followers = names[2:4]  # the chain's first two followers
+    text = text.replace(f'"{followers[0]}"', '"Sec ond"').replace(f'"{followers[1]}"', '"sec-ond"')
+    path = tmp_path / "chain.toml"
+    path.write_text(text, encoding="utf-8")
+    out = tmp_path / "out"
+    res = runner.invoke(
+        app, ["run", str(path), "--out", str(out), "--set", "scenario.duration_s=20", "--no-mcap"]
+    )
+    assert res.exit_code == 0, res.output
+    for stem in ("summary", "error", "formation"):
+        assert (out / f"{stem}_sec-ond.png").is_file()
+        assert (out / f"{stem}_sec-ond-2.png").is_file()

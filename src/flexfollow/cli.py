@@ -24,10 +24,12 @@ import math
 import os
 import re
 import shutil
+import signal
 import sys
 import tempfile
+import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from datetime import UTC, datetime, timedelta
 from functools import partial
@@ -41,7 +43,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from flexfollow import __version__, metrics
+from flexfollow import __version__, defaults, metrics
 from flexfollow.jobs import Helper, Job, run_jobs, split
 from flexfollow.scenario import Scenario, ScenarioError, build_world, load
 from flexfollow.scenario.stability import (
@@ -97,6 +99,23 @@ def _slug(name: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-") or "run"
 
 
+def _slugs(names: Sequence[str]) -> dict[str, str]:
+    """Each name → a distinct file-name part (:func:`_slug`): names that reduce to
+    the same one ("Sec ond", "sec-ond"; any two without a Latin letter or digit)
+    get -2, -3, … in their order, so that no output overwrites another's."""
+    out: dict[str, str] = {}
+    taken: set[str] = set()
+    for name in names:
+        base = slug = _slug(name)
+        k = 1
+        while slug in taken:
+            k += 1
+            slug = f"{base}-{k}"
+        taken.add(slug)
+        out[name] = slug
+    return out
+
+
 def print_error(exc: Exception | str, to: Console | None = None) -> None:
     """Print an error to stderr (or ``to``) as written: no markup (a key path's
     ``[follower]`` is text, not a style), no wrapping inside a key path."""
@@ -127,9 +146,36 @@ def _manifest(names: list[str]) -> str:
 
 
 @contextmanager
+def _signals_as_exit() -> Iterator[None]:
+    """SIGTERM and SIGHUP (``kill``, ``timeout``, a closed terminal) end the
+    command as Ctrl-C does, through the cleanup of the block, with exit status
+    128 + the signal. A process forked inside the block inherits the handler
+    and ends at once (``os._exit``), never running this process's cleanup. Only
+    in the main thread, where Python lets a handler be set."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    owner = os.getpid()
+
+    def stop(signum: int, frame: object) -> None:
+        if os.getpid() != owner:
+            os._exit(128 + signum)
+        raise SystemExit(128 + signum)
+
+    wanted = [signal.SIGTERM] + ([signal.SIGHUP] if hasattr(signal, "SIGHUP") else [])
+    old = {s: signal.signal(s, stop) for s in wanted}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+
+
+@contextmanager
 def _atomic_folder(out: Path) -> Iterator[Path]:
     """A temporary folder whose contents go into ``out`` only when the block
-    succeeds: a failed run leaves no half-written output.
+    succeeds: a failed or interrupted run (an exception, Ctrl-C, SIGTERM or
+    SIGHUP) leaves no half-written output.
 
     What a previous run wrote into ``out`` (its :data:`MANIFEST`) is replaced, so
     nothing of it is left stale; a file of the same name as a new output is
@@ -157,7 +203,8 @@ def _atomic_folder(out: Path) -> Iterator[Path]:
     os.umask(umask)
     tmp.chmod(0o777 & ~umask)  # as mkdir would make it, not mkdtemp's 0700
     try:
-        yield tmp
+        with _signals_as_exit():  # a `kill` cleans up as Ctrl-C does
+            yield tmp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -209,6 +256,20 @@ def start_ns(scenario: Scenario, world: World) -> int:
         for body in world.bodies:
             track = body.trajectory
             if isinstance(track, RecordedTrack) and track.start_utc is not None:
+                end_s = track.start_utc / 1e9 + scenario.scenario.duration_s
+                if end_s > defaults.LOG_END_S:  # the schema checks start_utc + duration_s
+                    raise ScenarioError(
+                        str(scenario.source or "<string>"),
+                        [
+                            (
+                                "scenario.duration_s",
+                                f"the run from vehicle {body.name!r}'s first track fix would "
+                                f"end after {defaults.LOG_END_UTC} (the logs' ROS 2 stamps "
+                                f"count int32 seconds since 1970), got "
+                                f"{scenario.scenario.duration_s:g}",
+                            )
+                        ],
+                    )
                 return track.start_utc
         text = DEFAULT_START_UTC
     when = datetime.fromisoformat(text)
@@ -325,8 +386,9 @@ def _figure_jobs(
         cost = FIGURE_COST_S[path.stem.split("_")[0]]
         jobs.append(Job(path.name, cost, partial(_draw, draw, path)))
 
+    slugs = _slugs([name for name, _, _ in scenario.followers()])
     for name, leader, _ in scenario.followers():
-        slug = _slug(name)
+        slug = slugs[name]
         win = measured.get(name, {}).get("window")
         job(out / f"summary_{slug}.png", partial(
             _plot, "plot_summary", result, name, leader, events=events.get(leader, ()),
@@ -521,9 +583,10 @@ def _run_variants(
     shown = out if shown_as is None else shown_as
     all_metrics: dict[str, Any] = {}
     results: dict[str, SimResult] = {}
+    folders = _slugs(names)
     for variant in names:
         sc = scenario.variant(variant)
-        folder = out if len(names) == 1 else out / _slug(variant)
+        folder = out if len(names) == 1 else out / folders[variant]
         folder.mkdir(parents=True, exist_ok=True)
         win = evaluation_window(sc, window)
         result, wall, t0_ns = _run_with_progress(
@@ -555,12 +618,13 @@ def _run_variants(
     if len(names) > 1:
         from flexfollow import plots
 
+        slugs = _slugs([name for name, _, _ in scenario.followers()])
         for name, leader, _ in scenario.followers():
             title = f"{scenario.scenario.name}: {name} following {leader}"
             fig = plots.plot_variants(results, name, leader, title=f"{title}, every variant")
-            plots.save(fig, out / f"variants_{_slug(name)}.png")
+            plots.save(fig, out / f"variants_{slugs[name]}.png")
             fig = plots.plot_side_by_side(results, name, leader, title=f"{title}, one per variant")
-            plots.save(fig, out / f"side_by_side_{_slug(name)}.png")
+            plots.save(fig, out / f"side_by_side_{slugs[name]}.png")
     document = {
         "scenario": scenario.scenario.name,
         "seed": scenario.scenario.seed,
@@ -682,7 +746,8 @@ def validate(
     sc = _load_or_exit(path, set_ or [], None)
     try:
         for variant in sc.variant_names():
-            build_world(sc.variant(variant))
+            one = sc.variant(variant)
+            start_ns(one, build_world(one))  # the logs' time range, as `run` needs it
     except ScenarioError as exc:
         print_error(exc)
         raise typer.Exit(code=2) from None

@@ -37,3 +37,25 @@ def formation_tolerance(distance: float) -> float:
 
 STEP = 0.05
 """[s] the simulator's default step."""
+
+
+LOG_EPOCH_UTC = "1970-01-01T00:00:00Z"
+LOG_END_UTC = "2038-01-19T03:14:07Z"
+"""The instants the logs can stamp, from LOG_EPOCH_UTC to this: ROS 2's
+``builtin_interfaces/Time`` counts int32 seconds since 1970 (MCAP's own log
+times are unsigned nanoseconds since then). A run's t = 0 (``[scenario]
+start_utc`` or a recorded track's first fix) plus its duration must lie in
+between."""
+LOG_END_S = 2**31 - 1
+"""LOG_END_UTC as seconds since the Unix epoch."""
+
+
+def utc_seconds(text: str) -> float:
+    """An ISO 8601 instant as seconds since the Unix epoch (UTC when it names no
+    offset); ValueError if it is not one."""
+    from datetime import UTC, datetime
+
+    when = datetime.fromisoformat(text)
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=UTC)
+    return (when - datetime(1970, 1, 1, tzinfo=UTC)).total_seconds()

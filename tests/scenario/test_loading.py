@@ -416,7 +416,11 @@ def test_every_bad_override_is_reported(write: Write) -> None:
 def test_an_override_with_a_bad_value_fails_at_the_key_path(write: Write) -> None:
     with pytest.raises(ScenarioError) as info:
         load(write(MINIMAL), ["vehicles.follower.follow.gains.kp=1.5"])
-    assert _problems(info) == {"vehicles[follower].follow.gains.kp": "must be ≤ 1, got 1.5"}
+    assert _problems(info) == {
+        "vehicles[follower].follow.gains.kp": (
+            "must be ≤ 1 (k_p is the share of u_max the closing speed may take), got 1.5"
+        )
+    }
 
 
 # -- variants --------------------------------------------------------------------------------
@@ -498,7 +502,9 @@ set = { "vehicles.follower.follow.gains.kp" = 2.0, "vehicles.nobody.heading_deg"
     with pytest.raises(ScenarioError) as info:
         load(write(text))
     assert _problems(info) == {
-        "variant 'broken': vehicles[follower].follow.gains.kp": "must be ≤ 1, got 2"
+        "variant 'broken': vehicles[follower].follow.gains.kp": (
+            "must be ≤ 1 (k_p is the share of u_max the closing speed may take), got 2"
+        )
     }
 
 

@@ -11,7 +11,11 @@ time limit (a hang detector, not a speed test):
   whose every problem names a key path, or a line for a TOML syntax error;
 
 never another exception. A seeded sample of the mutations that validate is
-then run for a few seconds: validation must mean the run does not crash.
+then run for a few seconds: validation must mean the run does not crash; the
+first :data:`OUTPUT_SAMPLE` of them go through the whole command's output stage
+(CSV, metrics, figures, MCAP), where a value the simulation survives can still
+break a writer (a start instant the logs cannot stamp, a distance matplotlib
+overflows on).
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ TIME_LIMIT_S = 10
 """Per mutation: far above a validation (~10 ms), far below a hang."""
 RUN_SAMPLE = 12
 RUN_DURATION_S = 4.0
+OUTPUT_SAMPLE = 4
 
 HOSTILE = [
     "0", "-1", "0.0", "-0.0", "1", "2", "0.5", "3.7", "-3.7", "1e-9", "5e-324", "1e300",
@@ -127,7 +132,9 @@ def _check_refusal(exc: ScenarioError, source: str, what: str) -> None:
 
 
 @pytest.mark.skipif(not hasattr(signal, "SIGALRM"), reason="needs SIGALRM for the time limit")
-def test_mutations_validate_or_are_refused_by_name_and_valid_ones_run() -> None:
+def test_mutations_validate_or_are_refused_by_name_and_valid_ones_run(tmp_path: Path) -> None:
+    from flexfollow.cli import run_scenario
+
     accepted: list[tuple[str, str, list[str], Path]] = []
     total = 0
     for name, path in shipped_scenarios().items():
@@ -146,7 +153,7 @@ def test_mutations_validate_or_are_refused_by_name_and_valid_ones_run() -> None:
     assert 200 < len(accepted) < total - 200, len(accepted)
 
     rng = np.random.default_rng(20240611)
-    for k in rng.choice(len(accepted), size=RUN_SAMPLE, replace=False):
+    for n, k in enumerate(rng.choice(len(accepted), size=RUN_SAMPLE, replace=False)):
         what, mutated, overrides, base = accepted[int(k)]
         try:
             short = loads(
@@ -157,6 +164,12 @@ def test_mutations_validate_or_are_refused_by_name_and_valid_ones_run() -> None:
             )
         except ScenarioError as exc:  # e.g. the mutation set a longer step than 4 s
             _check_refusal(exc, what, what)
+            continue
+        if n < OUTPUT_SAMPLE:  # the whole command's outputs, every variant
+            with _time_limit(120, what):
+                written = run_scenario(short, tmp_path / f"out{n}")
+            assert set(written["variants"]) == set(short.variant_names()), what
+            assert (tmp_path / f"out{n}" / "metrics.json").is_file(), what
             continue
         for variant in short.variant_names():
             run = short.variant(variant)

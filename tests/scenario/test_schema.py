@@ -101,10 +101,16 @@ def test_a_bad_value_names_the_file_and_the_key_path(write: Write) -> None:
     path = write(_replace("bearing_deg = 270.0", "bearing_deg = 270.0\n  gains = { kp = 1.5 }"))
     err = _errors(path)
     assert str(err) == (
-        f"{path}: vehicles[follower].follow.gains.kp (line 23, column 13): must be ≤ 1, got 1.5"
+        f"{path}: vehicles[follower].follow.gains.kp (line 23, column 13): must be ≤ 1 "
+        "(k_p is the share of u_max the closing speed may take), got 1.5"
     )
     assert err.position("vehicles[follower].follow.gains.kp") == (23, 13)
-    assert err.problems == (("vehicles[follower].follow.gains.kp", "must be ≤ 1, got 1.5"),)
+    assert err.problems == (
+        (
+            "vehicles[follower].follow.gains.kp",
+            "must be ≤ 1 (k_p is the share of u_max the closing speed may take), got 1.5",
+        ),
+    )
     assert err.source == str(path)
     assert isinstance(err, ValueError)
     copy = pickle.loads(pickle.dumps(err))
@@ -169,7 +175,7 @@ def test_every_error_is_listed_not_just_the_first(write: Write) -> None:
             "speed_mps = 1.5\n  [vehicles.behaviour]",
             "speed_mps = -1.5\n  [vehicles.behaviour]",
             "vehicles[leader].speed_mps",
-            "must be ≥ 0, got -1.5",
+            "must be ≥ 0 (a speed is not negative), got -1.5",
         ),
         (
             "  speed_mps = 1.5\n",

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import math
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -186,7 +190,9 @@ def test_a_value_given_by_set_has_no_file_position() -> None:
     with pytest.raises(ScenarioError) as info:
         load(FIG5, ["vehicles.follower.follow.distance_m=-1"])
     assert info.value.positions == {}
-    assert str(info.value).endswith("vehicles[follower].follow.distance_m: must be ≥ 0, got -1")
+    assert str(info.value).endswith(
+        "vehicles[follower].follow.distance_m: must be ≥ 0 (a distance is not negative), got -1"
+    )
 
 
 def test_non_utf8_toml_gives_the_line(tmp_path: Path) -> None:
@@ -287,7 +293,10 @@ def test_error_messages_are_not_wrapped_inside_a_path() -> None:
         cli.app, ["validate", str(FIG5), "--set", "vehicles.follower.follow.distance_m=-1"]
     )
     assert result.exit_code == 2
-    assert "vehicles[follower].follow.distance_m: must be ≥ 0, got -1" in result.output
+    assert (
+        "vehicles[follower].follow.distance_m: must be ≥ 0 (a distance is not negative), got -1"
+        in result.output
+    )
 
 
 @pytest.mark.parametrize("command", ["tune", "run", "validate"])
@@ -297,4 +306,28 @@ def test_every_command_prints_the_key_path_as_written(command: str) -> None:
         cli.app, [command, str(FIG5), "--set", "vehicles.follower.follow.distance_m=-30"]
     )
     assert result.exit_code == 2
-    assert "vehicles[follower].follow.distance_m: must be ≥ 0, got -30" in result.stderr
+    assert (
+        "vehicles[follower].follow.distance_m: must be ≥ 0 (a distance is not negative), got -30"
+        in result.stderr
+    )
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGTERM") or sys.platform == "win32", reason="POSIX")
+def test_a_run_ended_by_sigterm_leaves_no_output_and_no_partial_folder(tmp_path: Path) -> None:
+    """`kill` or `timeout` sends SIGTERM: the run ends as on Ctrl-C, through the cleanup."""
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-c", "from flexfollow.cli import main; main()", "run", str(FIG5)]
+    proc = subprocess.Popen(
+        [*cmd, "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
+    deadline = time.monotonic() + 60.0
+    while not any(p.name.endswith(".partial") for p in tmp_path.iterdir()):
+        assert proc.poll() is None and time.monotonic() < deadline, "the run never started"
+        time.sleep(0.05)
+    time.sleep(0.5)  # into the simulation, its helper processes forked
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert b"Traceback" not in err, err
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == []

@@ -191,6 +191,45 @@ _BOUNDS = {
 }
 
 
+_BOUND_REASONS = {
+    ("kp", "le"): "k_p is the share of u_max the closing speed may take",
+    ("kp", "ge"): "k_p is the share of u_max the closing speed may take",
+    ("legs", "le"): "more legs than that is a typo, and a very long run",
+    ("seed", "ge"): "random seeds are non-negative",
+    ("step_s", "gt"): "the simulation must advance",
+    ("duration_s", "gt"): "a run must last",
+    ("u_max_mps", "gt"): "the follower must be able to move",
+    ("acceptance_radius_m", "gt"): "a waypoint must be reachable",
+    ("lookahead_m", "gt"): "a line-of-sight look-ahead of 0 steers at the track itself",
+    ("ks_m", "gt"): "k_s divides the error in the closing speed",
+    ("rate_hz", "gt"): "a link that never reports",
+}
+"""Why a sign bound holds, for keys whose unit alone does not say it."""
+
+_UNITS = (
+    ("_mps", "a speed"),
+    ("_hz", "a rate"),
+    ("_deg", "an angle"),
+    ("_m", "a distance"),
+    ("_s", "a time"),
+)
+
+
+def _bound_reason(loc: Sequence[str | int], bound: str, value: Any) -> str:
+    """`` (why)`` for a sign or unit bound on the key at ``loc``, or ``""``."""
+    key = next((p for p in reversed(loc) if isinstance(p, str)), "")
+    if (key, bound) in _BOUND_REASONS:
+        return f" ({_BOUND_REASONS[(key, bound)]})"
+    what = next((w for suffix, w in _UNITS if key.endswith(suffix)), None)
+    if what is None or value not in (0, 0.0):
+        return ""
+    if bound == "ge":
+        return f" ({what} is not negative)"
+    if bound == "gt":
+        return f" ({what} of 0 or less means nothing here)"
+    return ""
+
+
 def _message(err: Any) -> str:
     kind: str = err["type"]
     ctx: dict[str, Any] = err.get("ctx") or {}
@@ -219,7 +258,8 @@ def _message(err: Any) -> str:
         return "must not be empty"
     if kind in _BOUNDS:
         key, sym = _BOUNDS[kind]
-        return f"must be {sym} {show(ctx.get(key))}{got}"
+        why = _bound_reason(err.get("loc", ()), key, ctx.get(key))
+        return f"must be {sym} {show(ctx.get(key))}{why}{got}"
     if kind == "finite_number":
         return "must be finite" + got
     if kind == "literal_error":

@@ -126,6 +126,20 @@ class ScenarioSection(Table):
 
     @model_validator(mode="after")
     def _check(self) -> Self:
+        if self.start_utc is not None:
+            t0 = defaults.utc_seconds(self.start_utc)
+            if not (t0 >= 0.0 and t0 + self.duration_s <= defaults.LOG_END_S):
+                raise_problems(
+                    [
+                        (
+                            ("start_utc",),
+                            f"the run must lie between {defaults.LOG_EPOCH_UTC} and "
+                            f"{defaults.LOG_END_UTC} (the logs' ROS 2 stamps count int32 "
+                            f"seconds since 1970), got {self.start_utc!r} with duration_s = "
+                            f"{self.duration_s:g}",
+                        )
+                    ]
+                )
         if self.step_s > self.duration_s:
             raise_problems(
                 [

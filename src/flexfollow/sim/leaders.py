@@ -42,7 +42,7 @@ from typing import Protocol, cast, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from flexfollow import _checks
+from flexfollow import _checks, defaults
 from flexfollow.controller import LeaderInput
 from flexfollow.geodesy import as_reference, geodetic_to_local_level, local_level_to_geodetic
 from flexfollow.state import Command, VehicleState
@@ -708,7 +708,16 @@ def _utc_ns(path: str, text: str, line: int) -> int:
         ) from None
     if when.tzinfo is None:
         when = when.replace(tzinfo=UTC)
-    return (when - _EPOCH) // timedelta(microseconds=1) * 1000
+    ns = (when - _EPOCH) // timedelta(microseconds=1) * 1000
+    if not 0 <= ns <= defaults.LOG_END_S * 1_000_000_000:
+        raise TrackFormatError(
+            path,
+            f"{text!r} is outside {defaults.LOG_EPOCH_UTC} to {defaults.LOG_END_UTC} "
+            "(the logs' ROS 2 stamps count int32 seconds since 1970)",
+            line=line,
+            column="utc",
+        )
+    return ns
 
 
 _EPOCH = datetime(1970, 1, 1, tzinfo=UTC)
