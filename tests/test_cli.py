@@ -364,6 +364,9 @@ def test_names_that_reduce_to_the_same_file_name_get_distinct_ones() -> None:
         "USV 2": "usv-2-2",
     }
     assert len(set(got.values())) == len(got)
+    # a name that is itself a suffixed form keeps it, whatever the order
+    assert _slugs(["USV", "usv", "usv-2"]) == {"USV": "usv", "usv": "usv-3", "usv-2": "usv-2"}
+    assert _slugs(["usv-2", "USV", "usv"]) == {"usv-2": "usv-2", "USV": "usv", "usv": "usv-3"}
 
 
 def test_two_followers_with_colliding_names_each_get_their_figures(tmp_path: Path) -> None:
@@ -382,3 +385,40 @@ def test_two_followers_with_colliding_names_each_get_their_figures(tmp_path: Pat
     for stem in ("summary", "error", "formation"):
         assert (out / f"{stem}_sec-ond.png").is_file()
         assert (out / f"{stem}_sec-ond-2.png").is_file()
+
+
+def test_the_command_without_the_full_install_says_so_in_one_line() -> None:
+    """A robot's install (``pip install --no-deps flexfollow numpy``) keeps the
+    console script: it must not answer with a traceback."""
+    import subprocess
+    import sys
+
+    code = "import sys; sys.modules['typer'] = None; from flexfollow._command import main; main()"
+    res = subprocess.run(
+        [sys.executable, "-c", code, "--help"], capture_output=True, text=True, timeout=60
+    )
+    assert res.returncode == 2, res.stderr
+    assert "needs the full install (typer is missing)" in res.stderr
+    assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    # any other missing module is a bug, not an install choice: it is not hidden
+    code = code.replace("'typer'", "'flexfollow.metrics'")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 1 and "Traceback" in res.stderr
+
+
+def test_the_last_second_the_logs_can_stamp_is_accepted_and_the_next_is_not(
+    tmp_path: Path,
+) -> None:
+    from flexfollow.scenario import ScenarioError, load
+
+    base = shipped_scenarios()["moos_trail_turn.toml"]
+    ok = ['scenario.start_utc="2038-01-19T03:13:27Z"', "scenario.duration_s=40"]  # ends 03:14:07
+    load(base, ok)
+    for late in ("scenario.duration_s=40.001", 'scenario.start_utc="2038-01-19T03:13:27.001Z"'):
+        with pytest.raises(ScenarioError, match="2038-01-19T03:14:07Z"):
+            load(base, [*ok, late])
+    load(base, ['scenario.start_utc="1970-01-01T00:00:00Z"', "scenario.duration_s=40"])
+    with pytest.raises(ScenarioError, match="start_utc"):
+        load(base, ['scenario.start_utc="1969-12-31T23:59:59.999Z"', "scenario.duration_s=40"])
+    # an offset is honoured: 05:00+02:00 is 03:00 UTC, inside; 05:14+00:00 is not
+    load(base, ['scenario.start_utc="2038-01-19T05:00:00+02:00"', "scenario.duration_s=40"])

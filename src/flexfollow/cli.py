@@ -100,17 +100,23 @@ def _slug(name: str) -> str:
 
 
 def _slugs(names: Sequence[str]) -> dict[str, str]:
-    """Each name → a distinct file-name part (:func:`_slug`): names that reduce to
-    the same one ("Sec ond", "sec-ond"; any two without a Latin letter or digit)
-    get -2, -3, … in their order, so that no output overwrites another's."""
+    """Each name → a distinct file-name part (:func:`_slug`): the first of the
+    names that reduce to the same one ("Sec ond", "sec-ond"; any two without a
+    Latin letter or digit) keeps it, the others get -2, -3, … in their order,
+    skipping every part another name has of itself (a follower named "usv-2"
+    keeps "usv-2"), so that no output overwrites another's."""
+    plain = [_slug(name) for name in names]
+    taken = set(plain)
     out: dict[str, str] = {}
-    taken: set[str] = set()
-    for name in names:
-        base = slug = _slug(name)
-        k = 1
-        while slug in taken:
+    used: set[str] = set()
+    for name, base in zip(names, plain, strict=True):
+        slug, k = base, 1
+        while slug in used:
             k += 1
+            while f"{base}-{k}" in taken:
+                k += 1
             slug = f"{base}-{k}"
+        used.add(slug)
         taken.add(slug)
         out[name] = slug
     return out
@@ -149,9 +155,11 @@ def _manifest(names: list[str]) -> str:
 def _signals_as_exit() -> Iterator[None]:
     """SIGTERM and SIGHUP (``kill``, ``timeout``, a closed terminal) end the
     command as Ctrl-C does, through the cleanup of the block, with exit status
-    128 + the signal. A process forked inside the block inherits the handler
-    and ends at once (``os._exit``), never running this process's cleanup. Only
-    in the main thread, where Python lets a handler be set."""
+    128 + the signal. A signal the command was started to ignore (``nohup``
+    ignores SIGHUP) stays ignored, and one with a handler Python did not set is
+    left alone. A process forked inside the block inherits the handler and
+    ends at once (``os._exit``), never running this process's cleanup. Only in
+    the main thread, where Python lets a handler be set."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -163,7 +171,12 @@ def _signals_as_exit() -> Iterator[None]:
         raise SystemExit(128 + signum)
 
     wanted = [signal.SIGTERM] + ([signal.SIGHUP] if hasattr(signal, "SIGHUP") else [])
-    old = {s: signal.signal(s, stop) for s in wanted}
+    old = {}
+    for s in wanted:
+        before = signal.getsignal(s)
+        if before is signal.SIG_DFL or callable(before):  # not SIG_IGN, not a C handler
+            old[s] = before
+            signal.signal(s, stop)
     try:
         yield
     finally:
@@ -194,11 +207,17 @@ def _atomic_folder(out: Path) -> Iterator[Path]:
         raise FileExistsError(f"--out {out}: exists and is not a folder")
     real = out.resolve()
     existed = real.is_dir()
-    if existed:
-        tmp = Path(tempfile.mkdtemp(prefix=".flexfollow-partial-", dir=real))
-    else:
-        real.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{real.name}.", suffix=".partial", dir=real.parent))
+    try:
+        if existed:
+            tmp = Path(tempfile.mkdtemp(prefix=".flexfollow-partial-", dir=real))
+        else:
+            real.parent.mkdir(parents=True, exist_ok=True)
+            tmp = Path(
+                tempfile.mkdtemp(prefix=f".{real.name}.", suffix=".partial", dir=real.parent)
+            )
+    except OSError as exc:  # name the folder asked for, not the temporary one
+        where = real if existed else real.parent
+        raise OSError(f"--out {out}: cannot write in {where} ({exc.strerror or exc})") from None
     umask = os.umask(0)
     os.umask(umask)
     tmp.chmod(0o777 & ~umask)  # as mkdir would make it, not mkdtemp's 0700
@@ -258,9 +277,11 @@ def start_ns(scenario: Scenario, world: World) -> int:
             if isinstance(track, RecordedTrack) and track.start_utc is not None:
                 end_s = track.start_utc / 1e9 + scenario.scenario.duration_s
                 if end_s > defaults.LOG_END_S:  # the schema checks start_utc + duration_s
+                    variant = scenario.variant_name
                     raise ScenarioError(
                         str(scenario.source or "<string>"),
-                        [
+                        context=None if variant == "base" else f"variant {variant!r}",
+                        problems=[
                             (
                                 "scenario.duration_s",
                                 f"the run from vehicle {body.name!r}'s first track fix would "

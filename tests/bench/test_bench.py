@@ -486,7 +486,7 @@ def test_best_baselines_skips_subjects_collisions_failures_and_keep_out_breaches
         _stored("pure_pursuit", "pure_pursuit", 0.1),
         _stored("pure_pursuit", "pure_pursuit", 0.1, collided=True),
     ]
-    rows += [_stored("px4", "px4", 0.2), _stored("px4", "px4", None)]
+    rows += [_stored("px4", "px4", 0.2), _stored("px4", "px4", None, min_separation=None)]
     rows += [
         _stored("moos_trail", "moos_trail", 0.3),
         _stored("moos_trail", "moos_trail", 0.3, min_separation=5.0),

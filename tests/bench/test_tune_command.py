@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shlex
 import tomllib
 from pathlib import Path
 
@@ -62,12 +63,22 @@ def test_tune_prints_a_snippet_that_loads_and_scores_held_out(tmp_path: Path) ->
     assert report.initial["k0"] == 50.0 and report.initial["feedforward"] == "leader"
     assert report.result.score <= report.result.default_score
     assert report.before["error"] is None and report.after["error"] is None
-    snippet = tomllib.loads(report.snippet())["vehicles"]["follow"]
+    snippet = tomllib.loads(report.snippet())
     assert snippet["controller"] == "flexfollow"
     assert set(snippet["gains"]) == {"k0_m", "kl_m", "kp", "ks_m"}
     assert snippet["feedforward"] in ("leader", "equilibrium")
-    # The --set form of the result applies to the file as is.
+    # Pasted as the command says: in the follower's table, in place of the same keys.
+    lines = SMALL.splitlines()
+    at = lines.index("  [vehicles.follow]")
+    kept = [ln for ln in lines if ln.strip().split(" = ")[0] not in snippet or lines.index(ln) < at]
+    pasted = kept[: at + 1] + ["  " + ln for ln in report.snippet().splitlines()] + kept[at + 1 :]
+    (tmp_path / "pasted.toml").write_text("\n".join(pasted) + "\n")
     from flexfollow.scenario import load
+
+    mine = load(tmp_path / "pasted.toml").vehicles[1].follow
+    assert mine is not None and mine.leader == "lead" and mine.link is not None
+    assert mine.gains.k0_m == float(f"{report.tuned['k0']:.6g}")
+    # The --set form of the result applies to the file as is.
 
     sc = load(path, report.overrides())
     follow = sc.vehicles[1].follow
@@ -82,5 +93,16 @@ def test_tune_command_shows_before_and_after(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert "before" in res.output and "after" in res.output
     assert "[vehicles.follow]" in res.output and "gains = {" in res.output
+    # nothing the user pastes is broken over lines: an inline table is one TOML line
+    gains = next(ln for ln in res.output.splitlines() if ln.startswith("gains = {"))
+    assert gains.endswith("}"), res.output
+    assert len(tomllib.loads(gains)["gains"]) == 4
+    # the --set line, on one line and quoted for a shell, applies to the file as is
+    run_with = next(ln for ln in res.output.splitlines() if ln.startswith("or run with:"))
+    words = shlex.split(run_with.removeprefix("or run with:"))
+    assert words[::2] == ["--set"] * (len(words) // 2) and len(words) % 2 == 0, run_with
+    from flexfollow.scenario import load
+
+    load(path, words[1::2])
     text = " ".join(res.output.split())  # the console wraps at its width
     assert "runs collided or failed 0 → 0" in text and "geometric mean of RMS + " in text

@@ -47,7 +47,8 @@ HOSTILE = [
     "1e5", "-1e5", "360.5", "-720", "nan", "inf", "-inf", '"text"', '""', '"none"', "true",
     "false", "[]", "{}", "[0.0, 0.0]", "[1e308, 0.0, 0.0]", "[1.0, 2.0, 3.0, 4.0]", "[[0.0, 0.0]]",
     '["a", "b"]', '{ kind = "circle" }', '"route"', '"lawnmower"', '"moos_trail"', '"px4"',
-    '"slot"', '"paper"', '"bounded"',
+    '"slot"', '"paper"', '"bounded"', '"2038-01-19T03:00:00Z"', '"1969-12-31T23:59:59Z"',
+    '"2024-05-01T12:00:00+02:00"',
 ]  # fmt: skip
 SCALES = [1e-6, 1e-3, 0.1, 0.5, 2.0, 10.0, 1e3, 1e6, -1.0]
 
@@ -153,7 +154,8 @@ def test_mutations_validate_or_are_refused_by_name_and_valid_ones_run(tmp_path: 
     assert 200 < len(accepted) < total - 200, len(accepted)
 
     rng = np.random.default_rng(20240611)
-    for n, k in enumerate(rng.choice(len(accepted), size=RUN_SAMPLE, replace=False)):
+    outputs = 0  # runs taken through the output stage
+    for k in rng.choice(len(accepted), size=RUN_SAMPLE, replace=False):
         what, mutated, overrides, base = accepted[int(k)]
         try:
             short = loads(
@@ -165,11 +167,12 @@ def test_mutations_validate_or_are_refused_by_name_and_valid_ones_run(tmp_path: 
         except ScenarioError as exc:  # e.g. the mutation set a longer step than 4 s
             _check_refusal(exc, what, what)
             continue
-        if n < OUTPUT_SAMPLE:  # the whole command's outputs, every variant
+        if outputs < OUTPUT_SAMPLE:  # the whole command's outputs, every variant
+            outputs += 1
             with _time_limit(120, what):
-                written = run_scenario(short, tmp_path / f"out{n}")
+                written = run_scenario(short, tmp_path / f"out{outputs}")
             assert set(written["variants"]) == set(short.variant_names()), what
-            assert (tmp_path / f"out{n}" / "metrics.json").is_file(), what
+            assert (tmp_path / f"out{outputs}" / "metrics.json").is_file(), what
             continue
         for variant in short.variant_names():
             run = short.variant(variant)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -191,7 +192,8 @@ def test_a_value_given_by_set_has_no_file_position() -> None:
         load(FIG5, ["vehicles.follower.follow.distance_m=-1"])
     assert info.value.positions == {}
     assert str(info.value).endswith(
-        "vehicles[follower].follow.distance_m: must be ≥ 0 (a distance is not negative), got -1"
+        "vehicles[follower].follow.distance_m (from --set vehicles.follower.follow.distance_m): "
+        "must be ≥ 0 (a distance is not negative), got -1"
     )
 
 
@@ -294,8 +296,8 @@ def test_error_messages_are_not_wrapped_inside_a_path() -> None:
     )
     assert result.exit_code == 2
     assert (
-        "vehicles[follower].follow.distance_m: must be ≥ 0 (a distance is not negative), got -1"
-        in result.output
+        "vehicles[follower].follow.distance_m (from --set vehicles.follower.follow.distance_m): "
+        "must be ≥ 0 (a distance is not negative), got -1" in result.output
     )
 
 
@@ -307,8 +309,8 @@ def test_every_command_prints_the_key_path_as_written(command: str) -> None:
     )
     assert result.exit_code == 2
     assert (
-        "vehicles[follower].follow.distance_m: must be ≥ 0 (a distance is not negative), got -30"
-        in result.stderr
+        "vehicles[follower].follow.distance_m (from --set vehicles.follower.follow.distance_m): "
+        "must be ≥ 0 (a distance is not negative), got -30" in result.stderr
     )
 
 
@@ -331,3 +333,44 @@ def test_a_run_ended_by_sigterm_leaves_no_output_and_no_partial_folder(tmp_path:
     assert b"Traceback" not in err, err
     assert not out.exists()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_out_folder_that_cannot_be_made_is_named_as_given(tmp_path: Path) -> None:
+    (tmp_path / "a_file").write_text("not a folder")
+    out = tmp_path / "a_file" / "out"
+    result = CliRunner().invoke(cli.app, ["run", str(FIG5), "--out", str(out)])
+    assert result.exit_code == 2
+    assert f"--out {out}: cannot write in {tmp_path / 'a_file'}" in result.output, result.output
+    assert ".partial" not in result.output
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGHUP") or sys.platform == "win32", reason="POSIX")
+def test_a_signal_the_command_was_told_to_ignore_stays_ignored(tmp_path: Path) -> None:
+    """`nohup flexfollow run …`: SIGHUP is ignored when the command starts, and a
+    closed terminal must not end the run (nor delete its outputs)."""
+    before = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        with cli._atomic_folder(tmp_path / "out") as folder:
+            assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+            assert callable(signal.getsignal(signal.SIGTERM))  # SIGTERM was the default: handled
+            os.kill(os.getpid(), signal.SIGHUP)  # ignored: the block goes on
+            (folder / "kept.txt").write_text("done")
+        assert (tmp_path / "out" / "kept.txt").read_text() == "done"
+        assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGHUP, before)
+
+
+def test_a_bad_value_a_variant_sets_names_the_variant_s_set(tmp_path: Path) -> None:
+    fig4 = cli.shipped_scenarios()["fig4_gain_study.toml"].read_text(encoding="utf-8")
+    key = '"vehicles.follower.follow.gains.k0_m" = 0.5'
+    assert key in fig4
+    path = tmp_path / "var.toml"
+    path.write_text(fig4.replace(key, key.replace("0.5", "-0.5")), encoding="utf-8")
+    with pytest.raises(ScenarioError) as info:
+        load(path)
+    (problem,) = info.value.problems
+    assert problem[0].startswith("variant 'pure pursuit': vehicles[follower].follow.gains.k0_m")
+    assert '(from variants[pure pursuit].set."vehicles.follower.follow.gains.k0_m")' in str(
+        info.value
+    )

@@ -207,7 +207,10 @@ def solve(problem: Problem, step: float = STEP, smoothing: float | None = None) 
     try:
         import casadi as ca
     except ImportError as exc:  # pragma: no cover - depends on the install
-        raise ImportError("the oracle needs CasADi: pip install 'flexfollow[oracle]'") from exc
+        raise ImportError(
+            "the oracle needs CasADi: pip install 'flexfollow[oracle]', or in a clone of "
+            "the repository pip install -c constraints.txt '.[oracle]'"
+        ) from exc
 
     start = time.perf_counter()
     t = np.asarray(problem.time, dtype=np.float64)
@@ -513,7 +516,10 @@ def min_time_to_slot(
     try:
         import casadi as ca
     except ImportError as exc:  # pragma: no cover - depends on the install
-        raise ImportError("the oracle needs CasADi: pip install 'flexfollow[oracle]'") from exc
+        raise ImportError(
+            "the oracle needs CasADi: pip install 'flexfollow[oracle]', or in a clone of "
+            "the repository pip install -c constraints.txt '.[oracle]'"
+        ) from exc
 
     t, start, v_start = _bound_inputs(
         "min_time_to_slot", time, slot, start_position, start_velocity,

@@ -105,8 +105,10 @@ def best_baselines(
             continue
         key = (o["vehicle"], o["situation"], o["label"])
         runs.setdefault(key, [])
-        too_close = keep_out is not None and o["min_separation"] < keep_out[o["vehicle"]]
-        if o["rms_error"] is None or o["collided"] or too_close:
+        failed = o["rms_error"] is None or o["collided"]
+        sep = o["min_separation"]
+        too_close = keep_out is not None and (sep is None or sep < keep_out[o["vehicle"]])
+        if failed or too_close:
             bad.add(key)
         else:
             runs[key].append(float(o["rms_error"]))

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import shlex
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -482,13 +483,16 @@ class TuneReport:
         ]
 
     def snippet(self) -> str:
-        """The tuned parameters as a TOML fragment of the follower's ``[vehicles.follow]``."""
+        """The tuned parameters as lines of the follower's ``[vehicles.follow]``
+        table: one ``key = value`` per line (a sub-table such as ``gains`` as one
+        inline table), to put in place of the same keys there. No table header,
+        so pasting them into the existing table neither repeats it nor drops
+        its other keys (leader, distance, link)."""
         flat: dict[str, Value] = {
             scenario_key(self.controller, k): v for k, v in self.tuned.items()
         }
         tables: dict[str, dict[str, Value]] = {}
-        lines = [f'[vehicles.follow]  # of the vehicle named "{self.follower}"',
-                 f"controller = {_toml(self.controller)}"]  # fmt: skip
+        lines = [f"controller = {_toml(self.controller)}"]
         for key, v in flat.items():
             head, _, rest = key.partition(".")
             if rest:
@@ -651,8 +655,15 @@ def command(
         f"{gm0:.3g} → {gm1:.3g} m (lower is better; {OBJECTIVE_TEXT})",
         markup=False, highlight=False,
     )  # fmt: skip
-    console.print("\nPaste into the scenario file:\n")
-    console.print(report.snippet(), markup=False, highlight=False)
-    console.print("or run with:", " ".join(f"--set {o}" for o in report.overrides()),
-                  markup=False, highlight=False)  # fmt: skip
+    # soft_wrap: never a line break inside a TOML line or a --set argument
+    console.print(
+        f'\nIn the [vehicles.follow] table of the vehicle named "{report.follower}", '
+        "directly under its header and before its sub-tables, put these lines in place "
+        "of the keys of the same name (a sub-table such as [vehicles.follow.params] of "
+        "that name is replaced by its line):\n",
+        markup=False, highlight=False, soft_wrap=True,
+    )  # fmt: skip
+    console.print(report.snippet(), markup=False, highlight=False, soft_wrap=True)
+    console.print("or run with:", " ".join(f"--set {shlex.quote(o)}" for o in report.overrides()),
+                  markup=False, highlight=False, soft_wrap=True)  # fmt: skip
     return report

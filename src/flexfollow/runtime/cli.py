@@ -45,7 +45,10 @@ def _missing_runtime() -> None:
         import pymavlink  # noqa: F401
     except ImportError:
         typer.echo(
-            "error: the runtime needs pymavlink: pip install 'flexfollow[runtime]'", err=True
+            "error: the runtime needs pymavlink and its peers: pip install "
+            "'flexfollow[runtime]', or in a clone of the repository "
+            "pip install -c constraints.txt '.[runtime]'",
+            err=True,
         )
         raise typer.Exit(code=2) from None
 

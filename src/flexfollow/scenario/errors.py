@@ -35,6 +35,9 @@ class ScenarioError(ValueError):
         context: e.g. ``"variant 'hybrid'"`` when the problems belong to one variant.
         positions: key path → (line, column) in the file, for the paths the
             file itself writes (not those of ``--set``); the message shows them.
+        given_by: key path → the override that gave its value (``--set a.b``,
+            ``--seed``, a variant's ``set``), for the paths the file does not
+            write; the message shows it in place of a position.
     """
 
     def __init__(
@@ -44,17 +47,19 @@ class ScenarioError(ValueError):
         *,
         context: str | None = None,
         positions: Mapping[str, tuple[int, int]] | None = None,
+        given_by: Mapping[str, str] | None = None,
     ) -> None:
         self.source = source
         self.problems = tuple(dict.fromkeys(problems))
         self.context = context
         self.positions = dict(positions or {})
+        self.given_by = dict(given_by or {})
         super().__init__(self._text())
 
     def __reduce__(self) -> tuple[Any, ...]:  # picklable (e.g. across processes)
         return (
             _rebuild_error,
-            (type(self), self.source, self.problems, self.context, self.positions),
+            (type(self), self.source, self.problems, self.context, self.positions, self.given_by),
         )
 
     def position(self, path: str) -> tuple[int, int] | None:
@@ -65,7 +70,8 @@ class ScenarioError(ValueError):
         if not path:
             return message
         pos = self.positions.get(path)
-        where = f" (line {pos[0]}, column {pos[1]})" if pos else ""
+        by = self.given_by.get(path)
+        where = f" (line {pos[0]}, column {pos[1]})" if pos else f" (from {by})" if by else ""
         return f"{path}{where}: {message}"
 
     def _text(self) -> str:
@@ -82,8 +88,9 @@ def _rebuild_error(
     problems: Sequence[tuple[str, str]],
     context: str | None,
     positions: Mapping[str, tuple[int, int]],
+    given_by: Mapping[str, str] | None = None,
 ) -> ScenarioError:
-    return cls(source, problems, context=context, positions=positions)
+    return cls(source, problems, context=context, positions=positions, given_by=given_by)
 
 
 # ==========================================================================
@@ -202,17 +209,14 @@ _BOUND_REASONS = {
     ("acceptance_radius_m", "gt"): "a waypoint must be reachable",
     ("lookahead_m", "gt"): "a line-of-sight look-ahead of 0 steers at the track itself",
     ("ks_m", "gt"): "k_s divides the error in the closing speed",
-    ("rate_hz", "gt"): "a link that never reports",
+    ("rate_hz", "gt"): "a link must report",
 }
 """Why a sign bound holds, for keys whose unit alone does not say it."""
 
-_UNITS = (
-    ("_mps", "a speed"),
-    ("_hz", "a rate"),
-    ("_deg", "an angle"),
-    ("_m", "a distance"),
-    ("_s", "a time"),
-)
+_UNITS = {"mps": "a speed", "hz": "a rate", "deg": "an angle", "m": "a distance", "s": "a time"}
+"""The unit a key ends in (``distance_m``) → what the quantity is."""
+_COMPOUND = frozenset({"per", "n", "kg", "mps2"})
+"""Tokens before the unit that make it another one (``gain_per_s``, ``damping_n_s``)."""
 
 
 def _bound_reason(loc: Sequence[str | int], bound: str, value: Any) -> str:
@@ -220,7 +224,9 @@ def _bound_reason(loc: Sequence[str | int], bound: str, value: Any) -> str:
     key = next((p for p in reversed(loc) if isinstance(p, str)), "")
     if (key, bound) in _BOUND_REASONS:
         return f" ({_BOUND_REASONS[(key, bound)]})"
-    what = next((w for suffix, w in _UNITS if key.endswith(suffix)), None)
+    tokens = key.split("_")
+    compound = len(tokens) > 2 and tokens[-2] in _COMPOUND
+    what = None if len(tokens) < 2 or compound else _UNITS.get(tokens[-1])
     if what is None or value not in (0, 0.0):
         return ""
     if bound == "ge":

@@ -116,6 +116,7 @@ def _load_text(
     except ScenarioError as exc:
         problems.extend(exc.problems)
     base = set(problems)
+    from_variants: dict[str, str] = {}
     for name in [v.name for v in sc.variants]:
         try:
             build_world(make_variant(sc, name))
@@ -125,11 +126,31 @@ def _load_text(
                 for p, m in exc.problems
                 if (p, m) not in base  # the base's own problems, reported once
             )
+            from_variants |= {f"variant {name!r}: {p}": by for p, by in exc.given_by.items()}
     if problems:
+        given = _given_by([(p, loc_of_path(p, raw)) for p, _ in problems], raw, ovs)
         raise ScenarioError(
-            source_name, problems, positions=_positions(problems, raw, positions, ovs)
+            source_name,
+            problems,
+            positions=_positions(problems, raw, positions, ovs),
+            given_by=given | from_variants,
         )
     return sc
+
+
+def _given_by(
+    located: Sequence[tuple[str, Loc | None]], raw: Any, overrides: Sequence[Override]
+) -> dict[str, str]:
+    """Problem path → the label of the (last) override whose key holds it."""
+    out: dict[str, str] = {}
+    marks = [(loc, ov.label) for ov in overrides if (loc := override_loc(ov.path, raw)) is not None]
+    for path, loc in located:
+        if loc is None:
+            continue
+        for changed, label in marks:
+            if loc[: len(changed)] == changed:
+                out[path] = label
+    return out
 
 
 def _positions(
@@ -184,6 +205,7 @@ def _make(
             [(p, m) for p, m, _ in located],
             context=context,
             positions={p: pos for p, pos in where.items() if pos is not None},
+            given_by=_given_by([(p, loc) for p, _, loc in located], raw, overrides),
         ) from None
     sc._source = source
     sc._positions = dict(positions)
