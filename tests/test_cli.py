@@ -227,53 +227,6 @@ def test_the_helper_takes_the_figures_unless_the_logs_outweigh_them() -> None:
     assert sum(label.endswith((".csv", ".mcap")) for label in heavy) == 1
 
 
-def test_the_logs_start_at_the_file_s_instant_else_the_track_s_else_the_default(
-    tmp_path: Path,
-) -> None:
-    from datetime import UTC, datetime
-
-    from flexfollow.cli import DEFAULT_START_UTC, start_ns
-    from flexfollow.scenario import load
-    from flexfollow.scenario.building import build_world
-
-    def ns(text: str) -> int:
-        return int(datetime.fromisoformat(text).astimezone(UTC).timestamp()) * 1_000_000_000
-
-    (tmp_path / "ship.csv").write_text(
-        "utc,x,y\n2025-06-01T08:30:00Z,0,0\n2025-06-01T08:30:10Z,15,0\n2025-06-01T08:30:20Z,30,0\n"
-    )
-    track = """[scenario]
-name = "utc"
-duration_s = 10.0
-
-[[vehicles]]
-name = "ship"
-  [vehicles.behaviour]
-  kind = "track"
-  csv = "ship.csv"
-
-[[vehicles]]
-name = "usv"
-model = "otter"
-position_ned_m = [0.0, -30.0, 0.0]
-  [vehicles.follow]
-  leader = "ship"
-  distance_m = 30.0
-  bearing_deg = 270.0
-"""
-    (tmp_path / "track.toml").write_text(track)
-    sc = load(tmp_path / "track.toml")
-    assert start_ns(sc, build_world(sc)) == ns("2025-06-01T08:30:00+00:00")
-    given = track.replace(
-        "duration_s = 10.0", 'duration_s = 10.0\nstart_utc = "2030-02-03T04:05:06Z"'
-    )
-    (tmp_path / "given.toml").write_text(given)
-    sc = load(tmp_path / "given.toml")
-    assert start_ns(sc, build_world(sc)) == ns("2030-02-03T04:05:06+00:00")
-    sc = load(shipped_scenarios()["fig5_reference_changes.toml"])
-    assert start_ns(sc, build_world(sc)) == ns(DEFAULT_START_UTC.replace("Z", "+00:00"))
-
-
 _TRACK_PAIR = """[scenario]
 name = "utc"
 duration_s = 10.0
@@ -293,6 +246,37 @@ position_ned_m = [0.0, -30.0, 0.0]
   distance_m = 30.0
   bearing_deg = 270.0
 """
+
+"""A recorded-track leader (ship.csv beside the file) and an Otter following it."""
+
+
+def test_the_logs_start_at_the_file_s_instant_else_the_track_s_else_the_default(
+    tmp_path: Path,
+) -> None:
+    from datetime import UTC, datetime
+
+    from flexfollow.cli import DEFAULT_START_UTC, start_ns
+    from flexfollow.scenario import load
+    from flexfollow.scenario.building import build_world
+
+    def ns(text: str) -> int:
+        return int(datetime.fromisoformat(text).astimezone(UTC).timestamp()) * 1_000_000_000
+
+    (tmp_path / "ship.csv").write_text(
+        "utc,x,y\n2025-06-01T08:30:00Z,0,0\n2025-06-01T08:30:10Z,15,0\n2025-06-01T08:30:20Z,30,0\n"
+    )
+    track = _TRACK_PAIR
+    (tmp_path / "track.toml").write_text(track)
+    sc = load(tmp_path / "track.toml")
+    assert start_ns(sc, build_world(sc)) == ns("2025-06-01T08:30:00+00:00")
+    given = track.replace(
+        "duration_s = 10.0", 'duration_s = 10.0\nstart_utc = "2030-02-03T04:05:06Z"'
+    )
+    (tmp_path / "given.toml").write_text(given)
+    sc = load(tmp_path / "given.toml")
+    assert start_ns(sc, build_world(sc)) == ns("2030-02-03T04:05:06+00:00")
+    sc = load(shipped_scenarios()["fig5_reference_changes.toml"])
+    assert start_ns(sc, build_world(sc)) == ns(DEFAULT_START_UTC.replace("Z", "+00:00"))
 
 
 @pytest.mark.parametrize(
