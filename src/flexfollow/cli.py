@@ -31,7 +31,6 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from datetime import UTC, datetime, timedelta
 from functools import partial
 from importlib import resources
 from pathlib import Path
@@ -293,10 +292,7 @@ def start_ns(scenario: Scenario, world: World) -> int:
                     )
                 return track.start_utc
         text = DEFAULT_START_UTC
-    when = datetime.fromisoformat(text)
-    if when.tzinfo is None:
-        when = when.replace(tzinfo=UTC)
-    return (when - datetime(1970, 1, 1, tzinfo=UTC)) // timedelta(microseconds=1) * 1000
+    return defaults.utc_ns(text)
 
 
 def _run_with_progress(

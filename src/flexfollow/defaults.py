@@ -50,12 +50,14 @@ LOG_END_S = 2**31 - 1
 """LOG_END_UTC as seconds since the Unix epoch."""
 
 
-def utc_seconds(text: str) -> float:
-    """An ISO 8601 instant as seconds since the Unix epoch (UTC when it names no
-    offset); ValueError if it is not one."""
-    from datetime import UTC, datetime
+def utc_ns(text: str) -> int:
+    """An ISO 8601 instant as whole nanoseconds since the Unix epoch (UTC when it
+    names no offset; microsecond resolution, as ``datetime``); ValueError if it
+    is not one. The one parser of the scenario's ``start_utc``, a recorded
+    track's ``utc`` column and the logs' t = 0."""
+    from datetime import UTC, datetime, timedelta
 
     when = datetime.fromisoformat(text)
     if when.tzinfo is None:
         when = when.replace(tzinfo=UTC)
-    return (when - datetime(1970, 1, 1, tzinfo=UTC)).total_seconds()
+    return (when - datetime(1970, 1, 1, tzinfo=UTC)) // timedelta(microseconds=1) * 1000

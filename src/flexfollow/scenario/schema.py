@@ -113,10 +113,8 @@ class ScenarioSection(Table):
     @classmethod
     def _iso_instant(cls, value: str | None) -> str | None:
         if value is not None:
-            from datetime import datetime
-
             try:
-                datetime.fromisoformat(value)
+                defaults.utc_ns(value)
             except ValueError:
                 raise ValueError(
                     f"start_utc must be an ISO 8601 instant like 2024-05-01T12:00:00Z, "
@@ -127,7 +125,7 @@ class ScenarioSection(Table):
     @model_validator(mode="after")
     def _check(self) -> Self:
         if self.start_utc is not None:
-            t0 = defaults.utc_seconds(self.start_utc)
+            t0 = defaults.utc_ns(self.start_utc) / 1e9
             if not (t0 >= 0.0 and t0 + self.duration_s <= defaults.LOG_END_S):
                 raise_problems(
                     [

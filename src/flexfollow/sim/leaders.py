@@ -33,7 +33,6 @@ import io
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from datetime import UTC, datetime, timedelta
 from enum import StrEnum
 from os import PathLike
 from pathlib import Path
@@ -701,14 +700,11 @@ def pchip_slopes(t: FloatArray, p: FloatArray) -> FloatArray:
 def _utc_ns(path: str, text: str, line: int) -> int:
     """An ISO 8601 instant as ns since the Unix epoch (UTC when no offset is given)."""
     try:
-        when = datetime.fromisoformat(text)
+        ns = defaults.utc_ns(text)
     except ValueError:
         raise TrackFormatError(
             path, f"{text!r} is not an ISO 8601 instant", line=line, column="utc"
         ) from None
-    if when.tzinfo is None:
-        when = when.replace(tzinfo=UTC)
-    ns = (when - _EPOCH) // timedelta(microseconds=1) * 1000
     if not 0 <= ns <= defaults.LOG_END_S * 1_000_000_000:
         raise TrackFormatError(
             path,
@@ -718,9 +714,6 @@ def _utc_ns(path: str, text: str, line: int) -> int:
             column="utc",
         )
     return ns
-
-
-_EPOCH = datetime(1970, 1, 1, tzinfo=UTC)
 
 
 class RecordedTrack:
