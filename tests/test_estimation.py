@@ -779,3 +779,23 @@ def test_adapt_noise_survives_reports_a_hair_apart() -> None:
         est.add(LeaderMeasurement(2.0 + k, np.array([1.0 + k, 2.0, 0.0]), np.ones(3)))
     e = _estimate(est, 20.0)
     assert np.all(np.isfinite(e.position)) and all(map(math.isfinite, _learnt(est)))
+
+
+@pytest.mark.parametrize(
+    "report",
+    [
+        LeaderMeasurement(0.0, [10.0, 0.0, 0.0], [0.5, 0.0, 0.0], velocity_std=1e154),
+        LeaderMeasurement(0.0, [10.0, 0.0, 0.0], [0.5, 0.0, 0.0], position_std=1e10),
+    ],
+)
+def test_a_sigma_wider_than_the_physical_range_is_refused(report: LeaderMeasurement) -> None:
+    """Regression (fuzzing): σ_v = 1e154 passed the σ² check and overflowed the
+    course filter's (σ_v / v)² (OverflowError), leaving a half-started estimate."""
+    est = LeaderEstimator()
+    assert est.add(report) is MeasurementVerdict.NON_FINITE
+    assert est.predict(0.0) is None
+    # the widest σ that is accepted still gives a finite estimate
+    ok = LeaderMeasurement(0.0, [10.0, 0.0, 0.0], [0.05, 0.0, 0.0], velocity_std=1e5)
+    assert est.add(ok) is MeasurementVerdict.INITIALISED
+    e = est.predict(1.0)
+    assert e is not None and np.all(np.isfinite(e.position)) and np.all(np.isfinite(e.velocity))

@@ -632,3 +632,33 @@ def test_bad_neighbours_are_refused_whatever_the_follower_state(profile: str, ba
         assert got.status is expected.status
         assert np.array_equal(got.velocity, expected.velocity)
     assert got.status is FollowerStatus.LOST
+
+
+def test_equilibrium_feedforward_survives_two_calls_a_rounding_error_apart() -> None:
+    """Regression (fuzzing): a second update 5e-324 s after the first made d𝐃/dt
+    infinite, then NaN, and the follower emitted ν = 0 while saying 'tracking'
+    for the rest of the run. A finite difference over less than RATE_MIN_DT is
+    not taken."""
+    f = Follower(
+        Formation(20.0, 135.0, 10.0), Gains.paper(), Limits(4.0),
+        profile="paper", feedforward="equilibrium",
+    )  # fmt: skip
+    own = VehicleState([13.7, -23.0, -45.9], [0.0, 0.0, 0.0])
+    f.update(0.0, own, LeaderMeasurement(0.0, [0.0, 0.0, 0.0], [2.0, 0.0, 0.0]))
+    f.update(5e-324, own, LeaderMeasurement(5e-324, [1e-9, 0.0, 0.0], [2.0, 0.1, 0.0]))
+    for k in range(1, 6):
+        lead = LeaderMeasurement(0.1 * k, [0.2 * k, 0.0, 0.0], [2.0, 0.0, 0.0])
+        cmd = f.update(0.1 * k, own, lead)
+        assert cmd.speed > 1.0  # the slot is ~30 m away: it drives there
+    assert f.non_finite_commands == 0
+
+
+def test_neighbours_beyond_the_physical_range_are_refused_by_name() -> None:
+    """A finite neighbour at 2e154 m overflowed the safety layer's squares."""
+    f = Follower(Formation(20.0, 180.0), Gains.paper(), Limits(4.0))
+    own = VehicleState([0.0, 0.0, 0.0], [1.0, 0.0, 0.0])
+    lead = LeaderMeasurement(0.0, [30.0, 0.0, 0.0], [1.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match=r"neighbours must lie within ±1e\+09 m"):
+        f.update(0.0, own, lead, neighbours=[[2e154, 0.0, 0.0]])
+    cmd = f.update(0.0, own, lead, neighbours=[[1e9, 0.0, 0.0]])  # the edge is accepted
+    assert np.all(np.isfinite(cmd.velocity))

@@ -464,3 +464,20 @@ def test_single_call_accepts_lists_and_arrays_alike(x: float) -> None:
         np.array([x, 1.0, 0.0]), np.zeros(3), np.array([1.0, 0, 0]), Formation(5, 90), G, L
     )
     np.testing.assert_array_equal(a.velocity, b.velocity)
+
+
+@pytest.mark.parametrize("name", ["last_direction", "last_forward"])
+def test_direction_memories_beyond_the_range_are_refused_by_name(name: str) -> None:
+    """Regression (fuzzing): last_forward = (1e200, 0, 0) overflowed its norm to inf
+    and the single-row law divided by zero; the batched law silently used a
+    zero direction. Both now refuse it, naming the argument."""
+    args = ([0.0, 0.0, 0.0], [30.0, 0.0, 0.0], [0.0, 0.0, 5.0])
+    kw = {name: (1e200, 0.0, 0.0)}
+    with pytest.raises(ValueError, match=f"{name} must lie within"):
+        guidance(*args, Formation(20.0, 180.0), Gains.paper(), Limits(4.0), **kw)
+    batched = tuple(np.array([a, a]) for a in args)
+    with pytest.raises(ValueError, match=f"{name} must lie within"):
+        guidance(*batched, Formation(20.0, 180.0), Gains.paper(), Limits(4.0), **kw)
+    # a direction of any length within the range is normalised
+    g = guidance(*args, Formation(20.0, 180.0), Gains.paper(), Limits(4.0), **{name: (1e5, 0, 0)})
+    assert np.all(np.isfinite(g.velocity))

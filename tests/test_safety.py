@@ -873,3 +873,100 @@ def test_both_wrappers_copy_and_pickle_and_the_reformable_one_needs_a_reformable
 class _Still:
     def update(self, t: float, own: VehicleState, leader: LeaderInput) -> Command:
         return Command.from_velocity(t, np.zeros(3))
+
+
+def test_project_nearly_parallel_constraints_on_a_tiny_ball_returns_a_point() -> None:
+    """Regression (fuzzing): two nearly identical constraints on a 5.5e-7 m/s ball
+    left every candidate of ν's enumeration outside the tolerance after the
+    relaxation, and ``project`` raised AssertionError. It answers with the
+    relaxed set's point (infeasible, finite) instead."""
+    x, ok = project(
+        [-2.638707149641288e-07, -4.81030294867482e-07],
+        [
+            [0.8227503839637007, 0.5684028551015409],
+            [0.5347853320282131, -0.8449879576937614],
+            [0.534785332027637, -0.8449879576941259],
+            [-0.1874727405054102, -0.9822698058921445],
+        ],
+        [-1.5692081427031217, 3.675644651735789, 3.6756446517356247, 1.591567461102842],
+        5.479090306416224e-07,
+    )
+    assert not ok
+    assert np.all(np.isfinite(x))
+
+
+def test_follower_leader_on_top_with_a_tiny_speed_limit_stays_within_it() -> None:
+    """The same failure through the default controller: u_max = 1e-6 m/s and the
+    leader reported stopped at the follower's own position (AssertionError on the
+    second call before)."""
+    from flexfollow.registry import CONTROLLERS, VEHICLES
+
+    c = CONTROLLERS["flexfollow"].make(
+        Formation(20.0, 135.0, 10.0), Limits(1e-6), VEHICLES["otter"].factory(0.3), {}
+    )
+    p = [-87.0, 88.0, -9.0]
+    for t in (0.0, 1.0, 2.0, 3.0):
+        cmd = c.update(t, VehicleState(p, [-2.0, -2.0, 2.0]), LeaderMeasurement(t, p, [0.0] * 3))
+        assert np.all(np.isfinite(cmd.velocity))
+        assert cmd.speed <= 1e-6 * (1.0 + 1e-9)
+
+
+def _wrapped() -> SafeController:
+    from flexfollow.baselines import PurePursuit
+
+    return SafeController(
+        PurePursuit(Formation(20.0, 180.0), Limits(4.0)), SafetyConfig(8.0), Limits(3.0)
+    )
+
+
+@pytest.mark.parametrize(
+    "report",
+    [
+        LeaderMeasurement(0.0, [1e300, 0.0, 0.0], [1.0, 0.0, 0.0]),  # beyond MAX_COORDINATE
+        LeaderMeasurement(0.0, [10.0, 0.0, 0.0], [1e300, 0.0, 0.0]),  # beyond MAX_VELOCITY
+    ],
+)
+def test_safe_controller_ignores_reports_beyond_the_physical_range(
+    report: LeaderMeasurement,
+) -> None:
+    """Regression (fuzzing): SafeController's own leader track took any finite report,
+    and the layer's squares overflowed (OverflowError). Such a report is ignored,
+    as the Follower's estimator ignores it."""
+    c = _wrapped()
+    own = VehicleState([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    cmd = c.update(0.0, own, report)
+    assert np.all(np.isfinite(cmd.velocity)) and cmd.speed <= 4.0  # the baseline's own limit
+    assert c.leader.state(0.0) is None
+
+
+def test_safe_controller_finite_difference_over_a_rounding_gap_keeps_the_velocity() -> None:
+    """Position-only reports 5e-324 s apart: the finite difference is infinite
+    (LinAlgError in the projection before); the previous velocity is kept."""
+    c = _wrapped()
+    own = VehicleState([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    c.update(0.0, own, LeaderMeasurement(0.0, [10.0, 0.0, 0.0]))
+    cmd = c.update(0.0, own, LeaderMeasurement(5e-324, [12.0, 0.0, 0.0]))
+    assert np.all(np.isfinite(cmd.velocity))
+    state = c.leader.state(5e-324)
+    assert state is not None and np.array_equal(state[1], np.zeros(3))
+
+
+def test_safe_controller_own_state_beyond_the_range_stops_and_counts() -> None:
+    c = _wrapped()
+    lead = LeaderMeasurement(0.0, [10.0, 0.0, 0.0], [1.0, 0.0, 0.0])
+    cmd = c.update(0.0, VehicleState([2e154, 0.0, 0.0], [0.0] * 3), lead)
+    assert np.array_equal(cmd.velocity, np.zeros(3)) and cmd.safety is SafetyAction.FILTERED
+    assert c.out_of_range_states == 1
+    cmd = c.update(0.1, VehicleState([0.0] * 3, [0.0] * 3), lead)  # back in range: filtered again
+    assert c.out_of_range_states == 1 and np.all(np.isfinite(cmd.velocity))
+
+
+@pytest.mark.parametrize(
+    ("neighbours", "match"),
+    [([[math.nan, 0.0, 0.0]], "finite"), ([[2e154, 0.0, 0.0]], "MAX_COORDINATE")],
+)
+def test_safe_controller_refuses_bad_neighbours_by_name(neighbours: Any, match: str) -> None:
+    c = _wrapped()
+    own = VehicleState([0.0] * 3, [0.0] * 3)
+    with pytest.raises(ValueError, match=f"neighbours.*{match}"):
+        c.update(0.0, own, LeaderMeasurement(0.0, [10.0, 0, 0], [1.0, 0, 0]), neighbours=neighbours)

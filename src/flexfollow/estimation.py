@@ -626,8 +626,10 @@ class _NoiseLearner:
 
 def _variances_usable(m: LeaderMeasurement) -> bool:
     """The report's σ² are normal numbers (a σ of 1e-200 or 1e200 would break the
-    filter) and its numbers lie in the physical range (geometry.MAX_COORDINATE,
-    MAX_VELOCITY): a report at 1e308 m would overflow the law downstream."""
+    filter), its σ no wider than the range itself (σ_p ≤ geometry.MAX_COORDINATE,
+    σ_v ≤ MAX_VELOCITY: a σ_v of 1e154 overflowed the course filter's (σ_v / v)²)
+    and its numbers lie in the physical range: a report at 1e308 m would
+    overflow the law downstream."""
     x, y, z = m.position.tolist()
     if not (abs(x) <= MAX_COORDINATE and abs(y) <= MAX_COORDINATE and abs(z) <= MAX_COORDINATE):
         return False
@@ -635,8 +637,8 @@ def _variances_usable(m: LeaderMeasurement) -> bool:
         x, y, z = m.velocity.tolist()
         if not (abs(x) <= MAX_VELOCITY and abs(y) <= MAX_VELOCITY and abs(z) <= MAX_VELOCITY):
             return False
-    for std in (m.position_std, m.velocity_std):
-        if std is not None and not 0.0 < std * std < math.inf:
+    for std, limit in ((m.position_std, MAX_COORDINATE), (m.velocity_std, MAX_VELOCITY)):
+        if std is not None and not (0.0 < std * std < math.inf and std <= limit):
             return False
     return True
 

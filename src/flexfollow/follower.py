@@ -38,7 +38,7 @@ from flexfollow import _checks, defaults
 from flexfollow.angles import wrap_pi
 from flexfollow.controller import LeaderInput
 from flexfollow.estimation import EstimatorConfig, LeaderEstimate, LeaderEstimator
-from flexfollow.geometry import MAX_COORDINATE, MAX_VELOCITY
+from flexfollow.geometry import MAX_COORDINATE, MAX_VELOCITY, within
 from flexfollow.guidance import (
     DEFAULT_STOPPED_SPEED,
     DirectionSource,
@@ -126,6 +126,10 @@ in a current faster than it moves through the water): the estimate is held."""
 CREEP_RELEASE = 5.0
 """[s] a held leader (G23) that keeps above v_lo this long counts as moving
 again, even below v_hi: the estimator's ringing after a stop lasts 1-2 s."""
+RATE_MIN_DT = 1e-6
+"""[s] the shortest update interval a finite difference is taken over (d𝐃/dt of
+feedforward="equilibrium"): over a shorter one (two calls a rounding error
+apart) it measures nothing and could overflow; the rate is kept."""
 
 
 def _reach(gains: Gains, formation: Formation) -> float:
@@ -461,7 +465,7 @@ class Follower:
         self._last_t = t
         for m in _as_list(leader):
             self.estimator.add(m)
-        if not (_in_range(own.position, MAX_COORDINATE) and _in_range(own.velocity, MAX_VELOCITY)):
+        if not (within(own.position, MAX_COORDINATE) and within(own.velocity, MAX_VELOCITY)):
             # Own navigation beyond the physical range (geometry.MAX_COORDINATE): nothing
             # sensible can be computed from it. Count it and apply the failsafe.
             self.out_of_range_states += 1
@@ -474,9 +478,7 @@ class Follower:
         est = self.estimator.predict(t)
         if est is not None and (
             est.age < -self.timeout
-            or not (
-                _in_range(est.position, MAX_COORDINATE) and _in_range(est.velocity, MAX_VELOCITY)
-            )
+            or not (within(est.position, MAX_COORDINATE) and within(est.velocity, MAX_VELOCITY))
         ):
             # A report stamped further ahead of our clock than the timeout is corrupt:
             # it would make every genuine report "out of order" until the clock caught up.
@@ -785,7 +787,7 @@ class Follower:
         """First-order filtered d𝐃/dt (step 6, feedforward="equilibrium")."""
         if self.feedforward is not Feedforward.EQUILIBRIUM:
             return
-        if self._prev_d is not None and dt > 0.0:
+        if self._prev_d is not None and dt >= RATE_MIN_DT:
             raw = (d_vec - self._prev_d) / dt
             alpha = dt / (self.feedforward_time_constant + dt)
             self._d_dot = self._d_dot + alpha * (raw - self._d_dot)
@@ -905,12 +907,6 @@ def _vec(v: FloatArray) -> tuple[float, float, float]:
 
 def _vec3(c: list[float]) -> tuple[float, float, float]:
     return c[0], c[1], c[2]
-
-
-def _in_range(v: FloatArray, limit: float) -> bool:
-    """All three entries within ±limit (False for NaN)."""
-    x, y, z = v.tolist()
-    return bool(-limit <= x <= limit and -limit <= y <= limit and -limit <= z <= limit)
 
 
 def _moving(v: FloatArray) -> bool:

@@ -29,6 +29,14 @@ MAX_VELOCITY = 1e5
 """|v| [m/s] per axis beyond which a velocity is refused (far beyond any
 vehicle; the law's products must stay finite)."""
 
+
+def within(v: FloatArray, limit: float) -> bool:
+    """All three entries of ``v`` within ±``limit`` (False for NaN): the physical-range
+    test of a position (MAX_COORDINATE) or a velocity (MAX_VELOCITY), on floats."""
+    x, y, z = v.tolist()
+    return bool(-limit <= x <= limit and -limit <= y <= limit and -limit <= z <= limit)
+
+
 NORTH = np.array([1.0, 0.0, 0.0])
 DOWN = np.array([0.0, 0.0, 1.0])
 

@@ -145,8 +145,9 @@ def guidance(
         neighbours: other vehicles to repel from besides the leader, (M, 3)
             (shared by all rows) or (N, M, 3); ignored without ``repulsion``.
         last_direction: the last valid t̂ (stateful callers), used first when
-            the leader is stopped.
-        last_forward: the last valid x̂, used when t̂ is vertical.
+            the leader is stopped; any length (it is normalised) within
+            ±MAX_VELOCITY per axis.
+        last_forward: the last valid x̂, used when t̂ is vertical (the same range).
         equilibrium_velocity: v_E for step 6 (default v_l; the stateful
             follower passes v_l + d𝐃/dt for ``feedforward="equilibrium"``).
         stopped_speed: v_lo [m/s] > 0.
@@ -217,10 +218,12 @@ def guidance(
             last_direction=(
                 None
                 if last_direction is None
-                else _checks.vector3("last_direction", last_direction)
+                else _in_range("last_direction", last_direction, MAX_VELOCITY)
             ),
             last_forward=(
-                None if last_forward is None else _checks.vector3("last_forward", last_forward)
+                None
+                if last_forward is None
+                else _in_range("last_forward", last_forward, MAX_VELOCITY)
             ),
             equilibrium_velocity=(
                 None
@@ -315,6 +318,11 @@ def _neighbour_list(neighbours: ArrayLike | Sequence[ArrayLike]) -> list[Vec]:
         raise ValueError(f"neighbours must have shape (M, 3), got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"neighbours must be finite, got {arr.tolist()!r}")
+    if np.any(np.abs(arr) > MAX_COORDINATE):
+        raise ValueError(
+            f"neighbours must lie within ±{MAX_COORDINATE:g} m per axis "
+            f"(flexfollow.geometry.MAX_COORDINATE), got {arr.tolist()!r}"
+        )
     return [(float(a), float(b), float(c)) for a, b, c in arr.tolist()]
 
 
@@ -521,9 +529,12 @@ def _guidance_one(
     )
 
 
-def _rows(where: str, value: ArrayLike, n: int) -> FloatArray:
-    """A finite (3,) or (N, 3) array broadcast to (N, 3)."""
-    arr = _checks.vector(where, value, batch=True)
+def _rows(where: str, value: ArrayLike, n: int, limit: float | None = None) -> FloatArray:
+    """A finite (3,) or (N, 3) array broadcast to (N, 3), within ±``limit`` if given."""
+    if limit is None:
+        arr = _checks.vector(where, value, batch=True)
+    else:
+        arr = _batch_in_range(where, value, limit)
     if arr.ndim == 2 and arr.shape[0] != n:
         raise ValueError(f"{where} must have {n} rows like the other inputs, got {arr.shape[0]}")
     return np.broadcast_to(arr, (n, 3))
@@ -594,7 +605,7 @@ def _guidance_batch(
         t_hat = np.stack([np.cos(h), np.sin(h), np.zeros(n)], axis=1)
         source[:] = DirectionSource.HEADING
     if last_direction is not None:
-        last = _rows("last_direction", last_direction, n)
+        last = _rows("last_direction", last_direction, n, MAX_VELOCITY)
         if planar:
             last = last * np.array([1.0, 1.0, 0.0])
         last_norm = np.sqrt(_dot(last, last))
@@ -605,7 +616,7 @@ def _guidance_batch(
     source[moving] = DirectionSource.VELOCITY
     fwd_fallback = None
     if last_forward is not None:
-        lf = _rows("last_forward", last_forward, n)
+        lf = _rows("last_forward", last_forward, n, MAX_VELOCITY)
         lf_ok = np.hypot(lf[:, 0], lf[:, 1]) >= EPS
         fwd_fallback = np.where(lf_ok[:, None], unit(lf, np.array([1.0, 0.0, 0.0])), [1.0, 0, 0])
     x_hat, y_hat, z_hat = leader_frame(t_hat, kind, fwd_fallback)

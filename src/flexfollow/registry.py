@@ -42,6 +42,7 @@ from flexfollow.baselines import (
     PX4FollowTarget,
     PX4FollowTargetParams,
 )
+from flexfollow.baselines.ardupilot import SHAPING_MIN
 from flexfollow.controller import Controller
 from flexfollow.estimation import EstimatorConfig
 from flexfollow.follower import Follower, profile_defaults
@@ -619,8 +620,7 @@ def _ardupilot_params(shaped: bool) -> dict[str, Param]:
                 a,
                 "accel_ne",
                 tune=(0.5, 5.0),
-                low=0.0,
-                low_open=True,
+                low=SHAPING_MIN,
                 high=1e3,
                 unit="m/s²",
                 doc="FOLL_ACCEL_NE",
@@ -629,8 +629,7 @@ def _ardupilot_params(shaped: bool) -> dict[str, Param]:
                 a,
                 "jerk_ne",
                 tune=(1.0, 20.0),
-                low=0.0,
-                low_open=True,
+                low=SHAPING_MIN,
                 high=1e4,
                 unit="m/s³",
                 doc="FOLL_JERK_NE",
@@ -639,8 +638,7 @@ def _ardupilot_params(shaped: bool) -> dict[str, Param]:
                 a,
                 "accel_h_deg",
                 tune=(20.0, 360.0),
-                low=0.0,
-                low_open=True,
+                low=SHAPING_MIN,
                 high=1e5,
                 unit="deg/s²",
                 doc="FOLL_ACCEL_H",
@@ -649,8 +647,7 @@ def _ardupilot_params(shaped: bool) -> dict[str, Param]:
                 a,
                 "jerk_h_deg",
                 tune=(60.0, 1440.0),
-                low=0.0,
-                low_open=True,
+                low=SHAPING_MIN,
                 high=1e6,
                 unit="deg/s³",
                 doc="FOLL_JERK_H",

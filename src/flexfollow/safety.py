@@ -55,7 +55,8 @@ from flexfollow.controller import (
     NeighbourAware,
     Reformable,
 )
-from flexfollow.guidance import DEFAULT_STOPPED_SPEED
+from flexfollow.geometry import MAX_COORDINATE, MAX_VELOCITY, within
+from flexfollow.guidance import DEFAULT_STOPPED_SPEED, _neighbour_list
 from flexfollow.parameters import Formation, Limits, VehicleResponse
 from flexfollow.state import Command, LeaderMeasurement, SafetyAction, VehicleState
 
@@ -353,8 +354,13 @@ def project(
         if hi - lo < 1e-6:
             break
     out = _enumerate(x0, a, b - hi, u_max)
-    assert out is not None  # hi is feasible by construction
-    return out, False
+    if out is None:
+        # Rounding: every candidate of x0's enumeration missed the tolerance
+        # (nearly parallel constraints on a tiny ball). The bisection's own
+        # candidate at hi is feasible (found from 0), and at the first hi, where
+        # no bisection step succeeded, so is x = 0 (every bound is below 0).
+        out = _enumerate(np.zeros_like(x0), a, b - hi, u_max)
+    return (np.zeros_like(x0) if out is None else out), False
 
 
 def project_min_speed(
@@ -1384,9 +1390,12 @@ class SafetyLayer:
 class LeaderTrack:
     """The wrapper's own leader estimate: the newest valid report, extrapolated.
 
-    Reports with a non-finite number, an older stamp than the newest, or a
-    stamp more than ``timeout`` ahead of the clock are ignored. A report
-    without velocity takes the finite difference of the last two positions.
+    Reports with a non-finite number or one beyond the physical range
+    (:data:`~flexfollow.geometry.MAX_COORDINATE`, ``MAX_VELOCITY``), an older
+    stamp than the newest, or a stamp more than ``timeout`` ahead of the clock
+    are ignored. A report without velocity takes the finite difference of the
+    last two positions (the previous velocity is kept when that difference is
+    beyond the range: two stamps a rounding error apart).
     """
 
     def __init__(self, timeout: float) -> None:
@@ -1401,12 +1410,19 @@ class LeaderTrack:
     def add(self, t: float, m: LeaderMeasurement) -> None:
         if not m.is_finite() or m.stamp > t + self.timeout:
             return
+        if not within(m.position, MAX_COORDINATE):
+            return
         if self._stamp is not None and m.stamp <= self._stamp:
             return
         if m.velocity is not None:
             vel = np.asarray(m.velocity, dtype=np.float64)
+            if not within(vel, MAX_VELOCITY):
+                return
         elif self._stamp is not None:
-            vel = (m.position - self._pos) / (m.stamp - self._stamp)
+            with np.errstate(over="ignore"):
+                vel = (m.position - self._pos) / (m.stamp - self._stamp)
+            if not within(vel, MAX_VELOCITY):
+                vel = self._vel
         else:
             vel = np.zeros(3)
         self._stamp, self._pos, self._vel = m.stamp, m.position.copy(), vel
@@ -1473,6 +1489,8 @@ class SafeController:
         self.planar = bool(planar)
         self.layer = SafetyLayer(self.config, limits, planar=self.planar)
         self.leader = LeaderTrack(config.leader_timeout)
+        self.out_of_range_states = 0
+        """Updates whose own state was beyond the physical range (answered with ν = 0)."""
         # a Protocol isinstance costs tens of µs: decided once, not every step
         self._neighbour_aware: NeighbourAware | None = (
             controller if isinstance(controller, NeighbourAware) else None
@@ -1504,6 +1522,7 @@ class SafeController:
         neighbours: ArrayLike | Sequence[ArrayLike] = (),
     ) -> Command:
         aware = self._neighbour_aware
+        nbs = _neighbour_list(neighbours)  # refused here, named, before any arithmetic
         if aware is not None:
             cmd = aware.update(t, own, leader, neighbours=neighbours)
         else:
@@ -1523,7 +1542,15 @@ class SafeController:
         sent = nu.tolist()
         if not all(map(math.isfinite, sent)):
             nu = np.zeros(3)
-        out, action = self.layer.apply(float(t), own, nu, lp, lv, neighbours)
+        if not (within(own.position, MAX_COORDINATE) and within(own.velocity, MAX_VELOCITY)):
+            # Own navigation beyond the physical range: no separation can be computed
+            # from it, so nothing can be passed as safe. Stop, and count it.
+            self.out_of_range_states += 1
+            return Command.from_velocity(
+                cmd.t, np.zeros(3), status=cmd.status, guidance=cmd.guidance,
+                fallback_course=cmd.course, safety=SafetyAction.FILTERED,
+            )  # fmt: skip
+        out, action = self.layer.apply(float(t), own, nu, lp, lv, nbs)
         if action is SafetyAction.NONE and out.tolist() == sent:  # as np.array_equal
             return cmd
         acc = cmd.acceleration if action is SafetyAction.NONE else None

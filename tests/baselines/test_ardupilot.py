@@ -432,3 +432,38 @@ def test_hostile_inputs_never_give_nan_or_excess_speed(
         if planar:
             assert cmd.velocity[2] == 0.0
     assert c.non_finite_commands == 0
+
+
+def test_sqrt_controller_gain_whose_square_underflows_is_linear() -> None:
+    """Regression (fuzzing): pos_p = 1e-200 (valid: ≥ 0) made k² = 0 and
+    limit / k² a ZeroDivisionError; such a gain is linear everywhere."""
+    assert sqrt_controller(10.0, 1e-200, 2.5) == 1e-200 * 10.0
+    assert sqrt_controller(10.0, 0.0, 2.5) == math.sqrt(2.0 * 2.5 * 10.0)  # k = 0 unchanged
+
+
+@pytest.mark.parametrize("name", ["accel_ne", "jerk_ne", "accel_h_deg", "jerk_h_deg"])
+def test_shaping_limits_below_the_minimum_are_refused_by_name(name: str) -> None:
+    """5e-324 deg/s² is 0 rad/s², and the shaper's jerk / accel divided by zero."""
+    from flexfollow.baselines.ardupilot import SHAPING_MIN
+    from flexfollow.registry import CONTROLLERS
+
+    with pytest.raises(ValueError, match=f"ArduPilotParams.{name}"):
+        ArduPilotParams(mode=ArduPilotMode.SHAPED, **{name: 5e-324})
+    problem = CONTROLLERS["ardupilot_shaped"].params[name].problem(5e-324)
+    assert problem is not None and "1e-06" in problem
+    ArduPilotParams(mode=ArduPilotMode.SHAPED, **{name: SHAPING_MIN})  # the minimum is valid
+
+
+@pytest.mark.parametrize(
+    "params", [{"pos_p": 1e-200}, {"jerk_ne": 1e-6}, {"jerk_h_deg": 1e-6}, {"accel_h_deg": 1e-6}]
+)
+def test_shaped_mode_with_extreme_valid_gains_gives_finite_commands(params: dict) -> None:
+    from flexfollow.registry import CONTROLLERS, VEHICLES
+
+    c = CONTROLLERS["ardupilot_shaped"].make(
+        Formation(20.0, 180.0), Limits(4.0), VEHICLES["multirotor"].factory(0.3), params
+    )
+    for k in range(20):
+        lead = LeaderMeasurement(0.1 * k, [50.0 + 0.3 * k, 0.0, 0.0], [3.0, 0.0, 0.0])
+        cmd = c.update(0.1 * k, VehicleState([0.0] * 3, [0.0] * 3), lead)
+        assert np.all(np.isfinite(cmd.velocity)) and cmd.speed <= 4.0 * (1.0 + 1e-12)

@@ -93,6 +93,13 @@ class ArduPilotMode(StrEnum):
     """The 4.6+ estimator: accel/jerk-shaped target, offset-point feed-forward."""
 
 
+SHAPING_MIN = 1e-6
+"""The smallest acceleration or jerk limit of the shaped mode (in the field's unit,
+m/s² … deg/s³): below it the shaper's ratios (jerk / accel, a limit in rad/s²)
+leave the range of floats (5e-324 deg/s² is 0 rad/s²). ArduPilot's own minima
+are far above it."""
+
+
 @dataclass(frozen=True)
 class ArduPilotParams:
     """AP_Follow's parameters (defaults: the upstream defaults, docs/baselines.md).
@@ -102,10 +109,10 @@ class ArduPilotParams:
         pos_p: FOLL_POS_P [1/s], ≥ 0 (0.1).
         dist_max: FOLL_DIST_MAX [m], ≥ 0 (100; 0 disables the check).
         timeout: FOLL_TIMEOUT [s], > 0 (3).
-        accel_ne: FOLL_ACCEL_NE [m/s²], > 0 (2.5), shaped mode.
-        jerk_ne: FOLL_JERK_NE [m/s³], > 0 (5), shaped mode.
-        accel_h_deg: FOLL_ACCEL_H [deg/s²], > 0 (90), shaped mode.
-        jerk_h_deg: FOLL_JERK_H [deg/s³], > 0 (360), shaped mode.
+        accel_ne: FOLL_ACCEL_NE [m/s²], ≥ SHAPING_MIN (2.5), shaped mode.
+        jerk_ne: FOLL_JERK_NE [m/s³], ≥ SHAPING_MIN (5), shaped mode.
+        accel_h_deg: FOLL_ACCEL_H [deg/s²], ≥ SHAPING_MIN (90), shaped mode.
+        jerk_h_deg: FOLL_JERK_H [deg/s³], ≥ SHAPING_MIN (360), shaped mode.
         turn_radius: [m], ≥ 0: Rover's stop-rule radius (the vehicle's turn
             radius, a vehicle property rather than a FOLL_ parameter; 1 m
             here; 0 disables the rule, as on Copter). Classic mode.
@@ -140,8 +147,11 @@ class ArduPilotParams:
         object.__setattr__(self, "mode", c.choice(f"{w}.mode", self.mode, ArduPilotMode))
         for name in ("pos_p", "dist_max", "turn_radius", "jitter_max_lag"):
             object.__setattr__(self, name, c.at_least(f"{w}.{name}", getattr(self, name), 0.0))
-        for name in ("timeout", "accel_ne", "jerk_ne", "accel_h_deg", "jerk_h_deg"):
-            value = c.at_least(f"{w}.{name}", getattr(self, name), 0.0, strict=True)
+        object.__setattr__(
+            self, "timeout", c.at_least(f"{w}.timeout", self.timeout, 0.0, strict=True)
+        )
+        for name in ("accel_ne", "jerk_ne", "accel_h_deg", "jerk_h_deg"):
+            value = c.at_least(f"{w}.{name}", getattr(self, name), SHAPING_MIN)
             object.__setattr__(self, name, value)
         for flag in ("jitter_correction", "offset_feedforward"):
             if not isinstance(getattr(self, flag), bool):
@@ -170,7 +180,8 @@ def sqrt_controller(error: float, k: float, limit: float, dt: float = 0.0) -> fl
     elif k <= 0.0:
         out = math.sqrt(2.0 * limit * error)
     else:
-        linear = limit / (k * k)
+        kk = k * k
+        linear = limit / kk if kk > 0.0 else math.inf  # k² underflowed: linear throughout
         out = k * error if error <= linear else math.sqrt(2.0 * limit * (error - 0.5 * linear))
     if dt > 0.0:
         out = min(out, error / dt)
