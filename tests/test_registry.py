@@ -219,6 +219,25 @@ def test_set_switches_a_shipped_file_to_a_baseline() -> None:
         loads(edited)
 
 
+@pytest.mark.parametrize("name", ["fig7_uav_avoidance.toml", "fig4_gain_study.toml"])
+def test_set_switches_every_variant_of_a_shipped_file_to_a_baseline(name: str) -> None:
+    """Regression (a new user): the variants' own law keys (repulsion, gains), set
+    before the command line's switch, were kept and refused ("only the flexfollow
+    controllers read it"). The switch wins over what comes before it."""
+    from flexfollow.baselines import PX4FollowTarget
+    from flexfollow.cli import shipped_scenarios
+
+    text = shipped_scenarios()[name].read_text(encoding="utf-8")
+    switch = ['vehicles.follower.follow.controller="px4"', "scenario.duration_s=2.0"]
+    sc = loads(text, overrides=switch)
+    assert sc.variants
+    for v in [v.name for v in sc.variants]:
+        assert isinstance(build_world(sc.variant(v)).bodies[1].controller, PX4FollowTarget)
+    # a law key set after the switch is still the user's mistake, named
+    with pytest.raises(ScenarioError, match="only the flexfollow controllers read it"):
+        loads(text, overrides=[*switch, "vehicles.follower.follow.gains.kp=0.5"])
+
+
 def test_a_variant_can_compare_controllers() -> None:
     text = _scenario("flexfollow", "otter", extra="  gains = { k0_m = 7.0 }")
     text += (

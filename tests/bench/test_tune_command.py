@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import math
 import shlex
 import tomllib
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from flexfollow.bench import tune
@@ -60,13 +62,15 @@ def test_tune_prints_a_snippet_that_loads_and_scores_held_out(tmp_path: Path) ->
     report = tune.tune_scenario(str(path), seeds=1, budget_per_parameter=1, processes=1)
     assert report.controller == "flexfollow" and report.follower == "boat"
     assert report.training_seeds == (6,)  # the file's seed 5 is held out for before/after
-    assert report.initial["k0"] == 50.0 and report.initial["feedforward"] == "leader"
+    # what the file runs: its gains, and the slot profile's feed-forward for this vehicle
+    # (the schema's nominal "leader" was taken before, so "before" was not the file)
+    assert report.initial["k0"] == 50.0 and report.initial["feedforward"] == "slot"
     assert report.result.score <= report.result.default_score
     assert report.before["error"] is None and report.after["error"] is None
     snippet = tomllib.loads(report.snippet())
     assert snippet["controller"] == "flexfollow"
     assert set(snippet["gains"]) == {"k0_m", "kl_m", "kp", "ks_m"}
-    assert snippet["feedforward"] in ("leader", "equilibrium")
+    assert snippet["feedforward"] in ("leader", "equilibrium", "slot")
     # Pasted as the command says: in the follower's table, in place of the same keys.
     lines = SMALL.splitlines()
     at = lines.index("  [vehicles.follow]")
@@ -106,3 +110,59 @@ def test_tune_command_shows_before_and_after(tmp_path: Path) -> None:
     load(path, words[1::2])
     text = " ".join(res.output.split())  # the console wraps at its width
     assert "runs collided or failed 0 → 0" in text and "geometric mean of RMS + " in text
+
+
+PAPER = SMALL.replace(
+    '  leader = "lead"\n',
+    '  leader = "lead"\n  profile = "paper"\n  timeout_s = 2.0\n  failsafe = "hold"\n'
+    "  params = { stale_after = 0.5 }\n",
+)
+
+
+def test_tune_a_paper_profile_file_with_its_own_keys(tmp_path: Path) -> None:
+    """Regression (a new user's first try): the tuner took ``controller`` alone, so a
+    ``profile = "paper"`` file was tuned in the slot profile's space (every run
+    refused: "is not a parameter of this controller"), and parameters the file
+    gives as ``timeout_s`` or ``gains`` were set again as ``params.<name>``
+    ("given twice"); the command still exited 0 and suggested the defaults."""
+    path = tmp_path / "paper.toml"
+    path.write_text(PAPER)
+    report = tune.tune_scenario(str(path), seeds=1, budget_per_parameter=1, processes=1)
+    assert report.controller == "flexfollow_paper"
+    assert report.before["error"] is None and report.after["error"] is None
+    # the runs ran: no failed run in the file's own configuration's objective (each adds 1)
+    assert math.isfinite(report.result.default_score) and report.result.default_score < 1.0
+    # the file's own settings stand; only the tuning space is written
+    assert report.initial["timeout"] == 2.0 and report.initial["failsafe"] == "hold"
+    assert report.initial["stale_after"] == 0.5
+    assert not any(k in report.keys for k in ("timeout", "failsafe", "stale_after"))
+    assert report.keys["k0"] == "gains.k0_m"
+    from flexfollow.scenario import load
+
+    follow = load(path, report.overrides()).vehicles[1].follow  # no "given twice"
+    assert follow is not None and follow.timeout_s == 2.0 and follow.failsafe == "hold"
+    snippet = tomllib.loads(report.snippet())
+    assert snippet["controller"] == "flexfollow"  # the profile line of the file stays
+    assert "timeout" not in snippet and "failsafe" not in snippet
+    assert snippet.get("params", {"stale_after": 0.5})["stale_after"] == 0.5  # kept if repeated
+
+
+def test_tune_refuses_a_file_whose_follower_does_not_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A follower that fails as the file gives it is reported, with a non-zero exit,
+    before any budget is spent (every run failing used to end in exit 0)."""
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL)
+    calls: list[tune.ScenarioTask] = []
+
+    def failing(task: tune.ScenarioTask) -> dict[str, object]:
+        calls.append(task)
+        return {"error": "SimulationError: diverged", "rms_error": None, "collided": False}
+
+    monkeypatch.setattr(tune, "run_scenario_task", failing)
+    res = runner.invoke(app, ["tune", str(path), "--seeds", "1", "--budget", "1",
+                              "--processes", "1"])  # fmt: skip
+    assert res.exit_code == 2
+    assert "does not run as the file gives it" in res.output and "diverged" in res.output
+    assert len(calls) == 1 and calls[0].overrides == ()

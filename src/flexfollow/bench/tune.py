@@ -360,28 +360,11 @@ def planned_evaluations(problem: Problem) -> int:
 
 # --------------------------------------------------------------------------- flexfollow tune
 
-SCENARIO_KEYS: dict[str, dict[str, str]] = {
-    "flexfollow": {
-        "k0": "gains.k0_m",
-        "kl": "gains.kl_m",
-        "kp": "gains.kp",
-        "ks": "gains.ks_m",
-        "feedforward": "feedforward",
-    },
-}
-"""Where a registry parameter lives in a scenario's ``[vehicles.follow]`` table,
-per controller; a parameter not listed here is ``params.<name>``."""
-
 WINDOW_START_FRACTION = 0.2
 """``flexfollow tune`` scores from this fraction of the run on (after assembly)."""
 
 KEEP_OUT_FRACTION = 0.1
 """``flexfollow tune`` counts a collision below this fraction of D."""
-
-
-def scenario_key(controller: str, param: str) -> str:
-    """The key path of ``param`` inside ``[vehicles.follow]`` (:data:`SCENARIO_KEYS`)."""
-    return SCENARIO_KEYS.get(controller, {}).get(param, f"params.{param}")
 
 
 def _toml(value: Value) -> str:
@@ -392,20 +375,6 @@ def _toml(value: Value) -> str:
     if isinstance(value, int):
         return str(value)
     return f"{float(value):.6g}" if math.isfinite(float(value)) else "nan"
-
-
-def _lookup(follow: Any, path: str) -> Any:
-    node = follow
-    for part in path.split("."):
-        if isinstance(node, Mapping):
-            if part not in node:
-                return None
-            node = node[part]
-        else:
-            node = getattr(node, part, None)
-        if node is None:
-            return None
-    return node
 
 
 @dataclass(frozen=True)
@@ -456,13 +425,20 @@ class TuneReport:
     """What ``flexfollow tune`` found.
 
     Attributes:
-        controller, follower: the tuned follower and its controller.
+        controller, follower: the tuned follower and its controller (the
+            registry entry the file's table runs: ``flexfollow`` with
+            ``profile = "paper"`` is ``flexfollow_paper``).
         before, after: the scores of the scenario's own seed with the file's
             parameters and with the tuned ones (held out from the tuning).
-        initial, tuned: the parameters.
+        initial, tuned: the parameters (every one of the controller's; those
+            outside the tuning space as the file gives them, or their defaults).
         result: the optimiser's result (trials, objectives).
         training_seeds: the seeds the tuning ran on.
         distance: the formation distance D the objective divides by [m].
+        keys: tuned parameter → the key path of the follow table that sets it
+            (:meth:`~flexfollow.scenario.schema.FollowConfig.param_key`).
+        kept: the file's other entries of each sub-table a key of ``keys`` is
+            in (``params``, ``gains``), which the snippet's inline table repeats.
     """
 
     controller: str
@@ -474,31 +450,34 @@ class TuneReport:
     result: Result
     training_seeds: tuple[int, ...]
     distance: float
+    keys: Mapping[str, str] = field(default_factory=dict)
+    kept: Mapping[str, Mapping[str, Value]] = field(default_factory=dict)
+    declared: str = ""
+    """The table's ``controller`` as written (its ``profile`` stays as it is)."""
 
     def overrides(self) -> list[str]:
-        """The tuned parameters as ``--set`` overrides."""
+        """The tuned parameters as ``--set`` overrides (the space's; the rest stay
+        as the file has them)."""
         return [
-            f"vehicles.{self.follower}.follow.{scenario_key(self.controller, k)}={_toml(v)}"
-            for k, v in self.tuned.items()
+            f"vehicles.{self.follower}.follow.{key}={_toml(self.tuned[k])}"
+            for k, key in self.keys.items()
         ]
 
     def snippet(self) -> str:
         """The tuned parameters as lines of the follower's ``[vehicles.follow]``
         table: one ``key = value`` per line (a sub-table such as ``gains`` as one
-        inline table), to put in place of the same keys there. No table header,
-        so pasting them into the existing table neither repeats it nor drops
-        its other keys (leader, distance, link)."""
-        flat: dict[str, Value] = {
-            scenario_key(self.controller, k): v for k, v in self.tuned.items()
-        }
+        inline table that keeps the file's other entries of it), to put in place
+        of the same keys there. No table header, so pasting them into the
+        existing table neither repeats it nor drops its other keys (leader,
+        distance, link)."""
         tables: dict[str, dict[str, Value]] = {}
-        lines = [f"controller = {_toml(self.controller)}"]
-        for key, v in flat.items():
+        lines = [f"controller = {_toml(self.declared)}"] if self.declared else []
+        for k, key in self.keys.items():
             head, _, rest = key.partition(".")
             if rest:
-                tables.setdefault(head, {})[rest] = v
+                tables.setdefault(head, dict(self.kept.get(head, {})))[rest] = self.tuned[k]
             else:
-                lines.append(f"{key} = {_toml(v)}")
+                lines.append(f"{key} = {_toml(self.tuned[k])}")
         for head, kv in tables.items():
             inner = ", ".join(f"{k} = {_toml(v)}" for k, v in kv.items())
             lines.append(f"{head} = {{ {inner} }}")
@@ -546,7 +525,7 @@ def tune_scenario(
     vcfg = fols[0]
     follow = vcfg.follow
     assert follow is not None
-    name = follow.controller
+    name = follow.entry_name
     if name not in REGISTRY:
         raise ValueError(f"{path}: controller {name!r} has no tuning space; known: "
                          f"{', '.join(REGISTRY)}")  # fmt: skip
@@ -555,11 +534,18 @@ def tune_scenario(
     if vcfg.model is not None and vcfg.model in VEHICLES:
         vehicle = VEHICLES[vcfg.model].factory(vcfg.command_delay_s or 0.0)
     defaults = entry.defaults if vehicle is None else entry.defaults_for(vehicle)
-    initial: Params = {}
-    for k, default in defaults.items():
-        v = _lookup(follow, scenario_key(name, k))
-        initial[k] = default if v is None else v
+    given = follow.flat_params()
+    initial: Params = {k: given.get(k, default) for k, default in defaults.items()}
     space = space_of(entry)
+    keys = {k: follow.param_key(k) for k in space.names}
+    kept: dict[str, dict[str, Value]] = {
+        "params": dict(follow.params),
+        "gains": {k: v for k, v in follow.gains.model_dump().items() if v is not None},
+    }
+    for key in keys.values():
+        head, _, rest = key.partition(".")
+        if rest:
+            kept[head].pop(rest, None)
     duration = sc.scenario.duration_s
     t0 = WINDOW_START_FRACTION * duration if window_start is None else window_start
     r_keep = KEEP_OUT_FRACTION * follow.distance_m if keep_out is None else keep_out
@@ -569,11 +555,11 @@ def tune_scenario(
     total = planned_evaluations(problem) * len(train)
     done = 0
 
-    def task(params: Mapping[str, Value], seed: int) -> ScenarioTask:
+    def task(params: Mapping[str, Value] | None, seed: int) -> ScenarioTask:
+        """A run with ``params`` set over the file (None: the file as it is)."""
         ovs = [*overrides, *[
-            f"vehicles.{vcfg.name}.follow.{scenario_key(name, k)}={_toml(v)}"
-            for k, v in params.items()
-        ]]  # fmt: skip
+            f"vehicles.{vcfg.name}.follow.{key}={_toml(params[k])}" for k, key in keys.items()
+        ]] if params is not None else list(overrides)  # fmt: skip
         return ScenarioTask(str(path), tuple(ovs), seed, vcfg.name, follow.leader, t0, r_keep)
 
     with Workers(processes) as pool:
@@ -593,12 +579,16 @@ def tune_scenario(
                 for i in range(len(requests))
             ]
 
+        (before,) = pool.imap(run_scenario_task, [task(None, base)])
+        if before["error"] is not None:  # nothing to tune: say why, before the budget is spent
+            raise ValueError(
+                f"{path}: the follower {vcfg.name!r} does not run as the file gives it "
+                f"(scenario seed {base}): {before['error']}"
+            )
         result = minimize([problem], evaluate)[name]
-        before, after = pool.imap(
-            run_scenario_task, [task(initial, base), task(result.params, base)]
-        )
+        (after,) = pool.imap(run_scenario_task, [task(result.params, base)])
     return TuneReport(name, vcfg.name, before, after, initial, result.params, result, train,
-                      follow.distance_m)  # fmt: skip
+                      follow.distance_m, keys, kept, follow.controller)  # fmt: skip
 
 
 def command(
@@ -645,6 +635,10 @@ def command(
                       fmt(o["min_separation"]), fmt(o["effort"], 3),
                       "yes" if o["collided"] else "no")  # fmt: skip
     console.print(table)
+    if report.after["error"] is not None:
+        err_console.print("error: the tuned configuration failed on the held-out seed; "
+                          "no snippet to suggest", markup=False, highlight=False)  # fmt: skip
+        raise typer.Exit(code=1)
     r = report.result
     (bad0, gm0), (bad1, gm1) = (explain(v, report.distance) for v in (r.default_score, r.score))
     floor = OBJECTIVE_FLOOR * report.distance

@@ -280,9 +280,11 @@ def loc_of_path(path: str, raw: Any) -> Loc | None:
 def _drop_law_keys(data: Any, raw: Any, overrides: Sequence[Override]) -> None:
     """An override that switches a follower to a baseline (``--set
     vehicles.f.follow.controller=moos_trail``, or a variant's ``set``) wins
-    over the file: the file's keys that only the project's law reads are
-    dropped for that run. Written in the file itself, they are errors."""
-    for ov in overrides:
+    over what comes before it: the keys that only the project's law reads, in
+    the file or set by an earlier override (a variant's ``set``, which comes
+    before the command line's), are dropped for that run. Written in the file
+    itself, or set by a later override, they are errors."""
+    for i, ov in enumerate(overrides):
         loc = override_loc(ov.path, raw)
         if (
             loc is None
@@ -304,7 +306,7 @@ def _drop_law_keys(data: Any, raw: Any, overrides: Sequence[Override]) -> None:
             here = (*loc[:-1], key)
             set_too = any(
                 (c := override_loc(o.path, raw)) is not None and c[: len(here)] == here
-                for o in overrides
+                for o in overrides[i + 1 :]
             )
             if key in follow and not set_too:
                 del follow[key]

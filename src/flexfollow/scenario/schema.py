@@ -390,6 +390,22 @@ class FollowConfig(Table):
         out.update(self.params)
         return out
 
+    def param_key(self, name: str) -> str:
+        """Where this table sets the controller parameter ``name``: ``params.<name>``
+        when it is given there, else the follow-table key that is the parameter
+        (``timeout_s``, ``gains.k0_m``, …) when this controller reads that key,
+        else ``params.<name>``: the key that sets it without its being "given
+        twice" (what ``flexfollow tune`` writes)."""
+        if name in self.params:
+            return f"params.{name}"
+        for key, param in _AS_PARAMS.items():
+            if param == name and (self.is_flexfollow or key not in FLEXFOLLOW_ONLY):
+                return key
+        for key, param in _GAIN_PARAMS.items():
+            if param == name and self.is_flexfollow:
+                return f"gains.{key}"
+        return f"params.{name}"
+
     @model_validator(mode="after")
     def _check(self) -> Self:
         problems: list[Problem] = []
