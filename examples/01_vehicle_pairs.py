@@ -29,7 +29,7 @@ from flexfollow.vehicles.usv import cybership2, otter, telemetron
 PAIRS: list[tuple[str, Callable[..., Vehicle], float, float, float, Gains, float]] = [
     ("Otter USV", otter, 1.5, 600.0, 30.0, Gains.paper(), 0.0),
     ("CyberShip II (model scale)", cybership2, 0.5, 120.0, 4.0, Gains(8.0, 4.0, 1.0, 4.0), 0.0),
-    ("Telemetron-like 8 m USV", telemetron, 5.0, 2000.0, 60.0, Gains(80.0, 40.0, 1.0, 40.0), 0.0),
+    ("Telemetron-like 8.5 m USV", telemetron, 5.0, 2000.0, 60.0, Gains(80.0, 40.0, 1.0, 40.0), 0.0),
     ("REMUS 100 AUV", remus100, 1.5, 600.0, 20.0, Gains(30.0, 15.0, 1.0, 15.0), 10.0),
     ("Multirotor (PX4-like)", multirotor, 5.0, 1500.0, 20.0, Gains(20.0, 10.0, 1.0, 10.0), -20.0),
     ("uSimMarine-like boat", simple_marine, 2.0, 800.0, 30.0, Gains.paper(), 0.0),

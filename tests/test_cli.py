@@ -406,3 +406,27 @@ def test_the_last_second_the_logs_can_stamp_is_accepted_and_the_next_is_not(
         load(base, ['scenario.start_utc="1969-12-31T23:59:59.999Z"', "scenario.duration_s=40"])
     # an offset is honoured: 05:00+02:00 is 03:00 UTC, inside; 05:14+00:00 is not
     load(base, ['scenario.start_utc="2038-01-19T05:00:00+02:00"', "scenario.duration_s=40"])
+
+
+@pytest.mark.parametrize("width", [80, 120, 200])
+def test_the_metrics_table_never_cuts_a_follower_s_name(width: int) -> None:
+    """Regression (a new user): in an 80-column terminal, and piped, two followers
+    named follower_port and follower_starboard both read "follower…"."""
+    from rich.console import Console
+
+    from flexfollow import cli
+
+    rows = {
+        "follower_port": {"follower": "follower_port", "formation_error": {"rms": 1.234}},
+        "follower_starboard": {"follower": "follower_starboard", "assembly_time": 113.9},
+        "note": "not a follower",
+    }
+    console = Console(width=width, record=True)
+    console.print(cli._metrics_table("t", rows, width))
+    text = console.export_text()
+    assert "…" not in text
+    if width < cli.WIDE_TABLE_COLUMNS:  # a row per metric: every name whole, every value there
+        assert "follower_port" in text and "follower_starboard" in text
+        assert all(col in text for col in cli.METRIC_COLUMNS)
+    assert "1.23" in text and "113.9" in text
+    assert all(len(line) <= width for line in text.splitlines())

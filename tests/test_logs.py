@@ -395,3 +395,43 @@ def test_mcap_written_in_blocks_holds_the_same_messages(
     whole = messages(logs.write_mcap(result, tmp_path / "one.mcap", every_n=3))
     monkeypatch.setattr(logs, "_MCAP_BLOCK", 7)
     assert messages(logs.write_mcap(result, tmp_path / "blocks.mcap", every_n=3)) == whole
+
+
+def test_ros_names_are_valid_distinct_tokens() -> None:
+    names = ["Leader UAV", "usv-2", "usv_2", "2nd", "a__b", "é", "ok"]
+    got = logs.ros_names(names)
+    token = __import__("re").compile(r"^[A-Za-z][A-Za-z0-9]*(_[A-Za-z0-9]+)*$")
+    assert all(token.match(t) for t in got.values()), got
+    assert len(set(got.values())) == len(names)
+    assert got["Leader UAV"] == "Leader_UAV" and got["2nd"] == "v_2nd" and got["ok"] == "ok"
+    assert got["usv_2"] == "usv_2" and got["usv-2"] == "usv_2_2"  # a token keeps its own name
+    assert logs.ros_names(list(reversed(names))) == got  # whatever the order
+
+
+def test_mcap_topics_of_names_ros_does_not_allow(result: SimResult, tmp_path: Path) -> None:
+    """Regression (a new user): a vehicle named "Leader UAV" gave the topic
+    "/Leader UAV/odom", which ROS 2 refuses (ros2 bag cannot replay it)."""
+    rename = {"leader": "Leader UAV", "follower": "follower-a"}
+    tracks = tuple(
+        dataclasses.replace(t, name=rename[t.name], leader=rename.get(t.leader or "", t.leader))
+        for t in result.tracks
+    )
+    named = dataclasses.replace(result, names=tuple(rename[n] for n in result.names), tracks=tracks)
+    path = logs.write_mcap(named, tmp_path / "run.mcap", every_n=50)
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        topics = {c.topic for c in reader.get_summary().channels.values()}
+        meta = next(iter(reader.iter_metadata())).metadata
+    with path.open("rb") as f:
+        decoded = make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+            topics=["/Leader_UAV/odom"]
+        )
+        frames = {message.child_frame_id for _, _, _, message in decoded}
+    assert topics == {
+        "/Leader_UAV/odom", "/Leader_UAV/cmd_vel",
+        "/follower_a/odom", "/follower_a/cmd_vel", "/follower_a/equilibrium",
+    }  # fmt: skip
+    assert frames == {"Leader_UAV/base_link"}
+    assert (
+        meta["bodies"] == "Leader UAV,follower-a" and meta["ros_names"] == "Leader_UAV,follower_a"
+    )

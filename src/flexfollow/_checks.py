@@ -107,13 +107,15 @@ class NotUtf8(ValueError):
 
 
 def utf8_text(data: bytes) -> str:
-    """``data`` decoded as UTF-8 (a file's contents).
+    """``data`` decoded as UTF-8 (a file's contents), without the byte-order mark
+    some editors put first (Notepad, Excel's "CSV UTF-8"): it is no part of the
+    text, and left in it would be read as part of the first key or column name.
 
     Raises:
         NotUtf8: where the first byte that is not UTF-8 is.
     """
     try:
-        return data.decode("utf-8")
+        return data.decode("utf-8").removeprefix("\ufeff")
     except UnicodeDecodeError as exc:
         start = data.rfind(b"\n", 0, exc.start) + 1
         column = len(data[start : exc.start].decode("utf-8", "replace")) + 1

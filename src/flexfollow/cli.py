@@ -467,41 +467,65 @@ def _log_jobs(result: SimResult, folder: Path, mcap: bool, t0_ns: int) -> list[J
     return jobs
 
 
-def _metrics_table(title: str, rows: dict[str, Any]) -> Table:
-    table = Table(title=title, title_justify="left")
-    for col in ("follower", "parts", "assembly [s]", "in formation [%]", "RMS [m]",
-                "p95 [m]", "vertical RMS [m]", "dist RMS [m]", "bearing RMS [°]",
-                "min dist [m]", "ratio"):  # fmt: skip
-        # escaped: "[s]" and "[m]" are markup to rich (strike-through), and vanished
-        table.add_column(escape(col), justify="right" if col != "follower" else "left")
+METRIC_COLUMNS = ("parts", "assembly [s]", "in formation [%]", "RMS [m]", "p95 [m]",
+                  "vertical RMS [m]", "dist RMS [m]", "bearing RMS [°]", "min dist [m]",
+                  "ratio")  # fmt: skip
+"""The run's summary per follower, as the table prints it (docs/metrics.md)."""
+
+WIDE_TABLE_COLUMNS = 110
+"""Console width [characters] from which the summary has a row per follower;
+narrower, a row per metric (nothing is cut to "…")."""
+
+
+def _metric_cells(m: dict[str, Any]) -> list[str]:
+    """The cells of :data:`METRIC_COLUMNS` for one follower's metrics."""
 
     def fmt(value: Any, digits: int = 2) -> str:
         return "—" if value is None else f"{value:.{digits}f}"
 
-    def get(m: dict[str, Any], *path: str) -> Any:
+    def get(*path: str) -> Any:
+        node: Any = m
         for key in path:
-            if not isinstance(m, dict) or m.get(key) is None:
+            if not isinstance(node, dict) or node.get(key) is None:
                 return None
-            m = m[key]
-        return m
+            node = node[key]
+        return node
 
-    for name, m in rows.items():
-        if not isinstance(m, dict) or "follower" not in m:
-            continue
-        vertical = fmt(get(m, "vertical_error", "rms"))
-        table.add_row(
-            name,
-            "xyz" if m.get("vertical_counts") else "xy",
-            fmt(get(m, "assembly_time"), 1),
-            fmt(get(m, "time_in_formation"), 1),
-            fmt(get(m, "formation_error", "rms")),
-            fmt(get(m, "formation_error", "p95")),
-            vertical if m.get("vertical_counts") else f"({vertical})",
-            fmt(get(m, "distance_error", "rms")),
-            fmt(get(m, "bearing_error", "rms"), 1),
-            fmt(get(m, "leader_distance", "distance")),
-            fmt(get(m, "assembly_ratio")),
-        )
+    vertical = fmt(get("vertical_error", "rms"))
+    return [
+        "xyz" if m.get("vertical_counts") else "xy",
+        fmt(get("assembly_time"), 1),
+        fmt(get("time_in_formation"), 1),
+        fmt(get("formation_error", "rms")),
+        fmt(get("formation_error", "p95")),
+        vertical if m.get("vertical_counts") else f"({vertical})",
+        fmt(get("distance_error", "rms")),
+        fmt(get("bearing_error", "rms"), 1),
+        fmt(get("leader_distance", "distance")),
+        fmt(get("assembly_ratio")),
+    ]
+
+
+def _metrics_table(title: str, rows: dict[str, Any], width: int = WIDE_TABLE_COLUMNS) -> Table:
+    """The summary table: a row per follower on a console ``width`` wide enough
+    (:data:`WIDE_TABLE_COLUMNS`), else a row per metric and a column per follower.
+    Header words fold rather than being cut to "…", so two followers' names stay apart."""
+    table = Table(title=title, title_justify="left")
+    followers = {n: m for n, m in rows.items() if isinstance(m, dict) and "follower" in m}
+    cells = {n: _metric_cells(m) for n, m in followers.items()}
+    # escaped: "[s]" and "[m]" are markup to rich (strike-through), and vanished
+    if width >= WIDE_TABLE_COLUMNS:
+        table.add_column("follower", justify="left", overflow="fold")
+        for col in METRIC_COLUMNS:
+            table.add_column(escape(col), justify="right", overflow="fold")
+        for name, row in cells.items():
+            table.add_row(escape(name), *row)
+        return table
+    table.add_column("", justify="left", overflow="fold")
+    for name in cells:
+        table.add_column(escape(name), justify="right", overflow="fold")
+    for i, col in enumerate(METRIC_COLUMNS):
+        table.add_row(escape(col), *(row[i] for row in cells.values()))
     return table
 
 
@@ -626,10 +650,16 @@ def _run_variants(
         m["wall_time_s"] = round(wall, 3)
         m["real_time_factor"] = round(sc.scenario.duration_s / wall, 1) if wall > 0 else None
         all_metrics[variant] = m
-        console.print(_metrics_table(f"{sc.scenario.name} — {variant}", m))
+        console.print(_metrics_table(f"{sc.scenario.name} — {variant}", m, console.width))
         logs = "time series and log" if mcap else "time series"
+        # into a temporary folder (shown_as): the caller names the folder once they are there
+        if shown_as is None:
+            made = f"in [bold]{escape(str(where))}[/]"
+        else:
+            sub = folder.relative_to(out)
+            made = "made" if sub == Path() else f"made, for {escape(str(sub))}/"
         console.print(
-            f"  {len(figs)} figures, {logs} in [bold]{where}[/] "
+            f"  {len(figs)} figures, {logs} {made} "
             f"({sc.scenario.duration_s:.0f} s simulated in {wall:.1f} s)"
         )
     if len(names) > 1:
@@ -702,6 +732,10 @@ def run(
     except (ScenarioError, SimulationError, OSError) as exc:
         print_error(exc)
         raise typer.Exit(code=2) from None
+    several = len(sc.variant_names()) > 1
+    console.print(
+        f"outputs in [bold]{escape(str(out))}[/]" + (" (a folder per variant)" if several else "")
+    )
 
 
 def _check_memory(scenario: Scenario, rate_hz: float | None) -> None:

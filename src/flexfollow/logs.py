@@ -16,7 +16,9 @@ MCAP (:func:`write_mcap`)
     concatenated form rosbag2 stores (the main definition, then one
     ``MSG: pkg/Type`` block per dependency).
 
-    Per body ``<name>``:
+    Per body, ``<name>`` being its name as a ROS 2 name token
+    (:func:`ros_names`: ``"Leader UAV"`` → ``Leader_UAV``; the metadata record
+    lists both):
 
     ``/<name>/odom`` — ``nav_msgs/msg/Odometry``
         ``header.frame_id = "map"``, ``child_frame_id = "<name>/base_link"``.
@@ -39,7 +41,8 @@ MCAP (:func:`write_mcap`)
 
     ``/<name>/equilibrium`` — ``geometry_msgs/msg/PointStamped`` (followers)
         The guidance equilibrium point E in ENU, frame ``"map"``, where the
-        follower had one (not while its leader is lost).
+        follower had one (not while its leader is lost). Only flexfollow's
+        profiles report E; a baseline's follower has the channel and no messages.
 
     Time: every message's log and publish time is ``start_ns`` + the
     simulation time [ns since the Unix epoch, UTC], and ``header.stamp`` is
@@ -59,6 +62,7 @@ MCAP (:func:`write_mcap`)
 from __future__ import annotations
 
 import csv
+import re
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -346,6 +350,30 @@ class _FixedLayout:
         return rec.tobytes()
 
 
+def ros_names(names: Sequence[str]) -> dict[str, str]:
+    """Each body name as a ROS 2 name token, distinct: the ``<name>`` of the MCAP's
+    topics and frames. ROS 2 allows letters, digits and single underscores, not a
+    leading digit: every other run of characters becomes one ``_`` (``"Leader UAV"`` →
+    ``Leader_UAV``, ``"usv-2"`` → ``usv_2``), a leading digit gets ``v_`` in front,
+    and a token taken already gets ``_2``, ``_3``, … (names that are tokens already
+    keep theirs, whatever order they come in)."""
+    tokens: dict[str, str] = {}
+    for name in names:
+        token = re.sub(r"[^A-Za-z0-9]+", "_", name).strip("_") or "vehicle"
+        tokens[name] = f"v_{token}" if token[0].isdigit() else token
+    taken = {t for n, t in tokens.items() if n == t}
+    out: dict[str, str] = {}
+    for name in names:
+        token = tokens[name]
+        if name != token:
+            base, k = token, 2
+            while token in taken:
+                token, k = f"{base}_{k}", k + 1
+            taken.add(token)
+        out[name] = token
+    return out
+
+
 def write_mcap(
     result: SimResult,
     path: str | Path,
@@ -372,6 +400,7 @@ def write_mcap(
     sec, nanosec = np.divmod(times_ns, 1_000_000_000)
     if sec.size and sec[-1] > np.iinfo(np.int32).max:
         raise ValueError(f"write_mcap: stamps beyond 2038 do not fit ROS 2 Time (sec {sec[-1]})")
+    ros = ros_names(result.names)
     with out.open("wb") as f:
         writer = McapWriter(f, chunk_size=4 * 1024 * 1024, compression=CompressionType.ZSTD)
         writer.start(profile="ros2", library=f"flexfollow/{__version__}")
@@ -390,6 +419,7 @@ def write_mcap(
                 "sample_dt_s": repr(float(result.sample_dt * every_n)),
                 "start_ns": str(start_ns),
                 "bodies": ",".join(result.names),
+                "ros_names": ",".join(ros[n] for n in result.names),
                 "frame": "ENU",
             },
         )
@@ -401,7 +431,8 @@ def write_mcap(
             b = min(a + _MCAP_BLOCK, steps.size)
             streams: list[tuple[int, bytes, int, list[bool]]] = []
             for track in result.tracks:
-                for topic, schema, layout, values, which in _body_streams(track, steps[a:b]):
+                streams_of = _body_streams(track, steps[a:b], ros[track.name])
+                for topic, schema, layout, values, which in streams_of:
                     if topic not in channels:
                         channels[topic] = writer.register_channel(
                             topic, MessageEncoding.CDR, schemas[schema]
@@ -417,9 +448,10 @@ def write_mcap(
 
 
 def _body_streams(
-    track: VehicleTrack, steps: np.ndarray
+    track: VehicleTrack, steps: np.ndarray, name: str
 ) -> list[tuple[str, str, _FixedLayout, np.ndarray, np.ndarray]]:
-    """One body's topics: (topic, schema, layout, (N, n) float values, (N,) which to write)."""
+    """One body's topics, under its ROS name ``name`` (:func:`ros_names`):
+    (topic, schema, layout, (N, n) float values, (N,) which to write)."""
     for what in ("position", "velocity", "heading", "yaw_rate"):
         if not np.isfinite(np.asarray(getattr(track, what))[steps]).all():
             raise ValueError(f"write_mcap: body {track.name!r} has a non-finite {what}")
@@ -435,7 +467,6 @@ def _body_streams(
         np.asarray(track.velocity, dtype=np.float64)[steps], heading
     )
     odom[:, 48] = -np.asarray(track.yaw_rate, dtype=np.float64)[steps]
-    name = track.name
     out = [
         (
             f"/{name}/odom",

@@ -117,7 +117,7 @@ class VehicleEntry:
 VEHICLES: dict[str, VehicleEntry] = {
     "otter": VehicleEntry(otter, "Maritime Robotics Otter USV, 2 m, twin propellers"),
     "cybership2": VehicleEntry(cybership2, "CyberShip II 1:70 model ship, 1.255 m"),
-    "telemetron": VehicleEntry(telemetron, "~10 m class USV (a plausible stand-in)"),
+    "telemetron": VehicleEntry(telemetron, "~8.5 m class USV, a stand-in for ~10 m waterjet boats"),
     "remus100": VehicleEntry(remus100, "REMUS-100-like AUV with speed/heading/depth autopilots"),
     "multirotor": VehicleEntry(
         multirotor, "Iris-like multirotor with the PX4 velocity loop", marine=False

@@ -204,6 +204,26 @@ def test_non_utf8_toml_gives_the_line(tmp_path: Path) -> None:
         load(path)
 
 
+def test_a_toml_file_with_a_byte_order_mark_loads(tmp_path: Path) -> None:
+    """Regression (a new user's Notepad file): the UTF-8 byte-order mark gave
+    "TOML syntax error: Invalid statement (at line 1, column 1)"."""
+    shipped = cli.shipped_scenarios()["moos_trail_turn.toml"].read_bytes()
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + shipped)
+    assert load(path).scenario.name == loads(shipped.decode()).scenario.name
+
+
+def test_a_float_where_a_whole_number_goes_is_shown_as_written() -> None:
+    """``legs = 4.0`` said "must be a whole number, got 4"."""
+    text = cli.shipped_scenarios()["usv_over_auv.toml"].read_text(encoding="utf-8")
+    assert "legs = 4" in text
+    with pytest.raises(
+        ScenarioError,
+        match=r"legs \(line 25, column 3\): must be a whole number, got 4\.0 \(a float",
+    ):
+        loads(text.replace("legs = 4", "legs = 4.0"))
+
+
 # -- the command line ----------------------------------------------------------------
 
 
@@ -270,12 +290,14 @@ def test_output_into_the_current_folder_and_a_folder_name_that_is_the_user_s(
     monkeypatch.setattr(cli, "run_scenario", _writer("metrics.json"))
     result = CliRunner().invoke(cli.app, ["run", str(FIG5), "--out", "."])
     assert result.exit_code == 0, result.output
+    assert "outputs in ." in result.output  # named once they are there
     assert sorted(p.name for p in work.iterdir()) == [cli.MANIFEST, "metrics.json", "v1"]
     # a variant folder whose name is the user's own folder: refused, nothing lost
     monkeypatch.setattr(cli, "run_scenario", _writer("metrics.json", "v1/a.csv"))
     result = CliRunner().invoke(cli.app, ["run", str(FIG5), "--out", "."])
     assert result.exit_code == 2
     assert "v1/ is there and was not written by a run; the outputs are in" in result.output
+    assert "outputs in" not in result.output  # no success line before the failure (a user's)
     assert (work / "v1" / "thesis.tex").read_text() == "mine"
     kept = [p for p in work.iterdir() if p.name.startswith(".flexfollow-partial-")]
     assert len(kept) == 1 and (kept[0] / "v1" / "a.csv").exists()

@@ -662,6 +662,15 @@ def test_routes_have_the_leg_capability_the_world_records_and_schedules_by() -> 
     assert isinstance(survey, OnRoute)
 
 
+def test_a_track_with_a_byte_order_mark_reads_its_header(tmp_path: Path) -> None:
+    """Excel's "CSV UTF-8" starts with a byte-order mark: it read as part of the
+    first column's name ("missing column(s) 't': header is ['\\ufefft', 'x', 'y']")."""
+    path = tmp_path / "excel.csv"
+    path.write_bytes(b"\xef\xbb\xbft,x,y\n0,0,0\n10,5,0\n")
+    track = RecordedTrack.from_csv(path)
+    np.testing.assert_array_equal(track.state(10.0).position, [5.0, 0.0, 0.0])
+
+
 def test_a_track_that_is_not_utf8_names_the_file_and_line(tmp_path: Path) -> None:
     path = tmp_path / "latin1.csv"
     path.write_bytes(b"t,x,y\n0,0,0\n# caf\xe9\n10,5,0\n")

@@ -955,7 +955,8 @@ TELEMETRON_R_MAX = math.radians(15.0)
 
 
 def telemetron_params() -> USVParams:
-    """A plausible ~10 m USV stand-in, not a waterjet model (Telemetron numbers).
+    """A plausible ~8.5 m USV (Telemetron numbers): a stand-in for the paper's ~10 m
+    waterjet boats, not a waterjet model.
 
     Source: the Telemetron parameters of the NTNU COLAV simulator
     (Tengesdal et al.): M_RB = diag(3980, 3980, 19703) with no added mass,
@@ -1113,7 +1114,7 @@ def cybership2(command_delay: float = 0.0) -> Vehicle:
 
 
 def telemetron(command_delay: float = 0.0) -> Vehicle:
-    """A ~10 m class USV: a plausible stand-in, not a waterjet model."""
+    """A ~8.5 m class USV: a plausible stand-in for ~10 m waterjet boats, not a waterjet model."""
     return _vehicle(
         telemetron_params(),
         TELEMETRON_GAINS,
