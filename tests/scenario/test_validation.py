@@ -197,6 +197,26 @@ def test_a_value_given_by_set_has_no_file_position() -> None:
     )
 
 
+def test_a_table_made_by_set_has_no_file_position() -> None:
+    """``--set ….gains.kp`` on a baseline whose file has no gains table: the error
+    named the follow table's header line, as if the file held ``gains``."""
+    text = (
+        '[scenario]\nname = "t"\nduration_s = 10.0\n'
+        '[[vehicles]]\nname = "leader"\n  [vehicles.behaviour]\n'
+        '  kind = "constant_velocity"\n  velocity_ned_mps = [1.0, 0.0, 0.0]\n'
+        '[[vehicles]]\nname = "follower"\nmodel = "otter"\nposition_ned_m = [-20.0, 0.0, 0.0]\n'
+        '  [vehicles.follow]\n  leader = "leader"\n  controller = "moos_trail"\n'
+        "  distance_m = 20.0\n  bearing_deg = 180.0\n"
+    )
+    loads(text)  # valid as it is
+    with pytest.raises(ScenarioError) as info:
+        loads(text, overrides=["vehicles.follower.follow.gains.kp=0.5"])
+    assert info.value.positions == {}
+    assert "follow.gains (from --set vehicles.follower.follow.gains.kp): only the flexfollow" in (
+        str(info.value)
+    )
+
+
 def test_non_utf8_toml_gives_the_line(tmp_path: Path) -> None:
     path = tmp_path / "latin1.toml"
     path.write_bytes(b'[scenario]\nname = "caf\xe9"\n')

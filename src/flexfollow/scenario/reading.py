@@ -138,6 +138,27 @@ def _load_text(
     return sc
 
 
+def _in_file(loc: Loc, raw: Any) -> bool:
+    """The file itself has a value at ``loc``."""
+    node = raw
+    for step in loc:
+        if isinstance(node, dict) and step in node:
+            node = node[step]
+        elif isinstance(node, list) and isinstance(step, int) and 0 <= step < len(node):
+            node = node[step]
+        else:
+            return False
+    return True
+
+
+def _set_by(loc: Loc, changed: Loc, raw: Any) -> bool:
+    """The value at ``loc`` is the override's at ``changed``: inside it, or a table
+    the override made (``--set ….gains.kp`` where the file has no ``gains``)."""
+    if loc[: len(changed)] == changed:
+        return True
+    return changed[: len(loc)] == loc and not _in_file(loc, raw)
+
+
 def _given_by(
     located: Sequence[tuple[str, Loc | None]], raw: Any, overrides: Sequence[Override]
 ) -> dict[str, str]:
@@ -148,7 +169,7 @@ def _given_by(
         if loc is None:
             continue
         for changed, label in marks:
-            if loc[: len(changed)] == changed:
+            if _set_by(loc, changed, raw):
                 out[path] = label
     return out
 
@@ -164,7 +185,7 @@ def _positions(
     changed = [loc for ov in overrides if (loc := override_loc(ov.path, raw)) is not None]
     for path, _ in problems:
         loc = loc_of_path(path, raw)
-        if loc is not None and any(loc[: len(c)] == c for c in changed):
+        if loc is not None and any(_set_by(loc, c, raw) for c in changed):
             continue
         pos = None if loc is None else position_of(loc, positions)
         if pos is not None:
@@ -198,7 +219,7 @@ def _make(
         where = {
             p: position_of(loc, positions)
             for p, _, loc in located
-            if not any(loc[: len(c)] == c for c in changed)  # a value the file does not hold
+            if not any(_set_by(loc, c, raw) for c in changed)  # a value the file does not hold
         }
         raise ScenarioError(
             source_name,
