@@ -430,3 +430,14 @@ def test_the_metrics_table_never_cuts_a_follower_s_name(width: int) -> None:
         assert all(col in text for col in cli.METRIC_COLUMNS)
     assert "1.23" in text and "113.9" in text
     assert all(len(line) <= width for line in text.splitlines())
+
+
+def test_an_output_rate_that_keeps_a_handful_of_samples_is_refused(tmp_path: Path) -> None:
+    """Regression (a new user): --output-rate 0.0001 kept 2 samples, and the metrics
+    came out of one (window [0, 0])."""
+    out = tmp_path / "out"
+    args = ["run", "fig5_reference_changes", "--out", str(out), "--output-rate", "0.0001"]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 2
+    assert "--output-rate 0.0001: keeps 2 samples of the" in res.output
+    assert "give at least" in res.output and not out.exists()

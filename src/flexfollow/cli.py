@@ -721,6 +721,7 @@ def run(
         for variant in sc.variant_names():
             evaluation_window(sc.variant(variant), win)
         _check_memory(sc, output_rate)
+        _check_rate(sc, output_rate)
     except ValueError as exc:
         print_error(ValueError(f"{path}: {exc}"))
         raise typer.Exit(code=2) from None
@@ -736,6 +737,35 @@ def run(
     console.print(
         f"outputs in [bold]{escape(str(out))}[/]" + (" (a folder per variant)" if several else "")
     )
+
+
+MIN_KEPT_SAMPLES = 20
+"""The fewest samples per run ``--output-rate`` may keep: the metrics, figures and
+logs come from the kept samples (docs/outputs.md), and an assembly time, an RMS
+or a time in formation from a handful of them says nothing."""
+
+
+def _check_rate(scenario: Scenario, rate_hz: float | None) -> None:
+    """Refuse an ``--output-rate`` that keeps fewer than :data:`MIN_KEPT_SAMPLES`
+    samples of a variant's run (a rate of 0.0001 Hz kept 2 of 600 s).
+
+    Raises:
+        ValueError: with the count and the lowest rate that would do.
+    """
+    if rate_hz is None:
+        return
+    for name in scenario.variant_names():
+        sc = scenario.variant(name).scenario
+        n_steps = max(1, round(sc.duration_s / sc.step_s))
+        kept = kept_samples(n_steps, output_every(sc.step_s, sc.duration_s, rate_hz))
+        if kept < MIN_KEPT_SAMPLES:
+            lowest = MIN_KEPT_SAMPLES / sc.duration_s
+            raise ValueError(
+                f"--output-rate {rate_hz:g}: keeps {kept} samples of the {sc.duration_s:g} s run"
+                + (f" of variant {name!r}" if len(scenario.variant_names()) > 1 else "")
+                + f"; the metrics and figures come from the kept samples: give at least "
+                f"{lowest:.3g} Hz ({MIN_KEPT_SAMPLES} samples)"
+            )
 
 
 def _check_memory(scenario: Scenario, rate_hz: float | None) -> None:

@@ -142,12 +142,11 @@ def _in_file(loc: Loc, raw: Any) -> bool:
     """The file itself has a value at ``loc``."""
     node = raw
     for step in loc:
-        if isinstance(node, dict) and step in node:
-            node = node[step]
-        elif isinstance(node, list) and isinstance(step, int) and 0 <= step < len(node):
-            node = node[step]
-        else:
+        in_table = isinstance(node, dict) and step in node
+        in_array = isinstance(node, list) and isinstance(step, int) and 0 <= step < len(node)
+        if not (in_table or in_array):
             return False
+        node = node[step]
     return True
 
 
