@@ -441,3 +441,23 @@ def test_an_output_rate_that_keeps_a_handful_of_samples_is_refused(tmp_path: Pat
     assert res.exit_code == 2
     assert "--output-rate 0.0001: keeps 2 samples of the" in res.output
     assert "give at least" in res.output and not out.exists()
+
+
+@pytest.mark.parametrize(("duration", "step"), [(3.5, 0.1), (5.1, 0.1), (1.0, 0.1), (600.0, 0.05)])
+def test_the_lowest_output_rate_suggested_is_accepted(duration: float, step: float) -> None:
+    """The rate the refusal suggests keeps enough samples (20/D rounded to three
+    digits did not, e.g. 5.71 Hz for 3.5 s kept 19), and a run shorter than 20
+    steps is checked against the samples it has."""
+    import re
+
+    from flexfollow import cli
+    from flexfollow.scenario import loads
+
+    path = shipped_scenarios()["fig5_reference_changes.toml"]
+    sets = [f"scenario.duration_s={duration}", f"scenario.step_s={step}"]
+    sc = loads(path.read_text(encoding="utf-8"), overrides=sets)
+    with pytest.raises(ValueError, match="give at least") as info:
+        cli._check_rate(sc, 1e-6)
+    rate = float(re.search(r"give at least ([0-9.e+-]+) Hz", str(info.value)).group(1))
+    cli._check_rate(sc, rate)  # accepted
+    cli._check_rate(sc, None)  # the default always is

@@ -653,6 +653,24 @@ def test_equilibrium_feedforward_survives_two_calls_a_rounding_error_apart() -> 
     assert f.non_finite_commands == 0
 
 
+def test_equilibrium_rate_spans_a_call_that_came_too_soon() -> None:
+    """A call 1e-7 s after the previous one takes no difference of its own, and the
+    next one differentiates from the last used formation vector over both
+    intervals: the change in 𝐃 at the short call is not lost (it was, when that
+    call moved the reference vector on)."""
+    f = Follower(
+        Formation(20.0, 135.0), Gains.paper(), Limits(4.0),
+        profile="paper", feedforward="equilibrium",
+    )  # fmt: skip
+    d0, d1, d2 = np.array([0.0, 20.0, 0.0]), np.array([3.0, 19.0, 0.0]), np.array([3.1, 18.9, 0])
+    f._update_d_dot(d0, 0.0)
+    f._update_d_dot(d1, 1e-7)  # too soon: nothing taken, d0 kept
+    np.testing.assert_array_equal(f._d_dot, np.zeros(3))
+    f._update_d_dot(d2, 0.1 - 1e-7)
+    span, tau = 0.1, f.feedforward_time_constant
+    np.testing.assert_allclose(f._d_dot, span / (tau + span) * (d2 - d0) / span, rtol=1e-9)
+
+
 def test_neighbours_beyond_the_physical_range_are_refused_by_name() -> None:
     """A finite neighbour at 2e154 m overflowed the safety layer's squares."""
     f = Follower(Formation(20.0, 180.0), Gains.paper(), Limits(4.0))

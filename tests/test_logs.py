@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -432,6 +433,5 @@ def test_mcap_topics_of_names_ros_does_not_allow(result: SimResult, tmp_path: Pa
         "/follower_a/odom", "/follower_a/cmd_vel", "/follower_a/equilibrium",
     }  # fmt: skip
     assert frames == {"Leader_UAV/base_link"}
-    assert (
-        meta["bodies"] == "Leader UAV,follower-a" and meta["ros_names"] == "Leader_UAV,follower_a"
-    )
+    assert meta["bodies"] == "Leader UAV,follower-a"
+    assert json.loads(meta["ros_names"]) == {"Leader UAV": "Leader_UAV", "follower-a": "follower_a"}

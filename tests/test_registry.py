@@ -233,9 +233,27 @@ def test_set_switches_every_variant_of_a_shipped_file_to_a_baseline(name: str) -
     assert sc.variants
     for v in [v.name for v in sc.variants]:
         assert isinstance(build_world(sc.variant(v)).bodies[1].controller, PX4FollowTarget)
-    # a law key set after the switch is still the user's mistake, named
-    with pytest.raises(ScenarioError, match="only the flexfollow controllers read it"):
-        loads(text, overrides=[*switch, "vehicles.follower.follow.gains.kp=0.5"])
+    # a law key set on the same command line is still the user's mistake, named,
+    # whichever comes first
+    kp = "vehicles.follower.follow.gains.kp=0.5"
+    for order in ([*switch, kp], [kp, *switch]):
+        with pytest.raises(ScenarioError, match="only the flexfollow controllers read it"):
+            loads(text, overrides=order)
+
+
+def test_the_last_controller_switch_decides() -> None:
+    """A variant that switches to a baseline, switched back on the command line:
+    the file's law keys stand (they were dropped whatever came last)."""
+    from flexfollow.cli import shipped_scenarios
+
+    text = shipped_scenarios()["fig4_gain_study.toml"].read_text(encoding="utf-8")
+    text += '\n[[variants]]\nname = "px"\nset = { "vehicles.follower.follow.controller" = "px4" }\n'
+    sc = loads(text)
+    assert type(build_world(sc.variant("px")).bodies[1].controller).__name__ == "PX4FollowTarget"
+    back = loads(text, overrides=['vehicles.follower.follow.controller="flexfollow"'])
+    follow = back.variant("px").vehicles[1].follow
+    assert follow is not None and follow.gains == back.vehicles[1].follow.gains  # kept
+    assert follow.gains.k0_m is not None
 
 
 def test_a_variant_can_compare_controllers() -> None:

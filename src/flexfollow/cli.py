@@ -514,16 +514,19 @@ def _metrics_table(title: str, rows: dict[str, Any], width: int = WIDE_TABLE_COL
     followers = {n: m for n, m in rows.items() if isinstance(m, dict) and "follower" in m}
     cells = {n: _metric_cells(m) for n, m in followers.items()}
     # escaped: "[s]" and "[m]" are markup to rich (strike-through), and vanished
+    # a number is never folded: its column is at least as wide as its longest value
     if width >= WIDE_TABLE_COLUMNS:
         table.add_column("follower", justify="left", overflow="fold")
-        for col in METRIC_COLUMNS:
-            table.add_column(escape(col), justify="right", overflow="fold")
+        for i, col in enumerate(METRIC_COLUMNS):
+            widest = max((len(row[i]) for row in cells.values()), default=1)
+            table.add_column(escape(col), justify="right", overflow="fold", min_width=widest)
         for name, row in cells.items():
             table.add_row(escape(name), *row)
         return table
     table.add_column("", justify="left", overflow="fold")
-    for name in cells:
-        table.add_column(escape(name), justify="right", overflow="fold")
+    for name, row in cells.items():
+        widest = max(map(len, row), default=1)
+        table.add_column(escape(name), justify="right", overflow="fold", min_width=widest)
     for i, col in enumerate(METRIC_COLUMNS):
         table.add_row(escape(col), *(row[i] for row in cells.values()))
     return table
@@ -757,14 +760,21 @@ def _check_rate(scenario: Scenario, rate_hz: float | None) -> None:
     for name in scenario.variant_names():
         sc = scenario.variant(name).scenario
         n_steps = max(1, round(sc.duration_s / sc.step_s))
+        need = min(MIN_KEPT_SAMPLES, kept_samples(n_steps, 1))  # a short run: every step
         kept = kept_samples(n_steps, output_every(sc.step_s, sc.duration_s, rate_hz))
-        if kept < MIN_KEPT_SAMPLES:
-            lowest = MIN_KEPT_SAMPLES / sc.duration_s
+        if kept < need:
+            # the sparsest sampling that keeps enough, as a rate that selects it exactly
+            lo, hi = 1, n_steps  # kept_samples falls with every: bisect for the last e that keeps
+            while lo < hi:
+                mid = (lo + hi + 1) // 2
+                lo, hi = (mid, hi) if kept_samples(n_steps, mid) >= need else (lo, mid - 1)
+            every = lo
+            rate = f"{1.0 / (every * sc.step_s):.6g}"
             raise ValueError(
                 f"--output-rate {rate_hz:g}: keeps {kept} samples of the {sc.duration_s:g} s run"
                 + (f" of variant {name!r}" if len(scenario.variant_names()) > 1 else "")
                 + f"; the metrics and figures come from the kept samples: give at least "
-                f"{lowest:.3g} Hz ({MIN_KEPT_SAMPLES} samples)"
+                f"{rate} Hz ({need} samples)"
             )
 
 

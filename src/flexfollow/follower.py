@@ -127,9 +127,10 @@ CREEP_RELEASE = 5.0
 """[s] a held leader (G23) that keeps above v_lo this long counts as moving
 again, even below v_hi: the estimator's ringing after a stop lasts 1-2 s."""
 RATE_MIN_DT = 1e-6
-"""[s] the shortest update interval a finite difference is taken over (d𝐃/dt of
+"""[s] the shortest interval a finite difference is taken over (d𝐃/dt of
 feedforward="equilibrium"): over a shorter one (two calls a rounding error
-apart) it measures nothing and could overflow; the rate is kept."""
+apart) it measures nothing and could overflow, so the difference waits for
+the next call and spans both intervals."""
 
 
 def _reach(gains: Gains, formation: Formation) -> float:
@@ -419,6 +420,7 @@ class Follower:
         self._creep = 0.0
         self._prev_d = None
         self._d_dot = np.zeros(3)
+        self._d_span = 0.0  # [s] since _prev_d (_update_d_dot)
         self._last_nu = np.zeros(3)
         self._last_course = 0.0
         self._last_leader_velocity: FloatArray | None = None
@@ -787,11 +789,17 @@ class Follower:
         """First-order filtered d𝐃/dt (step 6, feedforward="equilibrium")."""
         if self.feedforward is not Feedforward.EQUILIBRIUM:
             return
-        if self._prev_d is not None and dt >= RATE_MIN_DT:
-            raw = (d_vec - self._prev_d) / dt
-            alpha = dt / (self.feedforward_time_constant + dt)
-            self._d_dot = self._d_dot + alpha * (raw - self._d_dot)
-        self._prev_d = d_vec
+        if self._prev_d is None:
+            self._prev_d, self._d_span = d_vec, 0.0
+            return
+        span = self._d_span + dt  # since _prev_d (dt itself, unless calls came too close)
+        if span < RATE_MIN_DT:  # a rounding error apart: difference over a longer interval
+            self._d_span = span
+            return
+        raw = (d_vec - self._prev_d) / span
+        alpha = span / (self.feedforward_time_constant + span)
+        self._d_dot = self._d_dot + alpha * (raw - self._d_dot)
+        self._prev_d, self._d_span = d_vec, 0.0
 
     def _failsafe_velocity(self) -> FloatArray:
         if self.failsafe is Failsafe.HOLD:

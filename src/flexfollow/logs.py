@@ -62,6 +62,7 @@ MCAP (:func:`write_mcap`)
 from __future__ import annotations
 
 import csv
+import json
 import re
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -419,7 +420,7 @@ def write_mcap(
                 "sample_dt_s": repr(float(result.sample_dt * every_n)),
                 "start_ns": str(start_ns),
                 "bodies": ",".join(result.names),
-                "ros_names": ",".join(ros[n] for n in result.names),
+                "ros_names": json.dumps(ros, ensure_ascii=False),  # names may hold commas
                 "frame": "ENU",
             },
         )

@@ -143,8 +143,37 @@ def test_tune_a_paper_profile_file_with_its_own_keys(tmp_path: Path) -> None:
     assert follow is not None and follow.timeout_s == 2.0 and follow.failsafe == "hold"
     snippet = tomllib.loads(report.snippet())
     assert snippet["controller"] == "flexfollow"  # the profile line of the file stays
-    assert "timeout" not in snippet and "failsafe" not in snippet
-    assert snippet.get("params", {"stale_after": 0.5})["stale_after"] == 0.5  # kept if repeated
+    assert not {"timeout_s", "failsafe", "stale_after_s", "params"} & set(snippet)
+    assert set(snippet["gains"]) == {"k0_m", "kl_m", "kp", "ks_m"}
+
+
+SLOT = SMALL.replace(
+    '  leader = "lead"\n',
+    '  leader = "lead"\n  u_max_mps = 1.0\n  timeout_s = 2.0\n'
+    '  params = { stale_after = 0.123456789, lookahead = "slot" }\n',
+).replace("  gains = { k0_m = 50.0, kl_m = 20.0, kp = 1.0, ks_m = 20.0 }\n", "")
+
+
+def test_tune_starts_from_the_run_the_file_builds_and_keeps_its_other_params(
+    tmp_path: Path,
+) -> None:
+    """The start is what the file runs: its gains left out come from the vehicle
+    for the follower's own u_max (1 m/s here, not the model's top speed), and
+    the snippet's params table repeats the file's other entries exactly."""
+    from flexfollow.scenario import build_world, load
+
+    path = tmp_path / "slot.toml"
+    path.write_text(SLOT)
+    built = build_world(load(path)).bodies[1].controller
+    report = tune.tune_scenario(str(path), seeds=1, budget_per_parameter=1, processes=1)
+    assert report.controller == "flexfollow"
+    for name in ("k0", "kl", "kp", "ks"):
+        assert report.initial[name] == getattr(built.gains, name)
+    assert report.initial["lookahead"] == "slot" and report.keys["lookahead"] == "params.lookahead"
+    snippet = tomllib.loads(report.snippet())
+    assert snippet["params"]["stale_after"] == 0.123456789  # not rounded to 0.123457
+    assert "lookahead" in snippet["params"] and "timeout_s" not in snippet
+    load(path, report.overrides())  # no key given twice
 
 
 def test_tune_refuses_a_file_whose_follower_does_not_run(

@@ -107,6 +107,17 @@ def test_unreadable_file(tmp_path) -> None:  # type: ignore[no-untyped-def]
         cfg.load(tmp_path / "missing.toml")
 
 
+def test_a_byte_order_mark_and_a_byte_that_is_not_utf8(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """As scenario files: a Notepad file's byte-order mark is no syntax error at
+    line 1, column 1, and a Latin-1 byte is named (it raised UnicodeDecodeError)."""
+    path = tmp_path / "node.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + GOOD.encode())
+    assert cfg.load(path) == cfg.loads(GOOD, name=str(path), base_dir=tmp_path.resolve())
+    path.write_bytes(GOOD.encode() + b"# caf\xe9\n")
+    with pytest.raises(cfg.ConfigError, match="not UTF-8"):
+        cfg.load(path)
+
+
 def test_a_named_model_gives_its_whole_response_to_the_gains_and_the_follower() -> None:
     # The Otter turns its course slowly (τ_χ = 6.8 s): gains built from the speed time
     # constant alone were 5x too stiff (k0 = 2.1 m) and swung 0.7-12 m round a circle.

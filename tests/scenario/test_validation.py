@@ -239,7 +239,8 @@ def test_a_float_where_a_whole_number_goes_is_shown_as_written() -> None:
     assert "legs = 4" in text
     with pytest.raises(
         ScenarioError,
-        match=r"legs \(line 25, column 3\): must be a whole number, got 4\.0 \(a float",
+        match=r"legs \(line 25, column 3\): must be a whole number, got 4\.0 "
+        r"\(a float: write it as an integer, 4\)",
     ):
         loads(text.replace("legs = 4", "legs = 4.0"))
 

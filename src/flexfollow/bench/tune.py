@@ -367,14 +367,18 @@ KEEP_OUT_FRACTION = 0.1
 """``flexfollow tune`` counts a collision below this fraction of D."""
 
 
-def _toml(value: Value) -> str:
+def _toml(value: Value, *, exact: bool = False) -> str:
+    """``value`` as TOML: a float to 6 significant digits (a tuned value), or to the
+    last digit with ``exact`` (a value of the file's, repeated as it is)."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, str):
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(value, int):
         return str(value)
-    return f"{float(value):.6g}" if math.isfinite(float(value)) else "nan"
+    if not math.isfinite(float(value)):
+        return "nan"
+    return repr(float(value)) if exact else f"{float(value):.6g}"
 
 
 @dataclass(frozen=True)
@@ -470,16 +474,19 @@ class TuneReport:
         of the same keys there. No table header, so pasting them into the
         existing table neither repeats it nor drops its other keys (leader,
         distance, link)."""
-        tables: dict[str, dict[str, Value]] = {}
+        tables: dict[str, dict[str, str]] = {}
         lines = [f"controller = {_toml(self.declared)}"] if self.declared else []
         for k, key in self.keys.items():
             head, _, rest = key.partition(".")
             if rest:
-                tables.setdefault(head, dict(self.kept.get(head, {})))[rest] = self.tuned[k]
+                if head not in tables:  # the file's other entries, exactly as it has them
+                    kept = self.kept.get(head, {})
+                    tables[head] = {n: _toml(v, exact=True) for n, v in kept.items()}
+                tables[head][rest] = _toml(self.tuned[k])
             else:
                 lines.append(f"{key} = {_toml(self.tuned[k])}")
         for head, kv in tables.items():
-            inner = ", ".join(f"{k} = {_toml(v)}" for k, v in kv.items())
+            inner = ", ".join(f"{k} = {v}" for k, v in kv.items())
             lines.append(f"{head} = {{ {inner} }}")
         return "\n".join(lines) + "\n"
 
@@ -514,6 +521,7 @@ def tune_scenario(
     from flexfollow.bench.runner import Workers
     from flexfollow.registry import VEHICLES
     from flexfollow.scenario import load
+    from flexfollow.scenario.building import follow_limits
 
     sc = load(path, list(overrides))
     fols = [v for v in sc.vehicles if v.follow is not None]
@@ -533,7 +541,12 @@ def tune_scenario(
     vehicle = None
     if vcfg.model is not None and vcfg.model in VEHICLES:
         vehicle = VEHICLES[vcfg.model].factory(vcfg.command_delay_s or 0.0)
-    defaults = entry.defaults if vehicle is None else entry.defaults_for(vehicle)
+    # the defaults the run builds: the vehicle's, for the follower's own limits (its gains)
+    defaults = (
+        entry.defaults
+        if vehicle is None
+        else entry.defaults_for(vehicle, follow_limits(follow, vehicle))
+    )
     given = follow.flat_params()
     initial: Params = {k: given.get(k, default) for k, default in defaults.items()}
     space = space_of(entry)

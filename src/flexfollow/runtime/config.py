@@ -16,7 +16,7 @@ from typing import Annotated, Any, Self
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from flexfollow import defaults
+from flexfollow import _checks, defaults
 from flexfollow.parameters import Gains, VehicleResponse
 from flexfollow.runtime.mav import Autopilot, Frame
 from flexfollow.state import Failsafe
@@ -461,9 +461,13 @@ def load(path: str | Path) -> FollowConfig:
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        data = p.read_bytes()
     except OSError as exc:
         raise ConfigError(str(p), [("", f"cannot read the file: {exc.strerror or exc}")]) from None
+    try:  # as a scenario file: a byte-order mark is dropped, a byte not UTF-8 named
+        text = _checks.utf8_text(data)
+    except _checks.NotUtf8 as exc:
+        raise ConfigError(str(p), [("", str(exc))]) from None
     return loads(text, name=str(p), base_dir=p.parent.resolve())
 
 

@@ -304,6 +304,14 @@ def _schedule(f: FollowConfig) -> tuple[FormationChange, ...]:
     return tuple(out)
 
 
+def follow_limits(f: FollowConfig, vehicle: Vehicle) -> Limits:
+    """The follower's speed limits: ``u_max_mps`` / ``u_min_mps``, else the model's."""
+    return Limits(
+        u_max=vehicle.max_speed if f.u_max_mps is None else f.u_max_mps,
+        u_min=vehicle.min_speed if f.u_min_mps is None else f.u_min_mps,
+    )
+
+
 def controller_for(f: FollowConfig, vehicle: Vehicle) -> Controller:
     """The controller a follow table describes, from :data:`~flexfollow.registry.CONTROLLERS`.
 
@@ -315,10 +323,7 @@ def controller_for(f: FollowConfig, vehicle: Vehicle) -> Controller:
     entry_name = f.entry_name
     entry = CONTROLLERS[entry_name]
     formation = Formation(f.distance_m, f.bearing_deg, f.elevation_deg)
-    limits = Limits(
-        u_max=vehicle.max_speed if f.u_max_mps is None else f.u_max_mps,
-        u_min=vehicle.min_speed if f.u_min_mps is None else f.u_min_mps,
-    )
+    limits = follow_limits(f, vehicle)
     params = entry.checked(f.flat_params(), entry_name)
     if not f.is_flexfollow:
         seen = vehicle if f.planar is None else dataclasses.replace(vehicle, planar=f.planar)

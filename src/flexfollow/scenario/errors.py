@@ -247,7 +247,7 @@ def _message(err: Any) -> str:
         return "must be a number" + got
     if kind in ("int_type", "int_parsing", "int_from_float"):
         if isinstance(value, float) and math.isfinite(value) and value == int(value):
-            got = f", got {value!r} (a float: write it without the decimal point)"  # not "got 3"
+            got = f", got {value!r} (a float: write it as an integer, {int(value)})"  # not "got 3"
         return "must be a whole number" + got
     if kind in ("bool_type", "bool_parsing"):
         return "must be true or false" + got

@@ -297,20 +297,28 @@ def loc_of_path(path: str, raw: Any) -> Loc | None:
     return tuple(loc) or None
 
 
+def _source(ov: Override) -> int:
+    """Where an override comes from, in the order they apply: a variant's ``set``
+    (0), then the command line (1)."""
+    return 0 if ov.label.startswith("variants[") else 1
+
+
 def _drop_law_keys(data: Any, raw: Any, overrides: Sequence[Override]) -> None:
     """An override that switches a follower to a baseline (``--set
-    vehicles.f.follow.controller=moos_trail``, or a variant's ``set``) wins
-    over what comes before it: the keys that only the project's law reads, in
-    the file or set by an earlier override (a variant's ``set``, which comes
-    before the command line's), are dropped for that run. Written in the file
-    itself, or set by a later override, they are errors."""
-    for i, ov in enumerate(overrides):
+    vehicles.f.follow.controller=moos_trail``, or a variant's ``set``) wins over
+    the file and over an earlier source: the keys that only the project's law
+    reads, in the file or set by a variant's ``set`` when the switch is the
+    command line's, are dropped for that run. Written in the file itself, or set
+    by the switch's own source (the same command line, the same variant), they
+    are errors, whatever their order. The last switch of a follower decides:
+    back to a flexfollow profile, nothing is dropped."""
+    last: dict[Loc, Override] = {}
+    for ov in overrides:
         loc = override_loc(ov.path, raw)
-        if (
-            loc is None
-            or loc[-2:] != ("follow", "controller")
-            or ov.value in PROFILE_ENTRIES.values()
-        ):
+        if loc is not None and loc[-2:] == ("follow", "controller"):
+            last[loc] = ov
+    for loc, ov in last.items():
+        if ov.value in PROFILE_ENTRIES.values():
             continue
         follow: Any = data
         for step in loc[:-1]:
@@ -325,8 +333,10 @@ def _drop_law_keys(data: Any, raw: Any, overrides: Sequence[Override]) -> None:
         for key in FLEXFOLLOW_ONLY:
             here = (*loc[:-1], key)
             set_too = any(
-                (c := override_loc(o.path, raw)) is not None and c[: len(here)] == here
-                for o in overrides[i + 1 :]
+                (c := override_loc(o.path, raw)) is not None
+                and c[: len(here)] == here
+                and _source(o) >= _source(ov)
+                for o in overrides
             )
             if key in follow and not set_too:
                 del follow[key]
