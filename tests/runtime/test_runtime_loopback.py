@@ -5,7 +5,11 @@ The three commands run as separate processes in real time, as on a boat: at
 millisecond the scheduler takes is 2 or 5 ms of the vehicle's time); with the
 leader as FOLLOW_TARGET the steady offset they reach must be within 2× of the
 same scenario run in-process by the simulator (flexfollow.sim.world), as
-GLOBAL_POSITION_INT, whose velocity comes in cm/s, within 2.5×. The same
+GLOBAL_POSITION_INT, whose velocity comes in cm/s, within 2.5×. The two
+messages' runs go side by side, each on its own ports (their processes sleep
+most of the time: 0.052 / 0.069-0.072 m so, as when they ran one after the
+other, also with a busy core beside them), so they take 160 s of wall time, not
+310. The same
 three parts stepped in lockstep on one clock (the last test) show what the
 node's own processing adds.
 """
@@ -110,42 +114,65 @@ def _in_process_steady(
     return fig.steady[0]
 
 
-@pytest.mark.parametrize("message", ["follow_target", "global_position_int"])
-def test_three_processes_reach_and_hold_the_formation(tmp_path: Path, message: str) -> None:
+MESSAGES = ("follow_target", "global_position_int")
+
+
+def _start_loopback(folder: Path, message: str) -> list[subprocess.Popen[bytes]]:
+    """sim-vehicle and publish-leader now, the node 3 s later, each logging into ``folder``."""
     vport, lport = _free_udp_port(), _free_udp_port()
-    cfg_path = tmp_path / "follow.toml"
-    cfg_path.write_text(CONFIG.format(vport=vport, lport=lport, speedup=SPEEDUP,
-                                      duration=DURATION, source=message))  # fmt: skip
-    conf = config.load(cfg_path)
+    (folder / "follow.toml").write_text(CONFIG.format(vport=vport, lport=lport, speedup=SPEEDUP,
+                                        duration=DURATION, source=message))  # fmt: skip
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     procs: list[subprocess.Popen[bytes]] = []
-    logs = {name: (tmp_path / f"{name}.log").open("wb") for name in ("sim", "pub", "node")}
-    try:
-        procs.append(subprocess.Popen(
-            _cli("sim-vehicle", "--model", "otter", "--url", f"udpin:127.0.0.1:{vport}",
+    for name, args in (
+        ("sim", ("sim-vehicle", "--model", "otter", "--url", f"udpin:127.0.0.1:{vport}",
                  "--start", f"{START[0]},{START[1]}", "--speedup", str(SPEEDUP),
-                 "--duration", str(DURATION + 30)),
-            stdout=logs["sim"], stderr=subprocess.STDOUT, env=env,
-        ))  # fmt: skip
-        procs.append(subprocess.Popen(
-            _cli("publish-leader", "--to", f"udpout:127.0.0.1:{lport}",
+                 "--duration", str(DURATION + 30))),
+        ("pub", ("publish-leader", "--to", f"udpout:127.0.0.1:{lport}",
                  "--circle", f"{RADIUS},{SPEED}", "--message", message,
-                 "--speedup", str(SPEEDUP),
-                 "--duration", str(DURATION + 30)),
-            stdout=logs["pub"], stderr=subprocess.STDOUT, env=env,
-        ))  # fmt: skip
-        time.sleep(3.0)  # the vehicle and the leader are on the air before the node starts
-        node = subprocess.Popen(
-            _cli("follow", str(cfg_path)), stdout=logs["node"], stderr=subprocess.STDOUT, env=env
-        )
-        procs.append(node)
-        node.wait(timeout=DURATION / SPEEDUP + 60.0)
-        assert node.returncode == 0, (tmp_path / "node.log").read_text()[-2000:]
+                 "--speedup", str(SPEEDUP), "--duration", str(DURATION + 30))),
+    ):  # fmt: skip
+        with (folder / f"{name}.log").open("wb") as log:
+            procs.append(subprocess.Popen(_cli(*args), stdout=log, stderr=subprocess.STDOUT,
+                                          env=env))  # fmt: skip
+    return procs
+
+
+@pytest.fixture(scope="module")
+def loopback(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, int | None]]:
+    """Both leader messages' runs, side by side (each in real time, on its own ports):
+    the processes sleep most of the time, so the two runs take the wall time of one.
+    Message → (its folder: follow.toml, node.mcap, node.log; the node's exit code)."""
+    folders = {m: tmp_path_factory.mktemp(m) for m in MESSAGES}
+    procs: list[subprocess.Popen[bytes]] = []
+    try:
+        for m in MESSAGES:
+            procs += _start_loopback(folders[m], m)
+        time.sleep(3.0)  # the vehicles and the leaders are on the air before the nodes start
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        nodes: dict[str, subprocess.Popen[bytes]] = {}
+        for m in MESSAGES:
+            with (folders[m] / "node.log").open("wb") as log:
+                nodes[m] = subprocess.Popen(
+                    _cli("follow", str(folders[m] / "follow.toml")), stdout=log,
+                    stderr=subprocess.STDOUT, env=env, cwd=folders[m],
+                )  # fmt: skip
+            procs.append(nodes[m])
+        for node in nodes.values():
+            node.wait(timeout=DURATION / SPEEDUP + 60.0)
     finally:
         _stop(procs)
-        for f in logs.values():
-            f.close()
+    return {m: (folders[m], nodes[m].returncode) for m in MESSAGES}
+
+
+@pytest.mark.parametrize("message", MESSAGES)
+def test_three_processes_reach_and_hold_the_formation(
+    loopback: dict[str, tuple[Path, int | None]], message: str
+) -> None:
+    tmp_path, returncode = loopback[message]
+    conf = config.load(tmp_path / "follow.toml")
     node_log = (tmp_path / "node.log").read_text()
+    assert returncode == 0, node_log[-2000:]
     assert '"event": "shutdown"' in node_log
     t, own, lead, lead_v = analysis.tracks_from_recording(tmp_path / "node.mcap")
     assert t[-1] - t[0] > DURATION - 5.0
