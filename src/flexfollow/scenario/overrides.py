@@ -29,6 +29,8 @@ class Override:
     """How the user wrote it (for messages): ``--set a.b`` or ``variants[v].set."a.b"``."""
     path: str
     value: Any
+    from_variant: bool = False
+    """Given by a variant's ``set`` (applied before the command line's)."""
 
 
 def parse_override(text: str, problems: list[tuple[str, str]]) -> Override | None:

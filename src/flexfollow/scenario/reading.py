@@ -256,7 +256,7 @@ def make_variant(scenario: Scenario, name: str) -> Scenario:
     if name != RESERVED_VARIANT:  # (the base, asked of another variant: no set)
         label = f"variants[{name}].set"
         var = scenario.variants[names.index(name)]
-        ovs = [Override(f'{label}."{k}"', k, v) for k, v in var.set_.items()]
+        ovs = [Override(f'{label}."{k}"', k, v, from_variant=True) for k, v in var.set_.items()]
     return _make(
         raw,
         [*ovs, *scenario._overrides],
@@ -297,12 +297,6 @@ def loc_of_path(path: str, raw: Any) -> Loc | None:
     return tuple(loc) or None
 
 
-def _source(ov: Override) -> int:
-    """Where an override comes from, in the order they apply: a variant's ``set``
-    (0), then the command line (1)."""
-    return 0 if ov.label.startswith("variants[") else 1
-
-
 def _drop_law_keys(data: Any, raw: Any, overrides: Sequence[Override]) -> None:
     """An override that switches a follower to a baseline (``--set
     vehicles.f.follow.controller=moos_trail``, or a variant's ``set``) wins over
@@ -335,7 +329,7 @@ def _drop_law_keys(data: Any, raw: Any, overrides: Sequence[Override]) -> None:
             set_too = any(
                 (c := override_loc(o.path, raw)) is not None
                 and c[: len(here)] == here
-                and _source(o) >= _source(ov)
+                and (ov.from_variant or not o.from_variant)  # the switch's source or later
                 for o in overrides
             )
             if key in follow and not set_too:
