@@ -35,7 +35,7 @@ def _random_case(
 def test_every_shipped_model_offers_its_derivative_on_floats(kind: str) -> None:
     model = VEHICLES[kind].factory(0.0).model
     assert isinstance(model, FloatDerivative)
-    assert stepper(model).func is rk4_step_values  # type: ignore[attr-defined]
+    assert stepper(model, native=False).func is rk4_step_values  # type: ignore[attr-defined]
 
 
 @pytest.mark.parametrize("kind", sorted(VEHICLES))
@@ -48,7 +48,7 @@ def test_the_float_step_gives_the_array_step_bit_for_bit(kind: str) -> None:
         dt = float(rng.choice([0.01, 0.05, 0.1]))
         t = float(rng.uniform(0.0, 100.0))
         expected = rk4_step(model, t, x, u, env, dt)
-        got = stepper(model)(t, x, u, env, dt)
+        got = stepper(model, native=False)(t, x, u, env, dt)
         assert got.dtype == np.float64 and got.shape == x.shape
         assert np.array_equal(got, expected, equal_nan=True), (kind, x, u)
         assert np.array_equal(

@@ -5,14 +5,23 @@ the actuator command constant over the step (zero-order hold, as a digital
 autopilot does). RK4 is the integrator Fossen's PythonVehicleSimulator and
 most marine simulators use at 0.02-0.1 s steps: its local error O(h⁵) is far
 below the model uncertainty at these step sizes, and it needs no Jacobian.
+
+Each built-in model's step also exists compiled (``flexfollow._native``, built
+from ``_native.c`` at install where a C compiler is found): the same operations
+in the same order, so the same numbers to the last bit, in about a tenth of the
+time (docs/performance.md). :func:`stepper` uses it where it was built
+(:data:`NATIVE`); ``FLEXFOLLOW_NATIVE=0`` in the environment turns it off.
 """
 
 from __future__ import annotations
 
+import importlib
+import os
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
+from types import ModuleType
 from typing import Generic, TypeVar, cast
 
 import numpy as np
@@ -24,12 +33,29 @@ from flexfollow.vehicles.base import (
     Autopilot,
     Environment,
     FloatDerivative,
+    NativeKernel,
+    NativeStep,
     Vehicle,
     VehicleModel,
 )
 
+
+def _load_native() -> ModuleType | None:
+    """``flexfollow._native``, or None where it was not built (no C compiler at install)."""
+    try:
+        return importlib.import_module("flexfollow._native")
+    except ImportError:
+        return None
+
+
+_native = _load_native()
+
 FloatArray = _checks.FloatArray
 T = TypeVar("T")
+
+NATIVE: bool = _native is not None and os.environ.get("FLEXFOLLOW_NATIVE", "1") != "0"
+"""Whether :func:`stepper` uses the compiled steps: they were built at install
+(``flexfollow._native``) and ``FLEXFOLLOW_NATIVE`` is not ``0``, read once at import."""
 
 
 def rk4_step(
@@ -73,21 +99,50 @@ def rk4_step_values(
     )
 
 
-def stepper(model: VehicleModel) -> Stepper:
+def native_step(kernel: NativeKernel, fallback: Stepper) -> Stepper:
+    """The compiled RK4 step ``kernel`` as a :data:`Stepper`. Where the kernel
+    declines (an argument not a float64 array of the model's sizes, or a step
+    the Python arithmetic would refuse with an exception: ``_native.c``),
+    ``fallback``, the same step in Python, gives its numbers or its exception."""
+    if _native is None:
+        raise RuntimeError("flexfollow._native was not built (no C compiler at install)")
+    run = getattr(_native, kernel.name)
+    k = kernel.constants
+    n = kernel.state_size
+    empty = np.empty
+
+    def step(t: float, x: FloatArray, u: FloatArray, env: Environment, dt: float) -> FloatArray:
+        out = empty(n)
+        if run(k, x, u, env.current, env.wind, env.force, dt, out):
+            return out
+        return fallback(t, x, u, env, dt)
+
+    return step
+
+
+def stepper(model: VehicleModel, *, native: bool | None = None) -> Stepper:
     """The RK4 step of ``model``, chosen once: on floats (:func:`rk4_step_values`)
     when the class that defines its ``derivative`` also defines
     ``derivative_values`` (:class:`~flexfollow.vehicles.base.FloatDerivative`),
     else :func:`rk4_step` on arrays. A subclass or a wrapper that replaces
     ``derivative`` alone, or an instance given its own ``derivative``, is
     therefore stepped with that ``derivative``, never with a
-    ``derivative_values`` it inherited or delegates to."""
+    ``derivative_values`` it inherited or delegates to. The step on floats is
+    compiled (:func:`native_step`) when that same class also defines
+    ``native_kernel`` (:class:`~flexfollow.vehicles.base.NativeStep`) and
+    ``native`` (default :data:`NATIVE`) is true: the same numbers either way."""
     if "derivative" in getattr(model, "__dict__", {}):
         return partial(rk4_step, model)
     owners = type(model).__mro__
     arrays = next((k for k in owners if "derivative" in vars(k)), None)
     floats = next((k for k in owners if "derivative_values" in vars(k)), None)
     if floats is not None and floats is arrays:
-        return partial(rk4_step_values, cast(FloatDerivative, model))
+        on_floats = partial(rk4_step_values, cast(FloatDerivative, model))
+        compiled = next((k for k in owners if "native_kernel" in vars(k)), None)
+        use = NATIVE if native is None else (native and _native is not None)
+        if use and compiled is floats and "derivative_values" not in vars(model):
+            return native_step(cast(NativeStep, model).native_kernel(), on_floats)
+        return on_floats
     return partial(rk4_step, model)
 
 

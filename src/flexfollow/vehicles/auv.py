@@ -93,7 +93,7 @@ import numpy as np
 from flexfollow import _checks
 from flexfollow.angles import wrap_pi
 from flexfollow.state import Command, VehicleState
-from flexfollow.vehicles.base import Environment, Vehicle
+from flexfollow.vehicles.base import Environment, NativeKernel, Vehicle
 from flexfollow.vehicles.reference import HeadingReference
 
 FloatArray = _checks.FloatArray
@@ -280,6 +280,14 @@ class AUVModel:
         """ẋ on floats (:class:`~flexfollow.vehicles.base.FloatDerivative`):
         :func:`auv_derivative_values`."""
         return auv_derivative_values(t, x, u, env, self.params)
+
+    def native_kernel(self) -> NativeKernel:
+        """The compiled RK4 step (:class:`~flexfollow.vehicles.base.NativeStep`)."""
+        p = self.params
+        k = (p.rpm_max, p.rudder_max, p.plane_max, p.u_ref, p.pitch_omega, p.t_fin,
+             p.speed_per_rpm, p.t_surge, p.mass, p.nomoto_k, p.nomoto_t, p.pitch_zeta,
+             p.plane_gain, p.t_rpm)  # fmt: skip
+        return NativeKernel("auv_rk4", np.array(k), len(self.state_names))
 
     def observe(self, x: FloatArray, env: Environment) -> VehicleState:
         n, e, d, psi, th, us, r, *_ = x.tolist()

@@ -7,6 +7,8 @@
   parameter dataclass, and a :class:`VehicleModel` object wrapping it. A
   model may also offer f on plain floats (:class:`FloatDerivative`, the same
   arithmetic without the array round trips), which the integrator then uses.
+  A built-in model also names its compiled RK4 step (:class:`NativeStep`),
+  the same numbers again, which the integrator prefers where it was built.
 * **Autopilot** — turns a velocity set-point (:class:`~flexfollow.state.Command`)
   into the model's actuator command vector ``u``. It is stateful (integrators,
   reference models) and runs once per simulator step.
@@ -106,6 +108,41 @@ class FloatDerivative(Protocol):
         self, t: float, x: Sequence[float], u: Sequence[float], env: Environment
     ) -> tuple[float, ...]:
         """ẋ as a tuple of floats for the state ``x`` and input ``u`` as floats."""
+        ...
+
+
+@dataclass(frozen=True)
+class NativeKernel:
+    """A model's compiled RK4 step in ``flexfollow._native`` (``_native.c``).
+
+    Attributes:
+        name: the kernel's function name there (``"usv_rk4"``, ...).
+        constants: the model's parameters as float64, in the order the kernel
+            reads them (each model module builds it from its parameter set).
+        state_size: the length of the model's state ``x``.
+    """
+
+    name: str
+    constants: FloatArray
+    state_size: int
+
+    def __post_init__(self) -> None:
+        k = np.array(self.constants, dtype=np.float64)  # a copy: the kernel reads it as is
+        k.setflags(write=False)
+        object.__setattr__(self, "constants", k)
+
+
+@runtime_checkable
+class NativeStep(Protocol):
+    """The optional capability of a :class:`FloatDerivative` model: its RK4 step
+    compiled (:class:`NativeKernel`), the same operations in the same order as
+    ``derivative_values`` under :func:`flexfollow.sim.integrate.rk4_step_values`,
+    so the same numbers to the last bit (tests/sim/test_native.py). Used by
+    :func:`~flexfollow.sim.integrate.stepper` only where the class that defines
+    ``derivative`` and ``derivative_values`` defines this too."""
+
+    def native_kernel(self) -> NativeKernel:
+        """The compiled step of this model with its parameters."""
         ...
 
 

@@ -70,7 +70,7 @@ import numpy as np
 from flexfollow import _checks
 from flexfollow.angles import wrap_pi
 from flexfollow.state import Command, VehicleState
-from flexfollow.vehicles.base import Environment, Vehicle
+from flexfollow.vehicles.base import Environment, NativeKernel, Vehicle
 
 FloatArray = _checks.FloatArray
 
@@ -269,6 +269,13 @@ class MultirotorModel:
         """ẋ on floats (:class:`~flexfollow.vehicles.base.FloatDerivative`):
         :func:`multirotor_derivative_values`."""
         return multirotor_derivative_values(t, x, u, env, self.params)
+
+    def native_kernel(self) -> NativeKernel:
+        """The compiled RK4 step (:class:`~flexfollow.vehicles.base.NativeStep`)."""
+        p = self.params
+        k = (p.a_xy_max, p.a_up_max, p.a_down_max, p.yaw_rate_max, p.mass,
+             p.drag_coefficient, p.tau_att, p.tau_yaw)  # fmt: skip
+        return NativeKernel("multirotor_rk4", np.array(k), len(self.state_names))
 
     def observe(self, x: FloatArray, env: Environment) -> VehicleState:
         v = x.tolist()

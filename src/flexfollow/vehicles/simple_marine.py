@@ -46,7 +46,7 @@ import numpy as np
 from flexfollow import _checks
 from flexfollow.angles import wrap_pi
 from flexfollow.state import Command, VehicleState
-from flexfollow.vehicles.base import Environment, Vehicle
+from flexfollow.vehicles.base import Environment, NativeKernel, Vehicle
 
 FloatArray = _checks.FloatArray
 
@@ -200,6 +200,13 @@ class SimpleMarineModel:
         """ẋ on floats (:class:`~flexfollow.vehicles.base.FloatDerivative`):
         :func:`simple_marine_derivative_values`."""
         return simple_marine_derivative_values(t, x, u, env, self.params)
+
+    def native_kernel(self) -> NativeKernel:
+        """The compiled RK4 step (:class:`~flexfollow.vehicles.base.NativeStep`)."""
+        p = self.params
+        k = (p.thrust_factor, p.turn_loss, p.tau_speed, p.max_accel, p.max_decel, p.mass,
+             p.turn_rate, _DEG, p.tau_thrust, p.tau_rudder)  # fmt: skip
+        return NativeKernel("simple_marine_rk4", np.array(k), len(self.state_names))
 
     def observe(self, x: FloatArray, env: Environment) -> VehicleState:
         n, e, psi, us, th, rd = x.tolist()

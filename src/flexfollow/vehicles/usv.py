@@ -74,7 +74,7 @@ import numpy as np
 from flexfollow import _checks
 from flexfollow.angles import wrap_pi
 from flexfollow.state import Command, VehicleState
-from flexfollow.vehicles.base import Environment, Vehicle
+from flexfollow.vehicles.base import Environment, NativeKernel, Vehicle
 from flexfollow.vehicles.reference import HeadingReference
 
 FloatArray = _checks.FloatArray
@@ -521,6 +521,11 @@ class USVModel:
         """ẋ on floats (:class:`~flexfollow.vehicles.base.FloatDerivative`):
         :func:`usv_derivative_values`."""
         return usv_derivative_values(t, x, u, env, self.params)
+
+    def native_kernel(self) -> NativeKernel:
+        """The compiled RK4 step (:class:`~flexfollow.vehicles.base.NativeStep`):
+        ``usv_rk4`` on ``USVParams._k``."""
+        return NativeKernel("usv_rk4", np.array(self.params._k), len(self.state_names))
 
     def observe(self, x: FloatArray, env: Environment) -> VehicleState:
         """True state: NED position (z = 0), velocity over ground R(ψ)ν_r + v_c

@@ -1,0 +1,32 @@
+"""Build of the optional compiled vehicle steps (``flexfollow._native``).
+
+Everything else is configured in pyproject.toml. The extension is optional: where
+no C compiler is found the package installs without it and steps every model in
+Python (the same numbers, slower; ``flexfollow.sim.integrate.NATIVE`` says which).
+Floating-point contraction (fused multiply-add) is turned off so that each compiled
+step rounds exactly as the Python step does (src/flexfollow/_native.c).
+"""
+
+from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
+
+UNIX_FLAGS = ["-O2", "-ffp-contract=off", "-fno-fast-math"]
+MSVC_FLAGS = ["/O2", "/fp:precise"]
+
+
+class BuildExt(build_ext):
+    """Adds the compiler's flags for IEEE-exact arithmetic."""
+
+    def build_extensions(self) -> None:
+        flags = MSVC_FLAGS if self.compiler.compiler_type == "msvc" else UNIX_FLAGS
+        for ext in self.extensions:
+            ext.extra_compile_args = [*ext.extra_compile_args, *flags]
+        super().build_extensions()
+
+
+setup(
+    ext_modules=[
+        Extension("flexfollow._native", ["src/flexfollow/_native.c"], optional=True),
+    ],
+    cmdclass={"build_ext": BuildExt},
+)

@@ -1,0 +1,518 @@
+/* flexfollow._native: one compiled RK4 step of each built-in vehicle model.
+ *
+ * Each kernel is the Python model's `*_derivative_values` (flexfollow/vehicles)
+ * and `flexfollow.sim.integrate.rk4_step_values` written out in C with the
+ * same IEEE-754 double operations in the same order, calling the same C
+ * library functions (sin, cos, sqrt, pow) that CPython's float and math
+ * module call, and Python's own math.hypot. Compiled without floating-point
+ * contraction (-ffp-contract=off, see setup.py), a kernel returns the Python
+ * step's numbers to the last bit; tests/sim/test_native.py checks that on
+ * seeded random states, inputs and environments, every branch included.
+ *
+ * Where the Python step would raise instead of returning numbers (a division
+ * by zero, sin/cos of an infinity, an overflowing power), or where an
+ * argument is not what the simulator passes (C-contiguous float64 buffers of
+ * the model's sizes), a kernel returns False without writing a result, and
+ * the caller runs the Python step: the same numbers, or the same exception.
+ *
+ * Signature of every kernel (METH_FASTCALL):
+ *   kernel(k, x, u, current, wind, force, dt, out) -> bool
+ *     k: the model's constants (float64, in the order its Python module builds
+ *        them), x: state, u: actuator command, current/wind/force: (3,)
+ *        environment (NED), dt: step [s], out: the state after the step.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+#define MAX_STATE 16
+
+static PyObject *py_hypot = NULL; /* math.hypot */
+
+typedef struct {
+    const double *current;
+    const double *wind;
+    const double *force;
+} env_t;
+
+/* A model's derivative: 1 = done, 0 = the Python step must decide (it would
+ * raise), -1 = a Python exception is set. */
+typedef int (*deriv_fn)(const double *k, const double *x, const double *u, const env_t *env,
+                        double *dx);
+
+/* ---------------------------------------------------------------- USV (usv.py) */
+enum {
+    U_M11, U_M22, U_M23, U_M32, U_M33, U_INV_DET,
+    U_XU, U_XUU, U_XUUU,
+    U_YV, U_YVV, U_YRV, U_YR, U_YVR, U_YRR,
+    U_NV, U_NVV, U_NRV, U_NR, U_NVR, U_NRR,
+    U_CCF, U_H, U_TWIN, U_LO1, U_HI1, U_LO2, U_HI2, U_IT1, U_IT2, U_RATE1, U_RATE2,
+    U_ARM, U_KA, U_KS, U_XT, U_YT,
+    U_N_K
+};
+
+static int usv_deriv(const double *k, const double *x, const double *u, const env_t *env,
+                     double *dx)
+{
+    const double m11 = k[U_M11], m22 = k[U_M22], m23 = k[U_M23], m32 = k[U_M32];
+    const double m33 = k[U_M33], inv_det = k[U_INV_DET];
+    const double lo1 = k[U_LO1], hi1 = k[U_HI1], lo2 = k[U_LO2], hi2 = k[U_HI2];
+    const double rate1 = k[U_RATE1], rate2 = k[U_RATE2];
+    const double ccf = k[U_CCF], h = k[U_H];
+    double psi = x[2], ur = x[3], vr = x[4], r = x[5], a1 = x[6], a2 = x[7];
+    double c1 = u[0], c2 = u[1];
+    double cn = env->current[0], ce = env->current[1];
+    double fn = env->force[0], fe = env->force[1];
+    double d1, d2, tau_u, tau_r, cpsi, spsi, fx, fy, au, av, ar;
+    double d11, d22, d23, d32, d33, mvr, X, Y, N;
+
+    c1 = c1 < lo1 ? lo1 : (c1 > hi1 ? hi1 : c1);
+    c2 = c2 < lo2 ? lo2 : (c2 > hi2 ? hi2 : c2);
+    d1 = (c1 - a1) * k[U_IT1];
+    d1 = d1 < -rate1 ? -rate1 : (d1 > rate1 ? rate1 : d1);
+    d2 = (c2 - a2) * k[U_IT2];
+    d2 = d2 < -rate2 ? -rate2 : (d2 > rate2 ? rate2 : d2);
+    a1 = a1 < lo1 ? lo1 : (a1 > hi1 ? hi1 : a1);
+    a2 = a2 < lo2 ? lo2 : (a2 > hi2 ? hi2 : a2);
+    if (k[U_TWIN] != 0.0) {
+        double t1 = (a1 > 0.0 ? k[U_KA] : k[U_KS]) * a1 * fabs(a1);
+        double t2 = (a2 > 0.0 ? k[U_KA] : k[U_KS]) * a2 * fabs(a2);
+        tau_u = t1 + t2;
+        tau_r = k[U_ARM] * (t1 - t2);
+    }
+    else {
+        tau_u = a1;
+        tau_r = a2;
+    }
+    if (isinf(psi)) {
+        return 0; /* math.cos raises */
+    }
+    cpsi = cos(psi);
+    spsi = sin(psi);
+    fx = cpsi * fn + spsi * fe;
+    fy = cpsi * fe - spsi * fn;
+
+    au = fabs(ur);
+    av = fabs(vr);
+    ar = fabs(r);
+    d11 = -k[U_XU] - k[U_XUU] * au - k[U_XUUU] * ur * ur;
+    d22 = -k[U_YV] - k[U_YVV] * av - k[U_YRV] * ar;
+    d23 = -k[U_YR] - k[U_YVR] * av - k[U_YRR] * ar;
+    d32 = -k[U_NV] - k[U_NVV] * av - k[U_NRV] * ar;
+    d33 = -k[U_NR] - k[U_NVR] * av - k[U_NRR] * ar;
+    mvr = m22 * vr + m23 * r;
+
+    X = tau_u + fx + mvr * r - d11 * ur;
+    Y = fy - m11 * ur * r - d22 * vr - d23 * r;
+    N = tau_r + k[U_XT] * fy - k[U_YT] * fx - mvr * ur + m11 * ur * vr - d32 * vr - d33 * r;
+
+    if (ccf > 0.0) {
+        double w1 = vr - h * r;
+        double w2 = vr + h * r;
+        if (w1 * w2 >= 0.0) {
+            double s = vr > 0.0 ? ccf : -ccf;
+            double L = 2.0 * h;
+            Y -= s * (vr * vr * L + r * r * L * L * L / 12.0);
+            N -= s * (vr * r * L * L * L / 6.0);
+        }
+        else {
+            double aw1 = fabs(w1), aw2 = fabs(w2);
+            double q1 = pow(aw1, 3.0);
+            double q2 = pow(aw2, 3.0);
+            double r3 = 3.0 * r, rr = r * r, f1, f2;
+            if ((isinf(q1) && !isinf(aw1)) || (isinf(q2) && !isinf(aw2))) {
+                return 0; /* float ** int overflows: OverflowError */
+            }
+            if (r3 == 0.0 || rr == 0.0) {
+                return 0; /* ZeroDivisionError */
+            }
+            Y -= ccf * (q2 - q1) / r3;
+            f1 = 0.25 * w1 * q1 - vr * q1 / 3.0;
+            f2 = 0.25 * w2 * q2 - vr * q2 / 3.0;
+            N -= ccf * (f2 - f1) / rr;
+        }
+    }
+    if (m11 == 0.0) {
+        return 0;
+    }
+    dx[0] = cpsi * ur - spsi * vr + cn;
+    dx[1] = spsi * ur + cpsi * vr + ce;
+    dx[2] = r;
+    dx[3] = X / m11;
+    dx[4] = (m33 * Y - m23 * N) * inv_det;
+    dx[5] = (m22 * N - m32 * Y) * inv_det;
+    dx[6] = d1;
+    dx[7] = d2;
+    return 1;
+}
+
+/* ---------------------------------------------------------------- AUV (auv.py) */
+enum {
+    A_RPM_MAX, A_RUDDER_MAX, A_PLANE_MAX, A_U_REF, A_PITCH_OMEGA, A_T_FIN,
+    A_SPEED_PER_RPM, A_T_SURGE, A_MASS, A_NOMOTO_K, A_NOMOTO_T, A_PITCH_ZETA,
+    A_PLANE_GAIN, A_T_RPM,
+    A_N_K
+};
+
+static int auv_deriv(const double *k, const double *x, const double *u, const env_t *env,
+                     double *dx)
+{
+    double psi = x[3], th = x[4], us = x[5], r = x[6], q = x[7], rpm = x[8];
+    double dr = x[9], ds = x[10];
+    double nc = u[0], drc = u[1], dsc = u[2], lim;
+    double cn = env->current[0], ce = env->current[1], cd = env->current[2];
+    double fn = env->force[0], fe = env->force[1], fd = env->force[2];
+    double cth, sth, cps, sps, fx, s, w, inv_tf;
+
+    if (nc > k[A_RPM_MAX]) {
+        nc = k[A_RPM_MAX];
+    }
+    else if (nc < 0.0) {
+        nc = 0.0;
+    }
+    lim = k[A_RUDDER_MAX];
+    if (drc > lim) {
+        drc = lim;
+    }
+    else if (drc < -lim) {
+        drc = -lim;
+    }
+    lim = k[A_PLANE_MAX];
+    if (dsc > lim) {
+        dsc = lim;
+    }
+    else if (dsc < -lim) {
+        dsc = -lim;
+    }
+    if (isinf(th) || isinf(psi)) {
+        return 0; /* math.cos raises */
+    }
+    if (k[A_U_REF] == 0.0 || k[A_T_FIN] == 0.0 || k[A_T_SURGE] == 0.0 || k[A_MASS] == 0.0 ||
+        k[A_NOMOTO_T] == 0.0 || k[A_T_RPM] == 0.0) {
+        return 0; /* ZeroDivisionError */
+    }
+    cth = cos(th);
+    sth = sin(th);
+    cps = cos(psi);
+    sps = sin(psi);
+    fx = (fn * cps + fe * sps) * cth - fd * sth;
+    s = us / k[A_U_REF];
+    w = k[A_PITCH_OMEGA];
+    inv_tf = 1.0 / k[A_T_FIN];
+    dx[0] = us * cth * cps + cn;
+    dx[1] = us * cth * sps + ce;
+    dx[2] = -us * sth + cd;
+    dx[3] = r;
+    dx[4] = q;
+    dx[5] = (k[A_SPEED_PER_RPM] * rpm - us) / k[A_T_SURGE] + fx / k[A_MASS];
+    dx[6] = (k[A_NOMOTO_K] * s * dr - r) / k[A_NOMOTO_T];
+    dx[7] = -2.0 * k[A_PITCH_ZETA] * w * q - w * w * sth + k[A_PLANE_GAIN] * s * fabs(s) * ds;
+    dx[8] = (nc - rpm) / k[A_T_RPM];
+    dx[9] = (drc - dr) * inv_tf;
+    dx[10] = (dsc - ds) * inv_tf;
+    return 1;
+}
+
+/* -------------------------------------------------------- multirotor (multirotor.py) */
+enum {
+    M_A_XY_MAX, M_A_UP_MAX, M_A_DOWN_MAX, M_YAW_RATE_MAX, M_MASS, M_DRAG, M_TAU_ATT,
+    M_TAU_YAW,
+    M_N_K
+};
+
+/* Python's math.hypot(a, b) (its own algorithm, not the C library's). */
+static int python_hypot(double a, double b, double *out)
+{
+    PyObject *args[2], *res;
+    args[0] = PyFloat_FromDouble(a);
+    args[1] = PyFloat_FromDouble(b);
+    if (args[0] == NULL || args[1] == NULL) {
+        Py_XDECREF(args[0]);
+        Py_XDECREF(args[1]);
+        return -1;
+    }
+    res = PyObject_Vectorcall(py_hypot, args, 2, NULL);
+    Py_DECREF(args[0]);
+    Py_DECREF(args[1]);
+    if (res == NULL) {
+        return -1;
+    }
+    *out = PyFloat_AsDouble(res);
+    Py_DECREF(res);
+    return (*out == -1.0 && PyErr_Occurred()) ? -1 : 1;
+}
+
+static int multirotor_deriv(const double *k, const double *x, const double *u,
+                            const env_t *env, double *dx)
+{
+    double vn = x[3], ve = x[4], vd = x[5], an = x[6], ae = x[7], ad = x[8], r = x[10];
+    double cn = u[0], ce = u[1], cd = u[2], rc = u[3];
+    double amax = k[M_A_XY_MAX], rmax = k[M_YAW_RATE_MAX];
+    double wn = env->wind[0], we = env->wind[1], wd = env->wind[2];
+    double fn = env->force[0], fe = env->force[1], fd = env->force[2];
+    double rn, re, rd, inv_m, kd, inv_tau;
+
+    /* |(cn, ce)| > a_xy,max: decided by Python's hypot wherever the squares
+     * cannot decide it (within a relative 1e-9 of the limit, or overflowing) */
+    if (!(cn * cn + ce * ce < amax * amax * (1.0 - 1e-9))) {
+        double hh;
+        int ok = python_hypot(cn, ce, &hh);
+        if (ok != 1) {
+            return ok;
+        }
+        if (hh > amax) {
+            double kk = amax / hh;
+            cn *= kk;
+            ce *= kk;
+        }
+    }
+    if (cd < -k[M_A_UP_MAX]) {
+        cd = -k[M_A_UP_MAX];
+    }
+    else if (cd > k[M_A_DOWN_MAX]) {
+        cd = k[M_A_DOWN_MAX];
+    }
+    if (rc > rmax) {
+        rc = rmax;
+    }
+    else if (rc < -rmax) {
+        rc = -rmax;
+    }
+    if (k[M_MASS] == 0.0 || k[M_TAU_ATT] == 0.0 || k[M_TAU_YAW] == 0.0) {
+        return 0; /* ZeroDivisionError */
+    }
+    rn = vn - wn;
+    re = ve - we;
+    rd = vd - wd;
+    inv_m = 1.0 / k[M_MASS];
+    kd = k[M_DRAG] * inv_m * sqrt(rn * rn + re * re + rd * rd);
+    inv_tau = 1.0 / k[M_TAU_ATT];
+    dx[0] = vn;
+    dx[1] = ve;
+    dx[2] = vd;
+    dx[3] = an - kd * rn + fn * inv_m;
+    dx[4] = ae - kd * re + fe * inv_m;
+    dx[5] = ad - kd * rd + fd * inv_m;
+    dx[6] = (cn - an) * inv_tau;
+    dx[7] = (ce - ae) * inv_tau;
+    dx[8] = (cd - ad) * inv_tau;
+    dx[9] = r;
+    dx[10] = (rc - r) / k[M_TAU_YAW];
+    return 1;
+}
+
+/* ---------------------------------------------------- simple marine (simple_marine.py) */
+enum {
+    S_THRUST_FACTOR, S_TURN_LOSS, S_TAU_SPEED, S_MAX_ACCEL, S_MAX_DECEL, S_MASS,
+    S_TURN_RATE, S_DEG, S_TAU_THRUST, S_TAU_RUDDER,
+    S_N_K
+};
+
+static int simple_marine_deriv(const double *k, const double *x, const double *u,
+                               const env_t *env, double *dx)
+{
+    double psi = x[2], us = x[3], th = x[4], rd = x[5];
+    double tc = u[0], rc = u[1];
+    double cn = env->current[0], ce = env->current[1];
+    double fn = env->force[0], fe = env->force[1];
+    double cps, sps, target, du, r;
+
+    if (tc > 100.0) {
+        tc = 100.0;
+    }
+    else if (tc < 0.0) {
+        tc = 0.0;
+    }
+    if (rc > 100.0) {
+        rc = 100.0;
+    }
+    else if (rc < -100.0) {
+        rc = -100.0;
+    }
+    if (isinf(psi)) {
+        return 0; /* math.cos raises */
+    }
+    if (k[S_THRUST_FACTOR] == 0.0 || k[S_TAU_SPEED] == 0.0 || k[S_MASS] == 0.0 ||
+        k[S_TAU_THRUST] == 0.0 || k[S_TAU_RUDDER] == 0.0) {
+        return 0; /* ZeroDivisionError */
+    }
+    cps = cos(psi);
+    sps = sin(psi);
+    target = th / k[S_THRUST_FACTOR] * (1.0 - k[S_TURN_LOSS] * fabs(rd) * 0.01);
+    du = (target - us) / k[S_TAU_SPEED];
+    if (du > k[S_MAX_ACCEL]) {
+        du = k[S_MAX_ACCEL];
+    }
+    else if (du < -k[S_MAX_DECEL]) {
+        du = -k[S_MAX_DECEL];
+    }
+    du += (fn * cps + fe * sps) / k[S_MASS];
+    r = us > 0.0 ? rd * k[S_TURN_RATE] * 0.01 * th * 0.02 * k[S_DEG] : 0.0;
+    dx[0] = us * cps + cn;
+    dx[1] = us * sps + ce;
+    dx[2] = r;
+    dx[3] = du;
+    dx[4] = (tc - th) / k[S_TAU_THRUST];
+    dx[5] = (rc - rd) / k[S_TAU_RUDDER];
+    return 1;
+}
+
+/* ---------------------------------------------------------------- RK4 (integrate.py) */
+static int rk4(deriv_fn f, Py_ssize_t n, const double *k, const double *x, const double *u,
+               const env_t *env, double dt, double *out)
+{
+    double k1[MAX_STATE], k2[MAX_STATE], k3[MAX_STATE], k4[MAX_STATE], y[MAX_STATE];
+    double h2 = 0.5 * dt, c;
+    Py_ssize_t i;
+    int ok;
+
+    if ((ok = f(k, x, u, env, k1)) != 1) {
+        return ok;
+    }
+    for (i = 0; i < n; i++) {
+        y[i] = x[i] + h2 * k1[i];
+    }
+    if ((ok = f(k, y, u, env, k2)) != 1) {
+        return ok;
+    }
+    for (i = 0; i < n; i++) {
+        y[i] = x[i] + h2 * k2[i];
+    }
+    if ((ok = f(k, y, u, env, k3)) != 1) {
+        return ok;
+    }
+    for (i = 0; i < n; i++) {
+        y[i] = x[i] + dt * k3[i];
+    }
+    if ((ok = f(k, y, u, env, k4)) != 1) {
+        return ok;
+    }
+    c = dt / 6.0;
+    for (i = 0; i < n; i++) {
+        out[i] = x[i] + c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+    }
+    return 1;
+}
+
+/* A float64 C-contiguous buffer of exactly `n` elements (writable if asked);
+ * 0 (no exception) if it is anything else. */
+static int get_doubles(PyObject *obj, Py_buffer *view, Py_ssize_t n, int writable)
+{
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) != 0) {
+        PyErr_Clear();
+        return 0;
+    }
+    if (view->itemsize != (Py_ssize_t)sizeof(double) || view->format == NULL ||
+        strcmp(view->format, "d") != 0 || view->len != n * (Py_ssize_t)sizeof(double)) {
+        PyBuffer_Release(view);
+        return 0;
+    }
+    return 1;
+}
+
+static PyObject *run_kernel(deriv_fn f, Py_ssize_t n_k, Py_ssize_t n_x, Py_ssize_t n_u,
+                            PyObject *const *args, Py_ssize_t nargs, const char *name)
+{
+    Py_buffer views[7];
+    Py_ssize_t sizes[7] = {n_k, n_x, n_u, 3, 3, 3, n_x};
+    int got = 0, ok = 0;
+    double dt;
+    env_t env;
+
+    if (nargs != 8) {
+        PyErr_Format(PyExc_TypeError,
+                     "%s(k, x, u, current, wind, force, dt, out) takes 8 arguments, got %zd",
+                     name, nargs);
+        return NULL;
+    }
+    dt = PyFloat_AsDouble(args[6]);
+    if (dt == -1.0 && PyErr_Occurred()) {
+        return NULL;
+    }
+    for (got = 0; got < 7; got++) {
+        PyObject *obj = args[got < 6 ? got : 7];
+        if (!get_doubles(obj, &views[got], sizes[got], got == 6)) {
+            break;
+        }
+    }
+    if (got == 7) {
+        env.current = (const double *)views[3].buf;
+        env.wind = (const double *)views[4].buf;
+        env.force = (const double *)views[5].buf;
+        ok = rk4(f, n_x, (const double *)views[0].buf, (const double *)views[1].buf,
+                 (const double *)views[2].buf, &env, dt, (double *)views[6].buf);
+    }
+    while (got-- > 0) {
+        PyBuffer_Release(&views[got]);
+    }
+    if (ok < 0) {
+        return NULL;
+    }
+    return PyBool_FromLong(ok == 1);
+}
+
+static PyObject *usv_rk4(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    return run_kernel(usv_deriv, U_N_K, 8, 2, args, nargs, "usv_rk4");
+}
+
+static PyObject *auv_rk4(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    return run_kernel(auv_deriv, A_N_K, 11, 3, args, nargs, "auv_rk4");
+}
+
+static PyObject *multirotor_rk4(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    return run_kernel(multirotor_deriv, M_N_K, 11, 4, args, nargs, "multirotor_rk4");
+}
+
+static PyObject *simple_marine_rk4(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    return run_kernel(simple_marine_deriv, S_N_K, 6, 2, args, nargs, "simple_marine_rk4");
+}
+
+static PyMethodDef methods[] = {
+    {"usv_rk4", (PyCFunction)(void (*)(void))usv_rk4, METH_FASTCALL,
+     "One RK4 step of the 3-DOF USV model (flexfollow.vehicles.usv)."},
+    {"auv_rk4", (PyCFunction)(void (*)(void))auv_rk4, METH_FASTCALL,
+     "One RK4 step of the reduced AUV model (flexfollow.vehicles.auv)."},
+    {"multirotor_rk4", (PyCFunction)(void (*)(void))multirotor_rk4, METH_FASTCALL,
+     "One RK4 step of the point-mass multirotor (flexfollow.vehicles.multirotor)."},
+    {"simple_marine_rk4", (PyCFunction)(void (*)(void))simple_marine_rk4, METH_FASTCALL,
+     "One RK4 step of the uSimMarine-like vehicle (flexfollow.vehicles.simple_marine)."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "flexfollow._native",
+    "Compiled RK4 steps of the built-in vehicle models (see flexfollow.sim.integrate).", -1,
+    methods, NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__native(void)
+{
+    PyObject *m, *math = PyImport_ImportModule("math");
+    if (math == NULL) {
+        return NULL;
+    }
+    py_hypot = PyObject_GetAttrString(math, "hypot");
+    Py_DECREF(math);
+    if (py_hypot == NULL) {
+        return NULL;
+    }
+    m = PyModule_Create(&module);
+    if (m != NULL && (PyModule_AddIntConstant(m, "USV_CONSTANTS", U_N_K) < 0 ||
+                      PyModule_AddIntConstant(m, "AUV_CONSTANTS", A_N_K) < 0 ||
+                      PyModule_AddIntConstant(m, "MULTIROTOR_CONSTANTS", M_N_K) < 0 ||
+                      PyModule_AddIntConstant(m, "SIMPLE_MARINE_CONSTANTS", S_N_K) < 0)) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

@@ -1,0 +1,254 @@
+"""The compiled RK4 steps (``flexfollow._native``): the Python step's numbers to the
+last bit, its exceptions where it raises, and the Python step for arguments the
+kernels do not take."""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from flexfollow.registry import VEHICLES
+from flexfollow.sim import integrate
+from flexfollow.sim.integrate import rk4_step_values, stepper
+from flexfollow.vehicles.base import CALM, Environment, NativeKernel, NativeStep
+from flexfollow.vehicles.multirotor import MultirotorModel
+from flexfollow.vehicles.usv import USVModel, otter
+
+BUILT = integrate._native is not None
+if os.environ.get("FLEXFOLLOW_REQUIRE_NATIVE") == "1" and not BUILT:  # scripts/test.sh
+    raise RuntimeError(
+        "flexfollow._native was not built: the install found no C compiler "
+        "(unset FLEXFOLLOW_REQUIRE_NATIVE to test the Python steps alone)"
+    )
+pytestmark = pytest.mark.skipif(not BUILT, reason="flexfollow._native not built (no C compiler)")
+
+KINDS = sorted(VEHICLES)
+
+
+def _model(kind: str) -> NativeStep:
+    model = VEHICLES[kind].factory(0.0).model
+    assert isinstance(model, NativeStep), kind
+    return model
+
+
+def _pair(kind: str) -> tuple[integrate.Stepper, integrate.Stepper]:
+    """(compiled, Python) steps of ``kind``."""
+    model = _model(kind)
+    return stepper(model, native=True), stepper(model, native=False)  # type: ignore[arg-type]
+
+
+def _wide_case(
+    model: object, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, Environment]:
+    """A state anywhere in the physical range, inputs far beyond saturation."""
+    x0 = model.initial_state(  # type: ignore[attr-defined]
+        rng.normal(size=3) * 500.0, float(rng.uniform(-10.0, 10.0)), float(rng.uniform(0.0, 3.0))
+    )
+    scale = np.maximum(np.abs(x0), 1.0) * rng.choice([0.01, 0.3, 3.0])
+    x = x0 + rng.normal(size=x0.size) * scale
+    n_u = len(model.input_names)  # type: ignore[attr-defined]
+    u = rng.normal(size=n_u) * np.maximum(np.abs(x0[-n_u:]), 1.0) * rng.choice([0.1, 2.0, 50.0])
+    env = Environment(
+        current=rng.normal(size=3) * 0.5,
+        wind=rng.normal(size=3) * 5.0,
+        force=rng.normal(size=3) * rng.choice([0.0, 100.0]),
+    )
+    return x, u, env
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_every_shipped_model_is_stepped_compiled(kind: str) -> None:
+    fast, slow = _pair(kind)
+    assert fast.__qualname__.startswith("native_step")
+    assert slow.func is rk4_step_values  # type: ignore[attr-defined]
+    assert stepper(_model(kind)) is not None  # type: ignore[arg-type]
+    kernel = _model(kind).native_kernel()
+    assert kernel.constants.dtype == np.float64 and not kernel.constants.flags.writeable
+    assert kernel.state_size == len(_model(kind).state_names)  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_the_compiled_step_gives_the_python_step_bit_for_bit(kind: str) -> None:
+    model = _model(kind)
+    fast, slow = _pair(kind)
+    rng = np.random.default_rng(20261218)
+    for _ in range(3000):
+        x, u, env = _wide_case(model, rng)
+        dt = float(rng.choice([0.001, 0.01, 0.05, 0.1, 0.5]))
+        t = float(rng.uniform(0.0, 1000.0))
+        expected = slow(t, x, u, env, dt)
+        got = fast(t, x, u, env, dt)
+        assert got.dtype == np.float64 and got.shape == x.shape
+        assert np.array_equal(got, expected, equal_nan=True), (kind, x.tolist(), u.tolist())
+
+
+def test_the_usv_cross_flow_branches_and_actuator_kinds_match() -> None:
+    # The Otter (twin propellers, cross-flow drag) with sway and yaw such that
+    # the flow along the hull changes sign (v − h r < 0 < v + h r) and such that
+    # it does not, and the force-actuated Cybership II (no cross-flow).
+    h = 0.5 * otter().model.params.length
+    rng = np.random.default_rng(7)
+    for kind in ("otter", "cybership2", "telemetron"):
+        model = _model(kind)
+        fast, slow = _pair(kind)
+        for _ in range(500):
+            x = model.initial_state(np.zeros(3), 0.2, 1.0)  # type: ignore[attr-defined]
+            r = float(rng.normal()) * 0.5
+            x[5] = r
+            x[4] = float(rng.uniform(-2.0, 2.0)) * abs(h * r)  # sign change when |v| < h|r|
+            u = rng.normal(size=2) * 100.0
+            assert np.array_equal(fast(0.0, x, u, CALM, 0.05), slow(0.0, x, u, CALM, 0.05))
+
+
+def test_the_multirotor_saturation_boundary_matches() -> None:
+    # Horizontal acceleration commands within rounding of the envelope, where
+    # the kernel asks Python's own math.hypot.
+    model = _model("multirotor")
+    assert isinstance(model, MultirotorModel)
+    amax = model.params.a_xy_max
+    fast, slow = _pair("multirotor")
+    x = model.initial_state(np.zeros(3), 0.0, 2.0)
+    rng = np.random.default_rng(3)
+    for _ in range(2000):
+        ang = float(rng.uniform(0.0, 2.0 * math.pi))
+        mag = amax * (1.0 + float(rng.choice([-1e-15, -1e-10, 0.0, 1e-15, 1e-10, 1e-6])))
+        u = np.array([mag * math.cos(ang), mag * math.sin(ang), -1.0, 0.3])
+        assert np.array_equal(fast(0.0, x, u, CALM, 0.05), slow(0.0, x, u, CALM, 0.05))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_non_finite_states_give_the_same_numbers_or_the_same_exception(kind: str) -> None:
+    model = _model(kind)
+    fast, slow = _pair(kind)
+    base = model.initial_state(np.zeros(3), 0.5, 1.0)  # type: ignore[attr-defined]
+    u = np.ones(len(model.input_names))  # type: ignore[attr-defined]
+    for i in range(base.size):
+        for bad in (math.inf, -math.inf, math.nan, 1e300):
+            x = base.copy()
+            x[i] = bad
+            try:
+                expected = slow(0.0, x, u, CALM, 0.05)
+            except (ArithmeticError, ValueError) as exc:
+                with pytest.raises(type(exc)):
+                    fast(0.0, x, u, CALM, 0.05)
+            else:
+                assert np.array_equal(fast(0.0, x, u, CALM, 0.05), expected, equal_nan=True)
+
+
+def test_an_underflowing_yaw_rate_raises_as_in_python() -> None:
+    # The cross-flow integral's sign-change branch divides by r². On a 200 m hull
+    # (h = 100 m), r = 1e-162 rad/s makes r² zero while (v − h r)(v + h r) is not:
+    # the Python step raises ZeroDivisionError, and so does the compiled one (it
+    # defers to Python).
+    base = otter().model.params
+    model = USVModel(replace(base, length=200.0))
+    fast, slow = stepper(model, native=True), stepper(model, native=False)
+    x = model.initial_state(np.zeros(3), 0.0, 1.0)
+    x[5] = 1e-162
+    x[4] = 0.5 * 100.0 * x[5]
+    u = np.array([10.0, 10.0])
+    with pytest.raises(ZeroDivisionError):
+        slow(0.0, x, u, CALM, 0.05)
+    with pytest.raises(ZeroDivisionError):
+        fast(0.0, x, u, CALM, 0.05)
+
+
+def test_arguments_the_kernel_does_not_take_are_stepped_in_python() -> None:
+    # Integer, strided or wrongly sized arrays and a non-float64 environment:
+    # the kernel declines, and the step is the Python one (same numbers, or its error).
+    model = _model("otter")
+    fast, slow = _pair("otter")
+    x = model.initial_state(np.zeros(3), 0.4, 1.5)  # type: ignore[attr-defined]
+    u = np.array([40.0, 30.0])
+    env = Environment(current=np.array([0.1, -0.2, 0.0]), force=np.array([3, 4, 0]))  # int64
+    strided = np.empty(16)[::2]
+    strided[:] = x
+    for args in ((x, u, env), (strided, u, CALM), (x, np.array([40, 30]), CALM)):
+        assert np.array_equal(fast(0.0, *args, 0.05), slow(0.0, *args, 0.05))
+    with pytest.raises(ValueError):  # a state of the wrong size: Python's own error
+        fast(0.0, np.zeros(5), u, CALM, 0.05)
+    kernel = integrate._native.usv_rk4  # type: ignore[union-attr]
+    with pytest.raises(TypeError, match="takes 8 arguments"):
+        kernel(x, u)
+
+
+def test_a_model_that_replaces_its_float_derivative_is_not_stepped_compiled() -> None:
+    # A subclass defining derivative and derivative_values but no native_kernel,
+    # and an instance given its own derivative_values, keep their Python ẋ.
+    class Scaled(USVModel):
+        def derivative(self, t, x, u, env):  # type: ignore[no-untyped-def]
+            return 0.5 * super().derivative(t, x, u, env)
+
+        def derivative_values(self, t, x, u, env):  # type: ignore[no-untyped-def]
+            return tuple(0.5 * v for v in super().derivative_values(t, x, u, env))
+
+    patched = otter().model
+    orig = patched.derivative_values
+    patched.derivative_values = lambda t, x, u, env: orig(t, x, u, env)  # type: ignore[method-assign]
+    for model in (Scaled(otter().model.params), patched):
+        step = stepper(model, native=True)
+        assert getattr(step, "func", None) is rk4_step_values
+
+
+def test_native_false_and_the_environment_switch_use_python(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    model = _model("otter")
+    assert stepper(model, native=False).func is rk4_step_values  # type: ignore[arg-type, attr-defined]
+    monkeypatch.setattr(integrate, "NATIVE", False)  # what FLEXFOLLOW_NATIVE=0 sets at import
+    assert stepper(model).func is rk4_step_values  # type: ignore[arg-type, attr-defined]
+
+
+def test_a_kernel_reads_its_own_copy_of_the_constants() -> None:
+    k = [1.0, 2.0]
+    kernel = NativeKernel("usv_rk4", np.array(k), 8)
+    assert not kernel.constants.flags.writeable
+    with pytest.raises(ValueError):
+        kernel.constants[0] = 5.0
+
+
+def test_changed_parameters_reach_the_kernel() -> None:
+    # The constants come from the model's own parameter set (a heavier Otter
+    # accelerates less), not from a default.
+    light = otter().model
+    heavy = USVModel(replace(light.params, m11=2.0 * light.params.m11))
+    x = light.initial_state(np.zeros(3), 0.0, 1.0)
+    u = np.array([80.0, 80.0])
+    a = stepper(light, native=True)(0.0, x, u, CALM, 0.1)
+    b = stepper(heavy, native=True)(0.0, x, u, CALM, 0.1)
+    assert b[3] - x[3] < a[3] - x[3]
+    assert np.array_equal(b, stepper(heavy, native=False)(0.0, x, u, CALM, 0.1))
+
+
+@pytest.mark.parametrize(
+    "scenario", ["towing_pair.toml", "fig7_uav_avoidance.toml", "usv_over_auv.toml"]
+)
+def test_a_world_run_is_the_same_compiled_or_not(
+    scenario: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Whole runs (tow forces, currents, wind; the Otter, the multirotor, the AUV
+    # between them): every recorded array the same to the last bit.
+    from flexfollow import cli
+    from flexfollow.scenario import build_world, loads
+
+    def run() -> list[np.ndarray]:
+        sc = loads(cli.shipped_scenarios()[scenario].read_text())
+        sc = sc.variant(sc.variant_names()[0])
+        result = build_world(sc).run(min(60.0, sc.scenario.duration_s))
+        arrays = [result.time]
+        for track in result.tracks:
+            arrays += [v for v in vars(track).values() if isinstance(v, np.ndarray)]
+        for tow in result.tows:
+            arrays += [v for v in vars(tow).values() if isinstance(v, np.ndarray)]
+        return arrays
+
+    compiled = run()
+    monkeypatch.setattr(integrate, "NATIVE", False)
+    python = run()
+    assert len(compiled) == len(python) >= 10
+    for a, b in zip(compiled, python, strict=True):
+        assert np.array_equal(a, b, equal_nan=True)
