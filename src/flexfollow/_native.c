@@ -453,6 +453,307 @@ static PyObject *run_kernel(deriv_fn f, Py_ssize_t n_k, Py_ssize_t n_x, Py_ssize
     return PyBool_FromLong(ok == 1);
 }
 
+/* ------------------------------------------- USV autopilot (usv.py, USVAutopilot.command) */
+
+/* Python's float % for a divisor w != 0: the remainder takes the divisor's sign. */
+static double py_mod(double v, double w)
+{
+    double mod = fmod(v, w);
+    if (mod != 0.0 || isnan(mod)) {
+        if ((w < 0.0) != (mod < 0.0)) {
+            mod += w;
+        }
+    }
+    else {
+        mod = copysign(0.0, w);
+    }
+    return mod;
+}
+
+/* flexfollow.angles.wrap_pi */
+static double wrap_pi(double a)
+{
+    const double pi = 3.141592653589793;
+    if (-pi < a && a <= pi) {
+        return a;
+    }
+    return pi - py_mod(pi - a, 2.0 * pi);
+}
+
+/* builtins.min(a, b) and max(a, b) on floats: the first unless the second is
+ * strictly smaller (larger) */
+static double py_min(double a, double b) { return b < a ? b : a; }
+static double py_max(double a, double b) { return b > a ? b : a; }
+static double clamp_sym(double v, double lim) { return v < -lim ? -lim : (v > lim ? lim : v); }
+
+enum {
+    P_STOP_SPEED, P_SPEED_TOP, P_SPEED_TC, P_ACCEL_MAX, P_M11, P_XU, P_XUU, P_XUUU,
+    P_KP_U, P_KI_U, P_ZU_MAX, P_YAW_RATE_MAX, P_LAT_ACCEL_MAX, P_M_YAW, P_D_YAW,
+    P_YAW_QUAD, P_KP_R, P_KD_R, P_KI_R, P_ZR_MAX, P_TWIN, P_ARM, P_T_LO, P_T_HI,
+    P_K_AHEAD, P_K_ASTERN, P_TX_LO, P_TX_HI, P_U_LO1, P_U_LO2, P_U_HI1, P_U_HI2,
+    P_CRAB_TC, P_COURSE_SPEED, P_CRAB_MAX, P_REF_K1, P_REF_K2, P_REF_K3,
+    P_REF_AMAX, P_REF_OMEGA,
+    P_N_K
+};
+
+#define REF_MAX_SUBSTEP 0.1 /* flexfollow.vehicles.reference.MAX_SUBSTEP */
+#define REF_MAX_SUBSTEPS 1000000.0 /* beyond: the Python loop decides (slowly) */
+
+static PyObject *s_started, *s_u_ref, *s_z_u, *s_z_r, *s_psi_target, *s_beta;
+static PyObject *s_psi, *s_rate, *s_accel;
+
+static int get_float_attr(PyObject *obj, PyObject *name, double *out)
+{
+    PyObject *v = PyObject_GetAttr(obj, name);
+    if (v == NULL) {
+        return -1;
+    }
+    *out = PyFloat_AsDouble(v);
+    Py_DECREF(v);
+    return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
+}
+
+static int set_float_attr(PyObject *obj, PyObject *name, double value)
+{
+    PyObject *v = PyFloat_FromDouble(value);
+    int rc;
+    if (v == NULL) {
+        return -1;
+    }
+    rc = PyObject_SetAttr(obj, name, v);
+    Py_DECREF(v);
+    return rc;
+}
+
+/* USVAutopilot._crab; 0 where Python would raise (never: atan2 does not). */
+static double usv_crab(const double *k, double vn, double ve, double sog, double psi)
+{
+    double b;
+    if (sog <= k[P_COURSE_SPEED]) {
+        return 0.0;
+    }
+    b = wrap_pi(atan2(ve, vn) - psi);
+    return clamp_sym(b, k[P_CRAB_MAX]);
+}
+
+/* usv_autopilot(k, ap, ref, vn, ve, psi, r, speed, course, dt) -> (c1, c2) or None.
+ * USVAutopilot.command on the autopilot `ap` and its HeadingReference `ref`:
+ * reads their state attributes, writes them back only once the whole step is
+ * computed; None (nothing written) where the Python method would raise or a
+ * value is not finite, so the caller runs the Python method. */
+static PyObject *usv_autopilot(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    Py_buffer kv;
+    const double *k;
+    PyObject *ap, *refo, *res = NULL;
+    double in[7], vn, ve, psi, r, u_d, chi_d, dt, sog, h;
+    double u_ref, z_u, z_r, psi_target, beta, rpsi, rrate, raccel;
+    double du, sigma, chi_hat, e_u, tau_x, rate_max, r_d, e_psi, e_r, tau_n, c1, c2;
+    int started, moving, x_hi, x_lo, n_hi, n_lo, i, truth;
+    PyObject *started_obj;
+    (void)self;
+
+    if (nargs != 10) {
+        PyErr_Format(PyExc_TypeError, "usv_autopilot takes 10 arguments, got %zd", nargs);
+        return NULL;
+    }
+    ap = args[1];
+    refo = args[2];
+    for (i = 0; i < 7; i++) {
+        in[i] = PyFloat_AsDouble(args[3 + i]);
+        if (in[i] == -1.0 && PyErr_Occurred()) {
+            PyErr_Clear();
+            Py_RETURN_NONE;
+        }
+    }
+    vn = in[0]; ve = in[1]; psi = in[2]; r = in[3]; u_d = in[4]; chi_d = in[5]; dt = in[6];
+    if (!isfinite(vn) || !isfinite(ve) || !isfinite(psi) || !isfinite(r)) {
+        Py_RETURN_NONE;
+    }
+    if (!get_doubles(args[0], &kv, P_N_K, 0)) {
+        Py_RETURN_NONE;
+    }
+    k = (const double *)kv.buf;
+
+    started_obj = PyObject_GetAttr(ap, s_started);
+    if (started_obj == NULL) {
+        goto done;
+    }
+    truth = PyObject_IsTrue(started_obj);
+    Py_DECREF(started_obj);
+    if (truth < 0) {
+        goto done;
+    }
+    started = truth;
+    if (get_float_attr(ap, s_u_ref, &u_ref) < 0 || get_float_attr(ap, s_z_u, &z_u) < 0 ||
+        get_float_attr(ap, s_z_r, &z_r) < 0 || get_float_attr(ap, s_psi_target, &psi_target) < 0 ||
+        get_float_attr(ap, s_beta, &beta) < 0 || get_float_attr(refo, s_psi, &rpsi) < 0 ||
+        get_float_attr(refo, s_rate, &rrate) < 0 || get_float_attr(refo, s_accel, &raccel) < 0) {
+        goto done;
+    }
+    {
+        double hyp;
+        if (python_hypot(vn, ve, &hyp) != 1) {
+            goto done;
+        }
+        sog = hyp;
+    }
+    if (!started) {
+        u_ref = py_min(sog, k[P_SPEED_TOP]);
+        z_u = 0.0;
+        rpsi = py_mod(psi, 2.0 * 3.141592653589793);
+        rrate = r;
+        raccel = 0.0;
+        z_r = 0.0;
+        psi_target = psi;
+        beta = usv_crab(k, vn, ve, sog, psi);
+    }
+    h = (dt > 0.0 && isfinite(dt)) ? dt : 0.0;
+
+    /* speed reference */
+    if (!isfinite(u_d) || u_d < k[P_STOP_SPEED]) {
+        u_d = 0.0;
+        moving = 0;
+    }
+    else {
+        u_d = py_min(u_d, k[P_SPEED_TOP]);
+        moving = 1;
+    }
+    du = (u_d - u_ref) / k[P_SPEED_TC];
+    du = clamp_sym(du, k[P_ACCEL_MAX]);
+    if (h > 0.0) {
+        double nxt = u_ref + h * du;
+        if ((nxt - u_d) * (u_ref - u_d) < 0.0) {
+            nxt = u_d;
+        }
+        u_ref = nxt;
+    }
+    sigma = py_min(1.0, u_ref / k[P_STOP_SPEED]);
+    chi_hat = psi + beta;
+    if (isinf(chi_hat)) {
+        goto defer; /* math.cos raises */
+    }
+    e_u = vn * cos(chi_hat) + ve * sin(chi_hat) - u_ref;
+    tau_x = k[P_M11] * du + (-k[P_XU] - k[P_XUU] * u_ref - k[P_XUUU] * u_ref * u_ref) * u_ref;
+    tau_x -= sigma * (k[P_KP_U] * e_u + k[P_KI_U] * z_u);
+
+    /* heading reference (HeadingReference.step) */
+    if (moving && isfinite(chi_d)) {
+        psi_target = py_mod(chi_d - beta, 2.0 * 3.141592653589793);
+    }
+    rate_max = py_min(k[P_YAW_RATE_MAX], k[P_LAT_ACCEL_MAX] / py_max(u_ref, 1e-6));
+    if (h > 0.0) {
+        double k1 = k[P_REF_K1], k2 = k[P_REF_K2], k3 = k[P_REF_K3], amax = k[P_REF_AMAX];
+        double x = h * k[P_REF_OMEGA], hs, n_sub;
+        long long j, n;
+        if (x <= REF_MAX_SUBSTEP) {
+            n_sub = 1.0;
+        }
+        else {
+            double q = x / REF_MAX_SUBSTEP;
+            if (!(q <= REF_MAX_SUBSTEPS)) {
+                goto defer; /* math.ceil of inf/nan raises; a huge loop is Python's */
+            }
+            n_sub = ceil(q);
+        }
+        hs = h / n_sub;
+        n = (long long)n_sub;
+        for (j = 0; j < n; j++) {
+            double jerk = k3 * wrap_pi(psi_target - rpsi) - k2 * rrate - k1 * raccel;
+            rpsi += hs * rrate;
+            rrate += hs * raccel;
+            raccel += hs * jerk;
+            raccel = raccel < -amax ? -amax : (raccel > amax ? amax : raccel);
+            if (rrate > rate_max) {
+                rrate = rate_max;
+                raccel = py_min(raccel, 0.0);
+            }
+            else if (rrate < -rate_max) {
+                rrate = -rate_max;
+                raccel = py_max(raccel, 0.0);
+            }
+        }
+        rpsi = py_mod(rpsi, 2.0 * 3.141592653589793);
+    }
+    r_d = rrate;
+    e_psi = wrap_pi(psi - rpsi);
+    e_r = r - r_d;
+    tau_n = k[P_M_YAW] * raccel + (k[P_D_YAW] + k[P_YAW_QUAD] * fabs(r_d)) * r_d -
+            k[P_KP_R] * e_psi - k[P_KD_R] * e_r - k[P_KI_R] * z_r;
+
+    /* mixing */
+    if (!isfinite(tau_x)) {
+        tau_x = 0.0;
+    }
+    if (!isfinite(tau_n)) {
+        tau_n = 0.0;
+    }
+    if (k[P_TWIN] != 0.0) {
+        double t_lo = k[P_T_LO], t_hi = k[P_T_HI], dmax = t_hi - t_lo, diff, s_lo, s_hi, tot;
+        double tp, ts;
+        if (k[P_ARM] == 0.0 || k[P_K_AHEAD] == 0.0 || k[P_K_ASTERN] == 0.0) {
+            goto defer; /* ZeroDivisionError */
+        }
+        diff = tau_n / k[P_ARM];
+        n_hi = diff > dmax;
+        n_lo = diff < -dmax;
+        diff = n_hi ? dmax : (n_lo ? -dmax : diff);
+        s_lo = 2.0 * t_lo + fabs(diff);
+        s_hi = 2.0 * t_hi - fabs(diff);
+        x_hi = tau_x > s_hi;
+        x_lo = tau_x < s_lo;
+        tot = x_hi ? s_hi : (x_lo ? s_lo : tau_x);
+        tp = py_min(py_max(0.5 * (tot + diff), t_lo), t_hi);
+        ts = py_min(py_max(0.5 * (tot - diff), t_lo), t_hi);
+        c1 = tp >= 0.0 ? sqrt(tp / k[P_K_AHEAD]) : -sqrt(-tp / k[P_K_ASTERN]);
+        c2 = ts >= 0.0 ? sqrt(ts / k[P_K_AHEAD]) : -sqrt(-ts / k[P_K_ASTERN]);
+    }
+    else {
+        x_hi = tau_x > k[P_TX_HI];
+        x_lo = tau_x < k[P_TX_LO];
+        c1 = x_hi ? k[P_TX_HI] : (x_lo ? k[P_TX_LO] : tau_x);
+        n_hi = tau_n > k[P_U_HI2];
+        n_lo = tau_n < k[P_U_LO2];
+        c2 = n_hi ? k[P_U_HI2] : (n_lo ? k[P_U_LO2] : tau_n);
+    }
+    c1 = py_min(py_max(c1, k[P_U_LO1]), k[P_U_HI1]);
+    c2 = py_min(py_max(c2, k[P_U_LO2]), k[P_U_HI2]);
+
+    /* integrators, crab estimate */
+    if (h > 0.0) {
+        if (sigma <= 0.0) {
+            z_u = 0.0;
+        }
+        else if (!((x_hi && e_u < 0.0) || (x_lo && e_u > 0.0)) && isfinite(e_u)) {
+            z_u = clamp_sym(z_u + h * e_u, k[P_ZU_MAX]);
+        }
+        if (!((n_hi && e_psi < 0.0) || (n_lo && e_psi > 0.0)) && isfinite(e_psi)) {
+            z_r = clamp_sym(z_r + h * e_psi, k[P_ZR_MAX]);
+        }
+        if (fabs(rrate) < 0.2 * k[P_YAW_RATE_MAX]) {
+            double kk = py_min(1.0, h / k[P_CRAB_TC]);
+            beta = beta + kk * wrap_pi(usv_crab(k, vn, ve, sog, psi) - beta);
+        }
+    }
+
+    /* commit */
+    if (PyObject_SetAttr(ap, s_started, Py_True) < 0 || set_float_attr(ap, s_u_ref, u_ref) < 0 ||
+        set_float_attr(ap, s_z_u, z_u) < 0 || set_float_attr(ap, s_z_r, z_r) < 0 ||
+        set_float_attr(ap, s_psi_target, psi_target) < 0 || set_float_attr(ap, s_beta, beta) < 0 ||
+        set_float_attr(refo, s_psi, rpsi) < 0 || set_float_attr(refo, s_rate, rrate) < 0 ||
+        set_float_attr(refo, s_accel, raccel) < 0) {
+        goto done;
+    }
+    res = Py_BuildValue("(dd)", c1, c2);
+    goto done;
+defer:
+    res = Py_None;
+    Py_INCREF(res);
+done:
+    PyBuffer_Release(&kv);
+    return res;
+}
+
 static PyObject *usv_rk4(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
@@ -480,6 +781,8 @@ static PyObject *simple_marine_rk4(PyObject *self, PyObject *const *args, Py_ssi
 static PyMethodDef methods[] = {
     {"usv_rk4", (PyCFunction)(void (*)(void))usv_rk4, METH_FASTCALL,
      "One RK4 step of the 3-DOF USV model (flexfollow.vehicles.usv)."},
+    {"usv_autopilot", (PyCFunction)(void (*)(void))usv_autopilot, METH_FASTCALL,
+     "USVAutopilot.command (flexfollow.vehicles.usv) on the autopilot's own state."},
     {"auv_rk4", (PyCFunction)(void (*)(void))auv_rk4, METH_FASTCALL,
      "One RK4 step of the reduced AUV model (flexfollow.vehicles.auv)."},
     {"multirotor_rk4", (PyCFunction)(void (*)(void))multirotor_rk4, METH_FASTCALL,
@@ -506,11 +809,25 @@ PyMODINIT_FUNC PyInit__native(void)
     if (py_hypot == NULL) {
         return NULL;
     }
+    s_started = PyUnicode_InternFromString("_started");
+    s_u_ref = PyUnicode_InternFromString("_u_ref");
+    s_z_u = PyUnicode_InternFromString("_z_u");
+    s_z_r = PyUnicode_InternFromString("_z_r");
+    s_psi_target = PyUnicode_InternFromString("_psi_target");
+    s_beta = PyUnicode_InternFromString("_beta");
+    s_psi = PyUnicode_InternFromString("psi");
+    s_rate = PyUnicode_InternFromString("rate");
+    s_accel = PyUnicode_InternFromString("accel");
+    if (!s_started || !s_u_ref || !s_z_u || !s_z_r || !s_psi_target || !s_beta || !s_psi ||
+        !s_rate || !s_accel) {
+        return NULL;
+    }
     m = PyModule_Create(&module);
     if (m != NULL && (PyModule_AddIntConstant(m, "USV_CONSTANTS", U_N_K) < 0 ||
                       PyModule_AddIntConstant(m, "AUV_CONSTANTS", A_N_K) < 0 ||
                       PyModule_AddIntConstant(m, "MULTIROTOR_CONSTANTS", M_N_K) < 0 ||
-                      PyModule_AddIntConstant(m, "SIMPLE_MARINE_CONSTANTS", S_N_K) < 0)) {
+                      PyModule_AddIntConstant(m, "SIMPLE_MARINE_CONSTANTS", S_N_K) < 0 ||
+                      PyModule_AddIntConstant(m, "USV_AUTOPILOT_CONSTANTS", P_N_K) < 0)) {
         Py_DECREF(m);
         return NULL;
     }

@@ -1,6 +1,6 @@
-"""The compiled RK4 steps (``flexfollow._native``): the Python step's numbers to the
-last bit, its exceptions where it raises, and the Python step for arguments the
-kernels do not take."""
+"""The compiled kernels (``flexfollow._native``): each vehicle model's RK4 step and
+the USV autopilot give the Python code's numbers to the last bit, its exceptions
+where it raises, and the Python code runs for arguments the kernels do not take."""
 
 from __future__ import annotations
 
@@ -11,14 +11,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from flexfollow import compiled
 from flexfollow.registry import VEHICLES
 from flexfollow.sim import integrate
 from flexfollow.sim.integrate import rk4_step_values, stepper
+from flexfollow.state import Command, VehicleState
 from flexfollow.vehicles.base import CALM, Environment, NativeKernel, NativeStep
 from flexfollow.vehicles.multirotor import MultirotorModel
-from flexfollow.vehicles.usv import USVModel, otter
+from flexfollow.vehicles.usv import USVAutopilot, USVModel, otter
 
-BUILT = integrate._native is not None
+BUILT = compiled.native is not None
 if os.environ.get("FLEXFOLLOW_REQUIRE_NATIVE") == "1" and not BUILT:  # scripts/test.sh
     raise RuntimeError(
         "flexfollow._native was not built: the install found no C compiler "
@@ -171,7 +173,7 @@ def test_arguments_the_kernel_does_not_take_are_stepped_in_python() -> None:
         assert np.array_equal(fast(0.0, *args, 0.05), slow(0.0, *args, 0.05))
     with pytest.raises(ValueError):  # a state of the wrong size: Python's own error
         fast(0.0, np.zeros(5), u, CALM, 0.05)
-    kernel = integrate._native.usv_rk4  # type: ignore[union-attr]
+    kernel = compiled.native.usv_rk4  # type: ignore[union-attr]
     with pytest.raises(TypeError, match="takes 8 arguments"):
         kernel(x, u)
 
@@ -199,7 +201,7 @@ def test_native_false_and_the_environment_switch_use_python(
 ) -> None:
     model = _model("otter")
     assert stepper(model, native=False).func is rk4_step_values  # type: ignore[arg-type, attr-defined]
-    monkeypatch.setattr(integrate, "NATIVE", False)  # what FLEXFOLLOW_NATIVE=0 sets at import
+    monkeypatch.setattr(compiled, "ENABLED", False)  # what FLEXFOLLOW_NATIVE=0 sets at import
     assert stepper(model).func is rk4_step_values  # type: ignore[arg-type, attr-defined]
 
 
@@ -246,9 +248,107 @@ def test_a_world_run_is_the_same_compiled_or_not(
             arrays += [v for v in vars(tow).values() if isinstance(v, np.ndarray)]
         return arrays
 
-    compiled = run()
-    monkeypatch.setattr(integrate, "NATIVE", False)
+    fast = run()
+    monkeypatch.setattr(compiled, "ENABLED", False)  # the steps and the autopilots
     python = run()
-    assert len(compiled) == len(python) >= 10
-    for a, b in zip(compiled, python, strict=True):
+    assert len(fast) == len(python) >= 10
+    for a, b in zip(fast, python, strict=True):
         assert np.array_equal(a, b, equal_nan=True)
+
+
+# -- the USV autopilot (USVAutopilot.command) ------------------------------------
+
+USV_KINDS = ("otter", "cybership2", "telemetron")
+
+
+def _autopilot_state(ap: USVAutopilot) -> tuple[object, ...]:
+    ref = ap._ref
+    return (ap._started, ap._u_ref, ap._z_u, ap._z_r, ap._psi_target, ap._beta,
+            ref.psi, ref.rate, ref.accel)  # fmt: skip
+
+
+def _autopilot_pair(kind: str) -> tuple[USVAutopilot, USVAutopilot]:
+    fast = VEHICLES[kind].factory(0.0).make_autopilot()
+    assert isinstance(fast, USVAutopilot) and fast._kernel is not None
+    slow = USVAutopilot(fast.params, fast.gains, native=False)
+    assert slow._kernel is None
+    return fast, slow
+
+
+@pytest.mark.parametrize("kind", USV_KINDS)
+def test_the_compiled_usv_autopilot_gives_the_python_commands_and_states(kind: str) -> None:
+    # Seeded random sequences: states and set-points anywhere, steps from 0 to 20 s
+    # (the heading reference's sub-steps), resets, set-points below the stop speed
+    # and without a course; the commands and every state variable stay identical.
+    fast, slow = _autopilot_pair(kind)
+    rng = np.random.default_rng(20261218)
+    for i in range(4000):
+        if rng.random() < 0.01:
+            fast.reset()
+            slow.reset()
+        state = VehicleState(
+            rng.normal(size=3) * 100.0 * np.array([1.0, 1.0, 0.0]),
+            rng.normal(size=3) * float(rng.choice([0.05, 2.0, 8.0])) * np.array([1.0, 1.0, 0.0]),
+            float(rng.uniform(-10.0, 10.0)),
+            float(rng.normal()) * 0.3,
+        )
+        nu = rng.normal(size=3) * float(rng.choice([0.01, 1.0, 5.0, 50.0])) * np.array([1, 1, 0])
+        sp = Command.from_velocity(0.0, nu, fallback_course=float(rng.uniform(0.0, 6.0)))
+        if rng.random() < 0.05:
+            sp = replace(sp, speed=math.nan)
+        if rng.random() < 0.05:
+            sp = replace(sp, course=math.inf)
+        dt = float(rng.choice([0.0, 0.01, 0.05, 0.1, 1.0, 20.0]))
+        a = fast.command(0.0, dt, state, sp)
+        b = slow.command(0.0, dt, state, sp)
+        assert a.dtype == np.float64 and np.array_equal(a, b), (kind, i)
+        assert _autopilot_state(fast) == _autopilot_state(slow), (kind, i)
+
+
+def test_the_usv_autopilot_defers_where_python_raises_or_gets_no_floats() -> None:
+    fast, slow = _autopilot_pair("otter")
+    sp = Command.from_velocity(0.0, np.array([1.0, 0.5, 0.0]))
+    ok = VehicleState(np.zeros(3), np.array([1.0, 0.2, 0.0]), 0.3, 0.01)
+    fast.command(0.0, 0.05, ok, sp)
+    slow.command(0.0, 0.05, ok, sp)
+    # a huge step: the reference's sub-step loop is Python's (the same numbers)
+    state = VehicleState(np.zeros(3), np.array([1.0, 0.2, 0.0]), 0.3, 0.01)
+    assert np.array_equal(fast.command(0.0, 1e6, state, sp), slow.command(0.0, 1e6, state, sp))
+    assert _autopilot_state(fast) == _autopilot_state(slow)
+    # an unchecked state beyond the physical range: Python's own exception, or numbers
+    huge = VehicleState.unchecked(np.zeros(3), np.array([1e308, 1e308, 0.0]), 1e308, 0.0)
+    try:
+        expected = slow.command(0.0, 0.05, huge, sp)
+    except (ArithmeticError, ValueError) as exc:
+        with pytest.raises(type(exc)):
+            fast.command(0.0, 0.05, huge, sp)
+    else:
+        assert np.array_equal(fast.command(0.0, 0.05, huge, sp), expected, equal_nan=True)
+    with pytest.raises(TypeError, match="takes 10 arguments"):
+        fast._kernel()  # type: ignore[misc]
+
+
+def test_a_subclass_or_replaced_gains_keep_the_python_numbers() -> None:
+    class Tweaked(USVAutopilot):
+        def _crab(self, vn: float, ve: float, sog: float, psi: float) -> float:
+            return 0.0
+
+    base, _ = _autopilot_pair("otter")
+    assert Tweaked(base.params, base.gains)._kernel is None
+    # gains replaced after construction: the kernel reads the new ones, as Python does
+    fast, slow = _autopilot_pair("otter")
+    unchanged, _ = _autopilot_pair("otter")
+    state = VehicleState(np.zeros(3), np.array([0.5, 0.0, 0.0]), 0.0, 0.0)
+    sp = Command.from_velocity(0.0, np.array([0.0, 3.0, 0.0]))
+    for ap in (fast, slow, unchanged):  # the kernel's constants are made by now
+        ap.command(0.0, 0.1, state, sp)
+    for ap in (fast, slow):
+        ap.gains = replace(ap.gains, accel_max=0.05, yaw_rate_max=0.1)
+    differed = 0
+    for _ in range(50):
+        a = fast.command(0.0, 0.1, state, sp)
+        assert np.array_equal(a, slow.command(0.0, 0.1, state, sp))
+        differed += not np.array_equal(a, unchanged.command(0.0, 0.1, state, sp))
+    assert _autopilot_state(fast) == _autopilot_state(slow)
+    assert differed > 0  # the new gains took effect (a stale copy would not)
+    assert fast._u_ref < unchanged._u_ref  # the lower acceleration limit

@@ -9,24 +9,22 @@ below the model uncertainty at these step sizes, and it needs no Jacobian.
 Each built-in model's step also exists compiled (``flexfollow._native``, built
 from ``_native.c`` at install where a C compiler is found): the same operations
 in the same order, so the same numbers to the last bit, in about a tenth of the
-time (docs/performance.md). :func:`stepper` uses it where it was built
-(:data:`NATIVE`); ``FLEXFOLLOW_NATIVE=0`` in the environment turns it off.
+time (the README's Performance section). :func:`stepper` uses it where it was
+built (:data:`flexfollow.compiled.ENABLED`); ``FLEXFOLLOW_NATIVE=0`` in the
+environment turns it off.
 """
 
 from __future__ import annotations
 
-import importlib
-import os
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
-from types import ModuleType
 from typing import Generic, TypeVar, cast
 
 import numpy as np
 
-from flexfollow import _checks, defaults
+from flexfollow import _checks, compiled, defaults
 from flexfollow.state import Command, VehicleState
 from flexfollow.vehicles.base import (
     CALM,
@@ -39,23 +37,8 @@ from flexfollow.vehicles.base import (
     VehicleModel,
 )
 
-
-def _load_native() -> ModuleType | None:
-    """``flexfollow._native``, or None where it was not built (no C compiler at install)."""
-    try:
-        return importlib.import_module("flexfollow._native")
-    except ImportError:
-        return None
-
-
-_native = _load_native()
-
 FloatArray = _checks.FloatArray
 T = TypeVar("T")
-
-NATIVE: bool = _native is not None and os.environ.get("FLEXFOLLOW_NATIVE", "1") != "0"
-"""Whether :func:`stepper` uses the compiled steps: they were built at install
-(``flexfollow._native``) and ``FLEXFOLLOW_NATIVE`` is not ``0``, read once at import."""
 
 
 def rk4_step(
@@ -104,9 +87,9 @@ def native_step(kernel: NativeKernel, fallback: Stepper) -> Stepper:
     declines (an argument not a float64 array of the model's sizes, or a step
     the Python arithmetic would refuse with an exception: ``_native.c``),
     ``fallback``, the same step in Python, gives its numbers or its exception."""
-    if _native is None:
+    run = compiled.kernel(kernel.name, enabled=True)
+    if run is None:
         raise RuntimeError("flexfollow._native was not built (no C compiler at install)")
-    run = getattr(_native, kernel.name)
     k = kernel.constants
     n = kernel.state_size
     empty = np.empty
@@ -130,7 +113,8 @@ def stepper(model: VehicleModel, *, native: bool | None = None) -> Stepper:
     ``derivative_values`` it inherited or delegates to. The step on floats is
     compiled (:func:`native_step`) when that same class also defines
     ``native_kernel`` (:class:`~flexfollow.vehicles.base.NativeStep`) and
-    ``native`` (default :data:`NATIVE`) is true: the same numbers either way."""
+    ``native`` (default :data:`flexfollow.compiled.ENABLED`) is true: the same
+    numbers either way."""
     if "derivative" in getattr(model, "__dict__", {}):
         return partial(rk4_step, model)
     owners = type(model).__mro__
@@ -138,9 +122,9 @@ def stepper(model: VehicleModel, *, native: bool | None = None) -> Stepper:
     floats = next((k for k in owners if "derivative_values" in vars(k)), None)
     if floats is not None and floats is arrays:
         on_floats = partial(rk4_step_values, cast(FloatDerivative, model))
-        compiled = next((k for k in owners if "native_kernel" in vars(k)), None)
-        use = NATIVE if native is None else (native and _native is not None)
-        if use and compiled is floats and "derivative_values" not in vars(model):
+        kernels = next((k for k in owners if "native_kernel" in vars(k)), None)
+        use = (compiled.ENABLED if native is None else native) and compiled.native is not None
+        if use and kernels is floats and "derivative_values" not in vars(model):
             return native_step(cast(NativeStep, model).native_kernel(), on_floats)
         return on_floats
     return partial(rk4_step, model)

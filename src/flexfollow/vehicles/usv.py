@@ -71,7 +71,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from flexfollow import _checks
+from flexfollow import _checks, compiled
 from flexfollow.angles import wrap_pi
 from flexfollow.state import Command, VehicleState
 from flexfollow.vehicles.base import Environment, NativeKernel, Vehicle
@@ -672,9 +672,18 @@ class USVAutopilot:
     The output is always finite and within the model's input limits.
     """
 
-    def __init__(self, params: USVParams, gains: USVAutopilotGains) -> None:
+    def __init__(
+        self, params: USVParams, gains: USVAutopilotGains, *, native: bool | None = None
+    ) -> None:
         self.params = params
         self.gains = gains
+        # the compiled command (flexfollow._native, the same numbers): this class only,
+        # where it was built and not turned off (``native``, default FLEXFOLLOW_NATIVE)
+        self._kernel = (
+            compiled.kernel("usv_autopilot", native) if type(self) is USVAutopilot else None
+        )
+        self._kernel_k: FloatArray | None = None
+        self._kernel_of: tuple[USVParams, USVAutopilotGains] | None = None
         p, g = params, gains
         self._twin = p.actuation is Actuation.TWIN_PROPELLER
         self._u_lo, self._u_hi = p.input_min, p.input_max
@@ -730,8 +739,41 @@ class USVAutopilot:
         b = _wrap_pi(math.atan2(ve, vn) - psi)
         return -cm if b < -cm else (cm if b > cm else b)
 
+    def _constants(self) -> FloatArray:
+        """What the compiled command reads (``_native.c``, ``usv_autopilot``), in its order."""
+        p, g, ref = self.params, self.gains, self._ref
+        lo, hi = self._u_lo, self._u_hi
+        k = (
+            g.stop_speed, self._speed_top, g.speed_time_constant, g.accel_max, p.m11, p.X_u,
+            p.X_uu, p.X_uuu, self._kp_u, self._ki_u, self._zu_max, g.yaw_rate_max,
+            g.lateral_accel_max, self._m_yaw, self._d_yaw, self._yaw_quad, self._kp_r,
+            self._kd_r, self._ki_r, self._zr_max, 1.0 if self._twin else 0.0, p.prop_arm,
+            self._t_lo, self._t_hi, p.k_ahead, p.k_astern, self._tx_lo, self._tx_hi, lo[0],
+            lo[1], hi[0], hi[1], g.crab_time_constant, g.course_speed, g.crab_max,
+            ref._k1, ref._k2, ref._k3, ref.accel_max, ref.omega,
+        )  # fmt: skip
+        return np.array(k, dtype=np.float64)
+
     def command(self, t: float, dt: float, state: VehicleState, setpoint: Command) -> FloatArray:
-        """Actuator command ``u`` for the next step of length ``dt`` [s]."""
+        """Actuator command ``u`` for the next step of length ``dt`` [s] (compiled
+        where it was built: the same numbers as :meth:`_command`, which runs
+        wherever the kernel declines a call)."""
+        if self._kernel is not None:
+            of = self._kernel_of  # the constants follow a replaced params or gains
+            if of is None or of[0] is not self.params or of[1] is not self.gains:
+                self._kernel_k = self._constants()
+                self._kernel_of = (self.params, self.gains)
+            vn, ve, _ = state.velocity.tolist()
+            out = self._kernel(
+                self._kernel_k, self, self._ref, vn, ve, state.heading, state.yaw_rate,
+                setpoint.speed, setpoint.course, dt,
+            )  # fmt: skip
+            if out is not None:
+                return np.array(out)
+        return self._command(t, dt, state, setpoint)
+
+    def _command(self, t: float, dt: float, state: VehicleState, setpoint: Command) -> FloatArray:
+        """:meth:`command` in Python (the reference the compiled one matches)."""
         g = self.gains
         vn, ve, _ = state.velocity.tolist()
         psi = state.heading
