@@ -23,10 +23,27 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <float.h>
 #include <math.h>
 #include <string.h>
 
+/* Exact IEEE-754 double arithmetic or no build (the package then steps in Python):
+ * no fused multiply-add, no extended-precision intermediates (x87), no fast-math. */
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#endif
+#if defined(__FAST_MATH__) || (defined(FLT_EVAL_METHOD) && FLT_EVAL_METHOD != 0)
+#error "flexfollow._native needs strict double arithmetic (FLT_EVAL_METHOD 0, no fast-math)"
+#endif
+#ifdef _MSC_VER
+/* the C library's functions, as CPython's math module calls them, not intrinsics */
+#pragma function(sin, cos, pow, atan2, fmod, ceil)
+#endif
+
+#define ABI_VERSION 2 /* flexfollow.compiled.ABI: the Python side refuses another build */
+
 #define MAX_STATE 16
+#define MAX_CONSTANTS 64
 
 static PyObject *py_hypot = NULL; /* math.hypot */
 
@@ -255,7 +272,7 @@ static int multirotor_deriv(const double *k, const double *x, const double *u,
 
     /* |(cn, ce)| > a_xy,max: decided by Python's hypot wherever the squares
      * cannot decide it (within a relative 1e-9 of the limit, or overflowing) */
-    if (!(cn * cn + ce * ce < amax * amax * (1.0 - 1e-9))) {
+    if (!(amax * amax >= DBL_MIN && cn * cn + ce * ce < amax * amax * (1.0 - 1e-9))) {
         double hh;
         int ok = python_hypot(cn, ce, &hh);
         if (ok != 1) {
@@ -404,7 +421,7 @@ static int get_doubles(PyObject *obj, Py_buffer *view, Py_ssize_t n, int writabl
         PyErr_Clear();
         return 0;
     }
-    if (view->itemsize != (Py_ssize_t)sizeof(double) || view->format == NULL ||
+    if (view->ndim != 1 || view->itemsize != (Py_ssize_t)sizeof(double) || view->format == NULL ||
         strcmp(view->format, "d") != 0 || view->len != n * (Py_ssize_t)sizeof(double)) {
         PyBuffer_Release(view);
         return 0;
@@ -427,10 +444,10 @@ static PyObject *run_kernel(deriv_fn f, Py_ssize_t n_k, Py_ssize_t n_x, Py_ssize
                      name, nargs);
         return NULL;
     }
-    dt = PyFloat_AsDouble(args[6]);
-    if (dt == -1.0 && PyErr_Occurred()) {
-        return NULL;
+    if (!PyFloat_Check(args[6])) {
+        Py_RETURN_FALSE; /* Python's arithmetic on another type: the Python step decides */
     }
+    dt = PyFloat_AS_DOUBLE(args[6]);
     for (got = 0; got < 7; got++) {
         PyObject *obj = args[got < 6 ? got : 7];
         if (!get_doubles(obj, &views[got], sizes[got], got == 6)) {
@@ -438,11 +455,18 @@ static PyObject *run_kernel(deriv_fn f, Py_ssize_t n_k, Py_ssize_t n_x, Py_ssize
         }
     }
     if (got == 7) {
-        env.current = (const double *)views[3].buf;
-        env.wind = (const double *)views[4].buf;
-        env.force = (const double *)views[5].buf;
-        ok = rk4(f, n_x, (const double *)views[0].buf, (const double *)views[1].buf,
-                 (const double *)views[2].buf, &env, dt, (double *)views[6].buf);
+        /* private copies: `out` may overlap any input */
+        double kc[MAX_CONSTANTS], xc[MAX_STATE], uc[MAX_STATE], cur[3], wind[3], force[3];
+        memcpy(kc, views[0].buf, (size_t)n_k * sizeof(double));
+        memcpy(xc, views[1].buf, (size_t)n_x * sizeof(double));
+        memcpy(uc, views[2].buf, (size_t)n_u * sizeof(double));
+        memcpy(cur, views[3].buf, sizeof cur);
+        memcpy(wind, views[4].buf, sizeof wind);
+        memcpy(force, views[5].buf, sizeof force);
+        env.current = cur;
+        env.wind = wind;
+        env.force = force;
+        ok = rk4(f, n_x, kc, xc, uc, &env, dt, (double *)views[6].buf);
     }
     while (got-- > 0) {
         PyBuffer_Release(&views[got]);
@@ -560,11 +584,10 @@ static PyObject *usv_autopilot(PyObject *self, PyObject *const *args, Py_ssize_t
     ap = args[1];
     refo = args[2];
     for (i = 0; i < 7; i++) {
-        in[i] = PyFloat_AsDouble(args[3 + i]);
-        if (in[i] == -1.0 && PyErr_Occurred()) {
-            PyErr_Clear();
-            Py_RETURN_NONE;
+        if (!PyFloat_Check(args[3 + i])) {
+            Py_RETURN_NONE; /* Python's arithmetic on another type: the method decides */
         }
+        in[i] = PyFloat_AS_DOUBLE(args[3 + i]);
     }
     vn = in[0]; ve = in[1]; psi = in[2]; r = in[3]; u_d = in[4]; chi_d = in[5]; dt = in[6];
     if (!isfinite(vn) || !isfinite(ve) || !isfinite(psi) || !isfinite(r)) {
@@ -800,10 +823,11 @@ static struct PyModuleDef module = {
 
 PyMODINIT_FUNC PyInit__native(void)
 {
-    PyObject *m, *math = PyImport_ImportModule("math");
+    PyObject *m, *sizes, *math = PyImport_ImportModule("math");
     if (math == NULL) {
         return NULL;
     }
+    Py_XDECREF(py_hypot);
     py_hypot = PyObject_GetAttrString(math, "hypot");
     Py_DECREF(math);
     if (py_hypot == NULL) {
@@ -822,12 +846,21 @@ PyMODINIT_FUNC PyInit__native(void)
         !s_rate || !s_accel) {
         return NULL;
     }
+    /* each kernel's number of constants: the Python side checks its arrays against it */
+    sizes = Py_BuildValue("{sisisisisi}", "usv_rk4", (int)U_N_K, "auv_rk4", (int)A_N_K,
+                          "multirotor_rk4", (int)M_N_K, "simple_marine_rk4", (int)S_N_K,
+                          "usv_autopilot", (int)P_N_K);
+    if (sizes == NULL) {
+        return NULL;
+    }
     m = PyModule_Create(&module);
-    if (m != NULL && (PyModule_AddIntConstant(m, "USV_CONSTANTS", U_N_K) < 0 ||
-                      PyModule_AddIntConstant(m, "AUV_CONSTANTS", A_N_K) < 0 ||
-                      PyModule_AddIntConstant(m, "MULTIROTOR_CONSTANTS", M_N_K) < 0 ||
-                      PyModule_AddIntConstant(m, "SIMPLE_MARINE_CONSTANTS", S_N_K) < 0 ||
-                      PyModule_AddIntConstant(m, "USV_AUTOPILOT_CONSTANTS", P_N_K) < 0)) {
+    if (m == NULL) {
+        Py_DECREF(sizes);
+        return NULL;
+    }
+    if (PyModule_AddIntConstant(m, "ABI", ABI_VERSION) < 0 ||
+        PyModule_AddObject(m, "CONSTANTS", sizes) < 0) {
+        Py_DECREF(sizes);
         Py_DECREF(m);
         return NULL;
     }

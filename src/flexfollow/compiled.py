@@ -14,23 +14,40 @@ from collections.abc import Callable
 from types import ModuleType
 from typing import Any
 
-__all__ = ["ENABLED", "kernel", "native"]
+__all__ = ["ABI", "ENABLED", "STATUS", "constants", "kernel", "native"]
 
 
-def _load() -> ModuleType | None:
-    """``flexfollow._native``, or None where it was not built (no C compiler at install)."""
+ABI = 2
+"""The kernels' interface this Python code is written for (``ABI_VERSION`` in
+``_native.c``): a build of another version (a stale in-place build of an older
+checkout, say) is not used."""
+
+OFF_VALUES = frozenset({"0", "false", "off", "no"})
+"""Values of ``FLEXFOLLOW_NATIVE`` that turn the kernels off (any case)."""
+
+
+def _load() -> tuple[ModuleType | None, str]:
+    """``flexfollow._native`` and why it is not used where it is not."""
     try:
-        return importlib.import_module("flexfollow._native")
-    except ImportError:
-        return None
+        module = importlib.import_module("flexfollow._native")
+    except ImportError as exc:
+        return None, f"not built ({exc})"
+    if getattr(module, "ABI", None) != ABI:
+        return None, (
+            f"built for interface {getattr(module, 'ABI', None)!r}, this code needs {ABI} "
+            "(reinstall: pip install -e .)"
+        )
+    return module, "built"
 
 
-native: ModuleType | None = _load()
-"""The extension module, or None where it was not built."""
+native, STATUS = _load()
+"""The extension module (None where it is missing or of another interface), and
+a sentence saying which (``STATUS``)."""
 
-ENABLED: bool = native is not None and os.environ.get("FLEXFOLLOW_NATIVE", "1") != "0"
+_SWITCH = os.environ.get("FLEXFOLLOW_NATIVE", "1").strip().lower()
+ENABLED: bool = native is not None and _SWITCH not in OFF_VALUES
 """Whether the kernels are used by default: built, and ``FLEXFOLLOW_NATIVE`` is
-not ``0`` (read once, at import)."""
+not one of :data:`OFF_VALUES` (read once, at import)."""
 
 
 def kernel(name: str, enabled: bool | None = None) -> Callable[..., Any] | None:
@@ -41,3 +58,11 @@ def kernel(name: str, enabled: bool | None = None) -> Callable[..., Any] | None:
         return None
     fn: Callable[..., Any] = getattr(native, name)
     return fn
+
+
+def constants(name: str) -> int:
+    """How many constants the kernel ``name`` reads (the build's own count)."""
+    if native is None:
+        raise RuntimeError(f"flexfollow._native is {STATUS}")
+    count: int = native.CONSTANTS[name]
+    return count

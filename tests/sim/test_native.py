@@ -67,7 +67,6 @@ def test_every_shipped_model_is_stepped_compiled(kind: str) -> None:
     fast, slow = _pair(kind)
     assert fast.__qualname__.startswith("native_step")
     assert slow.func is rk4_step_values  # type: ignore[attr-defined]
-    assert stepper(_model(kind)) is not None  # type: ignore[arg-type]
     kernel = _model(kind).native_kernel()
     assert kernel.constants.dtype == np.float64 and not kernel.constants.flags.writeable
     assert kernel.state_size == len(_model(kind).state_names)  # type: ignore[attr-defined]
@@ -206,11 +205,173 @@ def test_native_false_and_the_environment_switch_use_python(
 
 
 def test_a_kernel_reads_its_own_copy_of_the_constants() -> None:
-    k = [1.0, 2.0]
-    kernel = NativeKernel("usv_rk4", np.array(k), 8)
+    source = np.array([1.0, 2.0])
+    kernel = NativeKernel("usv_rk4", source, 8)
+    source[0] = 5.0  # the caller's array changes: the kernel's copy does not
+    assert kernel.constants.tolist() == [1.0, 2.0]
     assert not kernel.constants.flags.writeable
     with pytest.raises(ValueError):
         kernel.constants[0] = 5.0
+
+
+def _perturbed(kind: str, rng: np.random.Generator) -> object:
+    """The model of ``kind`` with every float parameter scaled by a random factor,
+    some by 1e-160 (subnormal squares) or 1e150."""
+    model = _model(kind)
+    params = model.params  # type: ignore[attr-defined]
+    changes = {}
+    for name, value in vars(params).items():
+        if name.startswith("_") or isinstance(value, bool) or not isinstance(value, float):
+            continue
+        if (
+            not hasattr(type(params), "__dataclass_fields__")
+            or not params.__dataclass_fields__[name].init
+        ):
+            continue
+        factor = float(rng.choice([1.0, 0.5, 2.0, 1e-160, 1e150]))
+        changes[name] = value * factor
+    for _ in range(20):  # a combination the parameter set accepts
+        try:
+            return type(model)(replace(params, **changes))
+        except ValueError:
+            changes.popitem()
+    return model
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_parameter_sets_far_from_the_shipped_ones_match_too(kind: str) -> None:
+    # Every model with its parameters scaled at random (tiny limits whose squares
+    # are subnormal, huge ones): the kernel reads them, and rounds as Python does.
+    rng = np.random.default_rng(1218)
+    for _ in range(40):
+        model = _perturbed(kind, rng)
+        fast, slow = stepper(model, native=True), stepper(model, native=False)  # type: ignore[arg-type]
+        for _ in range(50):
+            x, u, env = _wide_case(model, rng)
+            try:
+                expected = slow(0.0, x, u, env, 0.05)
+            except (ArithmeticError, ValueError) as exc:
+                with pytest.raises(type(exc)):
+                    fast(0.0, x, u, env, 0.05)
+                continue
+            assert np.array_equal(fast(0.0, x, u, env, 0.05), expected, equal_nan=True)
+
+
+def test_the_multirotor_envelope_with_a_subnormal_square_limit() -> None:
+    # a_xy,max = 3e-162: a² is subnormal and the sum of squares cannot decide the
+    # saturation; the kernel asks math.hypot (a review's reproducer).
+    base = _model("multirotor")
+    model = MultirotorModel(replace(base.params, acc_hor_max=3e-162))  # type: ignore[attr-defined]
+    x = model.initial_state(np.zeros(3), 0.0, 0.0)
+    u = np.array([2.7034769584808703e-162, 1.5442163894810776e-162, 0.0, 0.0])
+    got = stepper(model, native=True)(0.0, x, u, CALM, 0.05)
+    assert np.array_equal(got, stepper(model, native=False)(0.0, x, u, CALM, 0.05))
+
+
+def test_a_simple_marine_vessel_at_rest_and_one_overflowing_flow_term() -> None:
+    # simple_marine: us = 0 and −0 (no turn rate at rest); the Otter: only the
+    # (v + h r)³ term of the cross-flow integral overflows.
+    fast, slow = _pair("simple_marine")
+    for us in (0.0, -0.0, 5e-324):
+        x = np.array([0.0, 0.0, 0.0, us, 50.0, 30.0])
+        u = np.array([50.0, 30.0])
+        assert np.array_equal(fast(0.0, x, u, CALM, 0.05), slow(0.0, x, u, CALM, 0.05))
+    fast, slow = _pair("otter")
+    x = _model("otter").initial_state(np.zeros(3), 0.0, 1.0)  # type: ignore[attr-defined]
+    x[4], x[5] = 1e103, 2e103  # w1 = v − h r < 0 < w2 = v + h r, w2³ overflows
+    u = np.array([10.0, 10.0])
+    with pytest.raises(OverflowError):
+        slow(0.0, x, u, CALM, 0.05)
+    with pytest.raises(OverflowError):
+        fast(0.0, x, u, CALM, 0.05)
+
+
+def test_arguments_of_another_type_or_shape_get_python_semantics() -> None:
+    # dt as float32 (Python computes in float32 under NumPy 2) or Decimal (Python
+    # raises), a (1, 8) state (Python's unpacking raises): the kernel declines.
+    from decimal import Decimal
+
+    model = _model("otter")
+    fast, slow = _pair("otter")
+    x = model.initial_state(np.zeros(3), 0.4, 1.5)  # type: ignore[attr-defined]
+    u = np.array([40.0, 30.0])
+    a, b = fast(0.0, x, u, CALM, np.float32(0.05)), slow(0.0, x, u, CALM, np.float32(0.05))  # type: ignore[arg-type]
+    assert a.dtype == b.dtype and np.array_equal(a, b)
+    for bad_dt in (Decimal("0.05"),):
+        with pytest.raises(TypeError):
+            slow(0.0, x, u, CALM, bad_dt)  # type: ignore[arg-type]
+        with pytest.raises(TypeError):
+            fast(0.0, x, u, CALM, bad_dt)  # type: ignore[arg-type]
+    with pytest.raises(ValueError):
+        slow(0.0, x.reshape(1, 8), u, CALM, 0.05)
+    with pytest.raises(ValueError):
+        fast(0.0, x.reshape(1, 8), u, CALM, 0.05)
+
+
+def test_an_output_overlapping_the_inputs_gets_the_right_numbers() -> None:
+    model = _model("otter")
+    x = model.initial_state(np.zeros(3), 0.4, 1.5)  # type: ignore[attr-defined]
+    u = np.array([40.0, 30.0])
+    expected = stepper(model, native=False)(0.0, x, u, CALM, 0.05)  # type: ignore[arg-type]
+    kernel = model.native_kernel()
+    run = compiled.native.usv_rk4  # type: ignore[union-attr]
+    for shift in (0, 1):
+        buf = np.zeros(9)
+        buf[:8] = x
+        assert run(kernel.constants, buf[:8], u, CALM.current, CALM.wind, CALM.force, 0.05,
+                   buf[shift:shift + 8])  # fmt: skip
+        assert np.array_equal(buf[shift : shift + 8], expected)
+
+
+def test_a_replaced_parameter_set_reaches_the_kernel() -> None:
+    # model.params replaced after the step was made: the Python step reads it at
+    # every call, and so does the compiled one.
+    model = otter().model
+    fast, slow = stepper(model, native=True), stepper(model, native=False)
+    x = model.initial_state(np.zeros(3), 0.0, 1.0)
+    u = np.array([80.0, 80.0])
+    before = fast(0.0, x, u, CALM, 0.1)
+    model.params = replace(model.params, m11=3.0 * model.params.m11)
+    after = fast(0.0, x, u, CALM, 0.1)
+    assert np.array_equal(after, slow(0.0, x, u, CALM, 0.1))
+    assert not np.array_equal(after, before)
+
+
+def test_a_build_of_another_interface_or_constant_count_is_not_used(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import importlib
+    import types
+
+    stale = types.SimpleNamespace(ABI=compiled.ABI - 1)
+    monkeypatch.setattr(importlib, "import_module", lambda name: stale)
+    module, status = compiled._load()
+    assert module is None and "interface" in status
+    monkeypatch.undo()
+
+    class Short(USVModel):
+        def native_kernel(self) -> NativeKernel:
+            return NativeKernel("usv_rk4", np.zeros(3), 8)
+
+        derivative = USVModel.derivative
+        derivative_values = USVModel.derivative_values
+
+    with pytest.raises(ValueError, match="3 constants"):
+        stepper(Short(otter().model.params), native=True)
+
+
+@pytest.mark.parametrize(("value", "on"), [("0", False), ("off", False), (" False ", False),
+                                           ("no", False), ("1", True), ("", True)])  # fmt: skip
+def test_the_environment_switch(value: str, on: bool) -> None:
+    import subprocess
+    import sys
+
+    env = {**os.environ, "FLEXFOLLOW_NATIVE": value}
+    out = subprocess.run(
+        [sys.executable, "-c", "from flexfollow import compiled; print(compiled.ENABLED)"],
+        capture_output=True, text=True, env=env, check=True,
+    )  # fmt: skip
+    assert out.stdout.strip() == str(on)
 
 
 def test_changed_parameters_reach_the_kernel() -> None:

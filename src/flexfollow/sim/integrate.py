@@ -31,7 +31,6 @@ from flexfollow.vehicles.base import (
     Autopilot,
     Environment,
     FloatDerivative,
-    NativeKernel,
     NativeStep,
     Vehicle,
     VehicleModel,
@@ -82,19 +81,32 @@ def rk4_step_values(
     )
 
 
-def native_step(kernel: NativeKernel, fallback: Stepper) -> Stepper:
-    """The compiled RK4 step ``kernel`` as a :data:`Stepper`. Where the kernel
-    declines (an argument not a float64 array of the model's sizes, or a step
-    the Python arithmetic would refuse with an exception: ``_native.c``),
-    ``fallback``, the same step in Python, gives its numbers or its exception."""
+def native_step(model: NativeStep, fallback: Stepper) -> Stepper:
+    """The compiled RK4 step of ``model`` (its :class:`NativeKernel`) as a
+    :data:`Stepper`. Where the kernel declines (an argument not a float64 array
+    of the model's sizes, or a step the Python arithmetic would refuse with an
+    exception: ``_native.c``), ``fallback``, the same step in Python, gives its
+    numbers or its exception. A ``model.params`` replaced after this call is
+    read again, as the Python step reads it at every call."""
+    kernel = model.native_kernel()
     run = compiled.kernel(kernel.name, enabled=True)
     if run is None:
-        raise RuntimeError("flexfollow._native was not built (no C compiler at install)")
+        raise RuntimeError(f"flexfollow._native is {compiled.STATUS}")
+    if kernel.constants.size != compiled.constants(kernel.name):
+        raise ValueError(
+            f"{type(model).__name__}.native_kernel(): {kernel.constants.size} constants, "
+            f"the kernel {kernel.name!r} reads {compiled.constants(kernel.name)}"
+        )
     k = kernel.constants
     n = kernel.state_size
+    params = getattr(model, "params", None)
     empty = np.empty
 
     def step(t: float, x: FloatArray, u: FloatArray, env: Environment, dt: float) -> FloatArray:
+        nonlocal k, params
+        if params is not getattr(model, "params", None):  # replaced: its constants
+            k = model.native_kernel().constants
+            params = getattr(model, "params", None)
         out = empty(n)
         if run(k, x, u, env.current, env.wind, env.force, dt, out):
             return out
@@ -124,8 +136,9 @@ def stepper(model: VehicleModel, *, native: bool | None = None) -> Stepper:
         on_floats = partial(rk4_step_values, cast(FloatDerivative, model))
         kernels = next((k for k in owners if "native_kernel" in vars(k)), None)
         use = (compiled.ENABLED if native is None else native) and compiled.native is not None
-        if use and kernels is floats and "derivative_values" not in vars(model):
-            return native_step(cast(NativeStep, model).native_kernel(), on_floats)
+        own = getattr(model, "__dict__", {})
+        if use and kernels is floats and "derivative_values" not in own:
+            return native_step(cast(NativeStep, model), on_floats)
         return on_floats
     return partial(rk4_step, model)
 
