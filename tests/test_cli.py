@@ -108,6 +108,18 @@ def test_list_and_version() -> None:
     assert res.exit_code == 0 and "flexfollow" in res.output
 
 
+def test_version_says_whether_the_compiled_kernels_are_on(monkeypatch: pytest.MonkeyPatch) -> None:
+    from flexfollow import compiled
+
+    monkeypatch.setattr(compiled, "ENABLED", True)
+    assert "compiled kernels: on" in runner.invoke(app, ["--version"]).output
+    monkeypatch.setattr(compiled, "ENABLED", False)
+    assert "off" in runner.invoke(app, ["--version"]).output
+    monkeypatch.setattr(compiled, "native", None)
+    monkeypatch.setattr(compiled, "STATUS", "not built (no C compiler)")
+    assert "not built (no C compiler)" in runner.invoke(app, ["--version"]).output
+
+
 def test_run_options_window_output_rate_start_and_piped_progress(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -943,7 +943,14 @@ def _main(
     version: Annotated[bool, typer.Option("--version", help="Print the version.")] = False,
 ) -> None:
     if version:
-        console.print(f"flexfollow {__version__}")
+        from flexfollow import compiled
+
+        state = (
+            "on"
+            if compiled.ENABLED
+            else ("off (FLEXFOLLOW_NATIVE)" if compiled.native else compiled.STATUS)
+        )
+        console.print(f"flexfollow {__version__} (compiled kernels: {escape(state)})")
         raise typer.Exit()
 
 
