@@ -40,7 +40,7 @@
 #pragma function(sin, cos, pow, atan2, fmod, ceil)
 #endif
 
-#define ABI_VERSION 2 /* flexfollow.compiled.ABI: the Python side refuses another build */
+#define ABI_VERSION 3 /* flexfollow.compiled.ABI: the Python side refuses another build */
 
 #define MAX_STATE 16
 #define MAX_CONSTANTS 64
@@ -444,7 +444,7 @@ static PyObject *run_kernel(deriv_fn f, Py_ssize_t n_k, Py_ssize_t n_x, Py_ssize
                      name, nargs);
         return NULL;
     }
-    if (!PyFloat_Check(args[6])) {
+    if (!PyFloat_CheckExact(args[6])) {
         Py_RETURN_FALSE; /* Python's arithmetic on another type: the Python step decides */
     }
     dt = PyFloat_AS_DOUBLE(args[6]);
@@ -515,8 +515,7 @@ enum {
     P_KP_U, P_KI_U, P_ZU_MAX, P_YAW_RATE_MAX, P_LAT_ACCEL_MAX, P_M_YAW, P_D_YAW,
     P_YAW_QUAD, P_KP_R, P_KD_R, P_KI_R, P_ZR_MAX, P_TWIN, P_ARM, P_T_LO, P_T_HI,
     P_K_AHEAD, P_K_ASTERN, P_TX_LO, P_TX_HI, P_U_LO1, P_U_LO2, P_U_HI1, P_U_HI2,
-    P_CRAB_TC, P_COURSE_SPEED, P_CRAB_MAX, P_REF_K1, P_REF_K2, P_REF_K3,
-    P_REF_AMAX, P_REF_OMEGA,
+    P_CRAB_TC, P_COURSE_SPEED, P_CRAB_MAX,
     P_N_K
 };
 
@@ -524,17 +523,24 @@ enum {
 #define REF_MAX_SUBSTEPS 1000000.0 /* beyond: the Python loop decides (slowly) */
 
 static PyObject *s_started, *s_u_ref, *s_z_u, *s_z_r, *s_psi_target, *s_beta;
-static PyObject *s_psi, *s_rate, *s_accel;
+static PyObject *s_psi, *s_rate, *s_accel, *s_k1, *s_k2, *s_k3, *s_accel_max, *s_omega;
 
+/* An attribute that is a Python float (exactly), or -1 (no exception set): then
+ * the Python method decides, with whatever the attribute is. */
 static int get_float_attr(PyObject *obj, PyObject *name, double *out)
 {
     PyObject *v = PyObject_GetAttr(obj, name);
     if (v == NULL) {
+        PyErr_Clear();
         return -1;
     }
-    *out = PyFloat_AsDouble(v);
+    if (!PyFloat_CheckExact(v)) {
+        Py_DECREF(v);
+        return -1;
+    }
+    *out = PyFloat_AS_DOUBLE(v);
     Py_DECREF(v);
-    return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
+    return 0;
 }
 
 static int set_float_attr(PyObject *obj, PyObject *name, double value)
@@ -573,6 +579,7 @@ static PyObject *usv_autopilot(PyObject *self, PyObject *const *args, Py_ssize_t
     double in[7], vn, ve, psi, r, u_d, chi_d, dt, sog, h;
     double u_ref, z_u, z_r, psi_target, beta, rpsi, rrate, raccel;
     double du, sigma, chi_hat, e_u, tau_x, rate_max, r_d, e_psi, e_r, tau_n, c1, c2;
+    double ref_k1, ref_k2, ref_k3, ref_amax, ref_omega;
     int started, moving, x_hi, x_lo, n_hi, n_lo, i, truth;
     PyObject *started_obj;
     (void)self;
@@ -584,7 +591,7 @@ static PyObject *usv_autopilot(PyObject *self, PyObject *const *args, Py_ssize_t
     ap = args[1];
     refo = args[2];
     for (i = 0; i < 7; i++) {
-        if (!PyFloat_Check(args[3 + i])) {
+        if (!PyFloat_CheckExact(args[3 + i])) {
             Py_RETURN_NONE; /* Python's arithmetic on another type: the method decides */
         }
         in[i] = PyFloat_AS_DOUBLE(args[3 + i]);
@@ -598,21 +605,34 @@ static PyObject *usv_autopilot(PyObject *self, PyObject *const *args, Py_ssize_t
     }
     k = (const double *)kv.buf;
 
+    /* the state, read as the Python method reads it (only once started), and the
+     * reference model's own constants (it reads them at every step); anything that is
+     * not a Python float: the method decides */
     started_obj = PyObject_GetAttr(ap, s_started);
     if (started_obj == NULL) {
-        goto done;
+        PyErr_Clear();
+        goto defer;
     }
-    truth = PyObject_IsTrue(started_obj);
+    truth = (started_obj == Py_True) ? 1 : ((started_obj == Py_False) ? 0 : -1);
     Py_DECREF(started_obj);
     if (truth < 0) {
-        goto done;
+        goto defer;
     }
     started = truth;
-    if (get_float_attr(ap, s_u_ref, &u_ref) < 0 || get_float_attr(ap, s_z_u, &z_u) < 0 ||
-        get_float_attr(ap, s_z_r, &z_r) < 0 || get_float_attr(ap, s_psi_target, &psi_target) < 0 ||
-        get_float_attr(ap, s_beta, &beta) < 0 || get_float_attr(refo, s_psi, &rpsi) < 0 ||
-        get_float_attr(refo, s_rate, &rrate) < 0 || get_float_attr(refo, s_accel, &raccel) < 0) {
-        goto done;
+    u_ref = z_u = z_r = psi_target = beta = rpsi = rrate = raccel = 0.0;
+    if (started &&
+        (get_float_attr(ap, s_u_ref, &u_ref) < 0 || get_float_attr(ap, s_z_u, &z_u) < 0 ||
+         get_float_attr(ap, s_z_r, &z_r) < 0 ||
+         get_float_attr(ap, s_psi_target, &psi_target) < 0 ||
+         get_float_attr(ap, s_beta, &beta) < 0 || get_float_attr(refo, s_psi, &rpsi) < 0 ||
+         get_float_attr(refo, s_rate, &rrate) < 0 || get_float_attr(refo, s_accel, &raccel) < 0)) {
+        goto defer;
+    }
+    if (get_float_attr(refo, s_k1, &ref_k1) < 0 || get_float_attr(refo, s_k2, &ref_k2) < 0 ||
+        get_float_attr(refo, s_k3, &ref_k3) < 0 ||
+        get_float_attr(refo, s_accel_max, &ref_amax) < 0 ||
+        get_float_attr(refo, s_omega, &ref_omega) < 0) {
+        goto defer;
     }
     {
         double hyp;
@@ -666,8 +686,8 @@ static PyObject *usv_autopilot(PyObject *self, PyObject *const *args, Py_ssize_t
     }
     rate_max = py_min(k[P_YAW_RATE_MAX], k[P_LAT_ACCEL_MAX] / py_max(u_ref, 1e-6));
     if (h > 0.0) {
-        double k1 = k[P_REF_K1], k2 = k[P_REF_K2], k3 = k[P_REF_K3], amax = k[P_REF_AMAX];
-        double x = h * k[P_REF_OMEGA], hs, n_sub;
+        double k1 = ref_k1, k2 = ref_k2, k3 = ref_k3, amax = ref_amax;
+        double x = h * ref_omega, hs, n_sub;
         long long j, n;
         if (x <= REF_MAX_SUBSTEP) {
             n_sub = 1.0;
@@ -759,15 +779,19 @@ static PyObject *usv_autopilot(PyObject *self, PyObject *const *args, Py_ssize_t
         }
     }
 
-    /* commit */
+    /* commit (the result made first: nothing written if that fails) */
+    res = Py_BuildValue("(dd)", c1, c2);
+    if (res == NULL) {
+        goto done;
+    }
     if (PyObject_SetAttr(ap, s_started, Py_True) < 0 || set_float_attr(ap, s_u_ref, u_ref) < 0 ||
         set_float_attr(ap, s_z_u, z_u) < 0 || set_float_attr(ap, s_z_r, z_r) < 0 ||
         set_float_attr(ap, s_psi_target, psi_target) < 0 || set_float_attr(ap, s_beta, beta) < 0 ||
         set_float_attr(refo, s_psi, rpsi) < 0 || set_float_attr(refo, s_rate, rrate) < 0 ||
         set_float_attr(refo, s_accel, raccel) < 0) {
+        Py_CLEAR(res);
         goto done;
     }
-    res = Py_BuildValue("(dd)", c1, c2);
     goto done;
 defer:
     res = Py_None;
@@ -842,8 +866,13 @@ PyMODINIT_FUNC PyInit__native(void)
     s_psi = PyUnicode_InternFromString("psi");
     s_rate = PyUnicode_InternFromString("rate");
     s_accel = PyUnicode_InternFromString("accel");
+    s_k1 = PyUnicode_InternFromString("_k1");
+    s_k2 = PyUnicode_InternFromString("_k2");
+    s_k3 = PyUnicode_InternFromString("_k3");
+    s_accel_max = PyUnicode_InternFromString("accel_max");
+    s_omega = PyUnicode_InternFromString("omega");
     if (!s_started || !s_u_ref || !s_z_u || !s_z_r || !s_psi_target || !s_beta || !s_psi ||
-        !s_rate || !s_accel) {
+        !s_rate || !s_accel || !s_k1 || !s_k2 || !s_k3 || !s_accel_max || !s_omega) {
         return NULL;
     }
     /* each kernel's number of constants: the Python side checks its arrays against it */

@@ -513,3 +513,66 @@ def test_a_subclass_or_replaced_gains_keep_the_python_numbers() -> None:
     assert _autopilot_state(fast) == _autopilot_state(slow)
     assert differed > 0  # the new gains took effect (a stale copy would not)
     assert fast._u_ref < unchanged._u_ref  # the lower acceleration limit
+
+
+def test_the_usv_autopilot_state_of_another_kind_gets_python_semantics() -> None:
+    # State attributes that are not floats: read only where the Python method reads
+    # them (a not-started autopilot overwrites them first), and where it does, its
+    # own exception with its own partial writes (a review's reproducers).
+    from decimal import Decimal
+
+    state = VehicleState(np.zeros(3), np.array([1.0, 0.2, 0.0]), 0.3, 0.01)
+    sp = Command.from_velocity(0.0, np.array([1.0, 0.5, 0.0]))
+    fast, slow = _autopilot_pair("otter")
+    for ap in (fast, slow):
+        ap._beta = None  # type: ignore[assignment]
+        ap.reset()
+    assert np.array_equal(fast.command(0.0, 0.05, state, sp), slow.command(0.0, 0.05, state, sp))
+    assert _autopilot_state(fast) == _autopilot_state(slow)
+    for bad in (None, Decimal("0.1")):
+        fast, slow = _autopilot_pair("otter")
+        for ap in (fast, slow):
+            ap.command(0.0, 0.05, state, sp)
+            ap._z_u = bad  # type: ignore[assignment]
+        with pytest.raises(TypeError):
+            slow.command(0.0, 0.05, state, sp)
+        with pytest.raises(TypeError):
+            fast.command(0.0, 0.05, state, sp)
+        assert _autopilot_state(fast) == _autopilot_state(slow)
+    # a numpy float heading: Python's arithmetic on it (the kernel declines)
+    fast, slow = _autopilot_pair("otter")
+    state64 = VehicleState.unchecked(state.position, state.velocity, np.float64(0.3), 0.01)
+    for _ in range(3):
+        assert np.array_equal(
+            fast.command(0.0, 0.05, state64, sp), slow.command(0.0, 0.05, state64, sp)
+        )
+    assert _autopilot_state(fast) == _autopilot_state(slow)
+
+
+def test_the_usv_autopilot_reads_its_reference_model_as_it_is_now() -> None:
+    # The reference model's limits changed after the first call, or the model
+    # replaced by a subclass with its own step: the numbers stay Python's.
+    from flexfollow.vehicles.reference import HeadingReference
+
+    state = VehicleState(np.zeros(3), np.array([1.0, 0.0, 0.0]), 0.0, 0.0)
+    sp = Command.from_velocity(0.0, np.array([0.0, 1.5, 0.0]))
+    fast, slow = _autopilot_pair("otter")
+    for ap in (fast, slow):
+        ap.command(0.0, 0.1, state, sp)
+        ap._ref.accel_max = 0.01
+        ap._ref.omega = 3.0 * ap._ref.omega
+    for _ in range(20):
+        assert np.array_equal(fast.command(0.0, 0.1, state, sp), slow.command(0.0, 0.1, state, sp))
+    assert _autopilot_state(fast) == _autopilot_state(slow)
+    assert abs(fast._ref.accel) <= 0.01
+
+    class Frozen(HeadingReference):
+        def step(self, target: float, h: float, rate_max: float) -> None:
+            return None  # never moves
+
+    fast, slow = _autopilot_pair("otter")
+    for ap in (fast, slow):
+        ap._ref = Frozen(1.0)
+    for _ in range(5):
+        assert np.array_equal(fast.command(0.0, 0.1, state, sp), slow.command(0.0, 0.1, state, sp))
+    assert fast._ref.psi == 0.0 and _autopilot_state(fast) == _autopilot_state(slow)

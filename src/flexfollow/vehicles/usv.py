@@ -741,7 +741,7 @@ class USVAutopilot:
 
     def _constants(self) -> FloatArray:
         """What the compiled command reads (``_native.c``, ``usv_autopilot``), in its order."""
-        p, g, ref = self.params, self.gains, self._ref
+        p, g = self.params, self.gains
         lo, hi = self._u_lo, self._u_hi
         k = (
             g.stop_speed, self._speed_top, g.speed_time_constant, g.accel_max, p.m11, p.X_u,
@@ -750,7 +750,6 @@ class USVAutopilot:
             self._kd_r, self._ki_r, self._zr_max, 1.0 if self._twin else 0.0, p.prop_arm,
             self._t_lo, self._t_hi, p.k_ahead, p.k_astern, self._tx_lo, self._tx_hi, lo[0],
             lo[1], hi[0], hi[1], g.crab_time_constant, g.course_speed, g.crab_max,
-            ref._k1, ref._k2, ref._k3, ref.accel_max, ref.omega,
         )  # fmt: skip
         return np.array(k, dtype=np.float64)
 
@@ -758,7 +757,9 @@ class USVAutopilot:
         """Actuator command ``u`` for the next step of length ``dt`` [s] (compiled
         where it was built: the same numbers as :meth:`_command`, which runs
         wherever the kernel declines a call)."""
-        if self._kernel is not None:
+        # the kernel steps the reference model as HeadingReference.step does, reading
+        # its constants at every call; another class of reference is Python's
+        if self._kernel is not None and type(self._ref) is HeadingReference:
             of = self._kernel_of  # the constants follow a replaced params or gains
             if of is None or of[0] is not self.params or of[1] is not self.gains:
                 self._kernel_k = self._constants()
