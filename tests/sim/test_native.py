@@ -43,6 +43,26 @@ def _pair(kind: str) -> tuple[integrate.Stepper, integrate.Stepper]:
     return stepper(model, native=True), stepper(model, native=False)  # type: ignore[arg-type]
 
 
+def _both_raise(exc: type[BaseException], fast: object, slow: object, *args: object) -> None:
+    """The Python step (or method) ``slow`` raises ``exc`` on ``args``, and so does
+    the compiled ``fast``."""
+    for fn in (slow, fast):
+        with pytest.raises(exc):
+            fn(*args)  # type: ignore[operator]
+
+
+def _agree(fast: object, slow: object, *args: object) -> None:
+    """``fast`` gives ``slow``'s numbers on ``args`` (NaN where it has NaN), or
+    raises the exception type ``slow`` raises."""
+    try:
+        expected = slow(*args)  # type: ignore[operator]
+    except (ArithmeticError, ValueError, TypeError) as exc:
+        with pytest.raises(type(exc)):
+            fast(*args)  # type: ignore[operator]
+    else:
+        assert np.array_equal(fast(*args), expected, equal_nan=True)  # type: ignore[operator]
+
+
 def _wide_case(
     model: object, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, Environment]:
@@ -131,13 +151,7 @@ def test_non_finite_states_give_the_same_numbers_or_the_same_exception(kind: str
         for bad in (math.inf, -math.inf, math.nan, 1e300):
             x = base.copy()
             x[i] = bad
-            try:
-                expected = slow(0.0, x, u, CALM, 0.05)
-            except (ArithmeticError, ValueError) as exc:
-                with pytest.raises(type(exc)):
-                    fast(0.0, x, u, CALM, 0.05)
-            else:
-                assert np.array_equal(fast(0.0, x, u, CALM, 0.05), expected, equal_nan=True)
+            _agree(fast, slow, 0.0, x, u, CALM, 0.05)
 
 
 def test_an_underflowing_yaw_rate_raises_as_in_python() -> None:
@@ -152,15 +166,16 @@ def test_an_underflowing_yaw_rate_raises_as_in_python() -> None:
     x[5] = 1e-162
     x[4] = 0.5 * 100.0 * x[5]
     u = np.array([10.0, 10.0])
-    with pytest.raises(ZeroDivisionError):
-        slow(0.0, x, u, CALM, 0.05)
-    with pytest.raises(ZeroDivisionError):
-        fast(0.0, x, u, CALM, 0.05)
+    _both_raise(ZeroDivisionError, fast, slow, 0.0, x, u, CALM, 0.05)
 
 
-def test_arguments_the_kernel_does_not_take_are_stepped_in_python() -> None:
-    # Integer, strided or wrongly sized arrays and a non-float64 environment:
-    # the kernel declines, and the step is the Python one (same numbers, or its error).
+def test_arguments_the_kernel_does_not_take_get_python_semantics() -> None:
+    # Integer, strided, wrongly sized or (1, 8) arrays, a non-float64 environment,
+    # dt as float32 (Python computes in float32 under NumPy 2) or Decimal (Python
+    # raises): the kernel declines, and the step is the Python one (the same
+    # numbers and dtype, or its error).
+    from decimal import Decimal
+
     model = _model("otter")
     fast, slow = _pair("otter")
     x = model.initial_state(np.zeros(3), 0.4, 1.5)  # type: ignore[attr-defined]
@@ -170,8 +185,11 @@ def test_arguments_the_kernel_does_not_take_are_stepped_in_python() -> None:
     strided[:] = x
     for args in ((x, u, env), (strided, u, CALM), (x, np.array([40, 30]), CALM)):
         assert np.array_equal(fast(0.0, *args, 0.05), slow(0.0, *args, 0.05))
-    with pytest.raises(ValueError):  # a state of the wrong size: Python's own error
-        fast(0.0, np.zeros(5), u, CALM, 0.05)
+    a, b = fast(0.0, x, u, CALM, np.float32(0.05)), slow(0.0, x, u, CALM, np.float32(0.05))  # type: ignore[arg-type]
+    assert a.dtype == b.dtype and np.array_equal(a, b)
+    _both_raise(TypeError, fast, slow, 0.0, x, u, CALM, Decimal("0.05"))
+    _both_raise(ValueError, fast, slow, 0.0, x.reshape(1, 8), u, CALM, 0.05)
+    _both_raise(ValueError, fast, slow, 0.0, np.zeros(5), u, CALM, 0.05)  # wrong size
     kernel = compiled.native.usv_rk4  # type: ignore[union-attr]
     with pytest.raises(TypeError, match="takes 8 arguments"):
         kernel(x, u)
@@ -248,13 +266,7 @@ def test_parameter_sets_far_from_the_shipped_ones_match_too(kind: str) -> None:
         fast, slow = stepper(model, native=True), stepper(model, native=False)  # type: ignore[arg-type]
         for _ in range(50):
             x, u, env = _wide_case(model, rng)
-            try:
-                expected = slow(0.0, x, u, env, 0.05)
-            except (ArithmeticError, ValueError) as exc:
-                with pytest.raises(type(exc)):
-                    fast(0.0, x, u, env, 0.05)
-                continue
-            assert np.array_equal(fast(0.0, x, u, env, 0.05), expected, equal_nan=True)
+            _agree(fast, slow, 0.0, x, u, env, 0.05)
 
 
 def test_the_multirotor_envelope_with_a_subnormal_square_limit() -> None:
@@ -280,32 +292,7 @@ def test_a_simple_marine_vessel_at_rest_and_one_overflowing_flow_term() -> None:
     x = _model("otter").initial_state(np.zeros(3), 0.0, 1.0)  # type: ignore[attr-defined]
     x[4], x[5] = 1e103, 2e103  # w1 = v − h r < 0 < w2 = v + h r, w2³ overflows
     u = np.array([10.0, 10.0])
-    with pytest.raises(OverflowError):
-        slow(0.0, x, u, CALM, 0.05)
-    with pytest.raises(OverflowError):
-        fast(0.0, x, u, CALM, 0.05)
-
-
-def test_arguments_of_another_type_or_shape_get_python_semantics() -> None:
-    # dt as float32 (Python computes in float32 under NumPy 2) or Decimal (Python
-    # raises), a (1, 8) state (Python's unpacking raises): the kernel declines.
-    from decimal import Decimal
-
-    model = _model("otter")
-    fast, slow = _pair("otter")
-    x = model.initial_state(np.zeros(3), 0.4, 1.5)  # type: ignore[attr-defined]
-    u = np.array([40.0, 30.0])
-    a, b = fast(0.0, x, u, CALM, np.float32(0.05)), slow(0.0, x, u, CALM, np.float32(0.05))  # type: ignore[arg-type]
-    assert a.dtype == b.dtype and np.array_equal(a, b)
-    for bad_dt in (Decimal("0.05"),):
-        with pytest.raises(TypeError):
-            slow(0.0, x, u, CALM, bad_dt)  # type: ignore[arg-type]
-        with pytest.raises(TypeError):
-            fast(0.0, x, u, CALM, bad_dt)  # type: ignore[arg-type]
-    with pytest.raises(ValueError):
-        slow(0.0, x.reshape(1, 8), u, CALM, 0.05)
-    with pytest.raises(ValueError):
-        fast(0.0, x.reshape(1, 8), u, CALM, 0.05)
+    _both_raise(OverflowError, fast, slow, 0.0, x, u, CALM, 0.05)
 
 
 def test_an_output_overlapping_the_inputs_gets_the_right_numbers() -> None:
@@ -478,13 +465,7 @@ def test_the_usv_autopilot_defers_where_python_raises_or_gets_no_floats() -> Non
     assert _autopilot_state(fast) == _autopilot_state(slow)
     # an unchecked state beyond the physical range: Python's own exception, or numbers
     huge = VehicleState.unchecked(np.zeros(3), np.array([1e308, 1e308, 0.0]), 1e308, 0.0)
-    try:
-        expected = slow.command(0.0, 0.05, huge, sp)
-    except (ArithmeticError, ValueError) as exc:
-        with pytest.raises(type(exc)):
-            fast.command(0.0, 0.05, huge, sp)
-    else:
-        assert np.array_equal(fast.command(0.0, 0.05, huge, sp), expected, equal_nan=True)
+    _agree(fast.command, slow.command, 0.0, 0.05, huge, sp)
     with pytest.raises(TypeError, match="takes 10 arguments"):
         fast._kernel()  # type: ignore[misc]
 
@@ -534,10 +515,7 @@ def test_the_usv_autopilot_state_of_another_kind_gets_python_semantics() -> None
         for ap in (fast, slow):
             ap.command(0.0, 0.05, state, sp)
             ap._z_u = bad  # type: ignore[assignment]
-        with pytest.raises(TypeError):
-            slow.command(0.0, 0.05, state, sp)
-        with pytest.raises(TypeError):
-            fast.command(0.0, 0.05, state, sp)
+        _both_raise(TypeError, fast.command, slow.command, 0.0, 0.05, state, sp)
         assert _autopilot_state(fast) == _autopilot_state(slow)
     # a numpy float heading: Python's arithmetic on it (the kernel declines)
     fast, slow = _autopilot_pair("otter")
