@@ -14,4 +14,4 @@ echo "== ruff"
 echo "== mypy (strict, src/flexfollow)"
 .venv/bin/mypy
 echo "== pytest"
-FLEXFOLLOW_REQUIRE_NATIVE=1 .venv/bin/python -m pytest -q "$@"
+.venv/bin/python -m pytest -q "$@"

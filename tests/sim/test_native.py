@@ -21,7 +21,7 @@ from flexfollow.vehicles.multirotor import MultirotorModel
 from flexfollow.vehicles.usv import USVAutopilot, USVModel, otter
 
 BUILT = compiled.native is not None
-if os.environ.get("FLEXFOLLOW_REQUIRE_NATIVE") == "1" and not BUILT:  # scripts/test.sh
+if os.environ.get("FLEXFOLLOW_REQUIRE_NATIVE") == "1" and not BUILT:  # .ci/run sets it
     raise RuntimeError(
         "flexfollow._native was not built: the install found no C compiler "
         "(unset FLEXFOLLOW_REQUIRE_NATIVE to test the Python steps alone)"
