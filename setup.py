@@ -2,7 +2,8 @@
 
 Everything else is configured in pyproject.toml. The extension is optional: where
 no C compiler is found the package installs without it and steps every model in
-Python (the same numbers, slower; ``flexfollow.sim.integrate.NATIVE`` says which).
+Python (the same numbers, slower; ``flexfollow.compiled.ENABLED`` and ``STATUS`` say
+which, as does ``flexfollow --version``).
 Floating-point contraction (fused multiply-add) is turned off and the C library's
 functions are called as CPython calls them, so that each compiled step rounds exactly
 as the Python step does (src/flexfollow/_native.c; a compiler that cannot promise

@@ -120,6 +120,21 @@ def test_version_says_whether_the_compiled_kernels_are_on(monkeypatch: pytest.Mo
     assert "not built (no C compiler)" in runner.invoke(app, ["--version"]).output
 
 
+@pytest.mark.parametrize("on", [True, False])
+def test_metrics_json_records_whether_the_kernels_ran(
+    on: bool, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from flexfollow import compiled
+
+    monkeypatch.setattr(compiled, "ENABLED", on)
+    res = runner.invoke(
+        app, ["run", "fig6_side_by_side", "--out", str(tmp_path), "--no-mcap",
+              "--set", "scenario.duration_s=20"],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert json.loads((tmp_path / "metrics.json").read_text())["compiled_kernels"] is on
+
+
 def test_run_options_window_output_rate_start_and_piped_progress(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

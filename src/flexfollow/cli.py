@@ -42,7 +42,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from flexfollow import __version__, defaults, metrics
+from flexfollow import __version__, compiled, defaults, metrics
 from flexfollow.jobs import Helper, Job, run_jobs, split
 from flexfollow.scenario import Scenario, ScenarioError, build_world, load
 from flexfollow.scenario.stability import (
@@ -679,6 +679,8 @@ def _run_variants(
         "scenario": scenario.scenario.name,
         "seed": scenario.scenario.seed,
         "flexfollow": __version__,
+        # the same numbers either way; the recorded wall times are not comparable
+        "compiled_kernels": compiled.ENABLED,
         "variants": all_metrics,
     }
     (out / "metrics.json").write_text(json.dumps(document, indent=2, allow_nan=False) + "\n")

@@ -8,10 +8,10 @@ below the model uncertainty at these step sizes, and it needs no Jacobian.
 
 Each built-in model's step also exists compiled (``flexfollow._native``, built
 from ``_native.c`` at install where a C compiler is found): the same operations
-in the same order, so the same numbers to the last bit, in about a tenth of the
-time (the README's Performance section). :func:`stepper` uses it where it was
-built (:data:`flexfollow.compiled.ENABLED`); ``FLEXFOLLOW_NATIVE=0`` in the
-environment turns it off.
+in the same order, so the same numbers to the last bit, an Otter's step in
+about a thirteenth of the time (the README's Performance section).
+:func:`stepper` uses it where it was built (:data:`flexfollow.compiled.ENABLED`);
+``FLEXFOLLOW_NATIVE=0`` in the environment turns it off.
 """
 
 from __future__ import annotations
