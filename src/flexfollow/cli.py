@@ -386,7 +386,7 @@ def _follower_metrics(
 FIGURE_COST_S = {"summary": 0.27, "error": 0.15, "formation": 0.21, "tracks": 0.2, "tow": 0.2}
 """Drawing time of each figure [s], measured on a 10-minute Otter pair on the 2-core
 reference machine (:mod:`flexfollow.jobs` splits the work by these estimates)."""
-LOG_COST_S = {"timeseries.csv": 8e-6, "tow.csv": 8e-6, "run.mcap": 1.1e-5}
+LOG_COST_S = {"timeseries.csv": 8e-6, "tow.csv": 8e-6, "run.mcap": 4e-6}
 """Writing time per recorded sample and vehicle of each log [s] (measured as above)."""
 
 

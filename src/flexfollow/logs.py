@@ -55,8 +55,12 @@ MCAP (:func:`write_mcap`)
     Encoding: the three message types have a fixed CDR layout per body (a
     stamp, constant frame strings, then float64s), so each topic's whole
     series is encoded at once with numpy (``_FixedLayout``); the bytes are
-    those of the reference encoder, ``mcap_ros2`` (tested). Chunks are
-    zstd-compressed.
+    those of the reference encoder, ``mcap_ros2`` (tested). The file is
+    written by :class:`flexfollow._mcap.BulkWriter`, which builds every
+    message record of a block with numpy and writes the bytes the ``mcap``
+    package's writer writes for the same messages (tested): chunks of
+    :data:`MCAP_CHUNK_BYTES`, zstd-compressed, indexed, with statistics and
+    a summary.
 """
 
 from __future__ import annotations
@@ -69,10 +73,9 @@ from pathlib import Path
 
 import numpy as np
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType
-from mcap.writer import Writer as McapWriter
 
 from flexfollow import __version__
+from flexfollow._mcap import BulkWriter, Stream
 from flexfollow.geometry import ned_to_enu
 from flexfollow.guidance import Phase
 from flexfollow.sim.world import SimResult, VehicleTrack
@@ -294,6 +297,10 @@ def _body_velocity_flu(velocity_ned: np.ndarray, heading: np.ndarray) -> np.ndar
 _MCAP_BLOCK = 5_000
 """Samples encoded at a time by :func:`write_mcap` (bounds its memory)."""
 
+MCAP_CHUNK_BYTES = 4 * 1024 * 1024
+"""Uncompressed bytes after which :func:`write_mcap` closes a chunk (each chunk is
+zstd-compressed and indexed; readers seek by chunk)."""
+
 _CDR_LE = b"\x00\x01\x00\x00"
 """CDR encapsulation header: plain CDR, little-endian (what ROS 2 writes)."""
 
@@ -403,7 +410,7 @@ def write_mcap(
         raise ValueError(f"write_mcap: stamps beyond 2038 do not fit ROS 2 Time (sec {sec[-1]})")
     ros = ros_names(result.names)
     with out.open("wb") as f:
-        writer = McapWriter(f, chunk_size=4 * 1024 * 1024, compression=CompressionType.ZSTD)
+        writer = BulkWriter(f, chunk_size=MCAP_CHUNK_BYTES)
         writer.start(profile="ros2", library=f"flexfollow/{__version__}")
         schemas = {
             name: writer.register_schema(name, SchemaEncoding.ROS2, text.encode())
@@ -427,10 +434,9 @@ def write_mcap(
         # Encoded a block of samples at a time (memory stays bounded), the
         # bodies' messages interleaved in time order (readers prefer it).
         channels: dict[str, int] = {}
-        add = writer.add_message
         for a in range(0, steps.size, _MCAP_BLOCK):
             b = min(a + _MCAP_BLOCK, steps.size)
-            streams: list[tuple[int, bytes, int, list[bool]]] = []
+            streams: list[Stream] = []
             for track in result.tracks:
                 streams_of = _body_streams(track, steps[a:b], ros[track.name])
                 for topic, schema, layout, values, which in streams_of:
@@ -439,12 +445,10 @@ def write_mcap(
                             topic, MessageEncoding.CDR, schemas[schema]
                         )
                     data = layout.encode(sec[a:b], nanosec[a:b], values)
-                    streams.append((channels[topic], data, layout.size, which.tolist()))
-            for j, ns in enumerate(times_ns[a:b].tolist()):
-                for channel, data, size, keep in streams:
-                    if keep[j]:
-                        add(channel, ns, data[j * size : (j + 1) * size], ns)
-        writer.finish()  # type: ignore[no-untyped-call]
+                    rows = np.frombuffer(data, dtype=np.uint8).reshape(b - a, layout.size)
+                    streams.append(Stream(channels[topic], rows, which))
+            writer.add_block(times_ns[a:b], streams)
+        writer.finish()
     return out
 
 
