@@ -91,8 +91,9 @@ position_ned_m = [-63.0, -20.0, 0.0]
 
 def command_run(repeat: int) -> float:
     """Wall time [s] of the command a user types, ``flexfollow run otter_pair.toml``:
-    a fresh interpreter, its imports, loading and checking the file, the
-    simulation and every output (median of ``repeat``).
+    a fresh interpreter running the console script's entry point
+    (``flexfollow._command.main``), its imports, loading and checking the file,
+    the simulation, every output and the exit (median of ``repeat``).
 
     Twice, alternating: with the package's bytecode cached, as Python runs an
     installed package (``pip install`` compiles it; an editable install is
@@ -116,7 +117,7 @@ def command_run(repeat: int) -> float:
         compiled.pop("PYTHONPYCACHEPREFIX", None)
 
         def once(env: dict[str, str], k: int) -> float:
-            cmd = [sys.executable, "-c", "from flexfollow.cli import main; main()", "run",
+            cmd = [sys.executable, "-c", "from flexfollow._command import main; main()", "run",
                    str(scenario), "--out", str(Path(tmp) / f"out{k}")]  # fmt: skip
             t0 = time.perf_counter()
             subprocess.run(cmd, check=True, capture_output=True, env=env)

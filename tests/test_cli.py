@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -415,6 +417,69 @@ def test_the_command_without_the_full_install_says_so_in_one_line() -> None:
     code = code.replace("'typer'", "'flexfollow.metrics'")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert res.returncode == 1 and "Traceback" in res.stderr
+
+
+def _entry(*args: str, code: str = "") -> subprocess.CompletedProcess[str]:
+    """The console script's entry point in a new interpreter (``code`` runs first)."""
+    prog = (
+        f"{code}; from flexfollow._command import main; main()"
+        if code
+        else ("from flexfollow._command import main; main()")
+    )
+    return subprocess.run(
+        [sys.executable, "-c", prog, *args], capture_output=True, text=True, timeout=120
+    )
+
+
+def test_the_entry_point_leaves_with_the_command_s_status_and_everything_written(
+    tmp_path: Path,
+) -> None:
+    """The console script skips the interpreter's teardown (``_command.leave``): the
+    status, the printed lines, the files and the atexit functions must all survive."""
+    marker = tmp_path / "atexit.txt"
+    at_exit = (
+        f"import atexit, pathlib; atexit.register(pathlib.Path({str(marker)!r}).write_text, 'ran')"
+    )
+    fig5 = str(shipped_scenarios()["fig5_reference_changes.toml"])
+    res = _entry("validate", fig5, code=at_exit)
+    assert res.returncode == 0, res.stderr
+    assert "ok" in res.stdout.lower()
+    assert marker.read_text() == "ran"
+    res = _entry("validate", str(tmp_path / "missing.toml"))
+    assert res.returncode == 2 and "no scenario file" in res.stderr
+    # a run's outputs are complete when the process has gone
+    out = tmp_path / "out"
+    res = _entry("run", fig5, "--out", str(out), "--set", "scenario.duration_s=30")
+    assert res.returncode == 0, res.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics and (out / "timeseries.csv").read_text().endswith("\n")
+    # SystemExit with a message: printed, status 1, as Python itself does
+    res = _entry(code="import sys, flexfollow.cli as c; c.main = lambda: sys.exit('bye')")
+    assert res.returncode == 1 and res.stderr.strip() == "bye"
+
+
+@pytest.mark.parametrize("alive", ["threading", "multiprocessing"])
+def test_the_entry_point_exits_normally_while_a_thread_or_child_lives(
+    alive: str, tmp_path: Path
+) -> None:
+    """A thread or child still running is waited for, as a normal exit does: what
+    it writes after the command has ended is there once the process has gone."""
+    marker = tmp_path / "late.txt"
+    late = f"lambda: (time.sleep(0.5), pathlib.Path({str(marker)!r}).write_text('late'))"
+    start = (
+        f"threading.Thread(target={late}).start()"
+        if alive == "threading"
+        # the child lets go of the pipes, so only the exit can wait for it
+        else "multiprocessing.get_context('fork').Process(target=lambda: (os.close(1), "
+        f"os.close(2), ({late})())).start()"
+    )
+    code = (
+        f"import {alive}, os, pathlib, time; {start}; "
+        "import flexfollow.cli as c; c.main = lambda: print('done')"
+    )
+    res = _entry(code=code)
+    assert res.returncode == 0 and res.stdout.strip() == "done", res.stderr
+    assert marker.read_text() == "late"
 
 
 def test_the_last_second_the_logs_can_stamp_is_accepted_and_the_next_is_not(

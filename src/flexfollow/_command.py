@@ -5,7 +5,11 @@ command says so in one line instead of a traceback."""
 
 from __future__ import annotations
 
+import atexit
+import contextlib
+import os
 import sys
+import threading
 
 COMMAND_LINE_NEEDS = frozenset({"typer", "click", "rich", "pydantic", "pydantic_core"})
 """The full install's modules (pyproject.toml) that loading the command line
@@ -15,7 +19,8 @@ use them, after these, so a core-only install meets these first."""
 
 def main() -> None:
     """Run :func:`flexfollow.cli.main`, or exit with status 2 and one line on stderr
-    when a dependency of the command line is missing."""
+    when a dependency of the command line is missing. A command that ends
+    normally leaves by :func:`leave`."""
     try:
         from flexfollow.cli import main as command
     except ModuleNotFoundError as exc:
@@ -28,4 +33,37 @@ def main() -> None:
             "pip install -c constraints.txt . (the library alone needs only numpy)\n"
         )
         raise SystemExit(2) from None
-    command()
+    try:
+        command()
+    except SystemExit as exc:
+        leave(exc.code)
+    leave(0)
+
+
+def leave(code: object) -> None:
+    """Exit with ``code`` (as ``SystemExit(code)`` would: None is 0, another non-int
+    is printed to stderr and is 1) without the interpreter's teardown.
+
+    Freeing every module and object at exit costs a command ~0.05-0.1 s (measured
+    on ``flexfollow run`` of the Otter pair); the process's memory goes back at
+    once anyway. What a normal exit does that matters still happens: the
+    ``atexit`` functions (temporary folders, logging) run and stdout and stderr
+    are flushed. While another thread or a child process is alive the normal
+    exit runs instead, which waits for them as Python does."""
+    if isinstance(code, bool) or not isinstance(code, int):
+        if code is not None:
+            print(code, file=sys.stderr)
+        code = 0 if code is None else 1
+    if threading.active_count() > 1 or _children():
+        raise SystemExit(code)
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):  # a closed pipe: nothing left to say
+            stream.flush()
+    os._exit(code)
+
+
+def _children() -> bool:
+    """Whether a process started by :mod:`multiprocessing` is still alive."""
+    mp = sys.modules.get("multiprocessing")
+    return bool(mp is not None and mp.active_children())
