@@ -9,6 +9,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
+from flexfollow import _mcap
 from flexfollow._mcap import BulkWriter, Stream
 
 
@@ -69,8 +70,10 @@ def _bulk(blocks: list, chunk_size: int, n_streams: int) -> bytes:
 
 
 @pytest.mark.parametrize("seed", range(40))
-def test_same_bytes_as_the_reference_writer(seed: int) -> None:
+def test_same_bytes_as_the_reference_writer(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
     rng = np.random.default_rng(seed)
+    if seed % 3 == 0:  # rows built a few at a time
+        monkeypatch.setattr(_mcap, "_ROWS_BYTES", int(rng.integers(1, 3000)))
     n_streams = int(rng.choice([1, 2, 5, 70]))  # 70: more streams than bits in an int64
     blocks = _case(rng, n_streams, int(rng.integers(0, 6)))
     # tiny chunks cut inside a time step, inside the schema records, or never

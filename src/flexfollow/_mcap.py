@@ -4,10 +4,11 @@ The ``mcap`` package's :class:`mcap.writer.Writer` handles one message per call
 in Python (about 20 µs each: a 10-minute pair's 30 000 messages took 0.2 s,
 more than anything else its log costs). :class:`BulkWriter` writes the same
 file from arrays: every message record of a block is built by numpy (a
-structured array per run of time steps whose set of streams is the same), the
-chunks are cut where that writer cuts them (once a record takes the chunk
-past ``chunk_size`` bytes), and each chunk's message indexes, the statistics
-and the summary come out as it writes them. The file is byte for byte the one
+structured array of every stream's record side by side per time step, the
+records not kept masked out), the chunks are cut where that writer cuts them
+(once a record takes the chunk past ``chunk_size`` bytes), and each chunk's
+message indexes, the statistics and the summary come out as it writes them.
+The file is byte for byte the one
 ``Writer(stream, chunk_size=…, compression=CompressionType.ZSTD)`` writes for
 the same calls (tested); the records other than messages and message indexes
 (a handful per file) are that package's own record classes.
@@ -21,7 +22,6 @@ statistics, chunk, attachment and metadata indexes and the summary offsets).
 
 from __future__ import annotations
 
-import itertools
 import struct
 import zlib
 from collections.abc import Mapping, Sequence
@@ -53,6 +53,9 @@ u32, log time u64, publish time u64."""
 
 _RECORD_HEAD = 9
 """Bytes of every record's opcode (u8) and length (u64)."""
+
+_ROWS_BYTES = 8 * 1024 * 1024
+"""Bytes of message rows :meth:`BulkWriter.add_block` builds at a time (its memory)."""
 
 
 def _bytes(record: object) -> bytes:
@@ -256,37 +259,31 @@ class BulkWriter:
 
     @staticmethod
     def _block_bytes(times_ns: np.ndarray, streams: Sequence[Stream], keep: np.ndarray) -> bytes:
-        """The message records of a block, in order: one structured array per run
-        of consecutive steps that keep the same streams."""
-        n = keep.shape[0]
-        cuts = np.flatnonzero(np.any(keep[1:] != keep[:-1], axis=1)) + 1
-        bounds = [0, *cuts.tolist(), n]
+        """The message records of a block, in order (step by step, each step's
+        streams in order): every stream's record of every step side by side in
+        one structured row per step, then the bytes of the records kept picked
+        out row by row (a boolean mask; rows a few MiB at a time)."""
+        formats = [_record_dtype(s.size) for s in streams]
+        sizes = [f.itemsize for f in formats]
+        offsets = np.cumsum([0, *sizes]).tolist()
+        row = np.dtype(
+            {
+                "names": [f"r{i}" for i in range(len(streams))],
+                "formats": formats,
+                "offsets": offsets[:-1],
+                "itemsize": offsets[-1],
+            }
+        )
+        # which stream each byte of a row belongs to
+        owner = np.repeat(np.arange(len(streams)), sizes)
         times = np.asarray(times_ns, dtype="<u8")
+        n = keep.shape[0]
+        per = max(1, _ROWS_BYTES // max(1, row.itemsize))
         out: list[bytes] = []
-        dtypes: dict[bytes, tuple[np.dtype, list[int]]] = {}
-        for a, b in itertools.pairwise(bounds):
-            pattern = keep[a].tobytes()
-            if pattern not in dtypes:
-                which = np.flatnonzero(keep[a]).tolist()
-                formats = [_record_dtype(streams[i].size) for i in which]
-                offsets = np.cumsum([0] + [f.itemsize for f in formats]).tolist()
-                dtypes[pattern] = (
-                    np.dtype(
-                        {
-                            "names": [f"r{i}" for i in which],
-                            "formats": formats,
-                            "offsets": offsets[:-1],
-                            "itemsize": offsets[-1],
-                        }
-                    ),
-                    which,
-                )
-            dtype, which = dtypes[pattern]
-            if not which:
-                continue
-            rec = np.zeros(b - a, dtype=dtype)
-            for i in which:
-                s = streams[i]
+        for a in range(0, n, per):
+            b = min(n, a + per)
+            rec = np.zeros(b - a, dtype=row)
+            for i, s in enumerate(streams):
                 r = rec[f"r{i}"]
                 r["op"] = Opcode.MESSAGE
                 r["length"] = _MESSAGE_FIELDS + s.size
@@ -295,7 +292,8 @@ class BulkWriter:
                 r["publish"] = times[a:b]
                 if s.size:
                     r["data"] = np.ascontiguousarray(s.data[a:b]).view(f"V{s.size}").ravel()
-            out.append(rec.tobytes())
+            raw = rec.view(np.uint8).reshape(b - a, row.itemsize)
+            out.append(raw[keep[a:b][:, owner]].tobytes())
         return b"".join(out)
 
     def finish(self) -> None:
