@@ -419,16 +419,53 @@ def test_the_command_without_the_full_install_says_so_in_one_line() -> None:
     assert res.returncode == 1 and "Traceback" in res.stderr
 
 
-def _entry(*args: str, code: str = "") -> subprocess.CompletedProcess[str]:
+def _entry(*args: str, code: str = "", **run: Any) -> subprocess.CompletedProcess[str]:
     """The console script's entry point in a new interpreter (``code`` runs first)."""
     prog = (
         f"{code}; from flexfollow._command import main; main()"
         if code
         else ("from flexfollow._command import main; main()")
     )
-    return subprocess.run(
-        [sys.executable, "-c", prog, *args], capture_output=True, text=True, timeout=120
+    opts: dict[str, Any] = {"capture_output": True, "text": True, "timeout": 120, **run}
+    return subprocess.run([sys.executable, "-c", prog, *args], **opts)
+
+
+def _exits_with(status: str) -> str:
+    return f"import sys, flexfollow.cli as c; c.main = lambda: sys.exit({status})"
+
+
+@pytest.mark.parametrize(
+    ("status", "code"), [("True", 1), ("False", 0), ("None", 0), ("3", 3), ("2**40", 0)]
+)
+def test_the_entry_point_exits_with_the_status_python_would(status: str, code: int) -> None:
+    """bool, None and out-of-range codes mean what they mean to Python itself."""
+    res = _entry(code=_exits_with(status))
+    assert res.returncode == code and res.stderr == "", res.stderr
+
+
+def test_the_entry_point_with_stdout_or_stderr_closed_or_full(tmp_path: Path) -> None:
+    """A descriptor closed at start (``>&-``) is not an error; a flush that fails
+    is Python's: status 120 and its message, the atexit functions once."""
+    import os
+
+    fig5 = str(shipped_scenarios()["fig5_reference_changes.toml"])
+    for fd in (1, 2):
+        res = _entry("validate", fig5, preexec_fn=lambda fd=fd: os.close(fd))
+        assert res.returncode == 0, res.stderr
+    marker = tmp_path / "atexit.txt"
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    code = (
+        f"import atexit, pathlib; p = pathlib.Path({str(marker)!r}); "
+        "atexit.register(lambda: p.write_text(p.read_text() + 'x' if p.exists() else 'x')); "
+        "import flexfollow.cli as c; c.main = lambda: print('y' * 100)"
     )
+    if not Path("/dev/full").exists():
+        return  # (Linux has it) the flush that fails is tested where it exists
+    with open("/dev/full", "w") as full:
+        res = _entry(code=code, stdout=full, stderr=subprocess.PIPE, env=env, capture_output=False)
+    assert res.returncode == 120 and "No space left on device" in res.stderr
+    assert "Traceback" not in res.stderr
+    assert marker.read_text() == "x"
 
 
 def test_the_entry_point_leaves_with_the_command_s_status_and_everything_written(

@@ -103,3 +103,23 @@ def test_the_file_reads_back() -> None:
     assert summary.statistics is not None
     assert summary.statistics.message_count == len(expected)
     assert len(summary.chunk_indexes) == summary.statistics.chunk_count > 1
+
+
+def test_bad_blocks_are_refused_naming_the_field() -> None:
+    ok = np.zeros((3, 4), np.uint8)
+    keep = np.ones(3, bool)
+    with pytest.raises(ValueError, match=r"Stream\.channel"):
+        Stream(0, ok, keep)
+    with pytest.raises(ValueError, match=r"Stream\.data"):
+        Stream(1, ok.astype(np.int64), keep)
+    with pytest.raises(ValueError, match=r"Stream\.keep"):
+        Stream(1, ok, keep.astype(np.int8))  # an integer mask would pick bytes by index
+    with pytest.raises(ValueError, match=r"Stream\.keep"):
+        Stream(1, ok, keep[:2])
+    w = BulkWriter(io.BytesIO(), chunk_size=100)
+    with pytest.raises(ValueError, match="times_ns"):
+        w.add_block(np.array([0.0, 1.0, 2.0]), [Stream(1, ok, keep)])
+    with pytest.raises(ValueError, match="times_ns"):
+        w.add_block(np.array([-1, 0, 1]), [Stream(1, ok, keep)])
+    with pytest.raises(ValueError, match="channel 1 has 3 steps, the block 2"):
+        w.add_block(np.array([0, 1]), [Stream(1, ok, keep)])

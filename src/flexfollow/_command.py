@@ -6,7 +6,6 @@ command says so in one line instead of a traceback."""
 from __future__ import annotations
 
 import atexit
-import contextlib
 import os
 import sys
 import threading
@@ -41,25 +40,35 @@ def main() -> None:
 
 
 def leave(code: object) -> None:
-    """Exit with ``code`` (as ``SystemExit(code)`` would: None is 0, another non-int
-    is printed to stderr and is 1) without the interpreter's teardown.
+    """Exit with status ``code`` (None is 0) without the interpreter's teardown.
 
     Freeing every module and object at exit costs a command ~0.05-0.1 s (measured
     on ``flexfollow run`` of the Otter pair); the process's memory goes back at
-    once anyway. What a normal exit does that matters still happens: the
-    ``atexit`` functions (temporary folders, logging) run and stdout and stderr
-    are flushed. While another thread or a child process is alive the normal
-    exit runs instead, which waits for them as Python does."""
-    if isinstance(code, bool) or not isinstance(code, int):
-        if code is not None:
-            print(code, file=sys.stderr)
-        code = 0 if code is None else 1
-    if threading.active_count() > 1 or _children():
+    once anyway. What a normal exit does that matters still happens, in its
+    order: the ``atexit`` functions run (temporary folders, logging), then stdout
+    and stderr are flushed. Python's own exit runs instead wherever it would do
+    more than that: a code that is not an int in C's range (it prints a message
+    or truncates the number), another thread or a child process alive (it waits
+    for them), or a flush that fails (it reports it and exits with status 120).
+    What this skips is the closing of file objects nobody closed: the commands
+    close their own files (every output is written in a ``with`` block)."""
+    if code is None:
+        code = 0
+    if (
+        not isinstance(code, int)
+        or not -(2**31) <= code < 2**31
+        or threading.active_count() > 1
+        or _children()
+    ):
         raise SystemExit(code)
     atexit._run_exitfuncs()
     for stream in (sys.stdout, sys.stderr):
-        with contextlib.suppress(OSError, ValueError):  # a closed pipe: nothing left to say
+        if stream is None:  # started with the descriptor closed
+            continue
+        try:
             stream.flush()
+        except Exception:  # Python's exit reports it (status 120); the atexit
+            raise SystemExit(code) from None  # functions ran once (and are cleared)
     os._exit(code)
 
 

@@ -85,6 +85,22 @@ class Stream:
     __slots__ = ("channel", "data", "keep", "size")
 
     def __init__(self, channel: int, data: np.ndarray, keep: np.ndarray) -> None:
+        if isinstance(channel, bool) or not isinstance(channel, int) or not 1 <= channel < 2**16:
+            raise ValueError(f"Stream.channel must be a channel id in 1-65535, got {channel!r}")
+        if not isinstance(data, np.ndarray) or data.dtype != np.uint8 or data.ndim != 2:
+            raise ValueError(
+                f"Stream.data must be a (N, size) uint8 array, got {getattr(data, 'dtype', data)!r}"
+                f" of shape {getattr(data, 'shape', None)}"
+            )
+        if (
+            not isinstance(keep, np.ndarray)
+            or keep.dtype != np.bool_
+            or keep.shape != data.shape[:1]
+        ):
+            raise ValueError(
+                f"Stream.keep must be a ({data.shape[0]},) bool array like data's rows, got "
+                f"{getattr(keep, 'dtype', keep)!r} of shape {getattr(keep, 'shape', None)}"
+            )
         self.channel = channel
         self.data = data
         self.keep = keep
@@ -211,7 +227,20 @@ class BulkWriter:
         """The messages of ``len(times_ns)`` time steps, each step's streams in the
         order given (step j: every stream with ``keep[j]``, then step j + 1). Log
         and publish time are the step's ``times_ns``; the sequence number is 0."""
+        times_ns = np.asarray(times_ns)
+        if times_ns.ndim != 1 or times_ns.dtype.kind not in "iu":
+            raise ValueError(
+                f"add_block: times_ns must be a 1-D integer array [ns], got {times_ns.dtype} "
+                f"of shape {times_ns.shape}"
+            )
         n = int(times_ns.shape[0])
+        if n and (int(times_ns.min()) < 0 or int(times_ns.max()) >= 2**64):
+            raise ValueError("add_block: times_ns must lie in [0, 2**64) ns")
+        for s in streams:
+            if s.keep.shape[0] != n:
+                raise ValueError(
+                    f"add_block: channel {s.channel} has {s.keep.shape[0]} steps, the block {n}"
+                )
         if n == 0 or not streams:
             return
         keep = np.stack([s.keep for s in streams], axis=1)  # (n, S)

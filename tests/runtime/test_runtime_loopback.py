@@ -72,7 +72,8 @@ def _free_udp_port() -> int:
 
 
 def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-c", "from flexfollow.cli import main; main()", *args]
+    # the console script's entry point, as a user starts it
+    return [sys.executable, "-c", "from flexfollow._command import main; main()", *args]
 
 
 def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
