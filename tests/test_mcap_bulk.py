@@ -36,15 +36,20 @@ def _case(rng: np.random.Generator, n_streams: int, n_blocks: int) -> list:
     return blocks
 
 
-def _reference(blocks: list, chunk_size: int, n_streams: int) -> bytes:
-    f = io.BytesIO()
-    w = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+def _header(w: Writer | BulkWriter, n_streams: int) -> None:
+    """The same file start for both writers: schemas, metadata, channels."""
     w.start(profile="ros2", library="test/1")
     s1 = w.register_schema("a/msg/A", "ros2msg", b"float64 x")
     w.register_schema("b/msg/B", "ros2msg", b"")
     w.add_metadata("meta", {"k": "v", "ü": "ß"})
     for c in range(n_streams):
         w.register_channel(f"/t{c}", "cdr", s1)
+
+
+def _reference(blocks: list, chunk_size: int, n_streams: int) -> bytes:
+    f = io.BytesIO()
+    w = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+    _header(w, n_streams)
     for times, streams in blocks:
         for j, ns in enumerate(times.tolist()):
             for channel, data, keep in streams:
@@ -57,12 +62,7 @@ def _reference(blocks: list, chunk_size: int, n_streams: int) -> bytes:
 def _bulk(blocks: list, chunk_size: int, n_streams: int) -> bytes:
     f = io.BytesIO()
     w = BulkWriter(f, chunk_size=chunk_size)
-    w.start(profile="ros2", library="test/1")
-    s1 = w.register_schema("a/msg/A", "ros2msg", b"float64 x")
-    w.register_schema("b/msg/B", "ros2msg", b"")
-    w.add_metadata("meta", {"k": "v", "ü": "ß"})
-    for c in range(n_streams):
-        w.register_channel(f"/t{c}", "cdr", s1)
+    _header(w, n_streams)
     for times, streams in blocks:
         w.add_block(times, [Stream(c, d, k) for c, d, k in streams])
     w.finish()
