@@ -18,6 +18,7 @@ from setuptools.command.build_ext import build_ext
 UNIX_FLAGS = [
     "-O2", "-ffp-contract=off", "-fno-fast-math", "-fno-builtin-sin", "-fno-builtin-cos",
     "-fno-builtin-sincos", "-fno-builtin-pow", "-fno-builtin-atan2", "-fno-builtin-fmod",
+    "-fno-builtin-hypot", "-fno-builtin-exp",
 ]  # fmt: skip
 MSVC_FLAGS = ["/O2", "/fp:strict"]
 

@@ -37,10 +37,10 @@
 #endif
 #ifdef _MSC_VER
 /* the C library's functions, as CPython's math module calls them, not intrinsics */
-#pragma function(sin, cos, pow, atan2, fmod, ceil)
+#pragma function(sin, cos, pow, atan2, fmod, ceil, hypot, exp)
 #endif
 
-#define ABI_VERSION 3 /* flexfollow.compiled.ABI: the Python side refuses another build */
+#define ABI_VERSION 4 /* flexfollow.compiled.ABI: the Python side refuses another build */
 
 #define MAX_STATE 16
 #define MAX_CONSTANTS 64
@@ -825,6 +825,268 @@ static PyObject *simple_marine_rk4(PyObject *self, PyObject *const *args, Py_ssi
     return run_kernel(simple_marine_deriv, S_N_K, 6, 2, args, nargs, "simple_marine_rk4");
 }
 
+/* ------------------------------ turn-rate backup check (safety.py, SafetyFilter._turning) */
+
+#define TURN_MAX_GRID 512
+
+/* numpy's float64 minimum: the first unless it is not <= the second and not NaN */
+static double np_minimum(double a, double b) { return (a <= b || isnan(a)) ? a : b; }
+
+/* numpy's pairwise summation of a contiguous float64 array (np.add.reduce) */
+static double pairwise_sum(const double *a, Py_ssize_t n)
+{
+    if (n < 8) {
+        double res = 0.0;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            res += a[i];
+        }
+        return res;
+    }
+    if (n <= 128) {
+        double r[8], res;
+        Py_ssize_t i;
+        for (int j = 0; j < 8; j++) {
+            r[j] = a[j];
+        }
+        for (i = 8; i < n - (n % 8); i += 8) {
+            for (int j = 0; j < 8; j++) {
+                r[j] += a[i + j];
+            }
+        }
+        res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for (; i < n; i++) {
+            res += a[i];
+        }
+        return res;
+    }
+    Py_ssize_t n2 = n / 2;
+    n2 -= n2 % 8;
+    return pairwise_sum(a, n2) + pairwise_sum(a + n2, n - n2);
+}
+
+/* A float64 array of `ndim` dimensions (the last of `cols` elements when ndim is 2),
+ * any strides; 0 (no exception) if it is anything else. */
+static int get_strided(PyObject *obj, Py_buffer *view, int ndim, Py_ssize_t cols)
+{
+    if (PyObject_GetBuffer(obj, view, PyBUF_STRIDES | PyBUF_FORMAT) != 0) {
+        PyErr_Clear();
+        return 0;
+    }
+    if (view->ndim != ndim || view->itemsize != (Py_ssize_t)sizeof(double) ||
+        view->format == NULL || strcmp(view->format, "d") != 0 ||
+        (ndim == 2 && view->shape[1] != cols) || view->shape[0] < 1) {
+        PyBuffer_Release(view);
+        return 0;
+    }
+    return 1;
+}
+
+static double at2(const Py_buffer *v, Py_ssize_t i, Py_ssize_t j)
+{
+    return *(const double *)((const char *)v->buf + i * v->strides[0] + j * v->strides[1]);
+}
+
+static double at1(const Py_buffer *v, Py_ssize_t i)
+{
+    return *(const double *)((const char *)v->buf + i * v->strides[0]);
+}
+
+/* numpy's float64 maximum: the first unless it is not >= the second and not NaN */
+static double np_maximum(double a, double b) { return (a >= b || isnan(a)) ? a : b; }
+
+/* The arithmetic of margin_one (SafetyFilter._turning), its time grid
+ * (SafetyFilter._time_grid) included, on C doubles; 1 = done (*worst set), 0 = the
+ * Python code must decide (it would raise, or a value is not finite somewhere:
+ * numpy would warn, and its warnings may be errors). */
+static int turn_margin_values(double cx, double cy, double chi0, double s0, double rate,
+                              int has_radius, double radius, double tau, double t_d,
+                              double hold, Py_ssize_t n_t, const Py_buffer *p0,
+                              const Py_buffer *vo, const Py_buffer *h_now, Py_ssize_t near,
+                              double reach, double u_b, double w_b, double *worst)
+{
+    const double pi = 3.141592653589793, two_pi = 2.0 * 3.141592653589793;
+    double t[TURN_MAX_GRID], head[TURN_MAX_GRID], speed_t[TURN_MAX_GRID],
+        cos_h[TURN_MAX_GRID], sin_h[TURN_MAX_GRID], prod[TURN_MAX_GRID];
+    double spd = hypot(cx, cy), chi_c = chi0, w1 = rate, d1, d2, sign1, sign2, abs1, abs2;
+    double backup, step, half, shift, chi_h, s_h, dx_h, dy_h, hold_time, ax, ay, chi_away;
+    double best = 0.0;
+    Py_ssize_t k, m, n_hold = 0, n_obs = p0->shape[0];
+    int finite = 1;
+
+    /* the grid (_time_grid): HOLD of the set-point, then the backup */
+    if (w_b == 0.0 || n_t < 1 || n_t > TURN_MAX_GRID) {
+        return 0; /* Python: ZeroDivisionError (or a grid this kernel does not hold) */
+    }
+    backup = py_min(pi / w_b, 120.0) + 3.0 * tau + t_d + 5.0;
+    step = (hold + backup) / (double)n_t;
+    half = 0.5 * step;
+    for (k = 0; k < n_t; k++) {
+        t[k] = ((double)k + 1.0) * step;
+        n_hold += (t[k] - half) <= hold;
+    }
+    shift = (double)n_hold * step;
+
+    if (spd > 1e-9) {
+        chi_c = atan2(cy, cx);
+    }
+    if (has_radius) {
+        if (radius == 0.0) {
+            return 0; /* Python: ZeroDivisionError */
+        }
+        w1 = py_min(w1, py_max(spd, 1e-3) / radius);
+    }
+    d1 = py_mod(chi_c - chi0 + pi, two_pi) - pi;
+    sign1 = d1 > 0.0 ? 1.0 : (d1 < 0.0 ? -1.0 : 0.0);
+    abs1 = fabs(d1);
+    for (k = 0; k < n_hold; k++) {
+        double mid = t[k] - half;
+        double lag = tau > 0.0 ? exp(-mid / tau) : 0.0;
+        double turn = np_maximum(mid - t_d, 0.0);
+        head[k] = sign1 * np_minimum(w1 * turn, abs1);
+        head[k] += chi0;
+        speed_t[k] = (s0 - spd) * lag;
+        speed_t[k] += spd;
+        cos_h[k] = cos(head[k]);
+        sin_h[k] = sin(head[k]);
+    }
+    if (n_hold) {
+        chi_h = head[n_hold - 1];
+        s_h = speed_t[n_hold - 1];
+        for (k = 0; k < n_hold; k++) {
+            prod[k] = speed_t[k] * cos_h[k];
+        }
+        dx_h = step * pairwise_sum(prod, n_hold);
+        for (k = 0; k < n_hold; k++) {
+            prod[k] = speed_t[k] * sin_h[k];
+        }
+        dy_h = step * pairwise_sum(prod, n_hold);
+    }
+    else {
+        chi_h = chi0;
+        s_h = s0;
+        dx_h = 0.0;
+        dy_h = 0.0;
+    }
+    hold_time = (double)n_hold * step;
+    ay = at2(p0, near, 1) + dy_h - at2(vo, near, 1) * hold_time;
+    ax = at2(p0, near, 0) + dx_h - at2(vo, near, 0) * hold_time;
+    chi_away = atan2(ay, ax);
+    d2 = py_mod(chi_away - chi_h + pi, two_pi) - pi;
+    sign2 = d2 > 0.0 ? 1.0 : (d2 < 0.0 ? -1.0 : 0.0);
+    abs2 = fabs(d2);
+    for (k = n_hold; k < n_t; k++) {
+        double tb = (t[k] - half) - shift;
+        double lag = tau > 0.0 ? exp(-tb / tau) : (tb <= 0.0 ? 1.0 : 0.0);
+        double turn = np_maximum(tb - t_d, 0.0);
+        head[k] = sign2 * np_minimum(w_b * turn, abs2);
+        head[k] += chi_h;
+        speed_t[k] = (s_h - u_b) * lag;
+        speed_t[k] += u_b;
+        cos_h[k] = cos(head[k]);
+        sin_h[k] = sin(head[k]);
+    }
+    /* speed_t *= step; disp = cumsum(speed_t * cos/sin) (a running sum) */
+    for (k = 0; k < n_t; k++) {
+        speed_t[k] *= step;
+        cos_h[k] = speed_t[k] * cos_h[k];
+        sin_h[k] = speed_t[k] * sin_h[k];
+        if (k) {
+            cos_h[k] = cos_h[k - 1] + cos_h[k];
+            sin_h[k] = sin_h[k - 1] + sin_h[k];
+        }
+        finite = finite && isfinite(head[k]) && isfinite(cos_h[k]) && isfinite(sin_h[k]);
+    }
+    finite = finite && isfinite(dx_h) && isfinite(dy_h) && isfinite(chi_away) && isfinite(step);
+    for (m = 0; m < n_obs && finite; m++) {
+        double px = at2(p0, m, 0), py = at2(p0, m, 1), wx = at2(vo, m, 0), wy = at2(vo, m, 1);
+        double h0 = at1(h_now, m), floor_m = !(h0 > 0.0) ? h0 : 0.0, low = 0.0;
+        for (k = 0; k < n_t; k++) {
+            double rx = px + cos_h[k] - wx * t[k];
+            double ry = py + sin_h[k] - wy * t[k];
+            double h = sqrt(rx * rx + ry * ry) - reach;
+            double v = h - floor_m;
+            if (!isfinite(v)) {
+                finite = 0;
+                break;
+            }
+            low = k == 0 ? v : np_minimum(low, v);
+        }
+        best = m == 0 ? low : np_minimum(best, low);
+    }
+    if (!finite) {
+        return 0;
+    }
+    *worst = best;
+    return 1;
+}
+
+/* turn_margin(cx, cy, chi0, s0, turn_rate, turn_radius, time_constant, turn_delay, hold,
+ *             n_grid, p0, vo, h_now, near, reach, u_b, w_b) -> float | None
+ * margin_one's worst margin, or None where the Python code must run (an argument
+ * of another type, a value not finite). turn_rate and turn_radius: a float or None;
+ * p0, vo: (M, 2) float64, h_now (M,) float64, any strides. */
+static PyObject *turn_margin(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    static const int floats[] = {0, 1, 2, 3, 6, 7, 8, 14, 15, 16};
+    double f[17];
+    double rate, radius = 0.0, worst = 0.0;
+    int has_radius = 0, ok = 0, got = 0;
+    Py_ssize_t n_grid, near;
+    Py_buffer v[3]; /* p0, vo, h_now */
+    (void)self;
+
+    if (nargs != 17) {
+        PyErr_Format(PyExc_TypeError, "turn_margin takes 17 arguments, got %zd", nargs);
+        return NULL;
+    }
+    for (size_t i = 0; i < sizeof floats / sizeof floats[0]; i++) {
+        if (!PyFloat_CheckExact(args[floats[i]])) {
+            Py_RETURN_NONE;
+        }
+        f[floats[i]] = PyFloat_AS_DOUBLE(args[floats[i]]);
+    }
+    if (args[4] == Py_None) {
+        rate = INFINITY;
+    }
+    else if (PyFloat_CheckExact(args[4])) {
+        rate = PyFloat_AS_DOUBLE(args[4]);
+    }
+    else {
+        Py_RETURN_NONE;
+    }
+    if (args[5] != Py_None) {
+        if (!PyFloat_CheckExact(args[5])) {
+            Py_RETURN_NONE;
+        }
+        has_radius = 1;
+        radius = PyFloat_AS_DOUBLE(args[5]);
+    }
+    if (!PyLong_CheckExact(args[9]) || !PyLong_CheckExact(args[13])) {
+        Py_RETURN_NONE;
+    }
+    n_grid = PyLong_AsSsize_t(args[9]);
+    near = PyLong_AsSsize_t(args[13]);
+    if ((n_grid == -1 || near == -1) && PyErr_Occurred()) {
+        PyErr_Clear();
+        Py_RETURN_NONE;
+    }
+    if (get_strided(args[10], &v[0], 2, 2) && ++got && get_strided(args[11], &v[1], 2, 2) &&
+        ++got && get_strided(args[12], &v[2], 1, 0) && ++got &&
+        v[1].shape[0] == v[0].shape[0] && v[2].shape[0] == v[0].shape[0] && near >= 0 &&
+        near < v[0].shape[0]) {
+        ok = turn_margin_values(f[0], f[1], f[2], f[3], rate, has_radius, radius, f[6], f[7],
+                                f[8], n_grid, &v[0], &v[1], &v[2], near, f[14], f[15], f[16],
+                                &worst);
+    }
+    while (got-- > 0) {
+        PyBuffer_Release(&v[got]);
+    }
+    if (!ok) {
+        Py_RETURN_NONE;
+    }
+    return PyFloat_FromDouble(worst);
+}
+
 static PyMethodDef methods[] = {
     {"usv_rk4", (PyCFunction)(void (*)(void))usv_rk4, METH_FASTCALL,
      "One RK4 step of the 3-DOF USV model (flexfollow.vehicles.usv)."},
@@ -836,6 +1098,8 @@ static PyMethodDef methods[] = {
      "One RK4 step of the point-mass multirotor (flexfollow.vehicles.multirotor)."},
     {"simple_marine_rk4", (PyCFunction)(void (*)(void))simple_marine_rk4, METH_FASTCALL,
      "One RK4 step of the uSimMarine-like vehicle (flexfollow.vehicles.simple_marine)."},
+    {"turn_margin", (PyCFunction)(void (*)(void))turn_margin, METH_FASTCALL,
+     "The turn-rate check's worst margin of one set-point (flexfollow.safety)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -37,6 +37,7 @@ delay prediction needs; :class:`~flexfollow.Follower` and
 from __future__ import annotations
 
 import math
+import sys
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -46,7 +47,7 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import ArrayLike
 
-from flexfollow import _checks, defaults
+from flexfollow import _checks, compiled, defaults
 from flexfollow.angles import wrap_pi
 from flexfollow.controller import (
     Controller,
@@ -69,6 +70,61 @@ _N_GRID = 120
 
 _GRID_INDEX = np.arange(_N_GRID) + 1.0
 _GRID_INDEX.flags.writeable = False
+
+
+def _numpy_trig_is_the_c_library_s(c_hypot: Any) -> bool:
+    """Whether numpy's float64 sin, cos, arctan2, hypot and exp give the C library's
+    numbers here (on 2000 seeded arguments): the compiled turn-rate check
+    (``turn_margin``) calls the C library's, and is used only where that is what
+    the Python check computes. A numpy that runs its own SIMD versions (on some
+    CPUs with AVX-512) differs in the last bit on a share of the arguments."""
+    x = np.random.default_rng(0).uniform(-60.0, 60.0, 2000)
+    y = x[::-1].copy()
+    xs, ys = x.tolist(), y.tolist()
+    pairs = list(zip(xs, ys, strict=True))
+    return bool(
+        np.sin(x).tolist() == [math.sin(v) for v in xs]
+        and np.cos(x).tolist() == [math.cos(v) for v in xs]
+        and np.arctan2(y, x).tolist() == [math.atan2(b, a) for a, b in pairs]
+        and np.hypot(x, y).tolist() == [c_hypot(a, b) for a, b in pairs]
+        and np.exp(-np.abs(x)).tolist() == [math.exp(-abs(v)) for v in xs]
+    )
+
+
+def _c_library_hypot() -> Any:
+    """The C library's hypot (Python's math.hypot is an algorithm of its own), or
+    None where it cannot be loaded."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("m") or ("msvcrt" if sys.platform == "win32" else None)
+    if name is None:
+        return None
+    try:
+        fn = ctypes.CDLL(name).hypot
+    except (OSError, AttributeError):
+        return None
+    fn.restype = ctypes.c_double
+    fn.argtypes = [ctypes.c_double, ctypes.c_double]
+    return fn
+
+
+_TRIG_MATCHES: bool | None = None
+"""Whether the compiled turn-rate check computes what the Python one does here
+(:func:`_numpy_trig_is_the_c_library_s`; checked once, when first needed)."""
+
+
+def _turn_kernel(native: bool | None) -> Any:
+    """The compiled turn-rate check where it gives the Python check's numbers."""
+    global _TRIG_MATCHES
+    kern = compiled.kernel("turn_margin", native)
+    if kern is None:
+        return None
+    if _TRIG_MATCHES is None:
+        c_hypot = _c_library_hypot()
+        _TRIG_MATCHES = c_hypot is not None and _numpy_trig_is_the_c_library_s(c_hypot)
+    return kern if _TRIG_MATCHES else None
+
 
 _NO_NEIGHBOURS = np.zeros((0, 3))
 _NO_NEIGHBOURS.flags.writeable = False
@@ -494,11 +550,20 @@ class SafetyFilter:
     """[s] how long a set-point is held before the backup manoeuvre in the
     turn-rate check (a few control steps)."""
 
-    def __init__(self, config: SafetyConfig, limits: Limits, *, planar: bool = False) -> None:
+    def __init__(
+        self,
+        config: SafetyConfig,
+        limits: Limits,
+        *,
+        planar: bool = False,
+        native: bool | None = None,
+    ) -> None:
         if not isinstance(config, SafetyConfig):
             raise TypeError(f"SafetyFilter: config must be a SafetyConfig, got {config!r}")
         if not isinstance(limits, Limits):
             raise TypeError(f"SafetyFilter: limits must be a Limits, got {limits!r}")
+        # the turn-rate check's compiled step (None: in Python), docs/safety.md
+        self._turn_margin = _turn_kernel(native)
         self.config = config
         self.limits = limits
         self.planar = bool(planar)
@@ -749,6 +814,89 @@ class SafetyFilter:
             self._grids[w_b] = out
         return out
 
+    def _margin_one(
+        self,
+        out: FloatArray,
+        chi0: float,
+        s0: float,
+        p0: FloatArray,
+        vo: FloatArray,
+        h_now: FloatArray,
+        near: int,
+        reach: float,
+        u_b: float,
+    ) -> float:
+        """:meth:`_turning`'s ``margins`` of the one candidate ``out`` (the step's common
+        case): the same element-wise arithmetic on 1-D arrays, without the candidate
+        axis, each trigonometric function taken once per sample, and the
+        obstacles' coordinates as floats (bit for bit the same numbers).
+
+        Compiled where the build has it (``turn_margin`` in ``_native.c``, the same
+        numbers; None from it means "in Python": a value not finite, another type)."""
+        c = self.config
+        w_b = c.rate_at(u_b)
+        cx, cy = out[:2].tolist()
+        kern = self._turn_margin
+        if kern is not None:
+            got: float | None = kern(
+                cx, cy, chi0, s0, c.turn_rate, c.turn_radius, c.time_constant,
+                c.turn_delay, self.HOLD, _N_GRID, p0, vo, h_now, near, reach, u_b, w_b,
+            )  # fmt: skip
+            if got is not None:
+                return got
+        spd = float(np.hypot(cx, cy))  # np.hypot, as margins(): math.hypot can differ
+        chi_c = float(np.arctan2(np.array([cy]), np.array([cx]))[0]) if spd > 1e-9 else chi0
+        w1 = math.inf if c.turn_rate is None else c.turn_rate
+        if c.turn_radius is not None:
+            w1 = min(w1, max(spd, 1e-3) / c.turn_radius)
+        step, t, n_hold, m1_turn, lag1, tb_turn, lag2 = self._time_grid(w_b)
+        n_t = t.shape[0]
+        head = np.empty(n_t)
+        speed_t = np.empty(n_t)
+        d1 = (chi_c - chi0 + math.pi) % _TWO_PI - math.pi
+        sign1 = 1.0 if d1 > 0.0 else (-1.0 if d1 < 0.0 else 0.0)
+        head1 = head[:n_hold]
+        np.multiply(sign1, np.minimum(w1 * m1_turn, abs(d1)), out=head1)
+        head1 += chi0
+        sp1 = speed_t[:n_hold]
+        np.multiply(s0 - spd, lag1, out=sp1)
+        sp1 += spd
+        cos_h, sin_h = np.empty(n_t), np.empty(n_t)  # the hold's part now, the rest below
+        np.cos(head1, out=cos_h[:n_hold])
+        np.sin(head1, out=sin_h[:n_hold])
+        if n_hold:
+            chi_h, s_h = float(head1[-1]), float(sp1[-1])
+            dx_h = step * float(np.add.reduce(sp1 * cos_h[:n_hold]))
+            dy_h = step * float(np.add.reduce(sp1 * sin_h[:n_hold]))
+        else:
+            chi_h, s_h, dx_h, dy_h = chi0, s0, 0.0, 0.0
+        hold_time = n_hold * step
+        ay = float(p0[near, 1]) + dy_h - float(vo[near, 1]) * hold_time
+        ax = float(p0[near, 0]) + dx_h - float(vo[near, 0]) * hold_time
+        chi_away = float(np.arctan2(np.array([ay]), np.array([ax]))[0])
+        d2 = (chi_away - chi_h + math.pi) % _TWO_PI - math.pi
+        sign2 = 1.0 if d2 > 0.0 else (-1.0 if d2 < 0.0 else 0.0)
+        head2 = head[n_hold:]
+        np.multiply(sign2, np.minimum(w_b * tb_turn, abs(d2)), out=head2)
+        head2 += chi_h
+        sp2 = speed_t[n_hold:]
+        np.multiply(s_h - u_b, lag2, out=sp2)
+        sp2 += u_b
+        np.cos(head2, out=cos_h[n_hold:])
+        np.sin(head2, out=sin_h[n_hold:])
+        speed_t *= step
+        disp_x = np.cumsum(np.multiply(speed_t, cos_h, out=cos_h))
+        disp_y = np.cumsum(np.multiply(speed_t, sin_h, out=sin_h))
+        worst = []
+        rows = zip(p0.tolist(), vo.tolist(), h_now.tolist(), strict=True)
+        for (px, py), (wx, wy), h0 in rows:
+            rx = px + disp_x - wx * t
+            ry = py + disp_y - wy * t
+            h = np.sqrt(rx * rx + ry * ry) - reach
+            floor = h0 if not h0 > 0.0 else 0.0  # min(0, h now); NaN stays NaN
+            worst.append(float(np.minimum.reduce(h - floor)))
+        return worst[0] if len(worst) == 1 else float(np.minimum.reduce(worst))
+
     def _turning(
         self,
         nominal: FloatArray,
@@ -846,64 +994,7 @@ class SafetyFilter:
             return worst
 
         def margin_one(u_b: float) -> float:
-            """:func:`margins` of the one candidate ``out`` (the step's common case):
-            the same element-wise arithmetic on 1-D arrays, without the candidate
-            axis, each trigonometric function taken once per sample, and the
-            obstacles' coordinates as floats (bit for bit the same numbers)."""
-            w_b = c.rate_at(u_b)
-            cx, cy = out[:2].tolist()
-            spd = float(np.hypot(cx, cy))  # np.hypot, as margins(): math.hypot can differ
-            chi_c = float(np.arctan2(np.array([cy]), np.array([cx]))[0]) if spd > 1e-9 else chi0
-            w1 = math.inf if c.turn_rate is None else c.turn_rate
-            if c.turn_radius is not None:
-                w1 = min(w1, max(spd, 1e-3) / c.turn_radius)
-            step, t, n_hold, m1_turn, lag1, tb_turn, lag2 = self._time_grid(w_b)
-            n_t = t.shape[0]
-            head = np.empty(n_t)
-            speed_t = np.empty(n_t)
-            d1 = (chi_c - chi0 + math.pi) % _TWO_PI - math.pi
-            sign1 = 1.0 if d1 > 0.0 else (-1.0 if d1 < 0.0 else 0.0)
-            head1 = head[:n_hold]
-            np.multiply(sign1, np.minimum(w1 * m1_turn, abs(d1)), out=head1)
-            head1 += chi0
-            sp1 = speed_t[:n_hold]
-            np.multiply(s0 - spd, lag1, out=sp1)
-            sp1 += spd
-            cos_h, sin_h = np.empty(n_t), np.empty(n_t)  # the hold's part now, the rest below
-            np.cos(head1, out=cos_h[:n_hold])
-            np.sin(head1, out=sin_h[:n_hold])
-            if n_hold:
-                chi_h, s_h = float(head1[-1]), float(sp1[-1])
-                dx_h = step * float(np.add.reduce(sp1 * cos_h[:n_hold]))
-                dy_h = step * float(np.add.reduce(sp1 * sin_h[:n_hold]))
-            else:
-                chi_h, s_h, dx_h, dy_h = chi0, s0, 0.0, 0.0
-            hold_time = n_hold * step
-            ay = float(p0[near, 1]) + dy_h - float(vo[near, 1]) * hold_time
-            ax = float(p0[near, 0]) + dx_h - float(vo[near, 0]) * hold_time
-            chi_away = float(np.arctan2(np.array([ay]), np.array([ax]))[0])
-            d2 = (chi_away - chi_h + math.pi) % _TWO_PI - math.pi
-            sign2 = 1.0 if d2 > 0.0 else (-1.0 if d2 < 0.0 else 0.0)
-            head2 = head[n_hold:]
-            np.multiply(sign2, np.minimum(w_b * tb_turn, abs(d2)), out=head2)
-            head2 += chi_h
-            sp2 = speed_t[n_hold:]
-            np.multiply(s_h - u_b, lag2, out=sp2)
-            sp2 += u_b
-            np.cos(head2, out=cos_h[n_hold:])
-            np.sin(head2, out=sin_h[n_hold:])
-            speed_t *= step
-            disp_x = np.cumsum(np.multiply(speed_t, cos_h, out=cos_h))
-            disp_y = np.cumsum(np.multiply(speed_t, sin_h, out=sin_h))
-            worst = []
-            rows = zip(p0.tolist(), vo.tolist(), h_now.tolist(), strict=True)
-            for (px, py), (wx, wy), h0 in rows:
-                rx = px + disp_x - wx * t
-                ry = py + disp_y - wy * t
-                h = np.sqrt(rx * rx + ry * ry) - reach
-                floor = h0 if not h0 > 0.0 else 0.0  # min(0, h now); NaN stays NaN
-                worst.append(float(np.minimum.reduce(h - floor)))
-            return worst[0] if len(worst) == 1 else float(np.minimum.reduce(worst))
+            return self._margin_one(out, chi0, s0, p0, vo, h_now, near, reach, u_b)
 
         def best_backup(cand: FloatArray) -> FloatArray:
             # recoverable if the backup at full speed or at the slowest speed is

@@ -1,0 +1,177 @@
+"""The compiled turn-rate check (``turn_margin`` in flexfollow/_native.c) gives the
+Python check's numbers (SafetyFilter._margin_one), or declines and the Python runs."""
+
+from __future__ import annotations
+
+import importlib
+import math
+import os
+
+import numpy as np
+import pytest
+
+from flexfollow import compiled
+from flexfollow.bench.runner import Spec, _factory, run_spec
+from flexfollow.bench.situations import Situation, VehicleKind, build_case
+from flexfollow.parameters import Limits
+
+safety = importlib.import_module("flexfollow.safety")
+SafetyConfig, SafetyFilter = safety.SafetyConfig, safety.SafetyFilter
+
+BUILT = compiled.native is not None
+if os.environ.get("FLEXFOLLOW_REQUIRE_NATIVE") == "1" and not BUILT:  # .ci/run sets it
+    raise RuntimeError("flexfollow._native was not built: the install found no C compiler")
+pytestmark = pytest.mark.skipif(not BUILT, reason="flexfollow._native not built (no C compiler)")
+
+
+def _same(a: float, b: float) -> bool:
+    """The same number (NaN alike; −0.0 = 0.0, which the check only compares with 0)."""
+    return a == b or (math.isnan(a) and math.isnan(b))
+
+
+def _config(rng: np.random.Generator) -> SafetyConfig:
+    kind = rng.integers(0, 3)
+    rate = None if kind == 1 else float(rng.uniform(0.02, 1.5))
+    radius = None if kind == 0 else float(rng.uniform(1.0, 60.0))
+    return SafetyConfig(
+        radius=float(rng.uniform(1.0, 20.0)),
+        margin=float(rng.uniform(0.0, 3.0)),
+        delay=float(rng.choice([0.0, rng.uniform(0.0, 2.0)])),
+        # 0 (a step response), typical, and so slow that the hold keeps no sample
+        time_constant=float(rng.choice([0.0, rng.uniform(0.1, 20.0), 300.0])),
+        u_min=float(rng.choice([0.0, rng.uniform(0.0, 1.0)])),
+        turn_rate=rate,
+        turn_radius=radius,
+        turn_delay=float(rng.choice([0.0, rng.uniform(0.0, 3.0)])),
+    )
+
+
+def _inputs(rng: np.random.Generator, config: SafetyConfig, u_max: float) -> tuple:
+    m = int(rng.integers(1, 5))
+    own = rng.uniform(-80.0, 80.0, 3)
+    # obstacles far and near: near ones keep the last bits of the hold's displacement
+    # (a position of 80 m would round them away)
+    obs = own - rng.uniform(-1.0, 1.0, (m, 3)) * 10.0 ** rng.uniform(-2.0, 2.0, (m, 1))
+    vel = rng.uniform(-3.0, 3.0, (m, 3))
+    p0 = (own - obs)[:, :2]  # a strided (M, 2) view, as _turning makes it
+    vo = vel[:, :2]
+    reach = config.radius + config.margin
+    h_now = np.sqrt(np.einsum("md,md->m", p0, p0)) - reach
+    near = int(np.argmin(h_now))
+    speed = float(rng.choice([0.0, 1e-12, rng.uniform(0.0, u_max)]))
+    course = rng.uniform(-math.pi, math.pi)
+    out = np.array([speed * math.cos(course), speed * math.sin(course), rng.uniform(-0.5, 0.5)])
+    chi0 = float(rng.uniform(-math.pi, math.pi))
+    s0 = float(rng.uniform(0.0, u_max))
+    u_b = float(rng.choice([config.u_min, u_max, rng.uniform(0.0, u_max)]))
+    return out, chi0, s0, p0, vo, h_now, near, reach, u_b
+
+
+def test_the_turn_check_is_compiled_here() -> None:
+    """On this machine numpy's sin, cos, arctan2, hypot and exp are the C library's,
+    so the compiled check is used (CI runs where it is)."""
+    f = SafetyFilter(SafetyConfig(radius=5.0, turn_rate=0.3), Limits(2.0))
+    assert f._turn_margin is not None
+    assert SafetyFilter(SafetyConfig(radius=5.0), Limits(2.0), native=False)._turn_margin is None
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_seeded_margins_are_the_python_check_s_numbers(seed: int) -> None:
+    rng = np.random.default_rng(1000 + seed)
+    ran = total = 0
+    for _ in range(1000):
+        config = _config(rng)
+        u_max = float(rng.uniform(0.5, 4.0))
+        compiled_f = SafetyFilter(config, Limits(u_max), native=True)
+        python_f = SafetyFilter(config, Limits(u_max), native=False)
+        assert compiled_f._turn_margin is not None and python_f._turn_margin is None
+        args = _inputs(rng, config, u_max)
+        want = python_f._margin_one(*args)
+        got = compiled_f._margin_one(*args)
+        assert _same(got, want), (config, args, got, want)
+        out, chi0, s0, p0, vo, h_now, near, reach, u_b = args
+        direct = compiled_f._turn_margin(
+            *out[:2].tolist(), chi0, s0, config.turn_rate, config.turn_radius,
+            config.time_constant, config.turn_delay, SafetyFilter.HOLD, safety._N_GRID,
+            p0, vo, h_now, near, reach, u_b, config.rate_at(u_b),
+        )  # fmt: skip
+        total += 1
+        ran += direct is not None
+        if direct is not None:
+            assert _same(direct, want)
+    assert ran == total  # finite inputs: the kernel decided every one itself
+
+
+def test_the_kernel_declines_where_python_must_decide() -> None:
+    """Not finite (numpy would warn, and warnings may be errors), another type, a
+    division by zero: None, and the filter's answer is the Python one."""
+    rng = np.random.default_rng(7)
+    config = SafetyConfig(radius=5.0, turn_rate=0.4, time_constant=2.0, turn_delay=0.5)
+    f = SafetyFilter(config, Limits(2.0), native=True)
+    py = SafetyFilter(config, Limits(2.0), native=False)
+    out, chi0, s0, p0, vo, h_now, near, reach, u_b = _inputs(rng, config, 2.0)
+    kern = f._turn_margin
+
+    def call(**change: object) -> object:
+        a = {"cx": float(out[0]), "cy": float(out[1]), "chi0": chi0, "s0": s0,
+             "rate": config.turn_rate, "radius": config.turn_radius,
+             "tau": config.time_constant, "t_d": config.turn_delay, "hold": SafetyFilter.HOLD,
+             "n": safety._N_GRID, "p0": p0, "vo": vo, "h": h_now, "near": near,
+             "reach": reach, "u_b": u_b, "w_b": config.rate_at(u_b)}  # fmt: skip
+        a.update(change)
+        return kern(*a.values())
+
+    assert call() is not None
+    for bad in (
+        {"cx": math.inf}, {"s0": math.nan}, {"reach": math.inf}, {"cx": 1},
+        {"u_b": np.float64(1.0)},
+        {"rate": 1}, {"radius": 0.0}, {"w_b": 0.0}, {"n": 0}, {"n": 10_000}, {"near": 99},
+        {"near": -1}, {"near": 1.0}, {"p0": p0.astype(np.float32)}, {"p0": p0[:, :1]},
+        {"h": h_now[:0]}, {"h": np.full_like(h_now, math.nan)}, {"p0": np.full_like(p0, math.inf)},
+    ):  # fmt: skip
+        assert call(**bad) is None, bad
+    for arrays in (
+        (np.full_like(p0, math.inf), vo, h_now),
+        (p0, vo, np.full_like(h_now, math.nan)),
+    ):
+        with np.errstate(all="ignore"):
+            args = (out, chi0, s0, *arrays[:2], arrays[2], near, reach, u_b)
+            assert _same(f._margin_one(*args), py._margin_one(*args))
+    with pytest.raises(TypeError, match="17 arguments"):
+        kern(1.0)
+
+
+def test_the_kernel_is_not_used_where_numpy_s_trigonometry_differs(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A numpy with SIMD sin/cos of its own (AVX-512) would make the compiled check
+    differ from the Python one in the last bit: then it is not used."""
+    monkeypatch.setattr(safety, "_TRIG_MATCHES", None)
+    monkeypatch.setattr(safety, "_numpy_trig_is_the_c_library_s", lambda _h: False)
+    f = SafetyFilter(SafetyConfig(radius=5.0, turn_rate=0.3), Limits(2.0), native=True)
+    assert f._turn_margin is None
+    monkeypatch.setattr(safety, "_TRIG_MATCHES", None)
+    monkeypatch.undo()
+    assert safety._numpy_trig_is_the_c_library_s(safety._c_library_hypot())
+
+
+@pytest.mark.parametrize(
+    ("label", "situation"),
+    [("flexfollow", Situation.SUSTAINED_TURN), ("constant_bearing+safe", Situation.SHARP_TURN)],
+)
+def test_whole_auv_runs_record_the_same_numbers(
+    label: str, situation: Situation, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A benchmark case of the AUV (turn-limited, the check runs every step) with the
+    compiled check and without it: every recorded series equal, bit for bit."""
+    name, _, wrapper = label.partition("+")
+    spec = Spec(name, (), situation, VehicleKind("remus100"), 3, True, label, wrapper)
+    results = {}
+    for on in (True, False):
+        monkeypatch.setattr(safety, "_TRIG_MATCHES", on)
+        case = build_case(situation, VehicleKind("remus100"), _factory(spec), 3, quick=True)
+        results[on] = case.world.run(case.duration)
+        assert run_spec(spec).error is None
+    a, b = results[True]["follower"], results[False]["follower"]
+    for field in ("position", "velocity", "heading", "command", "state", "actuator"):
+        assert np.array_equal(getattr(a, field), getattr(b, field), equal_nan=True), field
