@@ -147,12 +147,12 @@ def test_the_kernel_is_not_used_where_numpy_s_trigonometry_differs(
     """A numpy with SIMD sin/cos of its own (AVX-512) would make the compiled check
     differ from the Python one in the last bit: then it is not used."""
     monkeypatch.setattr(safety, "_TRIG_MATCHES", None)
-    monkeypatch.setattr(safety, "_numpy_trig_is_the_c_library_s", lambda _h: False)
+    monkeypatch.setattr(safety, "_numpy_trig_is_the_c_library_s", lambda: False)
     f = SafetyFilter(SafetyConfig(radius=5.0, turn_rate=0.3), Limits(2.0), native=True)
     assert f._turn_margin is None
     monkeypatch.setattr(safety, "_TRIG_MATCHES", None)
     monkeypatch.undo()
-    assert safety._numpy_trig_is_the_c_library_s(safety._c_library_hypot())
+    assert safety._numpy_trig_is_the_c_library_s()
 
 
 @pytest.mark.parametrize(

@@ -37,7 +37,6 @@ delay prediction needs; :class:`~flexfollow.Follower` and
 from __future__ import annotations
 
 import math
-import sys
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -72,41 +71,22 @@ _GRID_INDEX = np.arange(_N_GRID) + 1.0
 _GRID_INDEX.flags.writeable = False
 
 
-def _numpy_trig_is_the_c_library_s(c_hypot: Any) -> bool:
-    """Whether numpy's float64 sin, cos, arctan2, hypot and exp give the C library's
-    numbers here (on 2000 seeded arguments): the compiled turn-rate check
-    (``turn_margin``) calls the C library's, and is used only where that is what
-    the Python check computes. A numpy that runs its own SIMD versions (on some
-    CPUs with AVX-512) differs in the last bit on a share of the arguments."""
+def _numpy_trig_is_the_c_library_s() -> bool:
+    """Whether numpy's float64 sin, cos, arctan2 and exp give the C library's numbers
+    here, as Python's math module does (on 2000 seeded arguments): the compiled
+    turn-rate check (``turn_margin``) calls the C library's, and is used only where
+    that is what the Python check computes. A numpy that runs SIMD versions of its
+    own (on some CPUs with AVX-512) differs in the last bit on a share of the
+    arguments. (numpy's hypot is the C library's everywhere: it has no other.)"""
     x = np.random.default_rng(0).uniform(-60.0, 60.0, 2000)
     y = x[::-1].copy()
     xs, ys = x.tolist(), y.tolist()
-    pairs = list(zip(xs, ys, strict=True))
     return bool(
         np.sin(x).tolist() == [math.sin(v) for v in xs]
         and np.cos(x).tolist() == [math.cos(v) for v in xs]
-        and np.arctan2(y, x).tolist() == [math.atan2(b, a) for a, b in pairs]
-        and np.hypot(x, y).tolist() == [c_hypot(a, b) for a, b in pairs]
+        and np.arctan2(y, x).tolist() == [math.atan2(b, a) for a, b in zip(xs, ys, strict=True)]
         and np.exp(-np.abs(x)).tolist() == [math.exp(-abs(v)) for v in xs]
     )
-
-
-def _c_library_hypot() -> Any:
-    """The C library's hypot (Python's math.hypot is an algorithm of its own), or
-    None where it cannot be loaded."""
-    import ctypes
-    import ctypes.util
-
-    name = ctypes.util.find_library("m") or ("msvcrt" if sys.platform == "win32" else None)
-    if name is None:
-        return None
-    try:
-        fn = ctypes.CDLL(name).hypot
-    except (OSError, AttributeError):
-        return None
-    fn.restype = ctypes.c_double
-    fn.argtypes = [ctypes.c_double, ctypes.c_double]
-    return fn
 
 
 _TRIG_MATCHES: bool | None = None
@@ -121,8 +101,7 @@ def _turn_kernel(native: bool | None) -> Any:
     if kern is None:
         return None
     if _TRIG_MATCHES is None:
-        c_hypot = _c_library_hypot()
-        _TRIG_MATCHES = c_hypot is not None and _numpy_trig_is_the_c_library_s(c_hypot)
+        _TRIG_MATCHES = _numpy_trig_is_the_c_library_s()
     return kern if _TRIG_MATCHES else None
 
 
