@@ -460,7 +460,7 @@ def test_the_entry_point_with_stdout_or_stderr_closed_or_full(tmp_path: Path) ->
         "import flexfollow.cli as c; c.main = lambda: print('y' * 100)"
     )
     if not Path("/dev/full").exists():
-        return  # (Linux has it) the flush that fails is tested where it exists
+        pytest.skip("no /dev/full here (Linux has it): the failing flush is tested there")
     with open("/dev/full", "w") as full:
         res = _entry(code=code, stdout=full, stderr=subprocess.PIPE, env=env, capture_output=False)
     assert res.returncode == 120 and "No space left on device" in res.stderr

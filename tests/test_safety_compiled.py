@@ -72,7 +72,9 @@ def test_the_turn_check_is_compiled_here() -> None:
     so the compiled check is used (CI runs where it is)."""
     f = SafetyFilter(SafetyConfig(radius=5.0, turn_rate=0.3), Limits(2.0))
     assert f._turn_margin is not None
-    assert SafetyFilter(SafetyConfig(radius=5.0), Limits(2.0), native=False)._turn_margin is None
+    limited = SafetyConfig(radius=5.0, turn_rate=0.3)
+    assert SafetyFilter(limited, Limits(2.0), native=False)._turn_margin is None
+    assert SafetyFilter(SafetyConfig(radius=5.0), Limits(2.0))._turn_margin is None  # no check
 
 
 @pytest.mark.parametrize("seed", range(6))

@@ -894,6 +894,29 @@ static double at1(const Py_buffer *v, Py_ssize_t i)
 /* numpy's float64 maximum: the first unless it is not >= the second and not NaN */
 static double np_maximum(double a, double b) { return (a >= b || isnan(a)) ? a : b; }
 
+/* One phase of margin_one's trajectory, samples k0 <= k < k1 (the hold: from the
+ * start, towards the set-point's course at `rate`, the speed settling from `s_from`
+ * to `s_to`; the backup: its time from the hold's end, `shift`, a step response when
+ * tau = 0): the heading, speed and their cos/sin, as _time_grid and margin_one
+ * compute them. */
+static void turn_phase(Py_ssize_t k0, Py_ssize_t k1, const double *t, double half, int backup,
+                       double shift, double tau, double t_d, double sign, double rate,
+                       double abs_d, double chi_start, double s_from, double s_to,
+                       double *head, double *speed_t, double *cos_h, double *sin_h)
+{
+    for (Py_ssize_t k = k0; k < k1; k++) {
+        double x = backup ? (t[k] - half) - shift : t[k] - half;
+        double lag = tau > 0.0 ? exp(-x / tau) : (backup && x <= 0.0 ? 1.0 : 0.0);
+        double turn = np_maximum(x - t_d, 0.0);
+        head[k] = sign * np_minimum(rate * turn, abs_d);
+        head[k] += chi_start;
+        speed_t[k] = (s_from - s_to) * lag;
+        speed_t[k] += s_to;
+        cos_h[k] = cos(head[k]);
+        sin_h[k] = sin(head[k]);
+    }
+}
+
 /* The arithmetic of margin_one (SafetyFilter._turning), its time grid
  * (SafetyFilter._time_grid) included, on C doubles; 1 = done (*worst set), 0 = the
  * Python code must decide (it would raise, or a value is not finite somewhere:
@@ -938,17 +961,8 @@ static int turn_margin_values(double cx, double cy, double chi0, double s0, doub
     d1 = py_mod(chi_c - chi0 + pi, two_pi) - pi;
     sign1 = d1 > 0.0 ? 1.0 : (d1 < 0.0 ? -1.0 : 0.0);
     abs1 = fabs(d1);
-    for (k = 0; k < n_hold; k++) {
-        double mid = t[k] - half;
-        double lag = tau > 0.0 ? exp(-mid / tau) : 0.0;
-        double turn = np_maximum(mid - t_d, 0.0);
-        head[k] = sign1 * np_minimum(w1 * turn, abs1);
-        head[k] += chi0;
-        speed_t[k] = (s0 - spd) * lag;
-        speed_t[k] += spd;
-        cos_h[k] = cos(head[k]);
-        sin_h[k] = sin(head[k]);
-    }
+    turn_phase(0, n_hold, t, half, 0, 0.0, tau, t_d, sign1, w1, abs1, chi0, s0, spd, head,
+               speed_t, cos_h, sin_h);
     if (n_hold) {
         chi_h = head[n_hold - 1];
         s_h = speed_t[n_hold - 1];
@@ -974,17 +988,8 @@ static int turn_margin_values(double cx, double cy, double chi0, double s0, doub
     d2 = py_mod(chi_away - chi_h + pi, two_pi) - pi;
     sign2 = d2 > 0.0 ? 1.0 : (d2 < 0.0 ? -1.0 : 0.0);
     abs2 = fabs(d2);
-    for (k = n_hold; k < n_t; k++) {
-        double tb = (t[k] - half) - shift;
-        double lag = tau > 0.0 ? exp(-tb / tau) : (tb <= 0.0 ? 1.0 : 0.0);
-        double turn = np_maximum(tb - t_d, 0.0);
-        head[k] = sign2 * np_minimum(w_b * turn, abs2);
-        head[k] += chi_h;
-        speed_t[k] = (s_h - u_b) * lag;
-        speed_t[k] += u_b;
-        cos_h[k] = cos(head[k]);
-        sin_h[k] = sin(head[k]);
-    }
+    turn_phase(n_hold, n_t, t, half, 1, shift, tau, t_d, sign2, w_b, abs2, chi_h, s_h, u_b,
+               head, speed_t, cos_h, sin_h);
     /* speed_t *= step; disp = cumsum(speed_t * cos/sin) (a running sum) */
     for (k = 0; k < n_t; k++) {
         speed_t[k] *= step;

@@ -542,7 +542,7 @@ class SafetyFilter:
         if not isinstance(limits, Limits):
             raise TypeError(f"SafetyFilter: limits must be a Limits, got {limits!r}")
         # the turn-rate check's compiled step (None: in Python), docs/safety.md
-        self._turn_margin = _turn_kernel(native)
+        self._turn_margin = _turn_kernel(native) if config.turn_limited else None
         self.config = config
         self.limits = limits
         self.planar = bool(planar)
