@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from flexfollow.sim.disturbances import GaussMarkov3, GnssNoise, OceanCurrent, Wind
+from flexfollow.sim.disturbances import Draws, GaussMarkov3, GnssNoise, OceanCurrent, Wind
 
 
 def _lag_corr(x: np.ndarray, lag: int) -> float:
@@ -155,3 +155,84 @@ def test_gnss_seeds_and_presets() -> None:
     assert 1.0 <= std.sigma_horizontal <= 2.0
     with pytest.raises(ValueError, match=r"GnssNoise\.sigma_vertical.*-1"):
         GnssNoise(1.0, -1.0, seed=0)
+
+
+# -- drawn a block at a time: the same numbers as one call at a time -------------
+
+
+@pytest.mark.parametrize("block", [1, 2, 3, 7, 384])
+def test_draws_give_the_generator_s_sequence_in_order(block: int) -> None:
+    """Draws(fill) hands out rng's values in the order per-call draws give them,
+    whatever the block and however one() and three() are mixed."""
+    rng = np.random.default_rng(11)
+    for seed in range(20):
+        picks = rng.integers(0, 2, 200)  # 0: one(), 1: three()
+        fast = Draws(np.random.default_rng(seed).standard_normal, block)
+        ref = np.random.default_rng(seed)
+        for p in picks:
+            if p:
+                assert fast.three() == tuple(ref.standard_normal(3).tolist())
+            else:
+                assert fast.one() == float(ref.standard_normal())
+        uniform = Draws(np.random.default_rng(seed).random, block)
+        ref = np.random.default_rng(seed)
+        assert [uniform.one() for _ in range(500)] == [float(ref.random()) for _ in range(500)]
+
+
+@pytest.mark.parametrize("block", [0, -3, 2.0, None])
+def test_draws_refuse_a_block_that_is_not_a_positive_int(block: object) -> None:
+    with pytest.raises(ValueError, match=r"Draws\.block"):
+        Draws(np.random.default_rng(0).random, block)  # type: ignore[arg-type]
+
+
+def test_value_is_the_array_interpolation_of_the_grid_bit_for_bit() -> None:
+    """value(t) on floats equals x_k + f (x_{k+1} − x_k) computed on the grid's
+    arrays (and the current's mean added after), at seeded random times,
+    grid points and times a rounding error off them."""
+    rng = np.random.default_rng(5)
+    for seed in range(10):
+        dt = float(rng.uniform(0.05, 3.0))
+        current = OceanCurrent.from_std(
+            (0.3, -0.2, 0.01), 0.1, 60.0, seed=seed, dt=dt, vertical_scale=0.5
+        )
+        process = current.process
+        k = rng.integers(0, 2000, 300)
+        times = np.concatenate([rng.uniform(0.0, 2000.0 * dt, 300), k * dt, k * dt + 1e-12])
+        process.values(times)  # grows the grid
+        grid = np.concatenate(process._chunks)
+        for t in times.tolist():
+            s = t / dt
+            j = int(s)
+            f = s - j
+            ref = grid[j].copy() if f < 1e-9 else grid[j] + f * (grid[j + 1] - grid[j])
+            assert process.value(t).tolist() == ref.tolist()
+            assert current.value(t).tolist() == (ref + current.mean).tolist()
+
+
+@pytest.mark.parametrize("tau", [0.0, 30.0])
+def test_gnss_errors_are_those_of_three_draws_per_call(tau: float) -> None:
+    """GnssNoise draws its normals a block at a time: the errors are those of the
+    generator called for three normals at each time (white and correlated)."""
+    noise = GnssNoise(1.5, 3.0, seed=9, time_constant=tau)
+    rng = np.random.default_rng(9)
+    sigma = np.array([1.5, 1.5, 3.0])
+    err: np.ndarray | None = None
+    t_last = -math.inf
+    times = np.cumsum(np.random.default_rng(1).choice([0.0, 0.1, 0.7], 1500)).tolist()
+    for t in times:
+        if tau == 0.0:
+            ref = rng.standard_normal(3) * sigma
+        elif err is None:
+            ref = err = rng.standard_normal(3) * sigma
+        elif t > t_last:
+            phi = math.exp(-(t - t_last) / tau)
+            k = math.sqrt(-math.expm1(-2.0 * (t - t_last) / tau))
+            a, b, c = rng.standard_normal(3).tolist()
+            ex, ey, ez = err.tolist()
+            ref = err = np.array(
+                [phi * ex + k * 1.5 * a, phi * ey + k * 1.5 * b, phi * ez + k * 3.0 * c]
+            )
+        else:
+            ref = err
+        t_last = t
+        assert noise.error(t) == tuple(ref.tolist())

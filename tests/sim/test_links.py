@@ -205,3 +205,39 @@ def test_link_validation_names_field_and_value() -> None:
     link.offer(5.0, LEADER.state(5.0))
     with pytest.raises(ValueError, match="must not decrease"):
         link.offer(4.0, LEADER.state(4.0))
+
+
+@pytest.mark.parametrize("kind", ["uniform", "half-normal"])
+def test_draws_are_those_of_one_generator_call_each(kind: str) -> None:
+    """The link draws loss, jitter, duplicates and velocity noise a block at a
+    time (flexfollow.sim.disturbances.Draws): every message, its arrival time and
+    its velocity are those of the generators called once per draw, in order."""
+    link = LeaderLink(
+        10.0, latency=0.2, jitter=0.3, loss=0.3, duplicate=0.25, seed=7,
+        jitter_kind=kind, velocity_noise_std=0.4,
+    )  # fmt: skip
+    loss, jit, dup, vel = (np.random.default_rng(s) for s in np.random.SeedSequence(7).spawn(4))
+
+    def delay() -> float:
+        if kind == "uniform":
+            return 0.2 + 0.3 * float(jit.random())
+        return 0.2 + 0.3 * abs(float(jit.standard_normal()))
+
+    expected: list[tuple[float, float, list[float]]] = []  # (stamp, arrival, velocity)
+    for k in range(3000):
+        t = k * 0.1
+        s = LEADER.state(t)
+        v = (s.velocity + 0.4 * vel.standard_normal(3)).tolist()
+        if float(loss.random()) < 0.3:
+            continue
+        expected.append((t, t + delay(), v))
+        if float(dup.random()) < 0.25:
+            expected.append((t, t + delay(), v))
+    got: list[tuple[float, float, list[float]]] = []
+    for k in range(3000):
+        t = k * 0.1
+        link.offer(t, LEADER.state(t))
+        got.extend((m.stamp, a, m.velocity.tolist()) for a, m in link.receive_timed(t))
+    got.extend((m.stamp, a, m.velocity.tolist()) for a, m in link.receive_timed(1e9))
+    assert len(got) == len(expected) > 1000
+    assert sorted(got) == sorted(expected)

@@ -21,7 +21,7 @@ Every process takes an explicit ``seed`` and owns its
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -110,12 +110,13 @@ class GaussMarkov3:
             self._chunks.append(np.array(rows))
             self._n += _CHUNK
 
-    def _point(self, k: int) -> FloatArray:
-        row: FloatArray = self._chunks[k // _CHUNK][k % _CHUNK]
-        return row
-
     def value(self, t: float) -> FloatArray:
         """x(t), (3,), linear between grid points."""
+        return np.array(self.value_floats(t))
+
+    def value_floats(self, t: float) -> tuple[float, float, float]:
+        """:meth:`value` as three floats: x_k + f (x_{k+1} − x_k) per axis, the
+        same double operations as on the arrays (and a fifth of the time)."""
         if not t >= 0.0:  # also catches NaN
             raise ValueError(f"t must be ≥ 0 and finite, got {t!r}")
         if math.isinf(t):
@@ -123,14 +124,16 @@ class GaussMarkov3:
         s = t / self.dt
         k = int(s)
         f = s - k
+        chunks = self._chunks
         if f < _TOL:
             self._grow(k + 1)
-            return self._point(k).copy()
+            ax, ay, az = chunks[k // _CHUNK][k % _CHUNK].tolist()
+            return ax, ay, az
         self._grow(k + 2)
-        a = self._point(k)
-        b = self._point(k + 1)
-        out: FloatArray = a + f * (b - a)
-        return out
+        ax, ay, az = chunks[k // _CHUNK][k % _CHUNK].tolist()
+        k += 1
+        bx, by, bz = chunks[k // _CHUNK][k % _CHUNK].tolist()
+        return ax + f * (bx - ax), ay + f * (by - ay), az + f * (bz - az)
 
     def values(self, times: ArrayLike) -> FloatArray:
         """x at each of ``times`` (T,) → (T, 3), identical to repeated :meth:`value`."""
@@ -166,6 +169,8 @@ class _MeanPlusWalk:
     ) -> None:
         self.mean = np.array(_checks.vector3(f"{name}.mean", mean))
         self.mean.setflags(write=False)
+        mx, my, mz = self.mean.tolist()
+        self._mean = (mx, my, mz)
         self.process = GaussMarkov3(
             _checks.at_least(f"{name}.{sigma_name}", sigma, 0.0),
             _time_constant(f"{name}.time_constant", time_constant),
@@ -190,8 +195,9 @@ class _MeanPlusWalk:
 
     def value(self, t: float) -> FloatArray:
         """The (3,) NED velocity [m/s] at time t ≥ 0."""
-        out: FloatArray = self.process.value(t) + self.mean
-        return out
+        x, y, z = self.process.value_floats(t)
+        mx, my, mz = self._mean
+        return np.array((x + mx, y + my, z + mz))
 
     def values(self, times: ArrayLike) -> FloatArray:
         """(T, 3) velocities at ``times``, identical to repeated :meth:`value`."""
@@ -311,6 +317,43 @@ class Wind(_MeanPlusWalk):
         return cls(mean, q, time_constant, seed=seed, dt=dt, vertical_scale=vertical_scale)
 
 
+class Draws:
+    """One distribution of a generator, drawn ``block`` values at a time.
+
+    ``Draws(rng.standard_normal)`` gives the same numbers in the same order as
+    ``rng.standard_normal(3)`` (or ``rng.standard_normal()``) called again and
+    again, since numpy's generator fills an array value after value; per call a
+    fifth of the cost. The generator runs up to a block ahead, so it must serve
+    nothing else.
+    """
+
+    def __init__(self, fill: Callable[[int], FloatArray], block: int = 384) -> None:
+        if not isinstance(block, int) or block <= 0:
+            raise ValueError(f"Draws.block must be a positive int, got {block!r}")
+        self._fill = fill
+        self._block = block
+        self._values: list[float] = []
+        self._used = 0
+
+    def one(self) -> float:
+        """The next value."""
+        i = self._used
+        if i == len(self._values):
+            self._values = self._fill(self._block).tolist()
+            i = 0
+        self._used = i + 1
+        return self._values[i]
+
+    def three(self) -> tuple[float, float, float]:
+        """The next three values."""
+        i = self._used
+        values = self._values
+        if i + 3 > len(values):
+            return self.one(), self.one(), self.one()
+        self._used = i + 3
+        return values[i], values[i + 1], values[i + 2]
+
+
 class GnssNoise:
     """GNSS position error added to a true position.
 
@@ -348,7 +391,7 @@ class GnssNoise:
         self.sigma_vertical = _checks.at_least("GnssNoise.sigma_vertical", sigma_vertical, 0.0)
         self.time_constant = _checks.at_least("GnssNoise.time_constant", time_constant, 0.0)
         self._sigma = (self.sigma_horizontal, self.sigma_horizontal, self.sigma_vertical)
-        self._rng = np.random.default_rng(seed)
+        self._draw = Draws(np.random.default_rng(seed).standard_normal).three
         self._err: tuple[float, float, float] | None = None
         self._t_last = -math.inf
 
@@ -369,12 +412,12 @@ class GnssNoise:
         if not math.isfinite(t):
             raise ValueError(f"GnssNoise t must be finite, got {t!r}")
         sx, sy, sz = self._sigma
-        n = self._rng.standard_normal
+        n = self._draw
         if self.time_constant == 0.0:
-            a, b, c = n(3).tolist()
+            a, b, c = n()
             return a * sx, b * sy, c * sz
         if self._err is None:
-            a, b, c = n(3).tolist()
+            a, b, c = n()
             self._err = (a * sx, b * sy, c * sz)
         elif t < self._t_last:
             raise ValueError(
@@ -384,7 +427,7 @@ class GnssNoise:
         elif t > self._t_last:
             phi = math.exp(-(t - self._t_last) / self.time_constant)
             k = math.sqrt(-math.expm1(-2.0 * (t - self._t_last) / self.time_constant))
-            a, b, c = n(3).tolist()
+            a, b, c = n()
             ex, ey, ez = self._err
             self._err = (phi * ex + k * sx * a, phi * ey + k * sy * b, phi * ez + k * sz * c)
         self._t_last = t

@@ -19,7 +19,7 @@ from enum import StrEnum
 import numpy as np
 
 from flexfollow import _checks
-from flexfollow.sim.disturbances import GnssNoise
+from flexfollow.sim.disturbances import Draws, GnssNoise
 from flexfollow.state import LeaderMeasurement, VehicleState
 
 FloatArray = _checks.FloatArray
@@ -101,7 +101,7 @@ class LeaderLink:
         self.jitter = _checks.at_least("LeaderLink.jitter", jitter, 0.0)
         self.loss = _checks.between("LeaderLink.loss", loss, 0.0, 1.0)
         self.duplicate = _checks.between("LeaderLink.duplicate", duplicate, 0.0, 1.0)
-        self.jitter_kind: JitterKind = _checks.choice(
+        self._jitter_kind: JitterKind = _checks.choice(
             "LeaderLink.jitter_kind", jitter_kind, JitterKind
         )
         self.include_velocity = bool(include_velocity)
@@ -117,10 +117,13 @@ class LeaderLink:
         self.start_time = _checks.finite("LeaderLink.start_time", start_time)
         ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
         loss_ss, jitter_ss, dup_ss, vel_ss = ss.spawn(4)
-        self._rng_loss = np.random.default_rng(loss_ss)
-        self._rng_jitter = np.random.default_rng(jitter_ss)
-        self._rng_dup = np.random.default_rng(dup_ss)
-        self._rng_vel = np.random.default_rng(vel_ss)
+        # each generator serves one distribution, drawn a block at a time (Draws)
+        self._loss_draw = Draws(np.random.default_rng(loss_ss).random).one
+        jitter_rng = np.random.default_rng(jitter_ss)
+        uniform = self._jitter_kind is JitterKind.UNIFORM
+        self._jitter_draw = Draws(jitter_rng.random if uniform else jitter_rng.standard_normal).one
+        self._dup_draw = Draws(np.random.default_rng(dup_ss).random).one
+        self._vel_normals = Draws(np.random.default_rng(vel_ss).standard_normal).three
         self._k = 0  # index of the next nominal sample
         self._t_last = -math.inf
         self._queue: list[tuple[float, int, LeaderMeasurement]] = []
@@ -131,6 +134,11 @@ class LeaderLink:
         self.delivered = 0
 
     @property
+    def jitter_kind(self) -> JitterKind:
+        """The jitter's distribution (fixed: its generator draws from it ahead)."""
+        return self._jitter_kind
+
+    @property
     def pending(self) -> int:
         """Messages in flight (sampled, not dropped, not yet received)."""
         return len(self._queue)
@@ -138,9 +146,9 @@ class LeaderLink:
     def _delay(self) -> float:
         if self.jitter == 0.0:
             return self.latency
-        if self.jitter_kind is JitterKind.UNIFORM:
-            return self.latency + self.jitter * float(self._rng_jitter.random())
-        return self.latency + self.jitter * abs(float(self._rng_jitter.standard_normal()))
+        if self._jitter_kind is JitterKind.UNIFORM:
+            return self.latency + self.jitter * self._jitter_draw()
+        return self.latency + self.jitter * abs(self._jitter_draw())
 
     def _measurement(self, t: float, state: VehicleState) -> LeaderMeasurement:
         noise = self.position_noise
@@ -153,10 +161,14 @@ class LeaderLink:
         vel: FloatArray | None = None
         vel_std = None
         if self.include_velocity:
-            vel = state.velocity.copy()
-            if self.velocity_noise_std > 0.0:
-                vel = vel + self.velocity_noise_std * self._rng_vel.standard_normal(3)
-                vel_std = self.velocity_noise_std
+            sigma = self.velocity_noise_std
+            if sigma > 0.0:
+                vx, vy, vz = state.velocity.tolist()
+                a, b, c = self._vel_normals()
+                vel = np.array((vx + sigma * a, vy + sigma * b, vz + sigma * c))
+                vel_std = sigma
+            else:
+                vel = state.velocity.copy()
         heading = float(state.heading) if self.include_heading else None
         return LeaderMeasurement.unchecked(t, pos, vel, pos_std, vel_std, heading)
 
@@ -183,11 +195,11 @@ class LeaderLink:
         self._k = math.floor((t + _TOL - self.start_time) * self.rate_hz) + 1
         msg = self._measurement(t, state)
         self.sent += 1
-        if float(self._rng_loss.random()) < self.loss:
+        if self._loss_draw() < self.loss:
             self.dropped += 1
             return
         self._push(t + self._delay(), msg)
-        if self.duplicate > 0.0 and float(self._rng_dup.random()) < self.duplicate:
+        if self.duplicate > 0.0 and self._dup_draw() < self.duplicate:
             self.duplicated += 1
             self._push(t + self._delay(), msg)
 
