@@ -1,5 +1,7 @@
-"""The compiled turn-rate check (``turn_margin`` in flexfollow/_native.c) gives the
-Python check's numbers (SafetyFilter._margin_one), or declines and the Python runs."""
+"""The safety layer's compiled steps in flexfollow/_native.c give the Python code's
+numbers, or decline and the Python runs: the turn-rate check (``turn_margin``,
+SafetyFilter._margin_one) and the own-state prediction (``own_prediction``,
+SafetyLayer.predict)."""
 
 from __future__ import annotations
 
@@ -16,7 +18,11 @@ from flexfollow.bench.situations import Situation, VehicleKind, build_case
 from flexfollow.parameters import Limits
 
 safety = importlib.import_module("flexfollow.safety")
-SafetyConfig, SafetyFilter = safety.SafetyConfig, safety.SafetyFilter
+SafetyConfig, SafetyFilter, SafetyLayer = (
+    safety.SafetyConfig,
+    safety.SafetyFilter,
+    safety.SafetyLayer,
+)
 
 BUILT = compiled.native is not None
 if os.environ.get("FLEXFOLLOW_REQUIRE_NATIVE") == "1" and not BUILT:  # .ci/run sets it
@@ -169,11 +175,105 @@ def test_whole_auv_runs_record_the_same_numbers(
     name, _, wrapper = label.partition("+")
     spec = Spec(name, (), situation, VehicleKind("remus100"), 3, True, label, wrapper)
     results = {}
-    for on in (True, False):
+    for on in (True, False):  # every kernel on, then every one off
         monkeypatch.setattr(safety, "_TRIG_MATCHES", on)
+        monkeypatch.setattr(compiled, "ENABLED", on)
         case = build_case(situation, VehicleKind("remus100"), _factory(spec), 3, quick=True)
         results[on] = case.world.run(case.duration)
         assert run_spec(spec).error is None
     a, b = results[True]["follower"], results[False]["follower"]
     for field in ("position", "velocity", "heading", "command", "state", "actuator"):
         assert np.array_equal(getattr(a, field), getattr(b, field), equal_nan=True), field
+
+
+def _history(rng: np.random.Generator, t: float, delay: float) -> list[tuple[float, tuple]]:
+    """Set-points sent before ``t``: a few control periods apart, reaching back past
+    the delay (the oldest acts from before the window) or not (the velocity held),
+    speeds from 0 to beyond u_max, some with a vertical rate, repeated stamps."""
+    n = int(rng.integers(0, 14))
+    period = float(rng.choice([0.05, 0.1, rng.uniform(0.01, 1.5)]))
+    first = t - float(rng.uniform(0.0, delay + 2.0 * period)) - period * (n - 1)
+    stamps = first + period * np.arange(n)
+    stamps[rng.uniform(size=n) < 0.1] -= period  # a repeated or out-of-step stamp
+    out = []
+    for tj in np.minimum(stamps, t).tolist():
+        speed = float(rng.choice([0.0, 1e-10, rng.uniform(0.0, 4.0)]))
+        course = float(rng.uniform(-math.pi, math.pi))
+        nu = (speed * math.cos(course), speed * math.sin(course), float(rng.uniform(-1.0, 1.0)))
+        out.append((tj, nu))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_seeded_predictions_are_the_python_layer_s_numbers(seed: int) -> None:
+    """SafetyLayer.predict compiled and in Python: the same six numbers on 1500
+    seeded configurations (turn-limited or not, lag or step), histories and states,
+    each decided by the kernel itself."""
+    rng = np.random.default_rng(400 + seed)
+    decided = 0
+    for _ in range(1500):
+        config = _config(rng)
+        if config.delay <= 0.0 or rng.uniform() < 0.3:  # a delay: else predict is a copy
+            config = SafetyConfig(**{**config.__dict__, "delay": float(rng.uniform(0.05, 3.0))})
+        if rng.uniform() < 0.25:  # no turn limit: the lag alone
+            config = SafetyConfig(**{**config.__dict__, "turn_rate": None, "turn_radius": None})
+        limits = Limits(float(rng.uniform(0.5, 4.0)))
+        fast = SafetyLayer(config, limits, native=True)
+        slow = SafetyLayer(config, limits, native=False)
+        assert fast._predict_kernel is not None and slow._predict_kernel is None
+        t = float(rng.uniform(0.0, 500.0))
+        sent = _history(rng, t, config.delay)
+        fast._sent.extend(sent)
+        slow._sent.extend(sent)
+        position = rng.uniform(-200.0, 200.0, 3)
+        velocity = rng.uniform(-3.0, 3.0, 3) * float(rng.choice([0.0, 1e-12, 1.0]))
+        direct = fast._predict_kernel(
+            fast._sent, t, config.delay, config.time_constant, config.u_min,
+            config.turn_rate, config.turn_radius, *position.tolist(), *velocity.tolist(),
+        )  # fmt: skip
+        decided += direct is not None
+        (rf, vf), (rs, vs) = (
+            fast.predict(t, position, velocity),
+            slow.predict(t, position, velocity),
+        )
+        assert rf.tolist() == rs.tolist() and vf.tolist() == vs.tolist()
+    assert decided == 1500
+
+
+def test_the_prediction_kernel_declines_where_python_must_decide() -> None:
+    """None (the Python runs) for another type, a value not finite, no delay, a
+    sub-step count beyond the kernel's, a zero turn radius; the Python's numbers
+    (or its exception) either way."""
+    config = SafetyConfig(radius=5.0, delay=1.0, time_constant=2.0, turn_rate=0.3)
+    layer = SafetyLayer(config, Limits(2.0), native=True)
+    kern = layer._predict_kernel
+    assert kern is not None
+    state = (1.0, 2.0, 0.0, 1.5, 0.2, 0.0)
+    good = [(9.5, (1.0, 0.5, 0.0)), (9.9, (1.2, 0.4, 0.0))]
+    args = (10.0, 1.0, 2.0, 0.0, 0.3, None)
+    assert kern(good, *args, *state) is not None
+    assert kern(tuple(good), *args, *state) is not None  # any sequence
+    for sent in (
+        [(9.5, (1, 0.5, 0.0))],  # an int
+        [(np.float64(9.5), (1.0, 0.5, 0.0))],  # a numpy scalar
+        [(9.5, [1.0, 0.5, 0.0])],  # a list, not a tuple
+        [(9.5, (math.nan, 0.5, 0.0))],  # not finite: the result is not
+        3,  # not a sequence
+    ):
+        assert kern(sent, *args, *state) is None
+    assert kern(good, 10.0, 0.0, 2.0, 0.0, 0.3, None, *state) is None  # no delay
+    long_ago = [(-1e6, (1.0, 0.5, 0.0)), (9.9, (1.2, 0.4, 0.0))]  # acting for 1e6 s
+    assert kern(long_ago, 10.0, 2e6, 2.0, 0.0, 0.3, None, *state) is None  # 1e7 sub-steps
+    assert kern(good, 10.0, 1.0, 2.0, 0.0, None, 0.0, *state) is None  # radius 0: Python raises
+    assert kern(good, 10.0, 1.0, 2.0, 0.0, 0.3, None, math.inf, *state[1:]) is None
+    assert kern(good, 10.0, 1.0, 2.0, 0.0, 0.3, None, 1, *state[1:]) is None
+    with pytest.raises(TypeError, match="13 arguments"):
+        kern(good)
+    # where it declines, predict is the Python's: here NaN in, NaN out
+    layer._sent.extend([(9.5, (math.nan, 0.5, 0.0))])
+    python = SafetyLayer(config, Limits(2.0), native=False)
+    python._sent.extend(layer._sent)
+    pos, vel = np.array(state[:3]), np.array(state[3:])
+    got, ref = layer.predict(10.0, pos, vel), python.predict(10.0, pos, vel)
+    assert np.array_equal(got[0], ref[0], equal_nan=True)
+    assert np.array_equal(got[1], ref[1], equal_nan=True)

@@ -40,7 +40,7 @@
 #pragma function(sin, cos, pow, atan2, fmod, ceil, hypot, exp)
 #endif
 
-#define ABI_VERSION 4 /* flexfollow.compiled.ABI: the Python side refuses another build */
+#define ABI_VERSION 5 /* flexfollow.compiled.ABI: the Python side refuses another build */
 
 #define MAX_STATE 16
 #define MAX_CONSTANTS 64
@@ -1092,6 +1092,240 @@ static PyObject *turn_margin(PyObject *self, PyObject *const *args, Py_ssize_t n
     return PyFloat_FromDouble(worst);
 }
 
+/* ------------------------- own-state prediction (safety.py, SafetyLayer.predict) */
+
+#define PREDICT_MAX_SUBSTEPS 1000000.0 /* beyond: the Python loop decides (slowly) */
+
+/* SafetyConfig.rate_at(speed); 0 where Python raises (a zero turn radius) */
+static int rate_at(int has_rate, double rate, int has_radius, double radius, double speed,
+                   double *w)
+{
+    *w = has_rate ? rate : INFINITY;
+    if (has_radius) {
+        if (radius == 0.0) {
+            return 0;
+        }
+        *w = py_min(*w, py_max(speed, 1e-3) / radius);
+    }
+    return 1;
+}
+
+/* SafetyLayer._turn_segment on doubles; 1 = done, 0 = the Python code must decide,
+ * -1 = a Python exception (from math.hypot). */
+static int turn_segment(double *r, double *v, const double *nu, double dur, double tau,
+                        double u_min, int has_rate, double rate, int has_radius,
+                        double radius)
+{
+    double hyp, s_c, chi_c = 0.0, spd, chi, steps, h, decay, x = r[0], y = r[1];
+    int has_chi_c;
+    Py_ssize_t n;
+    if (python_hypot(nu[0], nu[1], &hyp) < 0 || python_hypot(v[0], v[1], &spd) < 0) {
+        return -1;
+    }
+    s_c = py_max(hyp, u_min);
+    has_chi_c = s_c > 1e-9;
+    if (has_chi_c) {
+        chi_c = atan2(nu[1], nu[0]);
+    }
+    if (spd > 1e-9) {
+        chi = atan2(v[1], v[0]);
+    }
+    else {
+        chi = (has_chi_c && chi_c != 0.0) ? chi_c : 0.0; /* chi_c or 0.0 */
+    }
+    steps = ceil(dur / 0.1); /* math.ceil: an int, here below 2**53 */
+    if (!(steps <= PREDICT_MAX_SUBSTEPS)) {
+        return 0; /* NaN or inf: Python raises; a huge count: Python's loop */
+    }
+    n = steps < 1.0 ? 1 : (Py_ssize_t)steps;
+    h = dur / (double)n;
+    decay = tau > 0.0 ? exp(-h / tau) : 0.0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        if (has_chi_c) {
+            double w;
+            if (!rate_at(has_rate, rate, has_radius, radius, spd, &w)) {
+                return 0;
+            }
+            w = w * h;
+            chi += py_max(-w, py_min(w, wrap_pi(chi_c - chi)));
+        }
+        spd = s_c + (spd - s_c) * decay;
+        if (!isfinite(chi)) {
+            return 0; /* math.cos(inf) raises */
+        }
+        x += spd * cos(chi) * h;
+        y += spd * sin(chi) * h;
+    }
+    r[0] = x;
+    r[1] = y;
+    r[2] = r[2] + nu[2] * dur;
+    v[0] = spd * cos(chi);
+    v[1] = spd * sin(chi);
+    v[2] = nu[2];
+    return 1;
+}
+
+/* (t_j, (x, y, z)) of the sent set-points: 1 = read, 0 = not Python floats so */
+static int sent_entry(PyObject *item, double *tj, double *nu)
+{
+    PyObject *vec;
+    if (!PyTuple_CheckExact(item) || PyTuple_GET_SIZE(item) != 2) {
+        return 0;
+    }
+    vec = PyTuple_GET_ITEM(item, 1);
+    if (!PyFloat_CheckExact(PyTuple_GET_ITEM(item, 0)) || !PyTuple_CheckExact(vec) ||
+        PyTuple_GET_SIZE(vec) != 3) {
+        return 0;
+    }
+    *tj = PyFloat_AS_DOUBLE(PyTuple_GET_ITEM(item, 0));
+    for (int i = 0; i < 3; i++) {
+        PyObject *c = PyTuple_GET_ITEM(vec, i);
+        if (!PyFloat_CheckExact(c)) {
+            return 0;
+        }
+        nu[i] = PyFloat_AS_DOUBLE(c);
+    }
+    return 1;
+}
+
+/* own_prediction(sent, t, delay, time_constant, u_min, turn_rate, turn_radius,
+ *                rx, ry, rz, vx, vy, vz) -> (rx, ry, rz, vx, vy, vz) | None
+ * SafetyLayer.predict for delay > 0: the set-points sent (a sequence of
+ * (t_j, (x, y, z)), oldest first) replayed through the lag (and the turn-rate limit,
+ * where turn_rate or turn_radius is not None), or None where the Python code must run
+ * (another type, a value not finite, a sub-step count beyond the kernel's). */
+static PyObject *own_prediction(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    double f[13], r[3], v[3], t, td, tau, u_min, rate = 0.0, radius = 0.0, start;
+    int has_rate = 0, has_radius = 0, turn, ok = 1;
+    PyObject *seq;
+    Py_ssize_t n;
+    (void)self;
+
+    if (nargs != 13) {
+        PyErr_Format(PyExc_TypeError, "own_prediction takes 13 arguments, got %zd", nargs);
+        return NULL;
+    }
+    for (int i = 1; i < 13; i++) {
+        if (i == 5 || i == 6) {
+            continue;
+        }
+        if (!PyFloat_CheckExact(args[i])) {
+            Py_RETURN_NONE;
+        }
+        f[i] = PyFloat_AS_DOUBLE(args[i]);
+        if (!isfinite(f[i])) {
+            Py_RETURN_NONE;
+        }
+    }
+    if (args[5] != Py_None) {
+        if (!PyFloat_CheckExact(args[5])) {
+            Py_RETURN_NONE;
+        }
+        has_rate = 1;
+        rate = PyFloat_AS_DOUBLE(args[5]);
+    }
+    if (args[6] != Py_None) {
+        if (!PyFloat_CheckExact(args[6])) {
+            Py_RETURN_NONE;
+        }
+        has_radius = 1;
+        radius = PyFloat_AS_DOUBLE(args[6]);
+    }
+    turn = has_rate || has_radius; /* SafetyConfig.turn_limited */
+    t = f[1];
+    td = f[2];
+    tau = f[3];
+    u_min = f[4];
+    for (int i = 0; i < 3; i++) {
+        r[i] = f[7 + i];
+        v[i] = f[10 + i];
+    }
+    if (!(td > 0.0)) {
+        Py_RETURN_NONE; /* predict returns the state itself: Python's copy */
+    }
+    seq = PySequence_Fast(args[0], "own_prediction: sent must be a sequence");
+    if (seq == NULL) {
+        PyErr_Clear();
+        Py_RETURN_NONE;
+    }
+    n = PySequence_Fast_GET_SIZE(seq);
+    start = t;
+    {
+        PyObject **items = PySequence_Fast_ITEMS(seq);
+        double tj, nu[3], t_next, nu_next[3];
+        if (n > 0 && !sent_entry(items[0], &tj, nu)) {
+            ok = 0;
+        }
+        for (Py_ssize_t j = 0; j < n && ok; j++) {
+            double lo, hi, dur;
+            if (j + 1 < n) {
+                if (!sent_entry(items[j + 1], &t_next, nu_next)) {
+                    ok = 0;
+                    break;
+                }
+            }
+            else {
+                t_next = t;
+            }
+            lo = py_max(tj + td, start);
+            hi = py_min(t_next + td, t + td);
+            if (!(hi <= lo)) {
+                if (lo > start) { /* before the oldest known set-point acts: hold */
+                    double gap = lo - start;
+                    for (int i = 0; i < 3; i++) {
+                        r[i] = r[i] + v[i] * gap;
+                    }
+                }
+                dur = hi - lo;
+                if (turn) {
+                    int got = turn_segment(r, v, nu, dur, tau, u_min, has_rate, rate, has_radius,
+                                           radius);
+                    if (got < 0) {
+                        Py_DECREF(seq);
+                        return NULL;
+                    }
+                    ok = got;
+                }
+                else if (tau > 0.0) {
+                    double e = exp(-dur / tau), k = tau * (1.0 - e);
+                    for (int i = 0; i < 3; i++) {
+                        r[i] += nu[i] * dur + (v[i] - nu[i]) * k;
+                    }
+                    for (int i = 0; i < 3; i++) {
+                        v[i] = nu[i] + (v[i] - nu[i]) * e;
+                    }
+                }
+                else {
+                    for (int i = 0; i < 3; i++) {
+                        r[i] = r[i] + nu[i] * dur;
+                        v[i] = nu[i];
+                    }
+                }
+                start = hi;
+            }
+            tj = t_next;
+            nu[0] = nu_next[0];
+            nu[1] = nu_next[1];
+            nu[2] = nu_next[2];
+        }
+    }
+    Py_DECREF(seq);
+    if (ok && start < t + td) {
+        double gap = t + td - start;
+        for (int i = 0; i < 3; i++) {
+            r[i] = r[i] + v[i] * gap;
+        }
+    }
+    for (int i = 0; i < 3 && ok; i++) {
+        ok = isfinite(r[i]) && isfinite(v[i]);
+    }
+    if (!ok) {
+        Py_RETURN_NONE;
+    }
+    return Py_BuildValue("(dddddd)", r[0], r[1], r[2], v[0], v[1], v[2]);
+}
+
 static PyMethodDef methods[] = {
     {"usv_rk4", (PyCFunction)(void (*)(void))usv_rk4, METH_FASTCALL,
      "One RK4 step of the 3-DOF USV model (flexfollow.vehicles.usv)."},
@@ -1105,6 +1339,8 @@ static PyMethodDef methods[] = {
      "One RK4 step of the uSimMarine-like vehicle (flexfollow.vehicles.simple_marine)."},
     {"turn_margin", (PyCFunction)(void (*)(void))turn_margin, METH_FASTCALL,
      "The turn-rate check's worst margin of one set-point (flexfollow.safety)."},
+    {"own_prediction", (PyCFunction)(void (*)(void))own_prediction, METH_FASTCALL,
+     "SafetyLayer.predict: the sent set-points replayed through the lag (flexfollow.safety)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -1222,9 +1222,18 @@ class SafetyLayer:
     ``infeasible`` (steps where the keep-out could not be guaranteed).
     """
 
-    def __init__(self, config: SafetyConfig, limits: Limits, *, planar: bool = False) -> None:
+    def __init__(
+        self,
+        config: SafetyConfig,
+        limits: Limits,
+        *,
+        planar: bool = False,
+        native: bool | None = None,
+    ) -> None:
         self.config = config
-        self.filter = SafetyFilter(config, limits, planar=planar)
+        self.filter = SafetyFilter(config, limits, planar=planar, native=native)
+        # the prediction's compiled loop (None: in Python; docs/safety.md, "Compiled")
+        self._predict_kernel = compiled.kernel("own_prediction", native)
         self.go_around_shaper = GoAround(config, limits)
         self.filtered = 0
         self.go_around = 0
@@ -1272,6 +1281,15 @@ class SafetyLayer:
         td, tau = c.delay, c.time_constant
         if td <= 0.0:
             return position.copy(), velocity.copy()
+        kern = self._predict_kernel
+        if kern is not None:  # the same numbers; None: a value the Python must handle
+            got = kern(
+                self._sent, t, td, tau, c.u_min, c.turn_rate, c.turn_radius,
+                *position.tolist(), *velocity.tolist(),
+            )  # fmt: skip
+            if got is not None:
+                gx, gy, gz, wx, wy, wz = got
+                return np.array([gx, gy, gz]), np.array([wx, wy, wz])
         start = t
         sent = self._sent
         n = len(sent)
