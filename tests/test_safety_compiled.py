@@ -277,3 +277,117 @@ def test_the_prediction_kernel_declines_where_python_must_decide() -> None:
     got, ref = layer.predict(10.0, pos, vel), python.predict(10.0, pos, vel)
     assert np.array_equal(got[0], ref[0], equal_nan=True)
     assert np.array_equal(got[1], ref[1], equal_nan=True)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_seeded_filters_with_the_compiled_first_test_are_the_python_s(seed: int) -> None:
+    """SafetyFilter.filter with the compiled first test of the turn-rate check
+    (``turn_recoverable``: _turning's set-up and margin_one twice) and all in
+    Python: the same set-point, action and counters on 1000 seeded cases each
+    (obstacles near and far, one to four, own state predicted or not), the kernel
+    deciding every one, both ways (recoverable or not) many times."""
+    rng = np.random.default_rng(500 + seed)
+    answers = {True: 0, False: 0}
+    for _ in range(1000):
+        config = _config(rng)
+        if not config.turn_limited:
+            config = SafetyConfig(**{**config.__dict__, "turn_rate": 0.2})
+        u_max = float(rng.uniform(0.5, 4.0))
+        fast = SafetyFilter(config, Limits(u_max), planar=bool(rng.integers(0, 2)), native=True)
+        slow = SafetyFilter(config, Limits(u_max), planar=fast.planar, native=False)
+        assert fast._turn_recoverable is not None and slow._turn_recoverable is None
+        m = int(rng.integers(1, 5))
+        own = rng.uniform(-80.0, 80.0, 3)
+        obs = own - rng.uniform(-1.0, 1.0, (m, 3)) * 10.0 ** rng.uniform(0.0, 2.0, (m, 1))
+        vel = rng.uniform(-3.0, 3.0, (m, 3))
+        v = rng.uniform(-1.0, 1.0, 3) * u_max
+        course = rng.uniform(-math.pi, math.pi)
+        speed = float(rng.uniform(0.0, u_max))
+        nu = np.array([speed * math.cos(course), speed * math.sin(course), 0.0])
+        predicted = None
+        if rng.uniform() < 0.5:
+            predicted = (own + rng.uniform(-2.0, 2.0, 3), v + rng.uniform(-0.3, 0.3, 3))
+        r_hat, v_hat = (own + v * config.delay, v) if predicted is None else predicted
+        u_top = math.sqrt(max(u_max**2 - nu[2] * nu[2], 0.0))
+        direct = fast._turn_recoverable(
+            *nu[:2].tolist(), *r_hat[:2].tolist(), *v_hat[:2].tolist(), obs, vel,
+            config.delay, config.radius + config.margin, u_top, config.u_min,
+            config.turn_rate, config.turn_radius, config.time_constant, config.turn_delay,
+            SafetyFilter.HOLD, safety._N_GRID,
+        )  # fmt: skip
+        assert direct is not None
+        answers[direct >= 0.0] += 1
+        # the margin that decides, bit for bit: margin_one(u_top), else margin_one(u_min)
+        p0 = (r_hat - (obs + vel * config.delay))[:, :2]
+        h_now = np.sqrt(np.einsum("md,md->m", p0, p0)) - (config.radius + config.margin)
+        s0 = math.hypot(float(v_hat[0]), float(v_hat[1]))
+        chi0 = math.atan2(v_hat[1], v_hat[0]) if s0 > 1e-6 else math.atan2(nu[1], nu[0])
+        one = (nu, chi0, s0, p0, vel[:, :2], h_now, int(np.argmin(h_now)),
+               config.radius + config.margin)  # fmt: skip
+        expected = slow._margin_one(*one, u_top)
+        if not expected >= 0.0:
+            expected = slow._margin_one(*one, config.u_min)
+        assert direct == expected
+        a = fast.filter(own, v, nu, obs, vel, predicted=predicted)
+        b = slow.filter(own, v, nu, obs, vel, predicted=predicted)
+        assert a[0].tolist() == b[0].tolist() and a[1] is b[1]
+        assert (fast.filtered, fast.infeasible) == (slow.filtered, slow.infeasible)
+    assert min(answers.values()) > 100, answers
+
+
+def test_the_first_test_kernel_declines_and_is_gated() -> None:
+    """None for another type or a value not finite (the Python decides); not used
+    where numpy's einsum is not the products' sum (a fused multiply-add)."""
+    config = SafetyConfig(radius=5.0, turn_rate=0.3, delay=0.5)
+    f = SafetyFilter(config, Limits(2.0), native=True)
+    kern = f._turn_recoverable
+    assert kern is not None
+    obs, vel = np.array([[10.0, 0.0, 0.0]]), np.zeros((1, 3))
+    args = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, obs, vel, 0.5, 5.0, 2.0, 0.0, 0.3, None, 0.0, 0.0,
+            1.0, 120]  # fmt: skip
+    assert isinstance(kern(*args), float)
+    for i, bad in ((0, 1), (0, math.nan), (2, math.inf), (6, obs.astype(np.float32)),
+                   (6, obs[:, :2]), (7, np.zeros((2, 3))), (12, 1), (17, 120.0),
+                   (7, np.array([[math.nan, 0.0, 0.0]]))):  # fmt: skip
+        assert kern(*args[:i], bad, *args[i + 1 :]) is None, (i, bad)
+    assert kern(*args[:13], 0.0, *args[14:]) is None  # a zero turn radius: Python raises
+    with pytest.raises(TypeError, match="18 arguments"):
+        kern(1.0)
+    assert safety._numpy_einsum_is_the_products_sum()
+
+
+def test_the_first_test_is_not_used_where_einsum_differs(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(safety, "_EINSUM_MATCHES", None)
+    monkeypatch.setattr(safety, "_numpy_einsum_is_the_products_sum", lambda: False)
+    f = SafetyFilter(SafetyConfig(radius=5.0, turn_rate=0.3), Limits(2.0), native=True)
+    assert f._turn_recoverable is None and f._turn_margin is not None
+
+
+def test_the_first_test_turns_away_from_the_first_of_equally_near_obstacles() -> None:
+    """Two obstacles exactly as near (mirror images) moving differently: the backup
+    turns away from the first, as np.argmin picks it; the margin is the Python's."""
+    config = SafetyConfig(radius=5.0, turn_rate=0.3, delay=0.5, time_constant=1.0)
+    fast = SafetyFilter(config, Limits(2.0), native=True)
+    slow = SafetyFilter(config, Limits(2.0), native=False)
+    kern = fast._turn_recoverable
+    assert kern is not None
+    # at t + τ_d (0.5 s) the two are at (12, ±7): as near as each other
+    for obs, vel in (
+        (np.array([[12.0, 7.75, 0.0], [11.85, -7.0, 0.0]]), [[0.0, -1.5, 0.0], [0.3, 0.0, 0.0]]),
+        (np.array([[11.85, -7.0, 0.0], [12.0, 7.75, 0.0]]), [[0.3, 0.0, 0.0], [0.0, -1.5, 0.0]]),
+    ):
+        vel = np.array(vel)
+        nu = np.array([1.5, 0.0, 0.0])
+        p0 = (np.zeros(3) - (obs + vel * 0.5))[:, :2]
+        h_now = np.sqrt(np.einsum("md,md->m", p0, p0)) - 5.0
+        assert h_now[0] == h_now[1]
+        args = (nu, 0.0, 1.5, p0, vel[:, :2], h_now, int(np.argmin(h_now)), 5.0)
+        expected = slow._margin_one(*args, 2.0)
+        if not expected >= 0.0:
+            expected = slow._margin_one(*args, 0.0)
+        # the other choice of the nearest obstacle gives another margin here
+        other = slow._margin_one(*args[:6], 1 - int(np.argmin(h_now)), 5.0, 2.0)
+        assert other != slow._margin_one(*args, 2.0)
+        got = kern(1.5, 0.0, 0.0, 0.0, 1.5, 0.0, obs, vel, 0.5, 5.0, 2.0, 0.0, 0.3, None,
+                   1.0, 0.0, 1.0, safety._N_GRID)  # fmt: skip
+        assert got == expected

@@ -828,6 +828,7 @@ static PyObject *simple_marine_rk4(PyObject *self, PyObject *const *args, Py_ssi
 /* ------------------------------ turn-rate backup check (safety.py, SafetyFilter._turning) */
 
 #define TURN_MAX_GRID 512
+#define TURN_SMALL_OBS 8 /* obstacles held on the stack; more: the heap */
 
 /* numpy's float64 minimum: the first unless it is not <= the second and not NaN */
 static double np_minimum(double a, double b) { return (a <= b || isnan(a)) ? a : b; }
@@ -923,8 +924,8 @@ static void turn_phase(Py_ssize_t k0, Py_ssize_t k1, const double *t, double hal
  * numpy would warn, and its warnings may be errors). */
 static int turn_margin_values(double cx, double cy, double chi0, double s0, double rate,
                               int has_radius, double radius, double tau, double t_d,
-                              double hold, Py_ssize_t n_t, const Py_buffer *p0,
-                              const Py_buffer *vo, const Py_buffer *h_now, Py_ssize_t near,
+                              double hold, Py_ssize_t n_t, const double *p0, const double *vo,
+                              const double *h_now, Py_ssize_t n_obs, Py_ssize_t near,
                               double reach, double u_b, double w_b, double *worst)
 {
     const double pi = 3.141592653589793, two_pi = 2.0 * 3.141592653589793;
@@ -933,7 +934,7 @@ static int turn_margin_values(double cx, double cy, double chi0, double s0, doub
     double spd = hypot(cx, cy), chi_c = chi0, w1 = rate, d1, d2, sign1, sign2, abs1, abs2;
     double backup, step, half, shift, chi_h, s_h, dx_h, dy_h, hold_time, ax, ay, chi_away;
     double best = 0.0;
-    Py_ssize_t k, m, n_hold = 0, n_obs = p0->shape[0];
+    Py_ssize_t k, m, n_hold = 0;
     int finite = 1;
 
     /* the grid (_time_grid): HOLD of the set-point, then the backup */
@@ -982,8 +983,8 @@ static int turn_margin_values(double cx, double cy, double chi0, double s0, doub
         dy_h = 0.0;
     }
     hold_time = (double)n_hold * step;
-    ay = at2(p0, near, 1) + dy_h - at2(vo, near, 1) * hold_time;
-    ax = at2(p0, near, 0) + dx_h - at2(vo, near, 0) * hold_time;
+    ay = p0[2 * near + 1] + dy_h - vo[2 * near + 1] * hold_time;
+    ax = p0[2 * near] + dx_h - vo[2 * near] * hold_time;
     chi_away = atan2(ay, ax);
     d2 = py_mod(chi_away - chi_h + pi, two_pi) - pi;
     sign2 = d2 > 0.0 ? 1.0 : (d2 < 0.0 ? -1.0 : 0.0);
@@ -1003,8 +1004,8 @@ static int turn_margin_values(double cx, double cy, double chi0, double s0, doub
     }
     finite = finite && isfinite(dx_h) && isfinite(dy_h) && isfinite(chi_away) && isfinite(step);
     for (m = 0; m < n_obs && finite; m++) {
-        double px = at2(p0, m, 0), py = at2(p0, m, 1), wx = at2(vo, m, 0), wy = at2(vo, m, 1);
-        double h0 = at1(h_now, m), floor_m = !(h0 > 0.0) ? h0 : 0.0, low = 0.0;
+        double px = p0[2 * m], py = p0[2 * m + 1], wx = vo[2 * m], wy = vo[2 * m + 1];
+        double h0 = h_now[m], floor_m = !(h0 > 0.0) ? h0 : 0.0, low = 0.0;
         for (k = 0; k < n_t; k++) {
             double rx = px + cos_h[k] - wx * t[k];
             double ry = py + sin_h[k] - wy * t[k];
@@ -1079,9 +1080,27 @@ static PyObject *turn_margin(PyObject *self, PyObject *const *args, Py_ssize_t n
         ++got && get_strided(args[12], &v[2], 1, 0) && ++got &&
         v[1].shape[0] == v[0].shape[0] && v[2].shape[0] == v[0].shape[0] && near >= 0 &&
         near < v[0].shape[0]) {
-        ok = turn_margin_values(f[0], f[1], f[2], f[3], rate, has_radius, radius, f[6], f[7],
-                                f[8], n_grid, &v[0], &v[1], &v[2], near, f[14], f[15], f[16],
-                                &worst);
+        Py_ssize_t n_obs = v[0].shape[0];
+        double small[5 * TURN_SMALL_OBS], *buf = small;
+        if (n_obs > TURN_SMALL_OBS) {
+            buf = PyMem_Malloc((size_t)n_obs * 5 * sizeof(double));
+        }
+        if (buf != NULL) {
+            double *p0 = buf, *vo = buf + 2 * n_obs, *h_now = buf + 4 * n_obs;
+            for (Py_ssize_t m = 0; m < n_obs; m++) {
+                p0[2 * m] = at2(&v[0], m, 0);
+                p0[2 * m + 1] = at2(&v[0], m, 1);
+                vo[2 * m] = at2(&v[1], m, 0);
+                vo[2 * m + 1] = at2(&v[1], m, 1);
+                h_now[m] = at1(&v[2], m);
+            }
+            ok = turn_margin_values(f[0], f[1], f[2], f[3], rate, has_radius, radius, f[6],
+                                    f[7], f[8], n_grid, p0, vo, h_now, n_obs, near, f[14], f[15],
+                                    f[16], &worst);
+            if (buf != small) {
+                PyMem_Free(buf);
+            }
+        }
     }
     while (got-- > 0) {
         PyBuffer_Release(&v[got]);
@@ -1091,10 +1110,6 @@ static PyObject *turn_margin(PyObject *self, PyObject *const *args, Py_ssize_t n
     }
     return PyFloat_FromDouble(worst);
 }
-
-/* ------------------------- own-state prediction (safety.py, SafetyLayer.predict) */
-
-#define PREDICT_MAX_SUBSTEPS 1000000.0 /* beyond: the Python loop decides (slowly) */
 
 /* SafetyConfig.rate_at(speed); 0 where Python raises (a zero turn radius) */
 static int rate_at(int has_rate, double rate, int has_radius, double radius, double speed,
@@ -1109,6 +1124,124 @@ static int rate_at(int has_rate, double rate, int has_radius, double radius, dou
     }
     return 1;
 }
+
+/* turn_recoverable(cx, cy, rx, ry, vx, vy, obstacles, velocities, delay, reach, u_top,
+ *                  u_min, turn_rate, turn_radius, time_constant, turn_delay, hold,
+ *                  n_grid) -> float | None
+ * SafetyFilter._turning's first test, whether the set-point (cx, cy) is recoverable by
+ * the full-speed backup (u_top) or the slowest one (u_min): margin_one(u_top) where it
+ * is >= 0, else margin_one(u_min) (recoverable where >= 0), from the own state
+ * (rx, ry), (vx, vy) predicted at t + delay and the obstacles (M, 3) with their
+ * velocities (M, 3) (float64, any strides): the set-up of _turning (p0, h_now, s0,
+ * chi0, the nearest obstacle) and margin_one twice, on C doubles. None where the
+ * Python code must run (another type, a value not finite). */
+static PyObject *turn_recoverable(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    static const int floats[] = {0, 1, 2, 3, 4, 5, 8, 9, 10, 11, 14, 15, 16};
+    double f[18], rate = INFINITY, radius = 0.0, worst = 0.0, s0, chi0, w_b;
+    double small[5 * TURN_SMALL_OBS], *buf = small;
+    int has_rate = 0, has_radius = 0, ok = 0, got = 0, result = 0;
+    Py_ssize_t n_grid, n_obs = 0, near = 0;
+    Py_buffer v[2]; /* obstacles, velocities */
+    (void)self;
+
+    if (nargs != 18) {
+        PyErr_Format(PyExc_TypeError, "turn_recoverable takes 18 arguments, got %zd", nargs);
+        return NULL;
+    }
+    for (size_t i = 0; i < sizeof floats / sizeof floats[0]; i++) {
+        if (!PyFloat_CheckExact(args[floats[i]])) {
+            Py_RETURN_NONE;
+        }
+        f[floats[i]] = PyFloat_AS_DOUBLE(args[floats[i]]);
+        if (!isfinite(f[floats[i]])) {
+            Py_RETURN_NONE;
+        }
+    }
+    if (args[12] != Py_None) {
+        if (!PyFloat_CheckExact(args[12])) {
+            Py_RETURN_NONE;
+        }
+        has_rate = 1;
+        rate = PyFloat_AS_DOUBLE(args[12]);
+    }
+    if (args[13] != Py_None) {
+        if (!PyFloat_CheckExact(args[13])) {
+            Py_RETURN_NONE;
+        }
+        has_radius = 1;
+        radius = PyFloat_AS_DOUBLE(args[13]);
+    }
+    if (!PyLong_CheckExact(args[17])) {
+        Py_RETURN_NONE;
+    }
+    n_grid = PyLong_AsSsize_t(args[17]);
+    if (n_grid == -1 && PyErr_Occurred()) {
+        PyErr_Clear();
+        Py_RETURN_NONE;
+    }
+    if (get_strided(args[6], &v[0], 2, 3) && ++got && get_strided(args[7], &v[1], 2, 3) &&
+        ++got && v[1].shape[0] == v[0].shape[0]) {
+        n_obs = v[0].shape[0];
+        if (n_obs > TURN_SMALL_OBS) {
+            buf = PyMem_Malloc((size_t)n_obs * 5 * sizeof(double));
+        }
+        ok = buf != NULL;
+    }
+    if (ok) {
+        /* p0 = (r_hat - (obstacles + velocities * delay))[:, :2], vo = velocities[:, :2],
+         * h_now = sqrt(einsum("md,md->m", p0, p0)) - reach, near = argmin(h_now) */
+        double *p0 = buf, *vo = buf + 2 * n_obs, *h_now = buf + 4 * n_obs, d = f[8];
+        for (Py_ssize_t m = 0; m < n_obs && ok; m++) {
+            p0[2 * m] = f[2] - (at2(&v[0], m, 0) + at2(&v[1], m, 0) * d);
+            p0[2 * m + 1] = f[3] - (at2(&v[0], m, 1) + at2(&v[1], m, 1) * d);
+            vo[2 * m] = at2(&v[1], m, 0);
+            vo[2 * m + 1] = at2(&v[1], m, 1);
+            h_now[m] = sqrt(p0[2 * m] * p0[2 * m] + p0[2 * m + 1] * p0[2 * m + 1]) - f[9];
+            ok = isfinite(h_now[m]) && isfinite(vo[2 * m]) && isfinite(vo[2 * m + 1]);
+            if (ok && h_now[m] < h_now[near]) {
+                near = m;
+            }
+        }
+        if (ok && python_hypot(f[4], f[5], &s0) < 0) {
+            ok = -1;
+        }
+        if (ok == 1) {
+            chi0 = s0 > 1e-6 ? atan2(f[5], f[4]) : atan2(f[1], f[0]);
+            /* margin_one(u_top) >= 0 or margin_one(u_min) >= 0 */
+            ok = rate_at(has_rate, rate, has_radius, radius, f[10], &w_b) &&
+                 turn_margin_values(f[0], f[1], chi0, s0, rate, has_radius, radius, f[14],
+                                    f[15], f[16], n_grid, p0, vo, h_now, n_obs, near, f[9],
+                                    f[10], w_b, &worst);
+            result = ok && worst >= 0.0;
+            if (ok && !result) {
+                ok = rate_at(has_rate, rate, has_radius, radius, f[11], &w_b) &&
+                     turn_margin_values(f[0], f[1], chi0, s0, rate, has_radius, radius,
+                                        f[14], f[15], f[16], n_grid, p0, vo, h_now, n_obs,
+                                        near, f[9], f[11], w_b, &worst);
+                result = ok && worst >= 0.0;
+            }
+        }
+    }
+    if (buf != small && buf != NULL) {
+        PyMem_Free(buf);
+    }
+    while (got-- > 0) {
+        PyBuffer_Release(&v[got]);
+    }
+    if (ok < 0) {
+        return NULL;
+    }
+    if (!ok) {
+        Py_RETURN_NONE;
+    }
+    (void)result;
+    return PyFloat_FromDouble(worst);
+}
+
+/* ------------------------- own-state prediction (safety.py, SafetyLayer.predict) */
+
+#define PREDICT_MAX_SUBSTEPS 1000000.0 /* beyond: the Python loop decides (slowly) */
 
 /* SafetyLayer._turn_segment on doubles; 1 = done, 0 = the Python code must decide,
  * -1 = a Python exception (from math.hypot). */
@@ -1339,6 +1472,8 @@ static PyMethodDef methods[] = {
      "One RK4 step of the uSimMarine-like vehicle (flexfollow.vehicles.simple_marine)."},
     {"turn_margin", (PyCFunction)(void (*)(void))turn_margin, METH_FASTCALL,
      "The turn-rate check's worst margin of one set-point (flexfollow.safety)."},
+    {"turn_recoverable", (PyCFunction)(void (*)(void))turn_recoverable, METH_FASTCALL,
+     "SafetyFilter._turning's first test: the margin that decides (flexfollow.safety)."},
     {"own_prediction", (PyCFunction)(void (*)(void))own_prediction, METH_FASTCALL,
      "SafetyLayer.predict: the sent set-points replayed through the lag (flexfollow.safety)."},
     {NULL, NULL, 0, NULL},

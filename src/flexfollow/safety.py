@@ -89,20 +89,47 @@ def _numpy_trig_is_the_c_library_s() -> bool:
     )
 
 
+def _numpy_einsum_is_the_products_sum() -> bool:
+    """Whether ``np.einsum("md,md->m", p, p)`` of (M, 2) rows is p₀·p₀ + p₁·p₁ here,
+    two products and a sum each rounded (on 2000 seeded rows of a strided view, as
+    :meth:`SafetyFilter._turning` makes them): the compiled first test of the
+    turn-rate check (``turn_recoverable``) computes it so. A build whose einsum
+    fused the multiply and the add would differ in the last bit."""
+    rng = np.random.default_rng(1)
+    p = (rng.standard_normal((2000, 3)) * 10.0 ** rng.uniform(-4.0, 4.0, (2000, 1)))[:, :2]
+    x, y = p[:, 0].tolist(), p[:, 1].tolist()
+    return bool(
+        np.einsum("md,md->m", p, p).tolist() == [a * a + b * b for a, b in zip(x, y, strict=True)]
+    )
+
+
 _TRIG_MATCHES: bool | None = None
 """Whether the compiled turn-rate check computes what the Python one does here
 (:func:`_numpy_trig_is_the_c_library_s`; checked once, when first needed)."""
 
+_EINSUM_MATCHES: bool | None = None
+"""Whether the compiled first test computes the Python's squared distances here
+(:func:`_numpy_einsum_is_the_products_sum`; checked once, when first needed)."""
 
-def _turn_kernel(native: bool | None) -> Any:
-    """The compiled turn-rate check where it gives the Python check's numbers."""
-    global _TRIG_MATCHES
-    kern = compiled.kernel("turn_margin", native)
+
+def _turn_kernel(native: bool | None, name: str = "turn_margin") -> Any:
+    """The compiled turn-rate check ``name`` where it gives the Python check's numbers:
+    ``turn_margin`` (one set-point's worst margin) or ``turn_recoverable`` (the first
+    test: its set-up too, which also needs numpy's einsum to be the products' sum)."""
+    global _TRIG_MATCHES, _EINSUM_MATCHES
+    kern = compiled.kernel(name, native)
     if kern is None:
         return None
     if _TRIG_MATCHES is None:
         _TRIG_MATCHES = _numpy_trig_is_the_c_library_s()
-    return kern if _TRIG_MATCHES else None
+    if not _TRIG_MATCHES:
+        return None
+    if name == "turn_recoverable":
+        if _EINSUM_MATCHES is None:
+            _EINSUM_MATCHES = _numpy_einsum_is_the_products_sum()
+        if not _EINSUM_MATCHES:
+            return None
+    return kern
 
 
 _NO_NEIGHBOURS = np.zeros((0, 3))
@@ -543,6 +570,9 @@ class SafetyFilter:
             raise TypeError(f"SafetyFilter: limits must be a Limits, got {limits!r}")
         # the turn-rate check's compiled step (None: in Python), docs/safety.md
         self._turn_margin = _turn_kernel(native) if config.turn_limited else None
+        self._turn_recoverable = (
+            _turn_kernel(native, "turn_recoverable") if config.turn_limited else None
+        )
         self.config = config
         self.limits = limits
         self.planar = bool(planar)
@@ -907,6 +937,21 @@ class SafetyFilter:
             v_hat = own_velocity
         else:
             r_hat, v_hat = predicted
+        tested = False  # whether the compiled first test said "not recoverable"
+        kern = self._turn_recoverable
+        if kern is not None and self.SINGLE_CANDIDATE:
+            cx, cy = out[:2].tolist()
+            rx, ry = r_hat[:2].tolist()
+            vx, vy = v_hat[:2].tolist()
+            got = kern(
+                cx, cy, rx, ry, vx, vy, obstacles, obstacle_velocities, c.delay,
+                c.radius + c.margin, u_top, c.u_min, c.turn_rate, c.turn_radius,
+                c.time_constant, c.turn_delay, self.HOLD, _N_GRID,
+            )  # fmt: skip
+            if got is not None:  # margin_one(u_top) where >= 0, else margin_one(u_min)
+                if got >= 0.0:
+                    return out, True
+                tested = True
         p0 = (r_hat - (obstacles + obstacle_velocities * c.delay))[:, :2]  # (M, 2) at t + τ_d
         vo = obstacle_velocities[:, :2]
         reach = c.radius + c.margin
@@ -982,7 +1027,7 @@ class SafetyFilter:
 
         # recoverable if either backup is: the full-speed one decides most steps alone
         if self.SINGLE_CANDIDATE:
-            if margin_one(u_top) >= 0.0 or margin_one(c.u_min) >= 0.0:
+            if not tested and (margin_one(u_top) >= 0.0 or margin_one(c.u_min) >= 0.0):
                 return out, True
         elif float(margins(out[:2][None, :], u_top)[0]) >= 0.0 or (
             float(margins(out[:2][None, :], c.u_min)[0]) >= 0.0
