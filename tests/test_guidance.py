@@ -481,3 +481,45 @@ def test_direction_memories_beyond_the_range_are_refused_by_name(name: str) -> N
     # a direction of any length within the range is normalised
     g = guidance(*args, Formation(20.0, 180.0), Gains.paper(), Limits(4.0), **{name: (1e5, 0, 0)})
     assert np.all(np.isfinite(g.velocity))
+
+
+def test_the_per_step_outputs_are_complete_dataclasses() -> None:
+    """The law's, the estimator's and the world's per-step objects are built without
+    their __init__ (flexfollow._checks.unchecked): each has every field, and equals
+    the object its constructor makes from the same values (a field added later with
+    a default, and not set there, would be missing)."""
+    import dataclasses
+
+    from flexfollow import Formation, Gains, Limits
+    from flexfollow.estimation import LeaderEstimate, LeaderEstimator
+    from flexfollow.guidance import Guidance, _guidance_one
+    from flexfollow.sim.disturbances import OceanCurrent
+    from flexfollow.sim.world import World
+    from flexfollow.state import LeaderMeasurement
+    from flexfollow.vehicles.base import Environment
+
+    def complete(obj: object, cls: type) -> None:
+        names = [f.name for f in dataclasses.fields(cls)]
+        assert type(obj) is cls and sorted(vars(obj)) == sorted(names)
+        again = cls(**{n: getattr(obj, n) for n in names})
+        for n in names:
+            a, b = getattr(obj, n), getattr(again, n)
+            assert np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b, n
+
+    formation = Formation(30.0, 90.0)
+    g = _guidance_one(
+        (0.0, -40.0, 0.0), (0.0, 0.0, 0.0), (1.5, 0.2, 0.0), formation,
+        Gains(10.0, 10.0, 1.0, 20.0), Limits(3.0),
+        planar=True, velocity_frame=False, repulsion=None, leader_heading=None,
+        neighbours=[], last_direction=None, last_forward=None, equilibrium_velocity=None,
+        v_lo=0.1, eps_f=1.0,
+    )  # fmt: skip
+    complete(g, Guidance)
+    est = LeaderEstimator()
+    est.add(LeaderMeasurement(0.0, np.zeros(3), np.array([1.0, 0.0, 0.0])))
+    estimate = est.predict(0.5)
+    assert estimate is not None
+    complete(estimate, LeaderEstimate)
+    current = OceanCurrent.from_std((0.2, 0.1, 0.0), 0.05, seed=1)
+    calm_wind = type("Stub", (), {"current": current, "wind": None})()  # what it reads
+    complete(World._environment(calm_wind, 12.3), Environment)  # type: ignore[arg-type]

@@ -7,12 +7,25 @@ reading a traceback from a scenario file or a robot log knows what to fix.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+
+T = TypeVar("T")
+
+
+def unchecked(cls: type[T], **fields: Any) -> T:
+    """A frozen dataclass ``cls`` with ``fields`` (every one of them) set directly,
+    without ``__init__``'s per-field ``object.__setattr__`` and without
+    ``__post_init__``'s checks: for the per-step constructors (states, commands, the
+    law's and the estimator's outputs), whose arguments are valid by construction
+    (a third of the cost of ``cls(...)``). The same object ``cls(**fields)`` makes."""
+    obj = object.__new__(cls)
+    obj.__dict__.update(fields)
+    return obj
 
 
 def finite(where: str, value: Any) -> float:

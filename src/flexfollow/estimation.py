@@ -549,7 +549,8 @@ class LeaderEstimator:
         w_std = math.inf
         if self._chi is not None:
             w_std = math.sqrt(self._C[2] + self.config.turn_rate_noise * max(tau, 0.0))
-        return LeaderEstimate(
+        return _checks.unchecked(  # every field: LeaderEstimate(...) without its __init__
+            LeaderEstimate,
             t=t,
             stamp=self._stamp,
             age=tau,

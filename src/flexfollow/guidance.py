@@ -511,7 +511,8 @@ def _guidance_one(
             vex, vey, vez,
         ]
     ).reshape(10, 3)  # fmt: skip
-    return Guidance(
+    return _checks.unchecked(  # every field: Guidance(...) without its __init__
+        Guidance,
         velocity=rows[0],
         equilibrium=rows[1],
         follow_point=rows[2],

@@ -744,7 +744,9 @@ class SafetyFilter:
             out, ok = self._turning(x, x, r, v, obs, vel, predicted)
             if not ok:
                 self.infeasible += 1
-            if float(np.max(np.abs(out - x))) <= 1e-12:
+            # x itself back (recoverable): unchanged, as x is finite on this branch
+            # (a NaN fails every barrier test above) the test below would say too
+            if out is x or float(np.max(np.abs(out - x))) <= 1e-12:
                 return x, SafetyAction.NONE
             self.filtered += 1
             return out, SafetyAction.FILTERED

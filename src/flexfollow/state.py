@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import IntEnum, StrEnum
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -55,19 +55,6 @@ class SafetyAction(IntEnum):
     """The reference travels around the leader on an arc instead of cutting through."""
 
 
-T = TypeVar("T")
-
-
-def _unchecked(cls: type[T], **fields: Any) -> T:
-    """A frozen dataclass ``cls`` with ``fields`` (every one of them) set directly,
-    without ``__init__``'s per-field ``object.__setattr__`` and without
-    ``__post_init__``'s checks: for the per-step constructors of this module,
-    whose arguments are valid by construction (a third of the cost of ``cls(...)``)."""
-    obj = object.__new__(cls)
-    obj.__dict__.update(fields)
-    return obj
-
-
 @dataclass(frozen=True)
 class VehicleState:
     """What a vehicle's navigation system reports about itself.
@@ -100,7 +87,7 @@ class VehicleState:
         construction; the arrays are used as given (float64, shape (3,)).
         Everything that comes from outside goes through the checked constructor.
         """
-        return _unchecked(
+        return _checks.unchecked(
             cls, position=position, velocity=velocity, heading=heading, yaw_rate=yaw_rate
         )
 
@@ -157,7 +144,7 @@ class LeaderMeasurement:
     ) -> LeaderMeasurement:
         """Build without the shape checks (for the simulator's links, whose arrays
         are float64 (3,) by construction); everything from outside is checked."""
-        return _unchecked(
+        return _checks.unchecked(
             cls,
             stamp=float(stamp),
             position=position,
@@ -235,8 +222,8 @@ class Command:
             course = math.atan2(vy, vx) % (2.0 * math.pi)
             if course >= 2.0 * math.pi:  # -1e-17 % 2π rounds to 2π itself
                 course = 0.0
-        # this runs once per controller step: the fields set directly (_unchecked)
-        return _unchecked(
+        # this runs once per controller step: the fields set directly (unchecked)
+        return _checks.unchecked(
             cls,
             t=float(t),
             velocity=np.array([vx, vy, vz]),

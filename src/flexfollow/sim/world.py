@@ -375,9 +375,11 @@ class World:
         if self.current is None and self.wind is None:
             return CALM
         zero = CALM.current
-        return Environment(
+        return _checks.unchecked(  # every field: Environment(...) without its __init__
+            Environment,
             current=zero if self.current is None else self.current.value(t),
             wind=zero if self.wind is None else self.wind.value(t),
+            force=CALM.force,
         )
 
     def run(
