@@ -30,6 +30,11 @@ if os.environ.get("FLEXFOLLOW_REQUIRE_NATIVE") == "1" and not BUILT:  # .ci/run 
 pytestmark = pytest.mark.skipif(not BUILT, reason="flexfollow._native not built (no C compiler)")
 
 
+def _bits(a: np.ndarray) -> bytes:
+    """The array's bytes: equal only for the same numbers, signs of zero included."""
+    return np.ascontiguousarray(a, dtype=np.float64).tobytes()
+
+
 def _same(a: float, b: float) -> bool:
     """The same number (NaN alike; −0.0 = 0.0, which the check only compares with 0)."""
     return a == b or (math.isnan(a) and math.isnan(b))
@@ -236,7 +241,7 @@ def test_seeded_predictions_are_the_python_layer_s_numbers(seed: int) -> None:
             fast.predict(t, position, velocity),
             slow.predict(t, position, velocity),
         )
-        assert rf.tolist() == rs.tolist() and vf.tolist() == vs.tolist()
+        assert _bits(rf) == _bits(rs) and _bits(vf) == _bits(vs)
     assert decided == 1500
 
 
@@ -313,7 +318,7 @@ def test_seeded_filters_with_the_compiled_first_test_are_the_python_s(seed: int)
             *nu[:2].tolist(), *r_hat[:2].tolist(), *v_hat[:2].tolist(), obs, vel,
             config.delay, config.radius + config.margin, u_top, config.u_min,
             config.turn_rate, config.turn_radius, config.time_constant, config.turn_delay,
-            SafetyFilter.HOLD, safety._N_GRID,
+            SafetyFilter.HOLD, safety._N_GRID, float(r_hat[2]),
         )  # fmt: skip
         assert direct is not None
         answers[direct >= 0.0] += 1
@@ -330,7 +335,7 @@ def test_seeded_filters_with_the_compiled_first_test_are_the_python_s(seed: int)
         assert direct == expected
         a = fast.filter(own, v, nu, obs, vel, predicted=predicted)
         b = slow.filter(own, v, nu, obs, vel, predicted=predicted)
-        assert a[0].tolist() == b[0].tolist() and a[1] is b[1]
+        assert _bits(a[0]) == _bits(b[0]) and a[1] is b[1]
         assert (fast.filtered, fast.infeasible) == (slow.filtered, slow.infeasible)
     assert min(answers.values()) > 100, answers
 
@@ -344,14 +349,16 @@ def test_the_first_test_kernel_declines_and_is_gated() -> None:
     assert kern is not None
     obs, vel = np.array([[10.0, 0.0, 0.0]]), np.zeros((1, 3))
     args = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, obs, vel, 0.5, 5.0, 2.0, 0.0, 0.3, None, 0.0, 0.0,
-            1.0, 120]  # fmt: skip
+            1.0, 120, 0.0]  # fmt: skip
     assert isinstance(kern(*args), float)
     for i, bad in ((0, 1), (0, math.nan), (2, math.inf), (6, obs.astype(np.float32)),
                    (6, obs[:, :2]), (7, np.zeros((2, 3))), (12, 1), (17, 120.0),
-                   (7, np.array([[math.nan, 0.0, 0.0]]))):  # fmt: skip
+                   (7, np.array([[math.nan, 0.0, 0.0]])),
+                   (7, np.array([[0.0, 0.0, math.inf]])),  # the vertical column too
+                   (18, math.nan)):  # fmt: skip
         assert kern(*args[:i], bad, *args[i + 1 :]) is None, (i, bad)
     assert kern(*args[:13], 0.0, *args[14:]) is None  # a zero turn radius: Python raises
-    with pytest.raises(TypeError, match="18 arguments"):
+    with pytest.raises(TypeError, match="19 arguments"):
         kern(1.0)
     assert safety._numpy_einsum_is_the_products_sum()
 
@@ -389,5 +396,113 @@ def test_the_first_test_turns_away_from_the_first_of_equally_near_obstacles() ->
         other = slow._margin_one(*args[:6], 1 - int(np.argmin(h_now)), 5.0, 2.0)
         assert other != slow._margin_one(*args, 2.0)
         got = kern(1.5, 0.0, 0.0, 0.0, 1.5, 0.0, obs, vel, 0.5, 5.0, 2.0, 0.0, 0.3, None,
-                   1.0, 0.0, 1.0, safety._N_GRID)  # fmt: skip
+                   1.0, 0.0, 1.0, safety._N_GRID, 0.0)  # fmt: skip
         assert got == expected
+
+
+def _layers(**kw: object) -> tuple:
+    values: dict = {"radius": 5.0, "delay": 1.0, "time_constant": 2.0, "turn_rate": 0.3, **kw}
+    config = SafetyConfig(**values)
+    return SafetyLayer(config, Limits(2.0), native=True), SafetyLayer(
+        config, Limits(2.0), native=False
+    )
+
+
+def _outcome(call: object) -> object:
+    """What ``call()`` gives: its arrays' bytes, or the exception's type and text."""
+    try:
+        got = call()  # type: ignore[operator]
+    except Exception as exc:  # compared, not handled
+        return type(exc), str(exc)
+    if isinstance(got, tuple):
+        return tuple(_bits(g) if isinstance(g, np.ndarray) else g for g in got)
+    return got
+
+
+def test_malformed_states_fail_as_in_python() -> None:
+    """A position or velocity of the wrong shape: the Python's exception, compiled or
+    not (the floats are taken before the kernel is called)."""
+    fast, slow = _layers()
+    for layer in (fast, slow):
+        layer._sent.extend([(9.5, (1.0, 0.5, 0.0)), (9.9, (1.2, 0.4, 0.0))])
+    for pos, vel in (
+        (np.array([1.0, 2.0]), np.array([1.5, 0.2, 0.0, 0.7])),
+        (np.zeros(4), np.zeros(3)),
+        (np.zeros((1, 3)), np.zeros(3)),
+    ):
+        a = _outcome(lambda: fast.predict(10.0, pos, vel))  # noqa: B023 - called at once
+        assert a == _outcome(lambda: slow.predict(10.0, pos, vel))  # noqa: B023
+        assert isinstance(a, tuple) and a[0] is ValueError
+
+
+def test_a_broadcasting_prediction_is_the_python_s() -> None:
+    """A (1, 3) predicted position broadcasts in the Python's arithmetic: the compiled
+    first test is not asked (it takes (3,) arrays), the filter gives the Python's."""
+    config = SafetyConfig(radius=5.0, turn_rate=0.3, u_min=0.5, delay=0.5)
+    fast = SafetyFilter(config, Limits(2.0), native=True)
+    slow = SafetyFilter(config, Limits(2.0), native=False)
+    args = (np.zeros(3), np.array([1.0, 0, 0]), np.array([0.2, 0, 0]),
+            np.array([[50.0, 30.0, 0.0]]), np.zeros((1, 3)))  # fmt: skip
+    predicted = (np.zeros((1, 3)), np.array([1.0, 0, 0]))
+    a = _outcome(lambda: fast.filter(*args, predicted=predicted))
+    assert a == _outcome(lambda: slow.filter(*args, predicted=predicted))
+    assert not (isinstance(a, tuple) and isinstance(a[0], type))  # a result, no error
+
+
+@pytest.mark.parametrize("case", ["subnormal time constant", "huge turn rate"])
+def test_where_numpy_warns_the_kernels_decline(case: str) -> None:
+    """An overflow numpy warns of but that leaves finite numbers in C (-x/τ for a
+    subnormal τ before exp; ω·t before the minimum with |Δχ|): the kernels decline,
+    so with warnings as errors the filter raises as the Python does, and otherwise
+    gives its numbers."""
+    import warnings
+
+    values: dict = {"radius": 5.0, "delay": 0.5, "turn_rate": 0.3}
+    values.update({"time_constant": 1e-310} if case.startswith("sub") else {"turn_rate": 1e308})
+    config = SafetyConfig(**values)
+    fast = SafetyFilter(config, Limits(2.0), native=True)
+    slow = SafetyFilter(config, Limits(2.0), native=False)
+    assert fast._turn_recoverable is not None and fast._turn_margin is not None
+    args = (np.zeros(3), np.array([1.0, 0, 0]), np.array([1.0, 0, 0]),
+            np.array([[50.0, 30.0, 0.0]]), np.zeros((1, 3)))  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        a = _outcome(lambda: fast.filter(*args))
+        assert a == _outcome(lambda: slow.filter(*args))
+        assert isinstance(a, tuple) and a[0] is RuntimeWarning
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert _outcome(lambda: fast.filter(*args)) == _outcome(lambda: slow.filter(*args))
+
+
+def test_the_kernels_keep_no_references() -> None:
+    """Every call and every decline releases what it took (a leaked list per call
+    would show in the history's reference count)."""
+    import sys
+
+    fast, _ = _layers()
+    sent = [(9.5, (1.0, 0.5, 0.0)), (9.9, (1.2, 0.4, 0.0))]
+    kern = fast._predict_kernel
+    before = sys.getrefcount(sent)
+    for args in ((10.0, 1.0, 2.0, 0.0, 0.3, None), (10.0, 1.0, 2.0, 0.0, None, 0.0)):
+        for _ in range(1000):
+            kern(sent, *args, 1.0, 2.0, 0.0, 1.5, 0.2, 0.0)
+    assert sys.getrefcount(sent) == before
+    config = SafetyConfig(radius=5.0, turn_rate=0.3, delay=0.5)
+    f = SafetyFilter(config, Limits(2.0), native=True)
+    obs, vel = np.array([[10.0, 0.0, 0.0]]), np.zeros((1, 3))
+    counts = sys.getrefcount(obs), sys.getrefcount(vel)
+    for bad in (0.0, math.nan):
+        for _ in range(1000):
+            f._turn_recoverable(1.0, bad, 0.0, 0.0, 1.0, 0.0, obs, vel, 0.5, 5.0, 2.0, 0.0,
+                                0.3, None, 0.0, 0.0, 1.0, 120, 0.0)  # fmt: skip
+    assert (sys.getrefcount(obs), sys.getrefcount(vel)) == counts
+
+
+def test_an_iterator_is_not_used_up() -> None:
+    """A one-shot iterator of set-points: declined without being read."""
+    fast, _ = _layers()
+    items = iter([(9.5, (1.0, 0.5, 0.0))])
+    state = (1.0, 2.0, 0.0, 1.5, 0.2, 0.0)
+    assert fast._predict_kernel(items, 10.0, 1.0, 2.0, 0.0, 0.3, None, *state) is None
+    assert next(items) == (9.5, (1.0, 0.5, 0.0))

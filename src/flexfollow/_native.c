@@ -866,10 +866,15 @@ static double pairwise_sum(const double *a, Py_ssize_t n)
 }
 
 /* A float64 array of `ndim` dimensions (the last of `cols` elements when ndim is 2),
- * any strides; 0 (no exception) if it is anything else. */
+ * any strides: 1; 0 (no exception) if it is anything else; -1 with an exception
+ * that is not about the object's type (out of memory, an interrupt). */
 static int get_strided(PyObject *obj, Py_buffer *view, int ndim, Py_ssize_t cols)
 {
     if (PyObject_GetBuffer(obj, view, PyBUF_STRIDES | PyBUF_FORMAT) != 0) {
+        if (!PyErr_ExceptionMatches(PyExc_TypeError) &&
+            !PyErr_ExceptionMatches(PyExc_BufferError)) {
+            return -1; /* MemoryError, KeyboardInterrupt, ...: the caller's to raise */
+        }
         PyErr_Clear();
         return 0;
     }
@@ -900,28 +905,41 @@ static double np_maximum(double a, double b) { return (a >= b || isnan(a)) ? a :
  * to `s_to`; the backup: its time from the hold's end, `shift`, a step response when
  * tau = 0): the heading, speed and their cos/sin, as _time_grid and margin_one
  * compute them. */
-static void turn_phase(Py_ssize_t k0, Py_ssize_t k1, const double *t, double half, int backup,
-                       double shift, double tau, double t_d, double sign, double rate,
-                       double abs_d, double chi_start, double s_from, double s_to,
-                       double *head, double *speed_t, double *cos_h, double *sin_h)
+static int turn_phase(Py_ssize_t k0, Py_ssize_t k1, const double *t, double half, int backup,
+                      double shift, double tau, double t_d, double sign, double rate,
+                      double abs_d, double chi_start, double s_from, double s_to,
+                      double *head, double *speed_t, double *cos_h, double *sin_h)
 {
+    int quiet = 1; /* 0: numpy would warn of an overflow that leaves no infinity here */
     for (Py_ssize_t k = k0; k < k1; k++) {
         double x = backup ? (t[k] - half) - shift : t[k] - half;
-        double lag = tau > 0.0 ? exp(-x / tau) : (backup && x <= 0.0 ? 1.0 : 0.0);
+        double scaled = tau > 0.0 ? -x / tau : 0.0;
+        double lag = tau > 0.0 ? exp(scaled) : (backup && x <= 0.0 ? 1.0 : 0.0);
         double turn = np_maximum(x - t_d, 0.0);
-        head[k] = sign * np_minimum(rate * turn, abs_d);
+        double angle = rate * turn;
+        /* -x / tau overflowing (a subnormal tau) becomes exp's 0, and rate * turn
+         * overflowing np.minimum's |d|: finite numbers where numpy warns */
+        quiet = quiet && !(isinf(scaled) && isfinite(x)) && !(isinf(angle) && isfinite(rate));
+        head[k] = sign * np_minimum(angle, abs_d);
         head[k] += chi_start;
         speed_t[k] = (s_from - s_to) * lag;
         speed_t[k] += s_to;
         cos_h[k] = cos(head[k]);
         sin_h[k] = sin(head[k]);
     }
+    return quiet;
 }
 
 /* The arithmetic of margin_one (SafetyFilter._turning), its time grid
  * (SafetyFilter._time_grid) included, on C doubles; 1 = done (*worst set), 0 = the
  * Python code must decide (it would raise, or a value is not finite somewhere:
  * numpy would warn, and its warnings may be errors). */
+#if defined(__GNUC__) && !defined(__clang__)
+/* head[n_hold - 1] and speed_t[n_hold - 1] are read only when n_hold > 0, after
+ * turn_phase wrote samples 0 .. n_hold - 1: GCC cannot see it through the call */
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
 static int turn_margin_values(double cx, double cy, double chi0, double s0, double rate,
                               int has_radius, double radius, double tau, double t_d,
                               double hold, Py_ssize_t n_t, const double *p0, const double *vo,
@@ -962,8 +980,8 @@ static int turn_margin_values(double cx, double cy, double chi0, double s0, doub
     d1 = py_mod(chi_c - chi0 + pi, two_pi) - pi;
     sign1 = d1 > 0.0 ? 1.0 : (d1 < 0.0 ? -1.0 : 0.0);
     abs1 = fabs(d1);
-    turn_phase(0, n_hold, t, half, 0, 0.0, tau, t_d, sign1, w1, abs1, chi0, s0, spd, head,
-               speed_t, cos_h, sin_h);
+    finite = turn_phase(0, n_hold, t, half, 0, 0.0, tau, t_d, sign1, w1, abs1, chi0, s0, spd,
+                        head, speed_t, cos_h, sin_h);
     if (n_hold) {
         chi_h = head[n_hold - 1];
         s_h = speed_t[n_hold - 1];
@@ -989,8 +1007,8 @@ static int turn_margin_values(double cx, double cy, double chi0, double s0, doub
     d2 = py_mod(chi_away - chi_h + pi, two_pi) - pi;
     sign2 = d2 > 0.0 ? 1.0 : (d2 < 0.0 ? -1.0 : 0.0);
     abs2 = fabs(d2);
-    turn_phase(n_hold, n_t, t, half, 1, shift, tau, t_d, sign2, w_b, abs2, chi_h, s_h, u_b,
-               head, speed_t, cos_h, sin_h);
+    finite = turn_phase(n_hold, n_t, t, half, 1, shift, tau, t_d, sign2, w_b, abs2, chi_h, s_h,
+                        u_b, head, speed_t, cos_h, sin_h) && finite;
     /* speed_t *= step; disp = cumsum(speed_t * cos/sin) (a running sum) */
     for (k = 0; k < n_t; k++) {
         speed_t[k] *= step;
@@ -1025,6 +1043,9 @@ static int turn_margin_values(double cx, double cy, double chi0, double s0, doub
     *worst = best;
     return 1;
 }
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic pop
+#endif
 
 /* turn_margin(cx, cy, chi0, s0, turn_rate, turn_radius, time_constant, turn_delay, hold,
  *             n_grid, p0, vo, h_now, near, reach, u_b, w_b) -> float | None
@@ -1076,8 +1097,9 @@ static PyObject *turn_margin(PyObject *self, PyObject *const *args, Py_ssize_t n
         PyErr_Clear();
         Py_RETURN_NONE;
     }
-    if (get_strided(args[10], &v[0], 2, 2) && ++got && get_strided(args[11], &v[1], 2, 2) &&
-        ++got && get_strided(args[12], &v[2], 1, 0) && ++got &&
+    if (get_strided(args[10], &v[0], 2, 2) == 1 && ++got &&
+        get_strided(args[11], &v[1], 2, 2) == 1 && ++got &&
+        get_strided(args[12], &v[2], 1, 0) == 1 && ++got &&
         v[1].shape[0] == v[0].shape[0] && v[2].shape[0] == v[0].shape[0] && near >= 0 &&
         near < v[0].shape[0]) {
         Py_ssize_t n_obs = v[0].shape[0];
@@ -1105,6 +1127,9 @@ static PyObject *turn_margin(PyObject *self, PyObject *const *args, Py_ssize_t n
     while (got-- > 0) {
         PyBuffer_Release(&v[got]);
     }
+    if (PyErr_Occurred()) {
+        return NULL;
+    }
     if (!ok) {
         Py_RETURN_NONE;
     }
@@ -1127,26 +1152,27 @@ static int rate_at(int has_rate, double rate, int has_radius, double radius, dou
 
 /* turn_recoverable(cx, cy, rx, ry, vx, vy, obstacles, velocities, delay, reach, u_top,
  *                  u_min, turn_rate, turn_radius, time_constant, turn_delay, hold,
- *                  n_grid) -> float | None
+ *                  n_grid, rz) -> float | None
  * SafetyFilter._turning's first test, whether the set-point (cx, cy) is recoverable by
  * the full-speed backup (u_top) or the slowest one (u_min): margin_one(u_top) where it
  * is >= 0, else margin_one(u_min) (recoverable where >= 0), from the own state
- * (rx, ry), (vx, vy) predicted at t + delay and the obstacles (M, 3) with their
+ * (rx, ry, rz), (vx, vy) predicted at t + delay and the obstacles (M, 3) with their
  * velocities (M, 3) (float64, any strides): the set-up of _turning (p0, h_now, s0,
  * chi0, the nearest obstacle) and margin_one twice, on C doubles. None where the
- * Python code must run (another type, a value not finite). */
+ * Python code must run (another type, a value not finite: also in the vertical
+ * column, which only the Python's arrays compute, and where numpy would warn). */
 static PyObject *turn_recoverable(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    static const int floats[] = {0, 1, 2, 3, 4, 5, 8, 9, 10, 11, 14, 15, 16};
-    double f[18], rate = INFINITY, radius = 0.0, worst = 0.0, s0, chi0, w_b;
+    static const int floats[] = {0, 1, 2, 3, 4, 5, 8, 9, 10, 11, 14, 15, 16, 18};
+    double f[19], rate = INFINITY, radius = 0.0, worst = 0.0, s0, chi0, w_b;
     double small[5 * TURN_SMALL_OBS], *buf = small;
     int has_rate = 0, has_radius = 0, ok = 0, got = 0, result = 0;
     Py_ssize_t n_grid, n_obs = 0, near = 0;
     Py_buffer v[2]; /* obstacles, velocities */
     (void)self;
 
-    if (nargs != 18) {
-        PyErr_Format(PyExc_TypeError, "turn_recoverable takes 18 arguments, got %zd", nargs);
+    if (nargs != 19) {
+        PyErr_Format(PyExc_TypeError, "turn_recoverable takes 19 arguments, got %zd", nargs);
         return NULL;
     }
     for (size_t i = 0; i < sizeof floats / sizeof floats[0]; i++) {
@@ -1180,8 +1206,8 @@ static PyObject *turn_recoverable(PyObject *self, PyObject *const *args, Py_ssiz
         PyErr_Clear();
         Py_RETURN_NONE;
     }
-    if (get_strided(args[6], &v[0], 2, 3) && ++got && get_strided(args[7], &v[1], 2, 3) &&
-        ++got && v[1].shape[0] == v[0].shape[0]) {
+    if (get_strided(args[6], &v[0], 2, 3) == 1 && ++got &&
+        get_strided(args[7], &v[1], 2, 3) == 1 && ++got && v[1].shape[0] == v[0].shape[0]) {
         n_obs = v[0].shape[0];
         if (n_obs > TURN_SMALL_OBS) {
             buf = PyMem_Malloc((size_t)n_obs * 5 * sizeof(double));
@@ -1198,7 +1224,8 @@ static PyObject *turn_recoverable(PyObject *self, PyObject *const *args, Py_ssiz
             vo[2 * m] = at2(&v[1], m, 0);
             vo[2 * m + 1] = at2(&v[1], m, 1);
             h_now[m] = sqrt(p0[2 * m] * p0[2 * m] + p0[2 * m + 1] * p0[2 * m + 1]) - f[9];
-            ok = isfinite(h_now[m]) && isfinite(vo[2 * m]) && isfinite(vo[2 * m + 1]);
+            ok = isfinite(h_now[m]) && isfinite(vo[2 * m]) && isfinite(vo[2 * m + 1]) &&
+                 isfinite(f[18] - (at2(&v[0], m, 2) + at2(&v[1], m, 2) * d));
             if (ok && h_now[m] < h_now[near]) {
                 near = m;
             }
@@ -1229,7 +1256,7 @@ static PyObject *turn_recoverable(PyObject *self, PyObject *const *args, Py_ssiz
     while (got-- > 0) {
         PyBuffer_Release(&v[got]);
     }
-    if (ok < 0) {
+    if (ok < 0 || PyErr_Occurred()) {
         return NULL;
     }
     if (!ok) {
@@ -1377,8 +1404,14 @@ static PyObject *own_prediction(PyObject *self, PyObject *const *args, Py_ssize_
     if (!(td > 0.0)) {
         Py_RETURN_NONE; /* predict returns the state itself: Python's copy */
     }
+    if (!PySequence_Check(args[0])) {
+        Py_RETURN_NONE; /* an iterator, say: not used up here, the Python's to refuse */
+    }
     seq = PySequence_Fast(args[0], "own_prediction: sent must be a sequence");
     if (seq == NULL) {
+        if (!PyErr_ExceptionMatches(PyExc_TypeError)) {
+            return NULL; /* MemoryError, KeyboardInterrupt, ...: raised */
+        }
         PyErr_Clear();
         Py_RETURN_NONE;
     }

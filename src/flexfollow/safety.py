@@ -91,16 +91,22 @@ def _numpy_trig_is_the_c_library_s() -> bool:
 
 def _numpy_einsum_is_the_products_sum() -> bool:
     """Whether ``np.einsum("md,md->m", p, p)`` of (M, 2) rows is p₀·p₀ + p₁·p₁ here,
-    two products and a sum each rounded (on 2000 seeded rows of a strided view, as
-    :meth:`SafetyFilter._turning` makes them): the compiled first test of the
-    turn-rate check (``turn_recoverable``) computes it so. A build whose einsum
-    fused the multiply and the add would differ in the last bit."""
+    two products and a sum each rounded (on seeded strided views, as
+    :meth:`SafetyFilter._turning` makes them, of 2000 rows and of 1 to 9): the
+    compiled first test of the turn-rate check (``turn_recoverable``) computes it
+    so. A build whose einsum fused the multiply and the add, in its long loop or
+    its short one, would differ in the last bit."""
     rng = np.random.default_rng(1)
-    p = (rng.standard_normal((2000, 3)) * 10.0 ** rng.uniform(-4.0, 4.0, (2000, 1)))[:, :2]
-    x, y = p[:, 0].tolist(), p[:, 1].tolist()
-    return bool(
-        np.einsum("md,md->m", p, p).tolist() == [a * a + b * b for a, b in zip(x, y, strict=True)]
-    )
+    rows = rng.standard_normal((2045, 3)) * 10.0 ** rng.uniform(-4.0, 4.0, (2045, 1))
+    start = 0
+    for m in (2000, *range(1, 10)):  # the long loop and the short ones (M obstacles)
+        p = rows[start : start + m, :2]
+        start += m
+        x, y = p[:, 0].tolist(), p[:, 1].tolist()
+        got = np.einsum("md,md->m", p, p).tolist()
+        if got != [a * a + b * b for a, b in zip(x, y, strict=True)]:
+            return False
+    return True
 
 
 _TRIG_MATCHES: bool | None = None
@@ -130,6 +136,12 @@ def _turn_kernel(native: bool | None, name: str = "turn_margin") -> Any:
         if not _EINSUM_MATCHES:
             return None
     return kern
+
+
+def _vec3(a: object) -> bool:
+    """A (3,) numpy array (what the compiled first test takes; others broadcast in
+    the Python's arithmetic, which decides then)."""
+    return isinstance(a, np.ndarray) and a.shape == (3,)
 
 
 _NO_NEIGHBOURS = np.zeros((0, 3))
@@ -941,14 +953,14 @@ class SafetyFilter:
             r_hat, v_hat = predicted
         tested = False  # whether the compiled first test said "not recoverable"
         kern = self._turn_recoverable
-        if kern is not None and self.SINGLE_CANDIDATE:
+        if kern is not None and self.SINGLE_CANDIDATE and _vec3(r_hat) and _vec3(v_hat):
             cx, cy = out[:2].tolist()
-            rx, ry = r_hat[:2].tolist()
+            rx, ry, rz = r_hat.tolist()
             vx, vy = v_hat[:2].tolist()
             got = kern(
                 cx, cy, rx, ry, vx, vy, obstacles, obstacle_velocities, c.delay,
                 c.radius + c.margin, u_top, c.u_min, c.turn_rate, c.turn_radius,
-                c.time_constant, c.turn_delay, self.HOLD, _N_GRID,
+                c.time_constant, c.turn_delay, self.HOLD, _N_GRID, rz,
             )  # fmt: skip
             if got is not None:  # margin_one(u_top) where >= 0, else margin_one(u_min)
                 if got >= 0.0:
@@ -1328,20 +1340,18 @@ class SafetyLayer:
         td, tau = c.delay, c.time_constant
         if td <= 0.0:
             return position.copy(), velocity.copy()
+        rx, ry, rz = position.tolist()
+        vx, vy, vz = velocity.tolist()
         kern = self._predict_kernel
         if kern is not None:  # the same numbers; None: a value the Python must handle
-            got = kern(
-                self._sent, t, td, tau, c.u_min, c.turn_rate, c.turn_radius,
-                *position.tolist(), *velocity.tolist(),
-            )  # fmt: skip
+            got = kern(self._sent, t, td, tau, c.u_min, c.turn_rate, c.turn_radius,
+                       rx, ry, rz, vx, vy, vz)  # fmt: skip
             if got is not None:
                 gx, gy, gz, wx, wy, wz = got
                 return np.array([gx, gy, gz]), np.array([wx, wy, wz])
         start = t
         sent = self._sent
         n = len(sent)
-        rx, ry, rz = position.tolist()
-        vx, vy, vz = velocity.tolist()
         turn = c.turn_limited
         # set-point j (sent at t_j) acts over [t_j + τ_d, t_{j+1} + τ_d]
         for j, (tj, nu) in enumerate(sent):

@@ -179,7 +179,7 @@ def test_draws_give_the_generator_s_sequence_in_order(block: int) -> None:
         assert [uniform.one() for _ in range(500)] == [float(ref.random()) for _ in range(500)]
 
 
-@pytest.mark.parametrize("block", [0, -3, 2.0, None])
+@pytest.mark.parametrize("block", [0, -3, 2.0, None, True])
 def test_draws_refuse_a_block_that_is_not_a_positive_int(block: object) -> None:
     with pytest.raises(ValueError, match=r"Draws\.block"):
         Draws(np.random.default_rng(0).random, block)  # type: ignore[arg-type]

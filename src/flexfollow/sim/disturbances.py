@@ -328,7 +328,7 @@ class Draws:
     """
 
     def __init__(self, fill: Callable[[int], FloatArray], block: int = 384) -> None:
-        if not isinstance(block, int) or block <= 0:
+        if not isinstance(block, int) or isinstance(block, bool) or block <= 0:
             raise ValueError(f"Draws.block must be a positive int, got {block!r}")
         self._fill = fill
         self._block = block
