@@ -40,7 +40,7 @@
 #pragma function(sin, cos, pow, atan2, fmod, ceil, hypot, exp)
 #endif
 
-#define ABI_VERSION 5 /* flexfollow.compiled.ABI: the Python side refuses another build */
+#define ABI_VERSION 6 /* flexfollow.compiled.ABI: the Python side refuses another build */
 
 #define MAX_STATE 16
 #define MAX_CONSTANTS 64

@@ -17,7 +17,7 @@ from typing import Any
 __all__ = ["ABI", "ENABLED", "STATUS", "constants", "kernel", "native"]
 
 
-ABI = 5
+ABI = 6
 """The kernels' interface this Python code is written for (``ABI_VERSION`` in
 ``_native.c``): a build of another version (a stale in-place build of an older
 checkout, say) is not used."""
