@@ -865,6 +865,39 @@ static double pairwise_sum(const double *a, Py_ssize_t n)
     return pairwise_sum(a, n2) + pairwise_sum(a + n2, n - n2);
 }
 
+/* args[idx[i]] (Python floats, and finite with `finite`) into f[idx[i]], i < n: 1, or 0
+ * where one is not (the kernel declines) */
+static int read_floats(PyObject *const *args, const int *idx, size_t n, double *f, int finite)
+{
+    for (size_t i = 0; i < n; i++) {
+        PyObject *a = args[idx[i]];
+        if (!PyFloat_CheckExact(a)) {
+            return 0;
+        }
+        f[idx[i]] = PyFloat_AS_DOUBLE(a);
+        if (finite && !isfinite(f[idx[i]])) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* An optional float argument: None (*has = 0) or a Python float (*has = 1, *value);
+ * 0 for anything else (the kernel declines). */
+static int optional_float(PyObject *obj, int *has, double *value)
+{
+    if (obj == Py_None) {
+        *has = 0;
+        return 1;
+    }
+    if (!PyFloat_CheckExact(obj)) {
+        return 0;
+    }
+    *has = 1;
+    *value = PyFloat_AS_DOUBLE(obj);
+    return 1;
+}
+
 /* A float64 array of `ndim` dimensions (the last of `cols` elements when ndim is 2),
  * any strides: 1; 0 (no exception) if it is anything else; -1 with an exception
  * that is not about the object's type (out of memory, an interrupt). */
@@ -1056,8 +1089,8 @@ static PyObject *turn_margin(PyObject *self, PyObject *const *args, Py_ssize_t n
 {
     static const int floats[] = {0, 1, 2, 3, 6, 7, 8, 14, 15, 16};
     double f[17];
-    double rate, radius = 0.0, worst = 0.0;
-    int has_radius = 0, ok = 0, got = 0;
+    double rate = INFINITY, radius = 0.0, worst = 0.0;
+    int has_rate = 0, has_radius = 0, ok = 0, got = 0;
     Py_ssize_t n_grid, near;
     Py_buffer v[3]; /* p0, vo, h_now */
     (void)self;
@@ -1066,27 +1099,13 @@ static PyObject *turn_margin(PyObject *self, PyObject *const *args, Py_ssize_t n
         PyErr_Format(PyExc_TypeError, "turn_margin takes 17 arguments, got %zd", nargs);
         return NULL;
     }
-    for (size_t i = 0; i < sizeof floats / sizeof floats[0]; i++) {
-        if (!PyFloat_CheckExact(args[floats[i]])) {
-            Py_RETURN_NONE;
-        }
-        f[floats[i]] = PyFloat_AS_DOUBLE(args[floats[i]]);
-    }
-    if (args[4] == Py_None) {
-        rate = INFINITY;
-    }
-    else if (PyFloat_CheckExact(args[4])) {
-        rate = PyFloat_AS_DOUBLE(args[4]);
-    }
-    else {
+    if (!read_floats(args, floats, sizeof floats / sizeof floats[0], f, 0) ||
+        !optional_float(args[4], &has_rate, &rate) ||
+        !optional_float(args[5], &has_radius, &radius)) {
         Py_RETURN_NONE;
     }
-    if (args[5] != Py_None) {
-        if (!PyFloat_CheckExact(args[5])) {
-            Py_RETURN_NONE;
-        }
-        has_radius = 1;
-        radius = PyFloat_AS_DOUBLE(args[5]);
+    if (!has_rate) {
+        rate = INFINITY;
     }
     if (!PyLong_CheckExact(args[9]) || !PyLong_CheckExact(args[13])) {
         Py_RETURN_NONE;
@@ -1175,28 +1194,13 @@ static PyObject *turn_recoverable(PyObject *self, PyObject *const *args, Py_ssiz
         PyErr_Format(PyExc_TypeError, "turn_recoverable takes 19 arguments, got %zd", nargs);
         return NULL;
     }
-    for (size_t i = 0; i < sizeof floats / sizeof floats[0]; i++) {
-        if (!PyFloat_CheckExact(args[floats[i]])) {
-            Py_RETURN_NONE;
-        }
-        f[floats[i]] = PyFloat_AS_DOUBLE(args[floats[i]]);
-        if (!isfinite(f[floats[i]])) {
-            Py_RETURN_NONE;
-        }
+    if (!read_floats(args, floats, sizeof floats / sizeof floats[0], f, 1) ||
+        !optional_float(args[12], &has_rate, &rate) ||
+        !optional_float(args[13], &has_radius, &radius)) {
+        Py_RETURN_NONE;
     }
-    if (args[12] != Py_None) {
-        if (!PyFloat_CheckExact(args[12])) {
-            Py_RETURN_NONE;
-        }
-        has_rate = 1;
-        rate = PyFloat_AS_DOUBLE(args[12]);
-    }
-    if (args[13] != Py_None) {
-        if (!PyFloat_CheckExact(args[13])) {
-            Py_RETURN_NONE;
-        }
-        has_radius = 1;
-        radius = PyFloat_AS_DOUBLE(args[13]);
+    if (!has_rate) {
+        rate = INFINITY;
     }
     if (!PyLong_CheckExact(args[17])) {
         Py_RETURN_NONE;
@@ -1356,6 +1360,7 @@ static int sent_entry(PyObject *item, double *tj, double *nu)
  * (another type, a value not finite, a sub-step count beyond the kernel's). */
 static PyObject *own_prediction(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
+    static const int floats[] = {1, 2, 3, 4, 7, 8, 9, 10, 11, 12};
     double f[13], r[3], v[3], t, td, tau, u_min, rate = 0.0, radius = 0.0, start;
     int has_rate = 0, has_radius = 0, turn, ok = 1;
     PyObject *seq;
@@ -1366,31 +1371,10 @@ static PyObject *own_prediction(PyObject *self, PyObject *const *args, Py_ssize_
         PyErr_Format(PyExc_TypeError, "own_prediction takes 13 arguments, got %zd", nargs);
         return NULL;
     }
-    for (int i = 1; i < 13; i++) {
-        if (i == 5 || i == 6) {
-            continue;
-        }
-        if (!PyFloat_CheckExact(args[i])) {
-            Py_RETURN_NONE;
-        }
-        f[i] = PyFloat_AS_DOUBLE(args[i]);
-        if (!isfinite(f[i])) {
-            Py_RETURN_NONE;
-        }
-    }
-    if (args[5] != Py_None) {
-        if (!PyFloat_CheckExact(args[5])) {
-            Py_RETURN_NONE;
-        }
-        has_rate = 1;
-        rate = PyFloat_AS_DOUBLE(args[5]);
-    }
-    if (args[6] != Py_None) {
-        if (!PyFloat_CheckExact(args[6])) {
-            Py_RETURN_NONE;
-        }
-        has_radius = 1;
-        radius = PyFloat_AS_DOUBLE(args[6]);
+    if (!read_floats(args, floats, sizeof floats / sizeof floats[0], f, 1) ||
+        !optional_float(args[5], &has_rate, &rate) ||
+        !optional_float(args[6], &has_radius, &radius)) {
+        Py_RETURN_NONE;
     }
     turn = has_rate || has_radius; /* SafetyConfig.turn_limited */
     t = f[1];
