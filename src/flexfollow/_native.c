@@ -1185,7 +1185,7 @@ static PyObject *turn_recoverable(PyObject *self, PyObject *const *args, Py_ssiz
     static const int floats[] = {0, 1, 2, 3, 4, 5, 8, 9, 10, 11, 14, 15, 16, 18};
     double f[19], rate = INFINITY, radius = 0.0, worst = 0.0, s0, chi0, w_b;
     double small[5 * TURN_SMALL_OBS], *buf = small;
-    int has_rate = 0, has_radius = 0, ok = 0, got = 0, result = 0;
+    int has_rate = 0, has_radius = 0, ok = 0, got = 0;
     Py_ssize_t n_grid, n_obs = 0, near = 0;
     Py_buffer v[2]; /* obstacles, velocities */
     (void)self;
@@ -1239,18 +1239,12 @@ static PyObject *turn_recoverable(PyObject *self, PyObject *const *args, Py_ssiz
         }
         if (ok == 1) {
             chi0 = s0 > 1e-6 ? atan2(f[5], f[4]) : atan2(f[1], f[0]);
-            /* margin_one(u_top) >= 0 or margin_one(u_min) >= 0 */
-            ok = rate_at(has_rate, rate, has_radius, radius, f[10], &w_b) &&
-                 turn_margin_values(f[0], f[1], chi0, s0, rate, has_radius, radius, f[14],
-                                    f[15], f[16], n_grid, p0, vo, h_now, n_obs, near, f[9],
-                                    f[10], w_b, &worst);
-            result = ok && worst >= 0.0;
-            if (ok && !result) {
-                ok = rate_at(has_rate, rate, has_radius, radius, f[11], &w_b) &&
-                     turn_margin_values(f[0], f[1], chi0, s0, rate, has_radius, radius,
-                                        f[14], f[15], f[16], n_grid, p0, vo, h_now, n_obs,
-                                        near, f[9], f[11], w_b, &worst);
-                result = ok && worst >= 0.0;
+            /* margin_one(u_top) (f[10]), then margin_one(u_min) (f[11]) where that is < 0 */
+            for (int b = 10; b <= 11 && ok == 1 && !(b == 11 && worst >= 0.0); b++) {
+                ok = rate_at(has_rate, rate, has_radius, radius, f[b], &w_b) &&
+                     turn_margin_values(f[0], f[1], chi0, s0, rate, has_radius, radius, f[14],
+                                        f[15], f[16], n_grid, p0, vo, h_now, n_obs, near, f[9],
+                                        f[b], w_b, &worst);
             }
         }
     }
@@ -1266,7 +1260,6 @@ static PyObject *turn_recoverable(PyObject *self, PyObject *const *args, Py_ssiz
     if (!ok) {
         Py_RETURN_NONE;
     }
-    (void)result;
     return PyFloat_FromDouble(worst);
 }
 
